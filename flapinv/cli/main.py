@@ -1,0 +1,43 @@
+"""The ``flapinv`` command: one entry point, one subcommand module per stage."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from flapinv import __version__
+from flapinv.cli import data_cmd, train_cmd
+from flapinv.errors import FlapinvError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser (each stage registers its own subcommands)."""
+    parser = argparse.ArgumentParser(
+        prog="flapinv",
+        description="Learned inverse-mapping control of flapping-wing MAVs: data, models, export.",
+    )
+    parser.add_argument("--version", action="version", version=f"flapinv {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    data_cmd.register(sub)
+    train_cmd.register(sub)
+    return parser
+
+
+def run_cli(handler_args: argparse.Namespace) -> int:
+    """Run a parsed command; user errors become one line on stderr and exit code 2."""
+    try:
+        return int(handler_args.func(handler_args) or 0)
+    except FlapinvError as exc:
+        print(f"flapinv: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console-script entry point."""
+    args = build_parser().parse_args(argv)
+    return run_cli(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

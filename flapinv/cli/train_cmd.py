@@ -1,0 +1,60 @@
+"""``flapinv train`` and ``flapinv evaluate``: config → run directory → results."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from flapinv.atomic import write_text_atomic
+from flapinv.data.sources import open_dataset
+from flapinv.train import run_dir as rd
+from flapinv.train.config import config_from_dict, load_config
+from flapinv.train.evaluate import evaluate_run, markdown_report, prediction_figure
+from flapinv.train.trainer import train
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``train`` and ``evaluate``."""
+    tr = sub.add_parser("train", help="train a model from a TOML config into a run directory")
+    tr.add_argument("config", type=Path)
+    tr.add_argument("--preset", default=None, help="apply [presets.<name>] of the config (e.g. quick)")
+    tr.add_argument("--data", default=None, help="dataset file/folder or default name (overrides config)")
+    tr.add_argument("--out", type=Path, default=None, help="run directory (default runs/<config>[-<preset>])")
+    tr.add_argument("--resume", action="store_true", help="continue a killed run from its last epoch")
+    tr.add_argument("--no-progress", action="store_true")
+    tr.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("evaluate", help="per-event test MAE, latency and figures of a run directory")
+    ev.add_argument("run_dir", type=Path)
+    ev.add_argument("--split", default="test", choices=["train", "val", "test"])
+    ev.add_argument("--data", default=None, help="dataset (default: the one the run was trained on)")
+    ev.add_argument("--stride", type=int, default=None, help="window stride (default: config eval_stride)")
+    ev.set_defaults(func=cmd_evaluate)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config, preset=args.preset)
+    if args.data is not None:
+        cfg.dataset = args.data
+    out = args.out or Path("runs") / (args.config.stem + (f"-{args.preset}" if args.preset else ""))
+    ds = open_dataset(cfg.dataset, seed=cfg.data_seed, progress=not args.no_progress)
+    res = train(cfg, ds, out, resume=args.resume, progress=not args.no_progress)
+    print(f"trained {cfg.model_name} ({res.n_parameters:,} parameters) on {ds.name}: {res.epochs_run} epochs, "
+          f"best val loss {res.best_val_loss:.5f} at epoch {res.best_epoch}"
+          f"{' (early stop)' if res.stopped_early else ''} -> {out}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    run = args.run_dir
+    cfg = config_from_dict(rd.read_json(run / rd.CONFIG, "config"), source=str(run / rd.CONFIG))
+    ds = open_dataset(args.data or cfg.dataset, seed=cfg.data_seed)
+    res = evaluate_run(run, ds, split=args.split, stride=args.stride)
+    out = run / "eval"
+    rd.write_json(out / f"{args.split}.json", res)
+    report = markdown_report(res)
+    write_text_atomic(out / f"{args.split}.md", report)
+    fig = prediction_figure(run, ds, res, out / f"{args.split}_prediction.png")
+    print(report)
+    print(f"wrote {out / (args.split + '.json')}, {out / (args.split + '.md')}, {fig}")
+    return 0

@@ -1,0 +1,179 @@
+"""Evaluation of a run directory: the paper's per-event MAE, latency and a prediction figure.
+
+Per-event MAE (the paper's metric) = mean absolute error in radians over every window and
+target step of one event, averaged over the three angles; also reported per angle. Events
+are then summarized by mean and median. Predictions and truth are both mapped back to
+radians before comparing (the official code inverse-transformed only the predictions).
+The *training-mean baseline* predicts each angle's mean over the training events.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from flapinv.data.dataset import KINEMATIC_CHANNELS, Dataset
+from flapinv.data.normalize import Normalizer
+from flapinv.data.plot import plot_event
+from flapinv.data.windowing import WindowedEvents
+from flapinv.errors import FlapinvError
+from flapinv.models.registry import count_parameters
+from flapinv.train import run_dir as rd
+from flapinv.train.config import TrainConfig, config_from_dict
+from flapinv.train.trainer import build_for_config
+
+
+@dataclass
+class LoadedRun:
+    """A trained model with everything needed to run it on raw forces."""
+
+    cfg: TrainConfig
+    model: torch.nn.Module
+    features_normalizer: Normalizer
+    targets_normalizer: Normalizer
+    data: dict[str, Any]
+
+
+def load_run(run: Path, ds: Dataset) -> LoadedRun:
+    """Rebuild the model of ``run`` for dataset ``ds`` and load its best weights."""
+    run = Path(run)
+    if not run.is_dir():
+        raise FlapinvError(f"{run}: run directory not found")
+    cfg = config_from_dict(rd.read_json(run / rd.CONFIG, "config"), source=str(run / rd.CONFIG))
+    data = rd.read_json(run / rd.DATA, "data record")
+    norms = rd.read_json(run / rd.NORMALIZERS, "normalizers")
+    model = build_for_config(cfg, ds)
+    rd.load_weights_into(model, run / rd.WEIGHTS)
+    model.eval()
+    return LoadedRun(cfg, model, Normalizer.from_json(norms["features"]), Normalizer.from_json(norms["targets"]), data)
+
+
+def predict_event(loaded: LoadedRun, ds: Dataset, index: int, stride: int,
+                  batch_size: int = 1024) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Predicted and true angles (rad) for every window of event ``index``.
+
+    Returns ``(times, predicted, true)``: ``times`` [N] sample index of the first target
+    step of each window, ``predicted``/``true`` [N, target_win, 3] in radians.
+    """
+    cfg = loaded.cfg
+    ev = ds.events[index]
+    fnorm, tnorm = loaded.features_normalizer, loaded.targets_normalizer
+    from flapinv.data.dataset import Event
+
+    norm_ev = Event(fnorm.transform(ev.forces).astype(np.float32), ev.kinematics)
+    windows = WindowedEvents([norm_ev], feature_win=cfg.feature_win, target_win=cfg.target_win,
+                             intersect=cfg.intersect, stride=stride, reverse_input=cfg.reverse_input)
+    preds, trues = [], []
+    with torch.inference_mode():
+        for start in range(0, len(windows), batch_size):
+            idx = np.arange(start, min(start + batch_size, len(windows)))
+            x, y = windows.gather(idx)
+            out = loaded.model(torch.from_numpy(x)).numpy()
+            preds.append(tnorm.inverse_transform(out.reshape(-1, 3)).reshape(out.shape))
+            trues.append(y)
+    times = windows.target_starts()
+    return times, np.concatenate(preds), np.concatenate(trues)
+
+
+def measure_latency(model: torch.nn.Module, n_features: int, feature_win: int,
+                    warmup: int = 10, repeats: int = 100) -> dict[str, float]:
+    """Batch-1 inference latency in ms (p50/p99 after warm-up), in this process."""
+    x = torch.randn(1, feature_win, n_features, generator=torch.Generator().manual_seed(0))
+    times = []
+    with torch.inference_mode():
+        for i in range(warmup + repeats):
+            t0 = time.perf_counter_ns()
+            model(x)
+            if i >= warmup:
+                times.append((time.perf_counter_ns() - t0) / 1e6)
+    arr = np.array(times)
+    return {"p50_ms": float(np.percentile(arr, 50)), "p99_ms": float(np.percentile(arr, 99)),
+            "repeats": repeats, "threads": torch.get_num_threads()}
+
+
+def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None = None,
+                 latency_repeats: int = 100) -> dict[str, Any]:
+    """Per-event MAE of ``split`` with mean/median summaries, baseline, latency, params."""
+    loaded = load_run(run, ds)
+    if loaded.data["fingerprint"] != rd.dataset_fingerprint(ds):
+        raise FlapinvError(f"{Path(run) / rd.DATA}: the run was trained on other data (fingerprint mismatch); "
+                           "evaluate with the dataset it was trained on (--data)")
+    if split not in ("train", "val", "test"):
+        raise FlapinvError(f"--split {split!r}: choose train, val or test")
+    stride = stride or loaded.cfg.eval_stride
+    indices = loaded.data["split"][split]
+    train_mean = np.concatenate([ds.events[i].kinematics for i in loaded.data["split"]["train"]]).mean(axis=0)
+    per_event = []
+    for i in indices:
+        times, pred, true = predict_event(loaded, ds, i, stride)
+        if len(times) == 0:
+            continue
+        mae = np.abs(pred - true).mean(axis=(0, 1))
+        base = np.abs(train_mean[None, None, :] - true).mean(axis=(0, 1))
+        per_event.append({"event": int(i), "windows": int(len(times)), "mae": float(mae.mean()),
+                          "mae_per_angle": dict(zip(KINEMATIC_CHANNELS, map(float, mae))),
+                          "baseline_mae": float(base.mean())})
+    if not per_event:
+        raise FlapinvError(f"split '{split}' has no event long enough for feature_win={loaded.cfg.feature_win}")
+    maes = np.array([e["mae"] for e in per_event])
+    base = np.array([e["baseline_mae"] for e in per_event])
+    per_angle = np.array([[e["mae_per_angle"][c] for c in KINEMATIC_CHANNELS] for e in per_event])
+    return {
+        "run_dir": str(run), "dataset": ds.name, "split": split, "stride": stride, "events": len(per_event),
+        "mae_mean": float(maes.mean()), "mae_median": float(np.median(maes)),
+        "mae_mean_deg": float(np.degrees(maes.mean())), "mae_median_deg": float(np.degrees(np.median(maes))),
+        "mae_per_angle_mean": dict(zip(KINEMATIC_CHANNELS, map(float, per_angle.mean(axis=0)))),
+        "mae_per_angle_median": dict(zip(KINEMATIC_CHANNELS, map(float, np.median(per_angle, axis=0)))),
+        "baseline_train_mean": {"mae_mean": float(base.mean()), "mae_median": float(np.median(base))},
+        "improvement_over_baseline": float(base.mean() / maes.mean()),
+        "n_parameters": count_parameters(loaded.model),
+        "latency_batch1": measure_latency(loaded.model, ds.n_force_channels, loaded.cfg.feature_win,
+                                          repeats=latency_repeats),
+        "per_event": per_event,
+    }
+
+
+def markdown_report(res: dict[str, Any]) -> str:
+    """The evaluation as a Markdown table (units: rad and deg)."""
+    lat = res["latency_batch1"]
+    lines = [
+        f"# Evaluation of `{res['run_dir']}` on {res['dataset']} ({res['split']}, {res['events']} events)",
+        "",
+        "| model | mean MAE [rad] | median MAE [rad] | mean MAE [deg] | " + " | ".join(
+            f"{c} mean [rad]" for c in KINEMATIC_CHANNELS) + " |",
+        "|---|---|---|---|" + "---|" * len(KINEMATIC_CHANNELS),
+        f"| trained model | {res['mae_mean']:.4f} | {res['mae_median']:.4f} | {res['mae_mean_deg']:.2f} | "
+        + " | ".join(f"{res['mae_per_angle_mean'][c]:.4f}" for c in KINEMATIC_CHANNELS) + " |",
+        f"| training-mean baseline | {res['baseline_train_mean']['mae_mean']:.4f} | "
+        f"{res['baseline_train_mean']['mae_median']:.4f} | "
+        f"{np.degrees(res['baseline_train_mean']['mae_mean']):.2f} | " + " | ".join("–" for _ in KINEMATIC_CHANNELS) + " |",
+        "",
+        f"- baseline / model mean MAE: {res['improvement_over_baseline']:.2f}×",
+        f"- parameters: {res['n_parameters']:,}",
+        f"- batch-1 latency: p50 {lat['p50_ms']:.3f} ms, p99 {lat['p99_ms']:.3f} ms "
+        f"({lat['repeats']} runs after warm-up, {lat['threads']} threads)",
+        f"- window stride {res['stride']}",
+        "",
+        "| event | windows | MAE [rad] | " + " | ".join(KINEMATIC_CHANNELS) + " |",
+        "|---|---|---|" + "---|" * len(KINEMATIC_CHANNELS),
+    ]
+    for e in res["per_event"]:
+        lines.append(f"| {e['event']} | {e['windows']} | {e['mae']:.4f} | "
+                     + " | ".join(f"{e['mae_per_angle'][c]:.4f}" for c in KINEMATIC_CHANNELS) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def prediction_figure(run: Path, ds: Dataset, res: dict[str, Any], out: Path) -> Path:
+    """Forces above, true and predicted angles below, for the median-MAE event."""
+    loaded = load_run(run, ds)
+    ordered = sorted(res["per_event"], key=lambda e: e["mae"])
+    event = ordered[len(ordered) // 2]["event"]
+    times, pred, _ = predict_event(loaded, ds, event, stride=1)
+    title = (f"{ds.name} event {event}: true (solid) vs predicted (dashed); "
+             f"MAE {np.degrees(ordered[len(ordered) // 2]['mae']):.2f}°")
+    return plot_event(ds, event, out, predicted=(times, pred[:, 0, :]), title=title)

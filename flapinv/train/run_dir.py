@@ -1,0 +1,114 @@
+"""The run directory: everything a trained model needs to be evaluated, exported or resumed.
+
+Layout::
+
+    RUN_DIR/
+      config.json          resolved TrainConfig (after presets)
+      data.json            dataset name, fingerprint (sha256 of content), fs, channels, split
+      normalizers.json     feature and target normalizer statistics
+      model.safetensors    best weights (lowest validation loss)
+      metrics.jsonl        one JSON line per finished epoch
+      state/               resume state of the last finished epoch (weights, optimizer, RNG)
+      tb/                  TensorBoard scalars and hparams
+      eval/                evaluation results (written by ``flapinv evaluate``)
+
+Every file is written atomically; weights use safetensors, metadata JSON — nothing is pickled.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from flapinv.atomic import atomic_path, write_text_atomic
+from flapinv.data.dataset import Dataset
+from flapinv.errors import FlapinvError
+
+CONFIG = "config.json"
+DATA = "data.json"
+NORMALIZERS = "normalizers.json"
+WEIGHTS = "model.safetensors"
+METRICS = "metrics.jsonl"
+STATE = "state"
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Atomic, deterministic JSON."""
+    write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+def read_json(path: Path, what: str) -> Any:
+    """Read JSON, turning a missing or corrupt file into a one-line error."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise FlapinvError(f"{path}: missing {what}; is this a complete run directory (flapinv train ... --out)?") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FlapinvError(f"{path}: corrupt {what} ({exc}); re-run training") from None
+
+
+def save_tensors(path: Path, tensors: dict[str, torch.Tensor], metadata: dict[str, str] | None = None) -> None:
+    """Atomic safetensors write (contiguous CPU copies)."""
+    flat = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
+    with atomic_path(path, suffix=".safetensors") as tmp:
+        save_file(flat, str(tmp), metadata=metadata)
+
+
+def load_tensors(path: Path, what: str = "weights") -> dict[str, torch.Tensor]:
+    """Read safetensors, turning a missing or corrupt file into a one-line error."""
+    if not path.exists():
+        raise FlapinvError(f"{path}: missing {what}; train first or point at a finished run directory")
+    try:
+        return load_file(str(path))
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise FlapinvError(f"{path}: corrupt {what} ({str(exc).splitlines()[0]}); re-run training") from None
+
+
+def load_weights_into(model: torch.nn.Module, path: Path) -> None:
+    """Load ``model.safetensors`` into ``model``; key or shape mismatches are one-line errors."""
+    state = load_tensors(path)
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    if missing or unexpected:
+        raise FlapinvError(
+            f"{path}: weights do not match the configured model (missing {missing[:3]}, unexpected "
+            f"{unexpected[:3]}); the file belongs to another config"
+        )
+    for key, value in state.items():
+        if tuple(value.shape) != tuple(expected[key].shape):
+            raise FlapinvError(
+                f"{path}: tensor '{key}' has shape {tuple(value.shape)}, model expects "
+                f"{tuple(expected[key].shape)}; the file belongs to another config"
+            )
+    model.load_state_dict(state)
+
+
+def dataset_fingerprint(ds: Dataset) -> str:
+    """sha256 over the dataset's arrays and metadata, independent of the file format."""
+    h = hashlib.sha256()
+    h.update(json.dumps(ds.metadata(), sort_keys=True, default=str).encode())
+    for ev in ds.events:
+        h.update(np.ascontiguousarray(ev.forces).tobytes())
+        h.update(np.ascontiguousarray(ev.kinematics).tobytes())
+    return h.hexdigest()
+
+
+def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
+    """Per-epoch metrics written so far (empty when none)."""
+    path = run_dir / METRICS
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
+
+
+def write_metrics(run_dir: Path, rows: list[dict[str, Any]]) -> None:
+    """Rewrite ``metrics.jsonl`` atomically with ``rows``."""
+    write_text_atomic(run_dir / METRICS, "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows))

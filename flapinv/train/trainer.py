@@ -1,0 +1,233 @@
+"""Training loop: seeded, resumable at epoch granularity, best-checkpoint keeping.
+
+Determinism: the shuffling order of epoch ``e`` comes from a generator seeded with
+``(seed, e)``, and the global torch RNG (dropout) is saved with every epoch's state, so a
+run killed mid-epoch and resumed replays the interrupted epoch exactly and reaches the
+same final weights as an uninterrupted run on the same machine and thread count.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from flapinv.data.dataset import Dataset
+from flapinv.data.windowing import WindowedEvents
+from flapinv.errors import FlapinvError
+from flapinv.models.registry import build_model, count_parameters
+from flapinv.train import run_dir as rd
+from flapinv.train.config import TrainConfig
+from flapinv.train.prepare import Prepared, prepare
+
+BatchHook = Callable[[int, int], None]
+
+
+@dataclass
+class TrainResult:
+    """Outcome of :func:`train`."""
+
+    run_dir: Path
+    epochs_run: int
+    best_epoch: int
+    best_val_loss: float
+    stopped_early: bool
+    n_parameters: int
+
+
+def make_criterion(name: str) -> torch.nn.Module:
+    return {"L1Loss": torch.nn.L1Loss, "MSELoss": torch.nn.MSELoss, "HuberLoss": torch.nn.HuberLoss}[name]()
+
+
+def make_optimizer(cfg: TrainConfig, model: torch.nn.Module) -> torch.optim.Optimizer:
+    cls = {"Adam": torch.optim.Adam, "AdamW": torch.optim.AdamW, "SGD": torch.optim.SGD}[cfg.optimizer_name]
+    return cls(model.parameters(), lr=cfg.learning_rate)
+
+
+def regularization(cfg: TrainConfig, model: torch.nn.Module) -> torch.Tensor:
+    """``regularization_factor`` × mean squared weight (``l2``), or zero (``none``)."""
+    if cfg.regularizer == "none" or cfg.regularization_factor == 0.0:
+        return torch.zeros(())
+    params = [p for p in model.parameters() if p.requires_grad]
+    total = sum(p.pow(2).sum() for p in params)
+    return cfg.regularization_factor * total / sum(p.numel() for p in params)
+
+
+def build_for_config(cfg: TrainConfig, ds: Dataset) -> torch.nn.Module:
+    """The configured model for this dataset's channel count and sampling rate."""
+    return build_model(
+        cfg.model_name, cfg.model_args, n_features=ds.n_force_channels,
+        feature_win=cfg.feature_win, target_win=cfg.target_win, fs=ds.fs,
+    )
+
+
+def evaluate_loss(model: torch.nn.Module, windows: WindowedEvents, criterion: torch.nn.Module,
+                  batch_size: int) -> float:
+    """Mean criterion over all windows (weighted by batch size)."""
+    model.eval()
+    total, count = 0.0, 0
+    with torch.inference_mode():
+        for start in range(0, len(windows), batch_size):
+            idx = np.arange(start, min(start + batch_size, len(windows)))
+            x, y = windows.gather(idx)
+            pred = model(torch.from_numpy(x))
+            total += float(criterion(pred, torch.from_numpy(y))) * len(idx)
+            count += len(idx)
+    return total / max(count, 1)
+
+
+def _epoch_generator(seed: int, epoch: int) -> torch.Generator:
+    return torch.Generator().manual_seed(seed * 100_003 + epoch)
+
+
+def _save_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, meta: dict[str, Any]) -> None:
+    """Resume state after a finished epoch: weights, optimizer tensors, RNG, counters."""
+    state_dir = run / rd.STATE
+    opt_state = opt.state_dict()
+    tensors = {f"model.{k}": v for k, v in model.state_dict().items()}
+    for pid, pstate in opt_state["state"].items():
+        for name, value in pstate.items():
+            tensors[f"optim.{pid}.{name}"] = torch.as_tensor(value)
+    tensors["rng.torch"] = torch.get_rng_state()
+    rd.save_tensors(state_dir / "state.safetensors", tensors)
+    meta = dict(meta, param_groups=opt_state["param_groups"])
+    rd.write_json(state_dir / "trainer.json", meta)
+
+
+def _load_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer) -> dict[str, Any]:
+    state_dir = run / rd.STATE
+    meta = rd.read_json(state_dir / "trainer.json", "resume state")
+    tensors = rd.load_tensors(state_dir / "state.safetensors", "resume state")
+    model.load_state_dict({k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")})
+    opt_state: dict[str, Any] = {"state": {}, "param_groups": meta["param_groups"]}
+    for key, value in tensors.items():
+        if key.startswith("optim."):
+            _, pid, name = key.split(".", 2)
+            opt_state["state"].setdefault(int(pid), {})[name] = value
+    opt.load_state_dict(opt_state)
+    torch.set_rng_state(tensors["rng.torch"])
+    return meta
+
+
+def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progress: bool = True,
+          on_batch: BatchHook | None = None) -> TrainResult:
+    """Train ``cfg`` on ``ds`` into run directory ``run``; ``resume`` continues a killed run.
+
+    ``on_batch(epoch, batch)`` is called before every optimizer step (tests use it to
+    simulate a crash mid-epoch).
+    """
+    run = Path(run)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed % 2**32)
+    prep: Prepared = prepare(cfg, ds)
+    train_w = prep.windows(cfg, "train", cfg.stride)
+    val_w = prep.windows(cfg, "val", cfg.stride)
+    if len(train_w) == 0 or len(val_w) == 0:
+        raise FlapinvError(
+            f"config: no {'training' if len(train_w) == 0 else 'validation'} windows with feature_win="
+            f"{cfg.feature_win}, target_win={cfg.target_win}; lower the windows or raise val_percent"
+        )
+    model = build_for_config(cfg, ds)
+    opt = make_optimizer(cfg, model)
+    criterion = make_criterion(cfg.criterion_name)
+    n_params = count_parameters(model)
+
+    fingerprint = rd.dataset_fingerprint(ds)
+    data_info = {
+        "name": ds.name, "fingerprint": fingerprint, "fs": ds.fs,
+        "force_channels": ds.force_channels, "force_units": ds.force_units,
+        "kinematic_channels": ds.kinematic_channels, "provenance": ds.provenance,
+        "split": {"train": prep.split.train, "val": prep.split.val, "test": prep.split.test},
+        "n_windows": {"train": len(train_w), "val": len(val_w)},
+    }
+    meta: dict[str, Any] = {"epoch": 0, "best_val": math.inf, "best_epoch": 0, "ref_val": math.inf,
+                            "counter": 0, "finished": False}
+    history: list[dict[str, Any]] = []
+    if resume and (run / rd.STATE / "trainer.json").exists():
+        saved_cfg = rd.read_json(run / rd.CONFIG, "config")
+        if saved_cfg != json.loads(json.dumps(cfg.to_dict())):
+            raise FlapinvError(f"{run / rd.CONFIG}: --resume with a different config; use the same config or a new --out")
+        saved_data = rd.read_json(run / rd.DATA, "data record")
+        if saved_data["fingerprint"] != fingerprint:
+            raise FlapinvError(f"{run / rd.DATA}: --resume on different data (fingerprint mismatch); use the original dataset")
+        meta = _load_state(run, model, opt)
+        history = rd.read_metrics(run)[: meta["epoch"]]
+    else:
+        if (run / rd.WEIGHTS).exists() and not resume:
+            raise FlapinvError(f"{run}: already holds a trained model; pass --resume or choose a new --out")
+        rd.write_json(run / rd.CONFIG, cfg.to_dict())
+        rd.write_json(run / rd.DATA, data_info)
+        rd.write_json(run / rd.NORMALIZERS, {
+            "features": prep.features_normalizer.to_json(), "targets": prep.targets_normalizer.to_json(),
+        })
+
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(log_dir=str(run / "tb"))
+    stopped_early = False
+    n_batches = math.ceil(len(train_w) / cfg.batch_size)
+    try:
+        for epoch in range(meta["epoch"] + 1, cfg.n_epochs + 1):
+            if meta["finished"]:
+                break
+            model.train()
+            order = torch.randperm(len(train_w), generator=_epoch_generator(cfg.seed, epoch)).numpy()
+            t0 = time.perf_counter()
+            running = 0.0
+            bar = tqdm(range(n_batches), desc=f"epoch {epoch}/{cfg.n_epochs}", disable=not progress,
+                       leave=False, unit="batch")
+            for b in bar:
+                idx = np.sort(order[b * cfg.batch_size:(b + 1) * cfg.batch_size])
+                x, y = train_w.gather(idx)
+                pred = model(torch.from_numpy(x))
+                loss = criterion(pred, torch.from_numpy(y)) + regularization(cfg, model)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                if on_batch is not None:
+                    on_batch(epoch, b)
+                opt.step()
+                batch_loss = float(loss.detach())
+                running += batch_loss * len(idx)
+                bar.set_postfix(loss=f"{batch_loss:.4f}")
+            bar.close()
+            train_loss = running / len(train_w)
+            val_loss = evaluate_loss(model, val_w, criterion, cfg.batch_size)
+            seconds = time.perf_counter() - t0
+            improved = val_loss < meta["best_val"]
+            if improved:
+                meta["best_val"], meta["best_epoch"] = val_loss, epoch
+                rd.save_tensors(run / rd.WEIGHTS, model.state_dict(), metadata={"epoch": str(epoch)})
+            if val_loss < meta["ref_val"] - cfg.patience_tolerance:
+                meta["ref_val"], meta["counter"] = val_loss, 0
+            else:
+                meta["counter"] += 1
+            meta["epoch"] = epoch
+            if meta["counter"] >= cfg.patience:
+                meta["finished"] = stopped_early = True
+            history.append({"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss,
+                            "best": improved, "seconds": seconds,
+                            "windows_per_s": len(train_w) / seconds})
+            rd.write_metrics(run, history)
+            writer.add_scalar("Loss/Train", train_loss, epoch)
+            writer.add_scalar("Loss/Val", val_loss, epoch)
+            _save_state(run, model, opt, meta)
+            if progress:
+                tqdm.write(f"epoch {epoch:3d}  train {train_loss:.5f}  val {val_loss:.5f}"
+                           f"{'  *best*' if improved else ''}  ({seconds:.1f} s)")
+        meta["finished"] = True
+        _save_state(run, model, opt, meta)
+        hparams = {k: v for k, v in cfg.to_dict().items() if isinstance(v, (int, float, str, bool))}
+        hparams.update({f"model.{k}": v for k, v in cfg.model_args.items() if isinstance(v, (int, float, str, bool))})
+        hparams["params"] = n_params
+        writer.add_hparams(hparams, {"hparam/best_val_loss": meta["best_val"]}, run_name="hparams")
+    finally:
+        writer.close()
+    return TrainResult(run, meta["epoch"], meta["best_epoch"], meta["best_val"], stopped_early, n_params)

@@ -1,0 +1,114 @@
+"""Training, resume and evaluation on a small learnable dataset."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from safetensors.torch import load_file
+
+from flapinv.errors import FlapinvError
+from flapinv.train.config import TrainConfig, config_from_dict, load_config
+from flapinv.train.evaluate import evaluate_run
+from flapinv.train.trainer import train
+
+SMALL_MODEL = {
+    "enc_embedding_size": 8, "enc_hidden_size": 16, "dec_embedding_size": 8, "dec_hidden_size": 16,
+    "asl": {"freq_threshold": 100.0},
+}
+
+
+def small_config(**over) -> TrainConfig:
+    base = dict(dataset="toy", feature_win=32, target_win=1, stride=2, eval_stride=2, batch_size=32,
+                n_epochs=6, patience=10, model_args=SMALL_MODEL, learning_rate=0.01)
+    base.update(over)
+    return config_from_dict(base)
+
+
+class Crash(RuntimeError):
+    pass
+
+
+def test_train_writes_run_dir_and_beats_training_mean(toy_dataset, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    res = train(small_config(), toy_dataset, run, progress=False)
+    for name in ("config.json", "data.json", "normalizers.json", "model.safetensors", "metrics.jsonl"):
+        assert (run / name).is_file(), name
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in rows] == list(range(1, res.epochs_run + 1))
+    assert rows[-1]["train_loss"] < rows[0]["train_loss"]
+    assert res.best_val_loss == pytest.approx(min(r["val_loss"] for r in rows))
+    out = evaluate_run(run, toy_dataset, "test", latency_repeats=5)
+    assert out["events"] == len(json.loads((run / "data.json").read_text())["split"]["test"])
+    assert out["mae_median"] <= max(e["mae"] for e in out["per_event"])
+    assert out["mae_mean"] < 0.5 * out["baseline_train_mean"]["mae_mean"]
+    assert out["n_parameters"] > 0 and out["latency_batch1"]["p50_ms"] > 0
+
+
+def test_killed_run_resumes_to_identical_weights(toy_dataset, tmp_path: Path) -> None:
+    cfg = small_config(n_epochs=4)
+    train(cfg, toy_dataset, tmp_path / "straight", progress=False)
+
+    def crash(epoch: int, batch: int) -> None:
+        if epoch == 3 and batch == 2:
+            raise Crash
+
+    with pytest.raises(Crash):
+        train(cfg, toy_dataset, tmp_path / "killed", progress=False, on_batch=crash)
+    state = json.loads((tmp_path / "killed" / "state" / "trainer.json").read_text())
+    assert state["epoch"] == 2 and not state["finished"]
+    train(cfg, toy_dataset, tmp_path / "killed", resume=True, progress=False)
+    a = load_file(str(tmp_path / "straight" / "model.safetensors"))
+    b = load_file(str(tmp_path / "killed" / "model.safetensors"))
+    assert a.keys() == b.keys()
+    for key in a:
+        assert np.array_equal(a[key].numpy(), b[key].numpy()), key
+    assert (tmp_path / "straight" / "metrics.jsonl").read_text().count("\n") == 4
+
+
+def test_early_stopping_counts_epochs_without_real_improvement(toy_dataset, tmp_path: Path) -> None:
+    res = train(small_config(n_epochs=20, patience=2, patience_tolerance=10.0), toy_dataset,
+                tmp_path / "r", progress=False)
+    # epoch 1 improves on "no model yet"; epochs 2 and 3 cannot beat it by 10 rad → stop after 3
+    assert res.stopped_early and res.epochs_run == 3
+
+
+def test_same_seed_same_weights_other_seed_differs(toy_dataset, tmp_path: Path) -> None:
+    cfg = small_config(n_epochs=1)
+    train(cfg, toy_dataset, tmp_path / "a", progress=False)
+    train(cfg, toy_dataset, tmp_path / "b", progress=False)
+    train(small_config(n_epochs=1, seed=1), toy_dataset, tmp_path / "c", progress=False)
+    a, b, c = (load_file(str(tmp_path / n / "model.safetensors")) for n in "abc")
+    assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
+    assert any(not np.array_equal(a[k].numpy(), c[k].numpy()) for k in a)
+
+
+@pytest.mark.parametrize(
+    ("raw", "message"),
+    [
+        ({"feature_wim": 3}, "unknown key 'feature_wim'"),
+        ({"feature_win": "512"}, "'feature_win'"),
+        ({"batch_size": 1.5}, "'batch_size'"),
+        ({"criterion_name": "L3Loss"}, "criterion_name"),
+        ({"model_args": {"enc_hidden_sise": 3}}, "enc_hidden_sise"),
+    ],
+)
+def test_bad_config_is_a_one_line_error(toy_dataset, tmp_path: Path, raw: dict, message: str) -> None:
+    with pytest.raises(FlapinvError) as err:
+        cfg = config_from_dict({"feature_win": 32, **raw})
+        train(cfg, toy_dataset, tmp_path / "r", progress=False)
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+def test_window_longer_than_every_event_is_an_error(toy_dataset, tmp_path: Path) -> None:
+    with pytest.raises(FlapinvError, match="feature_win"):
+        train(small_config(feature_win=10_000), toy_dataset, tmp_path / "r", progress=False)
+
+
+def test_shipped_configs_load_with_and_without_quick_preset() -> None:
+    for path in sorted(Path(__file__).parents[1].glob("configs/*.toml")):
+        full, quick = load_config(path), load_config(path, preset="quick")
+        assert quick.n_epochs < full.n_epochs and quick.stride > full.stride, path
+        assert full.model_args == quick.model_args
