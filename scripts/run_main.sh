@@ -1,6 +1,15 @@
 #!/usr/bin/env bash
-# The main job on a fresh machine: set up, then build the default datasets and summarize them.
+# The main job on a fresh machine: set up, build the default datasets and summarize them,
+# then train and evaluate the paper's Seq2Seq+ASL model on each with the quick preset.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-.venv/bin/flapinv data build all
+FLAPINV=.venv/bin/flapinv
+OUT="${FLAPINV_OUT:-out}"
+$FLAPINV data build all
+for ds in bench-air oil-bayiz; do
+  run="$OUT/runs/$ds-seq2seq-asl-quick"
+  if [ -f "$run/state/trainer.json" ]; then resume=--resume; else resume=; fi
+  $FLAPINV train "configs/$ds-seq2seq-asl.toml" --preset quick --out "$run" $resume
+  $FLAPINV evaluate "$run"
+done

@@ -14,11 +14,13 @@ from typing import Any, Literal, Union
 from torch import nn
 
 from flapinv.errors import FlapinvError
+from flapinv.models.baselines import BASELINE_REGISTRY
 from flapinv.models.seq2seq import Seq2Seq, Seq2SeqConfig
 
 MODEL_REGISTRY: dict[str, tuple[type, type[nn.Module]]] = {
     "seq2seq": (Seq2SeqConfig, Seq2Seq),
 }
+MODEL_REGISTRY.update(BASELINE_REGISTRY)
 
 
 def _type_name(tp: Any) -> str:

@@ -1,0 +1,71 @@
+"""The two full default datasets, built once each through the registry (slow: ~20 s)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from flapinv.errors import FlapinvError
+from flapinv.sim import SIM_VERSION
+from flapinv.sim.registry import DATASET_NAMES, build_dataset, dataset_config
+
+
+@pytest.fixture(scope="module")
+def bench_air():
+    return build_dataset("bench-air", seed=3407)
+
+
+@pytest.fixture(scope="module")
+def oil():
+    return build_dataset("oil-bayiz", seed=3407)
+
+
+def test_bench_air_full(bench_air) -> None:
+    ds = bench_air
+    assert len(ds) == 153 and ds.fs == 5000.0
+    assert ds.n_force_channels == 4 and all(e.kinematics.shape[1] == 3 for e in ds.events)
+    assert ds.lengths.min() == 550 and ds.lengths.max() == 3787
+    assert np.all((ds.lengths >= 550) & (ds.lengths <= 3787))
+    ds.validate()
+    json.dumps(ds.metadata())
+
+
+def test_oil_bayiz_full(oil) -> None:
+    ds = oil
+    assert len(ds) == 548 and ds.fs == 25.0 and ds.n_force_channels == 5
+    assert all(e.forces.shape == (470, 5) and e.kinematics.shape == (470, 3) for e in ds.events)
+    split = ds.provenance["published_split"]
+    assert split["train"] == list(range(512)) and split["test"] == list(range(512, 548))
+    ds.validate()
+    json.dumps(ds.metadata())
+
+
+def test_same_seed_gives_identical_arrays(bench_air, oil) -> None:
+    for ds in (bench_air, oil):
+        again = build_dataset(ds.name, seed=3407)
+        assert len(again) == len(ds)
+        for a, b in zip(ds.events, again.events):
+            assert np.array_equal(a.forces, b.forces) and np.array_equal(a.kinematics, b.kinematics)
+            assert a.params == b.params
+
+
+def test_another_seed_gives_different_data(oil) -> None:
+    other = build_dataset("oil-bayiz", seed=3408)
+    assert all(np.array_equal(a.kinematics, b.kinematics) for a, b in zip(oil.events, other.events))
+    assert not any(np.array_equal(a.forces, b.forces) for a, b in zip(oil.events, other.events))
+
+
+def test_registry_config_and_names() -> None:
+    assert DATASET_NAMES == ("bench-air", "oil-bayiz")
+    configs = [dataset_config(name) for name in DATASET_NAMES]
+    for cfg in configs:
+        assert cfg["simulator_version"] == SIM_VERSION
+        json.dumps(cfg, sort_keys=True)
+    assert configs[0] != configs[1]
+    assert configs[1]["kinematics_sha256"].startswith("ab298181")
+    with pytest.raises(FlapinvError, match="bench-air, oil-bayiz"):
+        build_dataset("nope")
+    with pytest.raises(FlapinvError):
+        dataset_config("nope")
