@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from flapinv.data.dataset import Dataset, Event
+
+# One intra-op thread, as the CLI default: tests stay fast when other processes share the cores.
+torch.set_num_threads(1)
 
 
 def make_toy_dataset(n_events: int = 16, seed: int = 0, fs: float = 1000.0) -> Dataset:

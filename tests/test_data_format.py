@@ -189,3 +189,16 @@ def test_newer_format_version_asks_to_upgrade(tmp_path: Path) -> None:
     bad = tmp_path / "bad.npz"
     rewrite(src, bad, {"metadata": np.array(json.dumps(meta))})
     one_line_error(bad, "upgrade flapinv")
+
+
+def test_atomic_writes_get_normal_file_permissions(tmp_path) -> None:
+    import os
+    import stat
+
+    from flapinv.atomic import write_text_atomic
+
+    path = tmp_path / "x.json"
+    write_text_atomic(path, "{}")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask

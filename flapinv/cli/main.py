@@ -18,6 +18,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Learned inverse-mapping control of flapping-wing MAVs: data, models, export.",
     )
     parser.add_argument("--version", action="version", version=f"flapinv {__version__}")
+    parser.add_argument(
+        "--threads", type=int, default=1,
+        help="torch intra-op threads (default 1: the small recurrent models gain little from more, "
+             "and several processes sharing cores slow down sharply when each spins several threads)",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     data_cmd.register(sub)
     train_cmd.register(sub)
@@ -36,6 +41,12 @@ def run_cli(handler_args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Console-script entry point."""
     args = build_parser().parse_args(argv)
+    if args.threads < 1:
+        print("flapinv: error: --threads must be at least 1", file=sys.stderr)
+        return 2
+    import torch
+
+    torch.set_num_threads(args.threads)
     return run_cli(args)
 
 

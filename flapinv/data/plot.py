@@ -28,10 +28,15 @@ def plot_event(ds: Dataset, index: int, out: str | Path,
     ev = ds.events[index]
     t = np.arange(ev.n_samples) / ds.fs
     fig, (ax_f, ax_k) = plt.subplots(2, 1, sharex=True, figsize=(10, 6), constrained_layout=True)
+    units = list(dict.fromkeys(ds.force_units))
+    axes = [ax_f] + [ax_f.twinx() for _ in units[1:2]]
+    handles = []
     for j, (name, unit) in enumerate(zip(ds.force_channels, ds.force_units)):
-        ax_f.plot(t, ev.forces[:, j], lw=0.8, label=f"{name} [{unit}]")
-    ax_f.set_ylabel("force / moment")
-    ax_f.legend(loc="upper right", ncol=min(5, ds.n_force_channels), fontsize=8)
+        ax = axes[min(units.index(unit), len(axes) - 1)]
+        handles += ax.plot(t, ev.forces[:, j], lw=0.8, color=f"C{j}", label=f"{name} [{unit}]")
+    for ax, unit in zip(axes, units):
+        ax.set_ylabel(f"[{unit}]" if len(axes) > 1 else f"force [{unit}]")
+    ax_f.legend(handles=handles, loc="upper right", ncol=min(5, ds.n_force_channels), fontsize=8)
     ax_f.grid(alpha=0.3)
     colors = ("C0", "C1", "C2")
     for j, (name, sym) in enumerate(zip(ds.kinematic_channels, KINEMATIC_SYMBOLS)):

@@ -32,8 +32,10 @@ class TrainConfig:
     ``regularization_factor`` multiplies the regularizer named by ``regularizer``:
     ``"l2"`` is the mean squared weight over all parameters, ``"none"`` adds nothing (the
     official code's factor of 10 multiplied a zero function, so 0 reproduces it).
-    ``stride`` subsamples training windows; ``eval_stride`` subsamples windows when
-    evaluating (1 = every window, as the paper).
+    ``stride`` thins the windows: each training epoch draws a fresh seeded 1/``stride``
+    share of all windows (so a short run still sees every part of every event), and
+    validation uses every ``stride``-th window; ``eval_stride`` sets the grid for the
+    final evaluation (1 = every window, as the paper).
     """
 
     dataset: str = "bench-air"

@@ -128,7 +128,8 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % 2**32)
     prep: Prepared = prepare(cfg, ds)
-    train_w = prep.windows(cfg, "train", cfg.stride)
+    train_w = prep.windows(cfg, "train", 1)
+    per_epoch = math.ceil(len(train_w) / cfg.stride)
     val_w = prep.windows(cfg, "val", cfg.stride)
     if len(train_w) == 0 or len(val_w) == 0:
         raise FlapinvError(
@@ -146,7 +147,7 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
         "force_channels": ds.force_channels, "force_units": ds.force_units,
         "kinematic_channels": ds.kinematic_channels, "provenance": ds.provenance,
         "split": {"train": prep.split.train, "val": prep.split.val, "test": prep.split.test},
-        "n_windows": {"train": len(train_w), "val": len(val_w)},
+        "n_windows": {"train": len(train_w), "train_per_epoch": per_epoch, "val": len(val_w)},
     }
     meta: dict[str, Any] = {"epoch": 0, "best_val": math.inf, "best_epoch": 0, "ref_val": math.inf,
                             "counter": 0, "finished": False}
@@ -173,13 +174,13 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
 
     writer = SummaryWriter(log_dir=str(run / "tb"))
     stopped_early = False
-    n_batches = math.ceil(len(train_w) / cfg.batch_size)
+    n_batches = math.ceil(per_epoch / cfg.batch_size)
     try:
         for epoch in range(meta["epoch"] + 1, cfg.n_epochs + 1):
             if meta["finished"]:
                 break
             model.train()
-            order = torch.randperm(len(train_w), generator=_epoch_generator(cfg.seed, epoch)).numpy()
+            order = torch.randperm(len(train_w), generator=_epoch_generator(cfg.seed, epoch)).numpy()[:per_epoch]
             t0 = time.perf_counter()
             running = 0.0
             bar = tqdm(range(n_batches), desc=f"epoch {epoch}/{cfg.n_epochs}", disable=not progress,
@@ -198,7 +199,7 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
                 running += batch_loss * len(idx)
                 bar.set_postfix(loss=f"{batch_loss:.4f}")
             bar.close()
-            train_loss = running / len(train_w)
+            train_loss = running / per_epoch
             val_loss = evaluate_loss(model, val_w, criterion, cfg.batch_size)
             seconds = time.perf_counter() - t0
             improved = val_loss < meta["best_val"]
@@ -214,7 +215,7 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
                 meta["finished"] = stopped_early = True
             history.append({"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss,
                             "best": improved, "seconds": seconds,
-                            "windows_per_s": len(train_w) / seconds})
+                            "windows_per_s": per_epoch / seconds})
             rd.write_metrics(run, history)
             writer.add_scalar("Loss/Train", train_loss, epoch)
             writer.add_scalar("Loss/Val", val_loss, epoch)
