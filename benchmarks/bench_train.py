@@ -3,7 +3,7 @@
 Runs the shipped configs' models on random windows of the right shape (the numbers do
 not depend on the data values), in one process, after warm-up; prints medians.
 
-    python benchmarks/bench_train.py [--batches 3] [--repeats 100]
+    python benchmarks/bench_train.py [--batches 3] [--repeats 100] [--threads 1]
 """
 
 from __future__ import annotations
@@ -47,7 +47,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batches", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=100)
+    ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads (flapinv's default is 1)")
     args = ap.parse_args()
+    torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     print(f"{'dataset':<10} {'H':>4} {'params':>9} {'batch':>5} {'train win/s':>12} {'b1 p50 ms':>10} {'b1 p99 ms':>10}")
@@ -59,7 +61,7 @@ def main() -> int:
         lat = measure_latency(model, f, cfg.feature_win, repeats=args.repeats)
         print(f"{name:<10} {cfg.feature_win:>4} {count_parameters(model):>9,} {cfg.batch_size:>5} "
               f"{rate:>12.1f} {lat['p50_ms']:>10.3f} {lat['p99_ms']:>10.3f}")
-    print(f"reproduce: python {Path(sys.argv[0]).as_posix()} --batches {args.batches} --repeats {args.repeats}")
+    print(f"reproduce: python {Path(sys.argv[0]).as_posix()} --batches {args.batches} --repeats {args.repeats} --threads {args.threads}")
     return 0
 
 

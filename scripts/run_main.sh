@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The main job on a fresh machine: set up, build the default datasets and summarize them,
-# then train and evaluate the paper's Seq2Seq+ASL model on each with the quick preset.
+# then train and evaluate the paper's Seq2Seq+ASL model on each with the quick preset and
+# export it (ONNX fp32/int8, C arrays and kernel, parity report).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -12,4 +13,5 @@ for ds in bench-air oil-bayiz; do
   if [ -f "$run/state/trainer.json" ]; then resume=--resume; else resume=; fi
   $FLAPINV train "configs/$ds-seq2seq-asl.toml" --preset quick --out "$run" $resume
   $FLAPINV evaluate "$run"
+  .venv/bin/flapinv-export --int8 "$run" -o "$OUT/exports/$ds-seq2seq-asl-quick" --force
 done

@@ -4,7 +4,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=()   # system packages later stages need (cross compilers, QEMU) are added here
+# gcc builds the exported C kernel for the host; arm-none-eabi-gcc + newlib for Cortex-M.
+APT_PACKAGES=(gcc gcc-arm-none-eabi libnewlib-arm-none-eabi)
 
 if [ "${#APT_PACKAGES[@]}" -gt 0 ]; then
   missing=()

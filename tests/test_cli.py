@@ -129,4 +129,10 @@ def test_data_build_caches_by_parameters_and_seed(tmp_path: Path) -> None:
     other = flapinv("data", "build", "oil-bayiz", "--seed", "1", "--no-progress", env_extra=env)
     assert other.stdout.startswith("built oil-bayiz")
     assert len(list((tmp_path / "cache").glob("oil-bayiz-*.npz"))) == 2
-    assert (tmp_path / "out" / "oil-bayiz.npz").is_file()
+    fresh = flapinv("data", "build", "oil-bayiz", "--out", str(tmp_path / "out2"), "--no-progress",
+                    env_extra={"FLAPINV_DATA": str(tmp_path / "cache2")})
+    assert fresh.stdout.startswith("built oil-bayiz")
+    first_bytes = (tmp_path / "out" / "oil-bayiz.npz").read_bytes()
+    assert first_bytes == (tmp_path / "out2" / "oil-bayiz.npz").read_bytes()
+    seed1 = next(p for p in (tmp_path / "cache").glob("oil-bayiz-*.npz") if p.read_bytes() != first_bytes)
+    assert seed1.stat().st_size > 0

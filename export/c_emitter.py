@@ -1,0 +1,205 @@
+"""C artifacts: generated ``flapinv_model.h`` and weight arrays next to the portable kernel sources.
+
+Output folder ``c/``:
+
+- ``flapinv.h``, ``flapinv_f32.c``, ``flapinv_ring.c`` (and ``flapinv_s8.c`` with int8):
+  the kernel, copied verbatim from the package's ``c_src/``;
+- ``flapinv_model.h``: dimensions, flags, zero points and per-tensor multipliers as
+  macros, ``extern`` declarations of every array, the input/output contract in a comment;
+- ``flapinv_weights_f32.c`` (``flapinv_weights_s8.c``): ``const`` arrays (flash on an MCU).
+
+Text is generated deterministically (fixed order, shortest round-trip float literals).
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flapinv.export.deploy_model import DeployedSeq2Seq
+from flapinv.export.int8_model import IntModel, c_unsupported
+from flapinv.errors import FlapinvError
+
+KERNEL_FILES = ("README.md", "flapinv.h", "flapinv_f32.c", "flapinv_ring.c")
+KERNEL_S8 = "flapinv_s8.c"
+CTYPES = {np.dtype(np.float32): "float", np.dtype(np.int8): "int8_t", np.dtype(np.int16): "int16_t",
+          np.dtype(np.int32): "int32_t"}
+
+
+@dataclass
+class CArray:
+    """One constant array: C name, element type and flat values."""
+
+    name: str
+    values: np.ndarray
+
+    @property
+    def ctype(self) -> str:
+        return CTYPES[self.values.dtype]
+
+
+def _fmt(v: Any, ctype: str) -> str:
+    if ctype == "float":
+        s = repr(float(v))
+        if s in ("nan", "inf", "-inf"):
+            raise FlapinvError("C export: a weight is not finite; the run's weights are corrupt")
+        return s + "f"
+    return str(int(v))
+
+
+def _definition(arr: CArray, per_line: int = 12) -> str:
+    vals = [_fmt(v, arr.ctype) for v in arr.values.ravel()]
+    lines = [", ".join(vals[i:i + per_line]) for i in range(0, len(vals), per_line)]
+    body = ",\n    ".join(lines)
+    return f"const {arr.ctype} {arr.name}[{len(vals)}] = {{\n    {body}\n}};\n"
+
+
+def _declaration(arr: CArray) -> str:
+    return f"extern const {arr.ctype} {arr.name}[{arr.values.size}];\n"
+
+
+def _f32(t: Any) -> np.ndarray:
+    return np.ascontiguousarray(t.detach().numpy() if hasattr(t, "detach") else t, dtype=np.float32)
+
+
+def f32_arrays(model: DeployedSeq2Seq) -> list[CArray]:
+    """The fp32 weights in the layouts ``flapinv_f32.c`` indexes."""
+    from flapinv.models.asl import PerBinLinear
+
+    p = "flapinv_f32_"
+    out = [CArray(p + "in_scale", _f32(model.in_scale)), CArray(p + "in_shift", _f32(model.in_shift)),
+           CArray(p + "out_scale", _f32(model.out_scale)), CArray(p + "out_shift", _f32(model.out_shift))]
+    asl = model.asl
+    if asl is not None:
+        nf, hid = asl.n_bins, asl.hidden_size
+        if isinstance(asl.projection, PerBinLinear):
+            w = asl.projection.weight.detach().double().numpy().transpose(0, 2, 1)  # [Nf, hid, n_ff]
+            b = asl.projection.bias.detach().double().numpy()
+        else:
+            w = asl.projection.weight.detach().double().numpy()[None]
+            b = asl.projection.bias.detach().double().numpy()[None]
+        if asl.config.use_freqs:
+            freqs = asl.bin_frequencies.double().numpy()
+            b = np.broadcast_to(b, (nf, hid)) + np.broadcast_to(w[..., 3], (nf, hid)) * freqs[:, None]
+        out += [CArray(p + "dft", _f32(asl.dft_forward.T)), CArray(p + "idft", _f32(asl.dft_inverse.T)),
+                CArray(p + "proj_w", _f32(w[..., :3])), CArray(p + "proj_b", _f32(b)),
+                CArray(p + "gate_w", _f32(asl.gate_fc.weight)), CArray(p + "gate_b", _f32(asl.gate_fc.bias))]
+    gru, cell, att = model.encoder, model.decoder, model.attention
+    for name, lin in (("emb", model.enc_embedding), ("res", model.enc_residual), ("h0", model.enc_to_dec),
+                      ("key", att.key_proj), ("y0", model.dec_init), ("demb", model.dec_embedding),
+                      ("out", model.dec_output)):
+        out += [CArray(f"{p}{name}_w", _f32(lin.weight)), CArray(f"{p}{name}_b", _f32(lin.bias))]
+    out += [CArray(p + "enc_wih", _f32(gru.weight_ih_l0)), CArray(p + "enc_bih", _f32(gru.bias_ih_l0)),
+            CArray(p + "enc_whh", _f32(gru.weight_hh_l0)), CArray(p + "enc_bhh", _f32(gru.bias_hh_l0)),
+            CArray(p + "query_w", _f32(att.query_proj.weight)), CArray(p + "att_v", _f32(att.v[0])),
+            CArray(p + "dec_wih", _f32(cell.weight_ih)), CArray(p + "dec_bih", _f32(cell.bias_ih)),
+            CArray(p + "dec_whh", _f32(cell.weight_hh)), CArray(p + "dec_bhh", _f32(cell.bias_hh))]
+    return out
+
+
+def s8_arrays(im: IntModel) -> list[CArray]:
+    """The integer constants in the layouts ``flapinv_s8.c`` indexes."""
+    p = "flapinv_s8_"
+    out = [CArray(p + "in_mul", im.in_mul.astype(np.float32)), CArray(p + "in_add", im.in_add.astype(np.float32)),
+           CArray(p + "out_mul", im.out_mul.astype(np.float32)), CArray(p + "out_add", im.out_add.astype(np.float32))]
+    for name, q in im.fc.items():
+        out += [CArray(f"{p}{name}_w", q.w.astype(np.int8)), CArray(f"{p}{name}_b", q.bias.astype(np.int32)),
+                CArray(f"{p}{name}_m", q.mult.astype(np.int32)), CArray(f"{p}{name}_s", q.shift.astype(np.int8))]
+    if im.flags["asl"]:
+        pr = im.proj
+        nb = im.dims["NF"] if im.flags["per_bin_weights"] else 1
+        nbb = im.dims["NF"] if im.flags["per_bin_bias"] else 1
+        out += [CArray(p + "proj_w_mag", pr["w_mag"][:nb].astype(np.int8)),
+                CArray(p + "proj_w_cs", pr["w_cs"][:nb].astype(np.int8)),
+                CArray(p + "proj_b", pr["bias"][:nbb].astype(np.int32)),
+                CArray(p + "proj_m_mag", pr["mult_mag"][:nb].astype(np.int32)),
+                CArray(p + "proj_s_mag", pr["shift_mag"][:nb].astype(np.int8)),
+                CArray(p + "proj_m_cs", pr["mult_cs"][:nb].astype(np.int32)),
+                CArray(p + "proj_s_cs", pr["shift_cs"][:nb].astype(np.int8))]
+    out += [CArray(p + "att_v", im.v.astype(np.int8)), CArray(p + "sigmoid_table", im.tables["sigmoid"]),
+            CArray(p + "tanh_table", im.tables["tanh"]), CArray(p + "exp_table", im.tables["exp"])]
+    return out
+
+
+def _dims(model: DeployedSeq2Seq) -> dict[str, int]:
+    c = model.config
+    nf = model.asl.n_bins if model.asl is not None else 0
+    p = model.asl.hidden_size if model.asl is not None else 0
+    d = {"H": model.feature_win, "F": model.n_features, "T": model.target_win, "O": c.dec_output_size,
+         "E": c.enc_embedding_size, "HE": c.enc_hidden_size, "D": c.dec_hidden_size,
+         "DE": c.dec_embedding_size, "NF": nf, "P": p}
+    d["GMAX"] = max(d["HE"], d["D"])
+    d["TMAX"] = max(d["H"], 2 * nf, d["E"], d["HE"], d["D"], d["DE"], d["O"])
+    return d
+
+
+def model_header(model: DeployedSeq2Seq, info: dict[str, Any], arrays: list[CArray],
+                 im: IntModel | None) -> str:
+    """Text of ``flapinv_model.h``."""
+    asl = model.asl
+    lines = ["/* Generated by flapinv-export: model dimensions, constants and weight declarations. */",
+             "#ifndef FLAPINV_MODEL_H_", "#define FLAPINV_MODEL_H_", "", "#include <stdint.h>", "", "/*"]
+    lines += [f" * {k}: {v}" for k, v in info.items()]
+    lines += [" */", ""]
+    for k, v in _dims(model).items():
+        lines.append(f"#define FLAPINV_{k} {v}")
+    flags = {"HAS_ASL": asl is not None, "ASL_GATE": asl is not None and asl.config.gate,
+             "ASL_SKIP": asl is not None and asl.config.skip,
+             "PROJ_PER_BIN_W": asl is not None and asl.config.per_freq_layer,
+             "PROJ_PER_BIN_B": asl is not None and (asl.config.per_freq_layer or asl.config.use_freqs),
+             "REVERSE_INPUT": bool(info.get("reverse_input", True)), "HAS_INT8": im is not None}
+    lines += [f"#define FLAPINV_{k} {int(v)}" for k, v in flags.items()]
+    if im is not None:
+        lines.append("")
+        for key, tensor in (("X", "x"), ("PROJ", "proj"), ("ASL", "asl"), ("EMB", "emb"), ("ENC", "enc"),
+                            ("CTX", "ctx"), ("DEMB", "demb")):
+            zp = im.act[tensor][1] if tensor in im.act else 0
+            lines.append(f"#define FLAPINV_ZP_{key} ({zp})")
+        for key, name in (("SKIP", "skip"), ("ENC_H", "enc_h"), ("SOFTMAX", "softmax"), ("CTX", "ctx")):
+            s = im.scales.get(name)
+            lines.append(f"#define FLAPINV_{key}_MULT ((int32_t){s.mult if s else 0})")
+            lines.append(f"#define FLAPINV_{key}_SHIFT ({s.shift if s else 1})")
+    lines.append("")
+    lines += [_declaration(a).rstrip() for a in arrays]
+    lines += ["", "#endif /* FLAPINV_MODEL_H_ */", ""]
+    return "\n".join(lines)
+
+
+def weights_source(arrays: list[CArray], what: str) -> str:
+    """Text of a ``flapinv_weights_*.c`` file."""
+    head = f"/* Generated by flapinv-export: {what} constants. */\n#include \"flapinv_model.h\"\n\n"
+    return head + "\n".join(_definition(a) for a in arrays)
+
+
+def emit_c(out_dir: Path, model: DeployedSeq2Seq, info: dict[str, Any], im: IntModel | None) -> list[Path]:
+    """Write the C artifacts into ``out_dir`` (created); returns the written paths."""
+    bad = c_unsupported(model)
+    if bad:
+        raise FlapinvError(f"C export: {', '.join(bad)} is not supported by the C kernel; retrain without it")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    f32 = f32_arrays(model)
+    s8 = s8_arrays(im) if im is not None else []
+    written = []
+    src = resources.files("flapinv.export") / "c_src"
+    for name in KERNEL_FILES + ((KERNEL_S8,) if im is not None else ()):
+        with resources.as_file(src / name) as path:
+            shutil.copyfile(path, out_dir / name)
+        written.append(out_dir / name)
+    files = {"flapinv_model.h": model_header(model, info, f32 + s8, im),
+             "flapinv_weights_f32.c": weights_source(f32, "fp32 weight")}
+    if im is not None:
+        files["flapinv_weights_s8.c"] = weights_source(s8, "int8 weight, bias, multiplier and table")
+    for name, text in files.items():
+        (out_dir / name).write_text(text, encoding="utf-8")
+        written.append(out_dir / name)
+    return written
+
+
+def array_bytes(arrays: list[CArray]) -> int:
+    """Total bytes of constant arrays."""
+    return int(sum(a.values.nbytes for a in arrays))

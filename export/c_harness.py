@@ -1,0 +1,131 @@
+"""Build and run the exported C: host shared library (ctypes), sanitizer harness, Cortex-M4F check.
+
+The host build uses exactly the warning flags the kernel promises
+(``-std=c99 -Wall -Wextra -Werror -pedantic``) plus ``-ffp-contract=off`` for the int8
+path's float boundary steps; a compile error is a bug in the emitter and is raised.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import subprocess
+import tempfile
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from flapinv.errors import FlapinvError
+
+WARN_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
+HOST_FLAGS = (*WARN_FLAGS, "-O2", "-ffp-contract=off")
+ARM_FLAGS = (*WARN_FLAGS, "-O2", "-ffp-contract=off", "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard",
+             "-mfpu=fpv4-sp-d16")
+ARM_CC = "arm-none-eabi-gcc"
+FAST_FLAGS = ("-O3", "-march=native")
+
+
+def have_compiler(cc: str = "gcc") -> bool:
+    return shutil.which(cc) is not None
+
+
+def _run(cmd: list[str], what: str) -> None:
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        first = (proc.stderr or proc.stdout).strip().splitlines()
+        raise FlapinvError(f"{what} failed: {first[0] if first else 'exit ' + str(proc.returncode)}")
+
+
+def sources(c_dir: Path) -> list[str]:
+    return sorted(str(p) for p in Path(c_dir).glob("*.c"))
+
+
+def build_shared(c_dir: Path, lib: Path, cc: str = "gcc", extra: tuple[str, ...] = ()) -> Path:
+    """Compile every ``.c`` of ``c_dir`` into a shared library for ctypes."""
+    _run([cc, *HOST_FLAGS, *extra, "-fPIC", "-shared", "-I", str(c_dir), *sources(c_dir), "-o", str(lib), "-lm"],
+         f"host C build of {c_dir}")
+    return lib
+
+
+def build_harness(c_dir: Path, exe: Path, cc: str = "gcc", extra: tuple[str, ...] = ()) -> Path:
+    """Compile the kernel with the file-based test harness into an executable."""
+    harness = resources.files("flapinv.export") / "c_src" / "harness" / "harness_main.c"
+    with resources.as_file(harness) as main:
+        _run([cc, *HOST_FLAGS, *extra, "-I", str(c_dir), *sources(c_dir), str(main), "-o", str(exe), "-lm"],
+             f"C harness build of {c_dir}")
+    return exe
+
+
+def run_harness(exe: Path, mode: str, windows: np.ndarray, out_shape: tuple[int, int],
+                env: dict[str, str] | None = None) -> np.ndarray:
+    """Run ``windows`` [N, H, F] through the harness executable in ``mode`` (f32, s8, ring)."""
+    with tempfile.TemporaryDirectory(prefix="flapinv-harness-") as tmp:
+        src, dst = Path(tmp) / "in.bin", Path(tmp) / "out.bin"
+        src.write_bytes(np.ascontiguousarray(windows, dtype=np.float32).tobytes())
+        proc = subprocess.run([str(exe), mode, str(src), str(dst), str(len(windows))], capture_output=True,
+                              text=True, env=env)
+        if proc.returncode != 0:
+            raise FlapinvError(f"C harness {mode} exited {proc.returncode}: {proc.stderr.strip()[:500]}")
+        return np.frombuffer(dst.read_bytes(), dtype=np.float32).reshape(len(windows), *out_shape)
+
+
+class CKernel:
+    """The exported kernel loaded through ctypes (one process with PyTorch and onnxruntime)."""
+
+    def __init__(self, lib: Path, window_shape: tuple[int, int], out_shape: tuple[int, int]) -> None:
+        self.lib = ctypes.CDLL(str(lib))
+        self.window_shape = window_shape
+        self.out_shape = out_shape
+        ptr = ctypes.POINTER(ctypes.c_float)
+        self._fns = {}
+        for mode in ("f32", "s8"):
+            fn = getattr(self.lib, f"flapinv_infer_{mode}", None)
+            if fn is not None:
+                fn.argtypes = [ptr, ptr]
+                fn.restype = ctypes.c_int
+                self._fns[mode] = fn
+        self._out = np.zeros(out_shape, dtype=np.float32)
+
+    def has(self, mode: str) -> bool:
+        return mode in self._fns
+
+    def infer_one(self, mode: str, window: np.ndarray) -> np.ndarray:
+        """One window [H, F] float32 (C-contiguous) → [T, O]."""
+        ptr = ctypes.POINTER(ctypes.c_float)
+        self._fns[mode](window.ctypes.data_as(ptr), self._out.ctypes.data_as(ptr))
+        return self._out.copy()
+
+    def infer(self, mode: str, windows: np.ndarray) -> np.ndarray:
+        """Windows [N, H, F] → [N, T, O]."""
+        w = np.ascontiguousarray(windows, dtype=np.float32)
+        return np.stack([self.infer_one(mode, w[i]) for i in range(len(w))]) if len(w) else \
+            np.zeros((0, *self.out_shape), np.float32)
+
+
+def compile_arm(c_dir: Path, obj_dir: Path) -> dict[str, int]:
+    """Cortex-M4F compile check of every ``.c``; returns section sizes summed over objects.
+
+    Keys: ``text`` (code), ``rodata`` (constants = weights in flash), ``bss`` + ``data``
+    (static RAM), from ``arm-none-eabi-size -A``.
+    """
+    obj_dir.mkdir(parents=True, exist_ok=True)
+    objs = []
+    for src in sources(c_dir):
+        obj = obj_dir / (Path(src).stem + ".o")
+        _run([ARM_CC, *ARM_FLAGS, "-I", str(c_dir), "-c", src, "-o", str(obj)], f"Cortex-M4F build of {src}")
+        objs.append(obj)
+    sizes = {"text": 0, "rodata": 0, "data": 0, "bss": 0}
+    size_tool = shutil.which("arm-none-eabi-size")
+    if size_tool is None:
+        return sizes
+    for obj in objs:
+        proc = subprocess.run([size_tool, "-A", str(obj)], capture_output=True, text=True, check=True)
+        for line in proc.stdout.splitlines():
+            parts = line.split()
+            if len(parts) >= 2 and parts[1].isdigit():
+                name = parts[0]
+                for key in sizes:
+                    if name == f".{key}" or name.startswith(f".{key}."):
+                        sizes[key] += int(parts[1])
+    return sizes

@@ -1,0 +1,51 @@
+/*
+ * flapinv inference kernel: one raw force window in, kinematics in radians out.
+ *
+ * Model: Seq2Seq with Adaptive Spectrum Layer, dimensions and weights in the generated
+ * flapinv_model.h / flapinv_weights_*.c of this export.
+ *
+ * Window layout: FLAPINV_H rows x FLAPINV_F channels, row-major (window[t * FLAPINV_F + c]),
+ * raw forces in the sensor units listed in flapinv_model.h. Row order is the order the model
+ * was trained with: with FLAPINV_REVERSE_INPUT == 1, row 0 is the NEWEST sample and row
+ * FLAPINV_H - 1 the oldest; with 0, row 0 is the oldest. The ring-buffer helpers below build
+ * this layout from a stream of samples.
+ *
+ * Output: FLAPINV_T steps x FLAPINV_O angles (stroke, elevation, pitch) in radians,
+ * out[j * FLAPINV_O + k]; step 0 is the kinematics at the oldest window sample (intersect 1).
+ *
+ * Memory: static buffers only (no malloc); the functions are not reentrant.
+ * fp32 path: flapinv_infer_f32. Integer path: flapinv_infer_s8 (int8 weights and activations,
+ * int16 gates and states; float only to quantize the input and dequantize the output).
+ * Build the int8 path with -ffp-contract=off so those two float steps round exactly like the
+ * golden model (the integer part is exact on any compiler).
+ */
+#ifndef FLAPINV_H_
+#define FLAPINV_H_
+
+#include "flapinv_model.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Runs the fp32 reference path. Returns 0. */
+int flapinv_infer_f32(const float *window, float *out);
+
+#if FLAPINV_HAS_INT8
+/* Runs the integer-only int8 path. Returns 0. */
+int flapinv_infer_s8(const float *window, float *out);
+#endif
+
+/* Ring buffer of the latest FLAPINV_H samples (FLAPINV_F values each). */
+void flapinv_ring_reset(void);
+void flapinv_ring_push(const float *sample);
+/* Number of samples pushed so far, saturating at FLAPINV_H. */
+int flapinv_ring_count(void);
+/* Writes the latest FLAPINV_H samples into window in model order; returns -1 until full, else 0. */
+int flapinv_ring_window(float *window);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* FLAPINV_H_ */

@@ -1,0 +1,192 @@
+"""Golden model: the C int8 kernel's exact integer arithmetic in numpy (batch-vectorized).
+
+This is the reference the C int8 path must match bit for bit; every operation here has
+a one-line counterpart in ``c_src/flapinv_s8.c`` (same names). Integer products are
+exact: matrix products run in float64 (single-threaded torch BLAS, far faster than
+numpy's threaded BLAS on a loaded machine), which is exact for the int32-bounded sums
+proven by :mod:`flapinv.export.int8_model`, then become int64. Float appears only at the two
+boundaries (input quantization and output dequantization), as float32 operations in the
+same order as the C code (compile the C with ``-ffp-contract=off``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from flapinv.export.int8_model import LUT_SHIFT, RQ_LIMIT, IntModel, QFC, QScale
+
+I64 = np.int64
+
+
+def rq(acc: np.ndarray, mult: np.ndarray | int, shift: np.ndarray | int) -> np.ndarray:
+    """(acc·m + 2^(s−1)) >> s with a floor shift, saturated to ±2^28."""
+    mult = np.asarray(mult, dtype=I64)
+    shift = np.asarray(shift, dtype=I64)
+    out = (acc.astype(I64) * mult + np.left_shift(I64(1), shift - 1)) >> shift
+    return np.clip(out, -RQ_LIMIT, RQ_LIMIT)
+
+
+def rq_scale(acc: np.ndarray, s: QScale) -> np.ndarray:
+    return rq(acc, s.mult, s.shift)
+
+
+def matmul_exact(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Exact integer product of integer-valued arrays (|sums| < 2^53) via float64."""
+    out = torch.matmul(torch.from_numpy(np.ascontiguousarray(a, dtype=np.float64)),
+                       torch.from_numpy(np.ascontiguousarray(b, dtype=np.float64)))
+    return out.numpy().astype(I64)
+
+
+def fc(q: QFC, x: np.ndarray) -> np.ndarray:
+    """rq(bias + W·x) per row; x [..., in] integers."""
+    return rq(matmul_exact(x, q.w_t64) + q.bias.astype(I64), q.mult, q.shift)
+
+
+def sat(x: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    return np.clip(x, lo, hi)
+
+
+def mulq15(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Q0.15 product with rounding: (a·b + 2^14) >> 15."""
+    return (a.astype(I64) * b.astype(I64) + (1 << 14)) >> 15
+
+
+def lut(table: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """σ or tanh of Q3.12 ``x`` by table lookup with linear interpolation → Q0.15."""
+    t = table.astype(I64)
+    u = x.astype(I64) + 32768
+    idx = u >> LUT_SHIFT
+    frac = u & ((1 << LUT_SHIFT) - 1)
+    return t[idx] + (((t[idx + 1] - t[idx]) * frac + (1 << (LUT_SHIFT - 1))) >> LUT_SHIFT)
+
+
+def exp_lut(table: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """exp of Q.12 ``xs`` ∈ [−16, 0] → Q0.20."""
+    t = table.astype(I64)
+    u = -xs.astype(I64)
+    idx = np.minimum(u >> 8, len(t) - 1)
+    nxt = np.minimum(idx + 1, len(t) - 1)
+    frac = np.where(idx >= len(t) - 1, 0, u & 255)
+    return t[idx] - (((t[idx] - t[nxt]) * frac + 128) >> 8)
+
+
+def isqrt(p: np.ndarray) -> np.ndarray:
+    """floor(√p) exactly for 0 ≤ p < 2^31."""
+    m = np.floor(np.sqrt(p.astype(np.float64))).astype(I64)
+    m -= (m * m > p).astype(I64)
+    m += ((m + 1) * (m + 1) <= p).astype(I64)
+    return m
+
+
+def div_round(n: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """n / d rounded half away from zero (d > 0)."""
+    q = (np.abs(n) + d // 2) // d
+    return np.where(n < 0, -q, q)
+
+
+def quantize_input(im: IntModel, x: np.ndarray) -> np.ndarray:
+    """Raw forces → int8 model input: v = x·mul; v += add; v += 0.5; clamp; floor (float32 steps)."""
+    f32 = np.float32
+    v = (x.astype(f32) * im.in_mul.astype(f32)).astype(f32)
+    v = (v + im.in_add.astype(f32)).astype(f32)
+    v = (v + f32(0.5)).astype(f32)
+    v = np.where(v >= f32(-128.0), v, f32(-128.0))
+    v = np.where(v <= f32(127.0), v, f32(127.0))
+    return np.floor(v).astype(I64)
+
+
+def gru_gates(im: IntModel, gx: np.ndarray, gh: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """PyTorch GRU (linear_before_reset) in Q3.12 / Q0.15: r, z, n and the new state."""
+    n_h = h.shape[-1]
+    sig, tanh = im.tables["sigmoid"], im.tables["tanh"]
+    r = lut(sig, sat(gx[..., :n_h] + gh[..., :n_h], -32768, 32767))
+    z = lut(sig, sat(gx[..., n_h:2 * n_h] + gh[..., n_h:2 * n_h], -32768, 32767))
+    n = lut(tanh, sat(gx[..., 2 * n_h:] + mulq15(r, sat(gh[..., 2 * n_h:], -32768, 32767)), -32768, 32767))
+    return sat(n + mulq15(z, h - n), -32767, 32767)
+
+
+def asl(im: IntModel, xq: np.ndarray) -> np.ndarray:
+    """int8 window [B, H, F] → int8 ASL output [B, H, F]."""
+    d, p = im.dims, im.proj
+    nf = d["NF"]
+    zx = im.act["x"][1]
+    spec = sat(fc(im.fc["dft"], xq.transpose(0, 2, 1)), -32767, 32767)  # [B, F, 2Nf]
+    re, imag = spec[..., :nf], spec[..., nf:]
+    mag = isqrt(re * re + imag * imag)
+    safe = np.where(mag > 0, mag, 1)
+    cos = np.where(mag > 0, sat(div_round(re * 32768, safe), -32767, 32767), 32767)
+    sin = np.where(mag > 0, sat(div_round(imag * 32768, safe), -32767, 32767), 0)
+    wm, wcs = p["w_mag"].astype(I64), p["w_cs"].astype(I64)
+    part_m = rq(wm * mag[..., None], p["mult_mag"], p["shift_mag"])
+    part_c = rq(wcs[..., 0] * cos[..., None] + wcs[..., 1] * sin[..., None], p["mult_cs"], p["shift_cs"])
+    zp = im.act["proj"][1]
+    hidden = sat(part_m + part_c + p["bias"].astype(I64) + zp, zp, 127)  # [B, F, Nf, P] with ReLU
+    logits = sat(fc(im.fc["gate"], hidden.reshape(*hidden.shape[:2], -1)), -32768, 32767)
+    if im.flags["gate"]:
+        logits = mulq15(logits, lut(im.tables["sigmoid"], logits))
+    w = lut(im.tables["sigmoid"], logits)
+    y = mulq15(spec, np.concatenate([w, w], axis=-1))
+    acc = fc(im.fc["idft"], y).transpose(0, 2, 1)  # [B, H, F]
+    if im.flags["skip"]:
+        acc = acc + rq_scale(xq - zx, im.scales["skip"])
+    return sat(acc + im.act["asl"][1], -128, 127)
+
+
+def attention(im: IntModel, keys: np.ndarray, enc: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Context int8 [B, HE] from Q3.12 keys [B, H, D], int8 encoder outputs and Q0.15 state."""
+    q = fc(im.fc["query"], h)
+    th = lut(im.tables["tanh"], sat(keys + q[:, None, :], -32768, 32767))
+    score = matmul_exact(th, im.v.astype(np.float64)[:, None])[..., 0]  # [B, H]
+    diff = score - score.max(axis=1, keepdims=True)
+    xs = np.maximum(rq_scale(diff, im.scales["softmax"]), -65536)
+    e = exp_lut(im.tables["exp"], xs)
+    total = e.sum(axis=1, keepdims=True)
+    inv = ((I64(1) << 51) + total // 2) // total
+    alpha = (e * inv + (1 << 30)) >> 31
+    zo = im.act["enc"][1]
+    cacc = matmul_exact(alpha[:, None, :], enc - zo)[:, 0, :]
+    zc = im.act["ctx"][1]
+    return sat(rq_scale(cacc, im.scales["ctx"]) + zc, -128, 127)
+
+
+def run_int8(im: IntModel, windows: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """Raw windows [N, H, F] → kinematics [N, T, O] float32 (rad), exactly as the C int8 kernel."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        outs = [_run_chunk(im, windows[s:s + chunk]) for s in range(0, len(windows), chunk)]
+    finally:
+        torch.set_num_threads(threads)
+    return np.concatenate(outs)
+
+
+def _run_chunk(im: IntModel, windows: np.ndarray) -> np.ndarray:
+    d = im.dims
+    xq = quantize_input(im, windows)
+    a = asl(im, xq) if im.flags["asl"] else xq
+    ze, zo = im.act["emb"][1], im.act["enc"][1]
+    e_all = sat(fc(im.fc["emb"], a) + ze, ze, 127)
+    gx_all = fc(im.fc["enc_ih"], e_all)
+    res_all = fc(im.fc["res"], a)
+    batch = len(windows)
+    h = np.zeros((batch, d["HE"]), dtype=I64)
+    enc = np.empty((batch, d["H"], d["HE"]), dtype=I64)
+    for t in range(d["H"]):
+        h = gru_gates(im, gx_all[:, t], fc(im.fc["enc_hh"], h), h)
+        enc[:, t] = sat(rq_scale(h, im.scales["enc_h"]) + res_all[:, t] + zo, zo, 127)
+    hd = lut(im.tables["tanh"], sat(fc(im.fc["h0"], h), -32768, 32767))
+    y = sat(fc(im.fc["y0"], a[:, -1, :]), -32767, 32767)
+    keys = fc(im.fc["key"], enc)
+    zde = im.act["demb"][1]
+    outs = []
+    for _ in range(d["T"]):
+        ed = sat(fc(im.fc["demb"], y) + zde, -128, 127)
+        c = attention(im, keys, enc, hd)
+        gx = fc(im.fc["dec_ih_e"], ed) + fc(im.fc["dec_ih_c"], c)
+        hd = gru_gates(im, gx, fc(im.fc["dec_hh"], hd), hd)
+        y = sat(fc(im.fc["out_h"], hd) + fc(im.fc["out_c"], c) + fc(im.fc["out_e"], ed), -32767, 32767)
+        outs.append(y)
+    q = np.stack(outs, axis=1).astype(np.float32)
+    v = (q * im.out_mul.astype(np.float32)).astype(np.float32)
+    return (v + im.out_add.astype(np.float32)).astype(np.float32)

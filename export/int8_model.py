@@ -1,0 +1,343 @@
+"""Integer-only parameters of the C int8 kernel: int8 weights, int32 biases, fixed-point multipliers.
+
+Scheme (Jacob et al. 2018 / TFLite, see shared/design/embedded-deployment.md §4):
+
+- weights int8 symmetric per output row (zero point 0, [−127, 127]); activations int8
+  asymmetric per tensor; biases int32 in the accumulator scale with the input zero point
+  folded in (bias − Z_x·Σw), so an FC is ``acc = bias + Σ w·x`` over raw integers;
+- requantization ``rq(acc) = (acc·m + 2^(s−1)) >> s`` (int64 product, floor shift, result
+  saturated to ±2^28) with m ∈ [2^30, 2^31) and s ∈ [1, 62], one (m, s) per row;
+- the ASL spectrum, the GRU hidden states and the decoded outputs are int16 (16x8 layers:
+  int16 activations × int8 weights → int32); gate pre-activations are int16 Q3.12, gate
+  outputs and hidden states Q0.15, from 513-entry sigmoid/tanh tables with linear
+  interpolation; softmax uses an exp table in Q0.20 and a Q0.20 reciprocal.
+
+Every accumulator is proven not to overflow int32 here (worst case Σ|w|·max|x| + |bias|);
+a model that cannot be proven safe is rejected with a one-line error.
+:mod:`flapinv.export.golden` runs this arithmetic in numpy; the C kernel must match it bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from flapinv.errors import FlapinvError
+from flapinv.export import calibrate as cal
+from flapinv.export.deploy_model import DeployedSeq2Seq, dft_bases
+
+Q12 = 2.0 ** -12
+Q15 = 2.0 ** -15
+Q20 = 2.0 ** -20
+RQ_LIMIT = 1 << 28
+ACC_LIMIT = (1 << 31) - 1
+LUT_SIZE = 513
+LUT_SHIFT = 7
+EXP_SIZE = 257
+MAX_ABS = {"s8": 128, "s16": 32767, "mag": 46341}
+
+
+def quantize_multiplier(real: float) -> tuple[int, int]:
+    """``real`` ≈ m·2^−s with m ∈ [2^30, 2^31), s ∈ [1, 62]; tiny multipliers become (0, 1)."""
+    if not math.isfinite(real) or real < 0:
+        raise FlapinvError(f"int8 export: requantization multiplier {real!r} is not a finite positive number")
+    if real < 2.0 ** -32:
+        return 0, 1
+    frac, exp = math.frexp(real)
+    m = int(round(frac * (1 << 31)))
+    s = 31 - exp
+    if m == 1 << 31:
+        m //= 2
+        s -= 1
+    if s < 1:
+        raise FlapinvError(f"int8 export: requantization multiplier {real:.3g} ≥ 2^30; the calibrated ranges "
+                           "are degenerate (calibrate on more windows)")
+    return m, min(s, 62)
+
+
+@dataclass
+class QFC:
+    """Integer fully connected layer part: ``out[o] = rq(bias[o] + Σ_i w[o, i]·x[i], mult[o], shift[o])``."""
+
+    name: str
+    w: np.ndarray
+    bias: np.ndarray
+    mult: np.ndarray
+    shift: np.ndarray
+    in_kind: str
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return tuple(self.w.shape)  # type: ignore[return-value]
+
+    @property
+    def w_t64(self) -> np.ndarray:
+        """Wᵀ as float64 (exact for int8), cached for the golden model's matrix products."""
+        cached = self.__dict__.get("_w_t64")
+        if cached is None:
+            cached = self.__dict__["_w_t64"] = np.ascontiguousarray(self.w.astype(np.float64).T)
+        return cached
+
+
+def _row_scales(w: np.ndarray) -> np.ndarray:
+    amax = np.abs(w).max(axis=-1)
+    return np.where(amax > 0, amax / 127.0, 1.0)
+
+
+def _check_bound(name: str, w8: np.ndarray, bias: np.ndarray, in_kind: str) -> None:
+    bound = np.abs(w8.astype(np.int64)).sum(axis=-1) * MAX_ABS[in_kind] + np.abs(bias.astype(np.int64))
+    if bound.max() > ACC_LIMIT:
+        raise FlapinvError(f"int8 export: the int32 accumulator of {name} could overflow (bound "
+                           f"{int(bound.max())}); this layer is too wide for the int8 kernel")
+
+
+def quant_fc(name: str, w: np.ndarray, b: np.ndarray | None, in_scale: float, in_zp: int, out_scale: float,
+             in_kind: str = "s8") -> QFC:
+    """Quantize float ``w`` [out, in] (+ ``b``) for inputs of (``in_scale``, ``in_zp``) to ``out_scale``."""
+    w = np.asarray(w, dtype=np.float64)
+    ws = _row_scales(w)
+    w8 = np.clip(np.round(w / ws[:, None]), -127, 127).astype(np.int8)
+    acc_scale = in_scale * ws
+    bias = np.zeros(w.shape[0]) if b is None else np.round(np.asarray(b, dtype=np.float64) / acc_scale)
+    bias = bias.astype(np.int64) - in_zp * w8.astype(np.int64).sum(axis=1)
+    _check_bound(name, w8, bias, in_kind)
+    ms = [quantize_multiplier(float(a / out_scale)) for a in acc_scale]
+    return QFC(name, w8, bias.astype(np.int32), np.array([m for m, _ in ms], dtype=np.int32),
+               np.array([s for _, s in ms], dtype=np.int32), in_kind)
+
+
+@dataclass
+class QScale:
+    """Per-tensor elementwise requantization (one multiplier for a whole tensor)."""
+
+    mult: int
+    shift: int
+
+    @classmethod
+    def of(cls, real: float) -> "QScale":
+        return cls(*quantize_multiplier(real))
+
+
+def sigmoid_table() -> np.ndarray:
+    """σ on the Q3.12 grid [−8, 8] (513 points) in Q0.15."""
+    x = (np.arange(LUT_SIZE) * (1 << LUT_SHIFT) - 32768) / 4096.0
+    return np.clip(np.round(32768.0 / (1.0 + np.exp(-x))), 0, 32767).astype(np.int16)
+
+
+def tanh_table() -> np.ndarray:
+    """tanh on the Q3.12 grid [−8, 8] (513 points) in Q0.15."""
+    x = (np.arange(LUT_SIZE) * (1 << LUT_SHIFT) - 32768) / 4096.0
+    return np.clip(np.round(np.tanh(x) * 32768.0), -32767, 32767).astype(np.int16)
+
+
+def exp_table() -> np.ndarray:
+    """exp(−j/16), j = 0…256 (argument 0 … −16) in Q0.20."""
+    return np.round(np.exp(-np.arange(EXP_SIZE) / 16.0) * (1 << 20)).astype(np.int32)
+
+
+@dataclass
+class IntModel:
+    """Everything the integer kernel needs; dims, activation quantization and layers."""
+
+    dims: dict[str, int]
+    flags: dict[str, bool]
+    act: dict[str, tuple[float, int]]
+    in_mul: np.ndarray
+    in_add: np.ndarray
+    out_mul: np.ndarray
+    out_add: np.ndarray
+    fc: dict[str, QFC]
+    scales: dict[str, QScale]
+    proj: dict[str, np.ndarray] = field(default_factory=dict)
+    v: np.ndarray | None = None
+    tables: dict[str, np.ndarray] = field(default_factory=dict)
+    calibration_method: str = "minmax"
+
+    def byte_counts(self) -> dict[str, int]:
+        """Constant bytes of the int8 path by kind (what the C arrays hold)."""
+        pr = self.proj
+        w8 = sum(q.w.nbytes for q in self.fc.values()) + self.v.nbytes  # type: ignore[union-attr]
+        bias = sum(q.bias.nbytes for q in self.fc.values())
+        rq = sum(q.mult.nbytes + q.shift.size for q in self.fc.values())
+        if pr:
+            nb = self.dims["NF"] if self.flags["per_bin_weights"] else 1
+            nbb = self.dims["NF"] if self.flags["per_bin_bias"] else 1
+            w8 += pr["w_mag"][:nb].nbytes + pr["w_cs"][:nb].nbytes
+            bias += pr["bias"][:nbb].nbytes
+            rq += pr["mult_mag"][:nb].nbytes + pr["mult_cs"][:nb].nbytes + 2 * pr["shift_mag"][:nb].size
+        tables = sum(t.nbytes for t in self.tables.values())
+        boundary = 4 * (self.in_mul.size + self.in_add.size + self.out_mul.size + self.out_add.size)
+        return {"int8_weights": int(w8), "int32_biases": int(bias), "requant_mult_shift": int(rq),
+                "lookup_tables": int(tables), "float_boundary": int(boundary),
+                "total": int(w8 + bias + rq + tables + boundary)}
+
+
+def c_unsupported(model: DeployedSeq2Seq) -> list[str]:
+    """Model options the C kernels do not implement (empty when the model is supported)."""
+    c = model.config
+    out = []
+    if c.concat_asl:
+        out.append("model_args.concat_asl = true")
+    if model.pos_encoding is not None:
+        out.append("model_args.positional_encoding = true")
+    if c.enc_num_layers != 1:
+        out.append(f"model_args.enc_num_layers = {c.enc_num_layers}")
+    if c.enc_bidirectional:
+        out.append("model_args.enc_bidirectional = true")
+    if c.attention_heads != 1:
+        out.append(f"model_args.attention_heads = {c.attention_heads}")
+    if model.asl is not None and model.asl.config.cross_spectral_density:
+        out.append("model_args.asl.cross_spectral_density = true")
+    return out
+
+
+def _np(t: Any) -> np.ndarray:
+    return t.detach().double().numpy()
+
+
+def _act(taps: dict[str, np.ndarray], name: str, method: str) -> tuple[float, int]:
+    return cal.int8_params(*cal.tensor_range(taps[name], method))
+
+
+def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method: str) -> IntModel:
+    """Quantize ``model`` with activation ranges from calibration ``taps`` (see :func:`capture_taps`)."""
+    bad = c_unsupported(model)
+    if bad:
+        raise FlapinvError(f"C export: {', '.join(bad)} is not supported by the C kernel; retrain without it")
+    if model.feature_win >= 2048:
+        raise FlapinvError(f"C export: feature_win = {model.feature_win} ≥ 2048 overflows the int8 softmax sum; "
+                           "use a shorter window")
+    c = model.config
+    n_in, hid_e, hid_d = model.n_features, c.enc_hidden_size, c.dec_hidden_size
+    dims = {"H": model.feature_win, "F": n_in, "T": model.target_win, "E": c.enc_embedding_size,
+            "HE": hid_e, "D": hid_d, "DE": c.dec_embedding_size, "O": c.dec_output_size,
+            "NF": 0, "P": 0}
+    act: dict[str, tuple[float, int]] = {"x": _act(taps, "input_norm", method)}
+    fc: dict[str, QFC] = {}
+    scales: dict[str, QScale] = {}
+    proj: dict[str, np.ndarray] = {}
+    flags = {"asl": model.asl is not None, "gate": False, "skip": False, "per_bin_weights": False,
+             "per_bin_bias": False}
+    sx, zx = act["x"]
+    inv = 1.0 / sx
+    in_mul = (model.in_scale.double().numpy() * inv).astype(np.float32)
+    in_add = (model.in_shift.double().numpy() * inv + zx).astype(np.float32)
+    a_name = "x"
+    if model.asl is not None:
+        asl = model.asl
+        nf, hid_p = asl.n_bins, asl.hidden_size
+        dims.update(NF=nf, P=hid_p)
+        flags.update(gate=asl.config.gate, skip=asl.config.skip,
+                     per_bin_weights=asl.config.per_freq_layer,
+                     per_bin_bias=asl.config.per_freq_layer or asl.config.use_freqs)
+        s_spec = cal.int16_scale(taps["asl_spectrum"])
+        act["spec"] = (s_spec, 0)
+        fwd, inv_basis = dft_bases(model.feature_win, nf)
+        fc["dft"] = quant_fc("ASL DFT", fwd.T, None, sx, zx, s_spec)
+        act["proj"] = _act(taps, "asl_hidden", method)
+        sp, zp = act["proj"]
+        proj.update(_quant_projection(asl, s_spec, sp, nf, hid_p))
+        gw, gb = _np(asl.gate_fc.weight), _np(asl.gate_fc.bias)
+        fc["gate"] = quant_fc("ASL gate", gw, gb, sp, zp, Q12)
+        act["asl"] = _act(taps, "asl_out", method)
+        sa, za = act["asl"]
+        fc["idft"] = quant_fc("ASL inverse DFT", inv_basis.T, None, s_spec, 0, sa, in_kind="s16")
+        scales["skip"] = QScale.of(sx / sa)
+        a_name = "asl"
+    sa, za = act[a_name]
+    act["emb"] = _act(taps, "enc_embedding", method)
+    se, ze = act["emb"]
+    fc["emb"] = quant_fc("encoder embedding", _np(model.enc_embedding.weight), _np(model.enc_embedding.bias),
+                         sa, za, se)
+    gru = model.encoder
+    fc["enc_ih"] = quant_fc("encoder GRU input", _np(gru.weight_ih_l0), _np(gru.bias_ih_l0), se, ze, Q12)
+    fc["enc_hh"] = quant_fc("encoder GRU recurrent", _np(gru.weight_hh_l0), _np(gru.bias_hh_l0), Q15, 0, Q12,
+                            in_kind="s16")
+    act["enc"] = _act(taps, "enc_out", method)
+    so, zo = act["enc"]
+    fc["res"] = quant_fc("encoder residual", _np(model.enc_residual.weight), _np(model.enc_residual.bias),
+                         sa, za, so)
+    scales["enc_h"] = QScale.of(Q15 / so)
+    fc["h0"] = quant_fc("decoder init state", _np(model.enc_to_dec.weight), _np(model.enc_to_dec.bias),
+                        Q15, 0, Q12, in_kind="s16")
+    att = model.attention
+    fc["key"] = quant_fc("attention keys", _np(att.key_proj.weight), _np(att.key_proj.bias), so, zo, Q12)
+    fc["query"] = quant_fc("attention query", _np(att.query_proj.weight), None, Q15, 0, Q12, in_kind="s16")
+    v = _np(att.v)[0]
+    sv = float(np.abs(v).max()) / 127.0 or 1.0
+    v8 = np.clip(np.round(v / sv), -127, 127).astype(np.int8)
+    if 2 * int(np.abs(v8.astype(np.int64)).sum()) * MAX_ABS["s16"] > ACC_LIMIT:
+        raise FlapinvError("int8 export: attention score differences could overflow int32; dec_hidden_size "
+                           "is too large for the int8 kernel")
+    scales["softmax"] = QScale.of(sv * Q15 / Q12)
+    act["ctx"] = _act(taps, "dec_context", method)
+    sc, zc = act["ctx"]
+    scales["ctx"] = QScale.of(so * Q20 / sc)
+    sy = cal.int16_scale(np.concatenate([taps["y0"].ravel(), taps["dec_y"].ravel()]))
+    act["y"] = (sy, 0)
+    fc["y0"] = quant_fc("decoder init output", _np(model.dec_init.weight), _np(model.dec_init.bias), sa, za, sy)
+    act["demb"] = _act(taps, "dec_embed", method)
+    sde, zde = act["demb"]
+    fc["demb"] = quant_fc("decoder embedding", _np(model.dec_embedding.weight), _np(model.dec_embedding.bias),
+                          sy, 0, sde, in_kind="s16")
+    cell = model.decoder
+    wih, de = _np(cell.weight_ih), dims["DE"]
+    fc["dec_ih_e"] = quant_fc("decoder GRU input (embedding)", wih[:, :de], _np(cell.bias_ih), sde, zde, Q12)
+    fc["dec_ih_c"] = quant_fc("decoder GRU input (context)", wih[:, de:], None, sc, zc, Q12)
+    fc["dec_hh"] = quant_fc("decoder GRU recurrent", _np(cell.weight_hh), _np(cell.bias_hh), Q15, 0, Q12,
+                            in_kind="s16")
+    wo = _np(model.dec_output.weight)
+    fc["out_h"] = quant_fc("decoder output (state)", wo[:, :hid_d], _np(model.dec_output.bias), Q15, 0, sy,
+                           in_kind="s16")
+    fc["out_c"] = quant_fc("decoder output (context)", wo[:, hid_d:hid_d + hid_e], None, sc, zc, sy)
+    fc["out_e"] = quant_fc("decoder output (embedding)", wo[:, hid_d + hid_e:], None, sde, zde, sy)
+    out_mul = (model.out_scale.double().numpy() * sy).astype(np.float32)
+    out_add = model.out_shift.double().numpy().astype(np.float32)
+    tables = {"sigmoid": sigmoid_table(), "tanh": tanh_table(), "exp": exp_table()}
+    return IntModel(dims, flags, act, in_mul, in_add, out_mul, out_add, fc, scales, proj, v8, tables, method)
+
+
+def _quant_projection(asl: Any, s_spec: float, sp: float, nf: int, hid: int) -> dict[str, np.ndarray]:
+    """Per-bin projection [mag, cos, sin] → hid: two partial products with their own row scales.
+
+    ``mag`` (integer |X| in spectrum units) and cos/sin (Q0.15) have different scales, so
+    the |X| column and the (cos, sin) columns are separate partials, each with per-(bin,
+    row) scales; the bias (plus the constant frequency feature, which can be large) is
+    rounded once into output units and added after requantization.
+    """
+    from flapinv.models.asl import PerBinLinear
+
+    if isinstance(asl.projection, PerBinLinear):
+        w = _np(asl.projection.weight).transpose(0, 2, 1)  # [Nf, hid, n_ff]
+        b = _np(asl.projection.bias)
+    else:
+        w = np.broadcast_to(_np(asl.projection.weight), (nf, hid, asl.projection.in_features)).copy()
+        b = np.broadcast_to(_np(asl.projection.bias), (nf, hid)).copy()
+    if asl.config.use_freqs:
+        b = b + w[..., 3] * _np(asl.bin_frequencies)[:, None]
+    wm = w[..., 0]
+    sm = np.where(np.abs(wm) > 0, np.abs(wm) / 127.0, 1.0)
+    wm8 = np.clip(np.round(wm / sm), -127, 127).astype(np.int8)
+    wcs = w[..., 1:3]
+    scs = np.where(np.abs(wcs).max(-1) > 0, np.abs(wcs).max(-1) / 127.0, 1.0)
+    wcs8 = np.clip(np.round(wcs / scs[..., None]), -127, 127).astype(np.int8)
+    bias = np.round(b / sp).astype(np.int64)
+    if np.abs(bias).max() >= RQ_LIMIT:
+        raise FlapinvError("int8 export: the ASL projection bias is out of range for its calibrated scale; "
+                           "calibrate on more windows")
+    zero = np.zeros(bias.shape, np.int64)
+    _check_bound("ASL projection |X|", wm8[..., None], zero, "mag")
+    _check_bound("ASL projection cos/sin", wcs8, zero, "s16")
+    mm = [quantize_multiplier(float(x)) for x in (sm * s_spec / sp).ravel()]
+    mc = [quantize_multiplier(float(x)) for x in (scs * Q15 / sp).ravel()]
+    shape = (nf, hid)
+    return {
+        "w_mag": wm8, "w_cs": wcs8, "bias": bias.astype(np.int32),
+        "mult_mag": np.array([m for m, _ in mm], np.int32).reshape(shape),
+        "shift_mag": np.array([s for _, s in mm], np.int32).reshape(shape),
+        "mult_cs": np.array([m for m, _ in mc], np.int32).reshape(shape),
+        "shift_cs": np.array([s for _, s in mc], np.int32).reshape(shape),
+    }

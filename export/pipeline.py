@@ -1,0 +1,186 @@
+"""The export stage end to end: run directory → ONNX fp32/int8, C, parity report, manifest.
+
+Everything is built in a temporary folder next to OUT_DIR and renamed into place only
+when every step succeeded, so a failed export leaves no partial output (and an existing
+OUT_DIR untouched unless ``force``).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flapinv import __version__
+from flapinv.data.dataset import Dataset
+from flapinv.errors import FlapinvError
+from flapinv.export import budget, c_emitter, c_harness, onnx_export, parity, quantize, report
+from flapinv.export.deploy_model import capture_taps, deploy, describe, reference_predict, run_deployed
+from flapinv.export.golden import run_int8
+from flapinv.export.int8_model import build_int_model, c_unsupported
+from flapinv.export.source import ExportSource, load_source, open_source_dataset, run_dir_digest
+from flapinv.export.windows import WindowSet, calibration_windows, split_windows
+from flapinv.models.registry import count_parameters
+
+DEFAULT_CALIBRATION = 256
+DEFAULT_METHOD = "minmax"
+FP32_ONNX = "model_fp32.onnx"
+INT8_ONNX = "model_int8.onnx"
+C_DIR = "c"
+TOLERANCES = {"onnx_fp32_max_abs_err": 1e-5, "c_fp32_max_abs_err": 1e-4, "int8_median_mae_rel": 0.05,
+              "deploy_max_abs_err": 1e-5}
+
+
+@dataclass
+class ExportOptions:
+    """What to export; ``calibration``/``calibration_method`` only apply with ``int8``."""
+
+    int8: bool = False
+    calibration: int = DEFAULT_CALIBRATION
+    calibration_method: str = DEFAULT_METHOD
+    data: str | None = None
+    force: bool = False
+
+    def validate(self) -> None:
+        if self.calibration < 1:
+            raise FlapinvError(f"--calibration {self.calibration}: needs at least 1 training window")
+        if self.calibration_method not in quantize.CALIBRATION_METHODS:
+            raise FlapinvError(f"--calibration-method {self.calibration_method!r}: choose "
+                               f"{', '.join(quantize.CALIBRATION_METHODS)}")
+
+
+def _check_out_dir(out: Path, run: Path, force: bool) -> None:
+    out_r, run_r = out.resolve(), run.resolve()
+    if out_r == run_r or out_r in run_r.parents:
+        raise FlapinvError(f"-o {out}: the output folder must not contain the run directory {run}")
+    if out.exists() and not force:
+        raise FlapinvError(f"-o {out}: already exists; pass --force to replace it")
+
+
+def _metadata(src: ExportSource, digest: str) -> dict[str, str]:
+    cfg, data = src.cfg, src.data
+    units = ", ".join(f"{c} [{u}]" for c, u in zip(data["force_channels"], data["force_units"]))
+    order = ("row 0 = newest sample F(t+H-1), row H-1 = oldest F(t) (reverse_input=true)" if cfg.reverse_input
+             else "row 0 = oldest sample F(t), row H-1 = newest F(t+H-1) (reverse_input=false)")
+    kin = data.get("kinematic_channels") or ["stroke", "elevation", "pitch"]
+    return {
+        "flapinv.input": f"{onnx_export.INPUT_NAME} [1, {cfg.feature_win}, {len(data['force_channels'])}] float32, "
+                         "raw forces in sensor units (normalization folded in)",
+        "flapinv.input_channels": units,
+        "flapinv.window_order": order,
+        "flapinv.output": f"{onnx_export.OUTPUT_NAME} [1, {cfg.target_win}, 3] float32 radians ({', '.join(kin)}); "
+                          f"step j = K(t + {cfg.intersect} - 1 + j)",
+        "flapinv.output_units": "rad",
+        "flapinv.fs_hz": repr(float(data["fs"])),
+        "flapinv.dataset": str(data["name"]),
+        "flapinv.dataset_fingerprint": str(data["fingerprint"]),
+        "flapinv.model_name": cfg.model_name,
+        "flapinv.model_args": json.dumps(cfg.model_args, sort_keys=True),
+        "flapinv.source_run_sha256": digest,
+        "flapinv.version": __version__,
+    }
+
+
+def _c_info(src: ExportSource, meta: dict[str, str]) -> dict[str, Any]:
+    return {"input": meta["flapinv.input_channels"], "window order": meta["flapinv.window_order"],
+            "output": meta["flapinv.output"], "sampling rate [Hz]": meta["flapinv.fs_hz"],
+            "source run sha256": meta["flapinv.source_run_sha256"], "reverse_input": src.cfg.reverse_input}
+
+
+def _build(tmp: Path, src: ExportSource, ds: Dataset, opts: ExportOptions) -> dict[str, Any]:
+    """Write every artifact into ``tmp`` and return the report."""
+    cfg = src.cfg
+    run_digest = run_dir_digest(src.run_dir)
+    deployed = deploy(src.model, src.features_normalizer, src.targets_normalizer)
+    unsupported = c_unsupported(deployed)
+    if unsupported:
+        raise FlapinvError(f"C export: {', '.join(unsupported)} is not supported by the C kernel; "
+                           "retrain without it")
+    meta = _metadata(src, run_digest["sha256"])
+    test = split_windows(cfg, ds, src.data["split"]["test"], cfg.eval_stride)
+    ref = reference_predict(src.model, src.features_normalizer, src.targets_normalizer, test.x)
+    rows: dict[str, Any] = {"pytorch_fp32": parity.parity_row(ref, ref, test),
+                            "pytorch_deploy_form": parity.parity_row(run_deployed(deployed, test.x), ref, test)}
+
+    fp32 = onnx_export.export_fp32(deployed, meta)
+    onnx_export.save(fp32, tmp / FP32_ONNX)
+    rows["onnx_fp32"] = parity.parity_row(
+        onnx_export.run_session(onnx_export.make_session(tmp / FP32_ONNX), test.x), ref, test)
+
+    calib: WindowSet | None = None
+    im = None
+    golden: np.ndarray | None = None
+    extra: dict[str, Any] = {"file_bytes": {FP32_ONNX: (tmp / FP32_ONNX).stat().st_size}}
+    if opts.int8:
+        calib = calibration_windows(cfg, ds, src.data["split"]["train"], opts.calibration)
+        int8 = quantize.quantize_int8(fp32, calib.x, opts.calibration_method, meta)
+        onnx_export.save(int8, tmp / INT8_ONNX)
+        extra["file_bytes"][INT8_ONNX] = (tmp / INT8_ONNX).stat().st_size
+        rows["onnx_int8"] = parity.parity_row(
+            onnx_export.run_session(onnx_export.make_session(tmp / INT8_ONNX), test.x), ref, test)
+        extra["onnx_int8_ops"] = quantize.float_ops(int8)
+        im = build_int_model(deployed, capture_taps(deployed, calib.x), opts.calibration_method)
+        golden = run_int8(im, test.x)
+        rows["golden_int8"] = parity.parity_row(golden, ref, test)
+
+    c_dir = tmp / C_DIR
+    c_emitter.emit_c(c_dir, deployed, _c_info(src, meta), im)
+    extra["c"] = _check_c(c_dir, deployed, test, ref, rows, golden)
+    return report.build_report(
+        src=src, ds=ds, opts=opts, run_digest=run_digest, rows=rows, test=test, calib=calib,
+        n_params=count_parameters(src.model), shapes=describe(deployed), macs=budget.macs(deployed),
+        ram=budget.ram_bytes(deployed), im=im, fp32_c_bytes=c_emitter.array_bytes(c_emitter.f32_arrays(deployed)),
+        extra=extra, tolerances=TOLERANCES, onnx_ops=onnx_export.op_histogram(fp32))
+
+
+def _check_c(c_dir: Path, deployed: Any, test: WindowSet, ref: np.ndarray, rows: dict[str, Any],
+             golden: np.ndarray | None) -> dict[str, Any]:
+    """Compile the C for the host (and Cortex-M4F), run it on the test windows, fill the parity rows."""
+    info: dict[str, Any] = {"host_compiler": c_harness.have_compiler("gcc"),
+                            "arm_compiler": c_harness.have_compiler(c_harness.ARM_CC)}
+    if info["host_compiler"]:
+        with tempfile.TemporaryDirectory(prefix="flapinv-c-") as build:
+            lib = c_harness.build_shared(c_dir, Path(build) / "libflapinv.so", extra=c_harness.FAST_FLAGS)
+            kernel = c_harness.CKernel(lib, (deployed.feature_win, deployed.n_features),
+                                       (deployed.target_win, deployed.config.dec_output_size))
+            rows["c_fp32"] = parity.parity_row(kernel.infer("f32", test.x), ref, test)
+            if golden is not None:
+                c_s8 = kernel.infer("s8", test.x)
+                rows["c_int8"] = parity.parity_row(c_s8, ref, test)
+                rows["c_int8"]["vs_golden"] = parity.bit_identical(c_s8, golden)
+    if info["arm_compiler"]:
+        with tempfile.TemporaryDirectory(prefix="flapinv-arm-") as build:
+            info["cortex_m4f_sections"] = c_harness.compile_arm(c_dir, Path(build))
+    return info
+
+
+def export_run(run_dir: Path, out_dir: Path, opts: ExportOptions, ds: Dataset | None = None) -> dict[str, Any]:
+    """Export ``run_dir`` into ``out_dir`` atomically; returns the report (also written there)."""
+    opts.validate()
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    _check_out_dir(out_dir, run_dir, opts.force)
+    src = load_source(run_dir)
+    if ds is None:
+        ds = open_source_dataset(src, opts.data)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
+    try:
+        rep = _build(tmp, src, ds, opts)
+        report.write_reports(tmp, rep)
+        if out_dir.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".old", dir=out_dir.parent))
+            old.rmdir()
+            out_dir.rename(old)
+            tmp.rename(out_dir)
+            shutil.rmtree(old) if old.is_dir() else old.unlink()
+        else:
+            tmp.rename(out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return rep
