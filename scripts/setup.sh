@@ -4,8 +4,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# gcc builds the exported C kernel for the host; arm-none-eabi-gcc + newlib for Cortex-M.
-APT_PACKAGES=(gcc gcc-arm-none-eabi libnewlib-arm-none-eabi)
+# gcc builds the exported C kernel for the host; arm-none-eabi-gcc + newlib build the
+# Cortex-M firmware and qemu-system-arm runs it (netduinoplus2 M4F, mps2-an500 M7).
+APT_PACKAGES=(gcc gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)
 
 if [ "${#APT_PACKAGES[@]}" -gt 0 ]; then
   missing=()

@@ -8,6 +8,8 @@ from collections.abc import Sequence
 
 from flapinv import __version__
 from flapinv.cli import data_cmd, train_cmd
+from flapinv.controller import cli as controller_cli
+from flapinv.firmware_sim import cli as firmware_cli
 from flapinv.errors import FlapinvError
 
 
@@ -26,6 +28,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     data_cmd.register(sub)
     train_cmd.register(sub)
+    controller_cli.register(sub)
+    firmware_cli.register(sub)
     return parser
 
 

@@ -1,0 +1,116 @@
+"""``flapinv simulate``: closed-loop runs of the controller chain against the physics plant.
+
+One scenario and controller writes ``metrics.json``, ``wingbeats.csv``, ``timeseries.npz`` and
+the plots into ``--out``; several (comma lists or ``all``) write one subfolder per run plus
+``comparison.md``/``comparison.json`` with the command that made them. Bad input (unknown
+scenario, controller or vehicle, a model whose force channels are not the vehicle's, a
+non-finite duration) is a one-line :class:`FlapinvError` (exit 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+from pathlib import Path
+
+from flapinv.atomic import write_text_atomic
+from flapinv.errors import FlapinvError
+
+DEFAULT_OUT = Path("sim")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``simulate`` subcommand to the ``flapinv`` parser."""
+    p = sub.add_parser("simulate", help="fly the controller chain in closed loop against the physics plant")
+    p.add_argument("--scenario", default="hover",
+                   help="hover, step-roll, step-pitch, yaw-turn, gust; a comma list or 'all' (default hover)")
+    p.add_argument("--controller", default=None,
+                   help="learned, qs-inversion, lookup; a comma list or 'all' "
+                        "(default: learned with --model, else lookup)")
+    p.add_argument("--model", type=Path, default=None,
+                   help="run directory (flapinv train) or export folder / .onnx (flapinv-export)")
+    p.add_argument("--backend", default="onnxruntime",
+                   help="for a run directory: onnxruntime (in-memory export, checked) or torch")
+    p.add_argument("--vehicle", default="pair", help="pair (default) or quad")
+    p.add_argument("--duration", type=float, default=None, help="seconds (default: the scenario's)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--seed", type=int, default=0, help="draws the plant's wing spread (default 0)")
+    p.add_argument("--wing-spread", type=float, default=0.05, help="relative wing parameter spread (default 0.05)")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    p.set_defaults(func=cmd_simulate)
+
+
+def _names(value: str, allowed: tuple[str, ...], what: str) -> list[str]:
+    names = list(allowed) if value == "all" else [v.strip() for v in value.split(",") if v.strip()]
+    for n in names:
+        if n not in allowed:
+            raise FlapinvError(f"unknown {what} {n!r}; choose one of {', '.join(allowed)} (or all)")
+    if not names:
+        raise FlapinvError(f"--{what}: give at least one of {', '.join(allowed)}")
+    return names
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from flapinv.controller.compare import comparison_markdown
+    from flapinv.controller.inverse import check_channels, open_model
+    from flapinv.controller.scenarios import SCENARIO_NAMES
+    from flapinv.controller.simulate import CONTROLLERS, SimOptions, run, write_outputs
+    from flapinv.controller.vehicle import FORCE_CHANNELS, FORCE_FS, FORCE_UNITS, VEHICLES
+
+    scenarios = _names(args.scenario, SCENARIO_NAMES, "scenario")
+    controllers = _names(args.controller or ("learned" if args.model else "lookup"), CONTROLLERS, "controller")
+    if args.vehicle not in VEHICLES:
+        raise FlapinvError(f"unknown vehicle {args.vehicle!r}; choose one of {', '.join(VEHICLES)}")
+    if args.duration is not None and not (args.duration == args.duration and 0 < args.duration <= 600):
+        raise FlapinvError(f"--duration {args.duration}: must be a number of seconds in (0, 600]")
+    if not 0.0 <= args.wing_spread < 0.5:
+        raise FlapinvError(f"--wing-spread {args.wing_spread}: must lie in [0, 0.5)")
+    if "learned" in controllers and args.model is None:
+        raise FlapinvError("the learned controller needs a model: pass --model RUN_DIR|EXPORT_DIR")
+    import torch
+
+    torch.set_num_threads(max(1, int(args.threads)))
+    model = None
+    if args.model is not None:
+        model = open_model(args.model, args.backend)
+        check_channels(model.info, FORCE_CHANNELS, FORCE_UNITS, FORCE_FS)
+        model.load()
+    combos = [(s, c) for s in scenarios for c in controllers]
+    results = []
+    for scenario, controller in combos:
+        opts = SimOptions(scenario=scenario, controller=controller, vehicle=args.vehicle, duration=args.duration,
+                          seed=args.seed, wing_spread=args.wing_spread)
+        res = run(opts, model if controller == "learned" else None)
+        out = args.out if len(combos) == 1 else args.out / f"{scenario}-{controller}"
+        write_outputs(res, out, plots=not args.no_plots)
+        m = res.metrics
+        print(f"{scenario:10s} {controller:12s} wrench error {m['wrench']['tracking_error']:.3f}  attitude RMS "
+              f"{m['attitude']['angle_rms_deg']:.2f}°  alloc fallbacks {m['allocation']['fallbacks']}  "
+              f"policy NaN fallbacks {m['policy']['nan_fallbacks']}  {m['speed']['x_real_time']:.1f}× real time "
+              f"-> {out}")
+        results.append(m)
+    if len(combos) > 1:
+        command = "flapinv simulate " + _argv(args)
+        note = "" if model is None else \
+            f"Model: `{model.info.source}` ({model.info.kind}, backend {model.backend_used})."
+        write_text_atomic(args.out / "comparison.md", comparison_markdown(results, command, note))
+        write_text_atomic(args.out / "comparison.json", json.dumps({"command": command, "runs": results},
+                                                                    indent=2, sort_keys=True) + "\n")
+        print(f"wrote {args.out / 'comparison.md'}")
+    return 0
+
+
+def _argv(args: argparse.Namespace) -> str:
+    parts = [f"--scenario {args.scenario}"]
+    if args.controller:
+        parts.append(f"--controller {args.controller}")
+    if args.model:
+        parts.append(f"--model {shlex.quote(str(args.model))}")
+        parts.append(f"--backend {args.backend}")
+    parts += [f"--vehicle {args.vehicle}", f"--seed {args.seed}", f"--wing-spread {args.wing_spread:g}",
+              f"--out {shlex.quote(str(args.out))}"]
+    if args.duration is not None:
+        parts.append(f"--duration {args.duration:g}")
+    return " ".join(parts)

@@ -1,0 +1,41 @@
+"""Per-wing stroke commands and the interface of every lift-target → stroke policy.
+
+A policy turns each wing's allocated targets (mean lift and stroke offset) into the next
+wingbeat's Berman–Wang stroke command (peak-to-peak amplitude Φ, shape K, offset φ0) for that
+wing's motor. The learned inverse model (:mod:`flapinv.controller.inverse`) and the two
+baselines (:mod:`flapinv.controller.baselines`) implement it, so the rest of the loop is
+identical for all three.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+Array = np.ndarray
+
+
+@dataclass
+class StrokeCommand:
+    """``strokes`` [N, 3] (Φ rad, K, φ0 rad) for the wingbeat starting at ``t_beat``;
+    ``predicted`` [N, J, 3] angles (φ, θ, ψ rad) the policy expects at wingbeat phases
+    ``phases`` [J] (empty for policies that predict none); ``fallback`` [N] wings whose command
+    is a fallback; ``clipped`` [N] wings whose command was clipped to the bounds."""
+
+    strokes: Array
+    t_beat: float
+    phases: Array = field(default_factory=lambda: np.zeros(0))
+    predicted: Array | None = None
+    fallback: Array | None = None
+    clipped: Array | None = None
+
+
+class StrokePolicy(Protocol):
+    """Lift targets [N] (N) and stroke offsets [N] (rad) → :class:`StrokeCommand` for the
+    wingbeat starting at ``t_beat``."""
+
+    name: str
+
+    def command(self, lifts: Array, offsets: Array, t_beat: float) -> StrokeCommand: ...

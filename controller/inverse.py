@@ -1,0 +1,329 @@
+"""The learned inverse model in the loop: desired force windows → predicted angles → motor command.
+
+Models: a PyTorch run directory (``flapinv train``: config.json, data.json, normalizers.json,
+model.safetensors) or an ``flapinv-export`` folder / ``.onnx`` file (fp32 or int8, run with
+onnxruntime, batch 1 per the export contract; input/output names and metadata keys from
+:mod:`flapinv.export.onnx_export`). Either way the model maps a force window F(t … t+H−1) (raw
+sensor units) to the angles K(t + I − 1) in radians; its force channels, units and rate must be
+the vehicle's (F1–F4 in N at 5 kHz), checked before anything runs.
+
+Once per wingbeat (the control period: a stroke command is a per-wingbeat parameter set) the
+policy builds, for every wing, the force windows that start at phases 1/4 and 3/4 of the coming
+wingbeat (the stroke's extremes), runs all of them in one batch, and decodes
+the predicted stroke angles into the wing's motor command: Φ = φ̂(¼) − φ̂(¾), φ0 = (φ̂(¼) + φ̂(¾))/2,
+with the vehicle's K; the allocated stroke offset (a separate bias channel, see
+:func:`flapinv.controller.allocation.vehicle_problem`) is added to φ0. Φ is clipped to the
+training amplitude range and the model's φ0 to ±``max_offset`` (bounded; counted as clipped).
+A non-finite prediction for a wing is replaced by the lookup table's command for its target
+(bounded), counted and reported; the simulation continues.
+The predicted elevation and pitch at the same phases are kept to log against the plant's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from flapinv.controller.baselines import LookupTable
+from flapinv.controller.characterize import TrainingRanges
+from flapinv.controller.commands import StrokeCommand
+from flapinv.controller.force_windows import ForceWindows
+from flapinv.data.dataset import Dataset, Event
+from flapinv.data.normalize import Normalizer
+from flapinv.errors import FlapinvError
+from flapinv.train import run_dir as rd
+
+Array = np.ndarray
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """What the loop needs to know about a model: ``kind`` ('pytorch' or 'onnx'), ``source``
+    path, ``force_channels``/``force_units``/``fs`` of its input, ``feature_win`` H, ``target_lag``
+    I − 1 (samples from the window start to the predicted instant), ``dataset`` it was trained
+    on and that data's kinematic ``ranges``."""
+
+    kind: str
+    source: str
+    force_channels: tuple[str, ...]
+    force_units: tuple[str, ...]
+    fs: float
+    feature_win: int
+    target_lag: int
+    dataset: str
+    ranges: TrainingRanges
+
+
+class TorchInverse:
+    """A run directory's model on raw forward-time windows (normalizers and input reversal as
+    in training; a per-event feature normalizer normalizes each window by its own statistics);
+    ``predict`` [B, H, F] → [B, 3] rad.
+
+    ``backend`` "onnxruntime" (default) exports the trained network in memory with the TorchScript
+    ONNX exporter (dynamic batch, ~0.2 s; the plain-op deployment form of ``flapinv.export`` when
+    the model has one) and runs it with onnxruntime, ~3× faster than eager PyTorch for this
+    512-step GRU at batch 4; the export is accepted only if it matches PyTorch within
+    ``PARITY_RAD`` on a probe batch, otherwise (or if export fails) PyTorch runs it. "torch"
+    always runs PyTorch. ``backend_used`` says which one runs.
+    """
+
+    PARITY_RAD = 1e-5
+
+    def __init__(self, run: Path, backend: str = "onnxruntime") -> None:
+        from flapinv.train.config import config_from_dict
+
+        if backend not in ("onnxruntime", "torch"):
+            raise FlapinvError(f"backend {backend!r}: choose onnxruntime or torch")
+        run = Path(run)
+        cfg = config_from_dict(rd.read_json(run / rd.CONFIG, "config"), source=str(run / rd.CONFIG))
+        data = rd.read_json(run / rd.DATA, "data record")
+        for key in ("force_channels", "force_units", "fs"):
+            if not isinstance(data, dict) or key not in data:
+                raise FlapinvError(f"{run / rd.DATA}: missing '{key}'; re-run training to rewrite the run directory")
+        self.info = ModelInfo(
+            kind="pytorch",
+            source=str(run),
+            force_channels=tuple(data["force_channels"]),
+            force_units=tuple(data["force_units"]),
+            fs=float(data["fs"]),
+            feature_win=int(cfg.feature_win),
+            target_lag=int(cfg.intersect) - 1,
+            dataset=str(data.get("name", cfg.dataset)),
+            ranges=TrainingRanges.from_provenance((data.get("provenance") or {}).get("config")),
+        )
+        self._cfg, self._run, self.backend = cfg, run, backend
+        self.backend_used = ""
+        self._session = None
+        self._raw_session = False
+
+    def load(self) -> None:
+        """Build the model and load its weights (call after the channel check)."""
+        from flapinv.train.evaluate import load_run
+
+        n = len(self.info.force_channels)
+        stub = Dataset(
+            name=self.info.dataset, fs=self.info.fs, force_channels=list(self.info.force_channels),
+            force_units=list(self.info.force_units),
+            events=[Event(np.zeros((self.info.feature_win, n)), np.zeros((self.info.feature_win, 3)))],
+        )
+        self.loaded = load_run(self._run, stub)
+        self._fnorm: Normalizer = self.loaded.features_normalizer
+        self._tnorm: Normalizer = self.loaded.targets_normalizer
+        self.backend_used = "torch"
+        if self.backend == "onnxruntime":
+            session = self._export_session(n)
+            if session is not None:
+                self._session, self.backend_used = session, "onnxruntime"
+
+    def _export_session(self, n_features: int):
+        """An onnxruntime session of the network, or None if export or parity fails.
+
+        A deployable model (flapinv.export's plain-op form: DFT as matmuls, normalizers folded)
+        is exported on raw forces; otherwise the network itself on normalized input."""
+        import contextlib
+        import io
+        import warnings
+
+        import onnxruntime as ort
+        import torch
+
+        net, self._raw_session = self.loaded.model, False
+        try:
+            from flapinv.export.deploy_model import deploy
+
+            net, self._raw_session = deploy(self.loaded.model, self._fnorm, self._tnorm), True
+        except (ImportError, FlapinvError):
+            pass
+        h = self.info.feature_win
+        rng = np.random.default_rng(0)
+        probe_raw = (rng.standard_normal((4, h, n_features)) * 1e-3).astype(np.float32)
+        probe = torch.from_numpy(self._session_input(probe_raw))
+        buf = io.BytesIO()
+        sink = io.StringIO()
+        try:
+            with warnings.catch_warnings(), torch.inference_mode(), contextlib.redirect_stdout(sink), \
+                    contextlib.redirect_stderr(sink):
+                warnings.simplefilter("ignore")
+                torch.onnx.export(net, (probe,), buf, dynamo=False, opset_version=17,
+                                  input_names=["x"], output_names=["y"],
+                                  dynamic_axes={"x": {0: "batch"}, "y": {0: "batch"}})
+            opts = ort.SessionOptions()
+            opts.intra_op_num_threads = 1
+            opts.inter_op_num_threads = 1
+            opts.log_severity_level = 3
+            session = ort.InferenceSession(buf.getvalue(), opts, providers=["CPUExecutionProvider"])
+            got = session.run(["y"], {"x": probe.numpy()})[0]
+        except Exception:  # any exporter/runtime failure: PyTorch runs the model instead
+            return None
+        self._session = session
+        ref = self._torch_predict(probe_raw)
+        got = self._session_output(got)
+        self._session = None
+        return session if float(np.max(np.abs(got - ref))) <= self.PARITY_RAD else None
+
+    def _normalize(self, windows: Array) -> Array:
+        """Raw forward-time windows → the network's input (normalized, reversed as trained)."""
+        b, h, f = windows.shape
+        if self._fnorm.per_event:
+            x = np.stack(self._fnorm.transform([w.astype(np.float64) for w in windows]))
+        else:
+            x = self._fnorm.transform(windows.reshape(-1, f).astype(np.float64)).reshape(b, h, f)
+        if self._cfg.reverse_input:
+            x = x[:, ::-1, :]
+        return np.ascontiguousarray(x, dtype=np.float32)
+
+    def _torch_predict(self, windows: Array) -> Array:
+        import torch
+
+        with torch.inference_mode():
+            out = self.loaded.model(torch.from_numpy(self._normalize(windows))).numpy()
+        return self._tnorm.inverse_transform(out[:, 0, :].astype(np.float64)).astype(np.float64)
+
+    def _session_output(self, out: Array) -> Array:
+        first = out[:, 0, :].astype(np.float64)
+        return first if self._raw_session else self._tnorm.inverse_transform(first).astype(np.float64)
+
+    def _session_input(self, windows: Array) -> Array:
+        if not self._raw_session:
+            return self._normalize(windows)
+        x = windows[:, ::-1, :] if self._cfg.reverse_input else windows
+        return np.ascontiguousarray(x, dtype=np.float32)
+
+    def predict(self, windows: Array) -> Array:
+        if self._session is None:
+            return self._torch_predict(windows)
+        return self._session_output(self._session.run(["y"], {"x": self._session_input(windows)})[0])
+
+
+class OnnxInverse:
+    """An exported ONNX model (raw forces in model order → radians), batch 1 per call."""
+
+    backend_used = "onnxruntime"
+
+    def __init__(self, path: Path) -> None:
+        import onnx
+
+        from flapinv.export.onnx_export import INPUT_NAME, OUTPUT_NAME
+
+        path = Path(path)
+        meta = {p.key: p.value for p in onnx.load(str(path), load_external_data=False).metadata_props}
+        if "flapinv.input_channels" not in meta or "flapinv.fs_hz" not in meta:
+            raise FlapinvError(f"{path}: not a flapinv-export ONNX model (metadata missing); "
+                               "export it with flapinv-export")
+        channels = [c.strip() for c in meta["flapinv.input_channels"].split(",")]
+        names = tuple(c.split(" [")[0] for c in channels)
+        units = tuple(c.split("[")[1].rstrip("]") if "[" in c else "" for c in channels)
+        model = onnx.load(str(path), load_external_data=False)
+        dims = [d.dim_value for d in model.graph.input[0].type.tensor_type.shape.dim]
+        lag = 0
+        out_doc = meta.get("flapinv.output", "")
+        if "K(t + " in out_doc:
+            lag = int(out_doc.split("K(t + ")[1].split(" ")[0]) - 1
+        self.info = ModelInfo(
+            kind="onnx",
+            source=str(path),
+            force_channels=names,
+            force_units=units,
+            fs=float(meta["flapinv.fs_hz"]),
+            feature_win=int(dims[1]),
+            target_lag=lag,
+            dataset=meta.get("flapinv.dataset", ""),
+            ranges=TrainingRanges.from_provenance(None),
+        )
+        self._reverse = "reverse_input=true" in meta.get("flapinv.window_order", "")
+        self._path, self._in, self._out = path, INPUT_NAME, OUTPUT_NAME
+        self._session = None
+
+    def load(self) -> None:
+        """An onnxruntime session, one thread, graph optimizations on (the export's parity
+        oracle turns them off; here speed matters and the graph is the same)."""
+        import onnxruntime as ort
+
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = 1
+        opts.inter_op_num_threads = 1
+        opts.log_severity_level = 3
+        self._session = ort.InferenceSession(str(self._path), sess_options=opts, providers=["CPUExecutionProvider"])
+
+    def predict(self, windows: Array) -> Array:
+        x = windows[:, ::-1, :] if self._reverse else windows
+        outs = [self._session.run([self._out], {self._in: np.ascontiguousarray(x[i:i + 1], dtype=np.float32)})[0]
+                for i in range(len(x))]
+        return np.concatenate(outs)[:, 0, :].astype(np.float64)
+
+
+def open_model(path: Path, backend: str = "onnxruntime") -> TorchInverse | OnnxInverse:
+    """A run directory (run with ``backend``), an export folder (its ``model_fp32.onnx``) or an
+    ``.onnx`` file."""
+    path = Path(path)
+    if path.is_file() and path.suffix == ".onnx":
+        return OnnxInverse(path)
+    if path.is_dir() and (path / rd.CONFIG).exists():
+        if not (path / rd.WEIGHTS).exists():
+            raise FlapinvError(f"{path}: run directory has no {rd.WEIGHTS} (training not finished?)")
+        return TorchInverse(path, backend)
+    if path.is_dir() and (path / "model_fp32.onnx").exists():
+        return OnnxInverse(path / "model_fp32.onnx")
+    raise FlapinvError(f"{path}: neither a run directory (config.json + {rd.WEIGHTS}) nor an export folder "
+                       "(model_fp32.onnx) nor an .onnx file")
+
+
+def check_channels(info: ModelInfo, channels: tuple[str, ...], units: tuple[str, ...], fs: float) -> None:
+    """Raise if the model's force input is not the vehicle's wing-unit channels."""
+    if tuple(info.force_channels) != tuple(channels) or tuple(info.force_units) != tuple(units) or info.fs != fs:
+        raise FlapinvError(
+            f"{info.source}: model force channels {list(info.force_channels)} {list(info.force_units)} at "
+            f"{info.fs:g} Hz do not match the vehicle's wing units {list(channels)} {list(units)} at {fs:g} Hz; "
+            "use a model trained on bench-air"
+        )
+
+
+class LearnedInverse:
+    """The learned policy (see the module docstring). ``predictor`` defaults to the model's
+    ``predict``; tests pass one that returns NaN."""
+
+    name = "learned"
+
+    PHASES = (0.25, 0.75)
+    """Wingbeat phases of the decoded predictions: the stroke's extremes."""
+
+    def __init__(self, model: TorchInverse | OnnxInverse, windows: ForceWindows, fallback: LookupTable,
+                 max_offset: float = 0.1, predictor: Callable[[Array], Array] | None = None) -> None:
+        self.model = model
+        self.windows = windows
+        self.fallback = fallback
+        self.phases = np.asarray(self.PHASES, dtype=np.float64)
+        self.max_offset = max_offset
+        self.bounds = fallback.bounds
+        self.predictor = predictor or model.predict
+        self.calls = 0
+        self.nan_fallbacks = 0
+        self.clipped = 0
+
+    def command(self, lifts: Array, offsets: Array, t_beat: float) -> StrokeCommand:
+        lifts = np.asarray(lifts, dtype=np.float64)
+        n, j = len(lifts), len(self.phases)
+        f = self.windows.character.flap_hz
+        lag = self.model.info.target_lag / self.windows.fs
+        starts = t_beat + self.phases / f - lag
+        batch = self.windows.windows(lifts, starts, t_beat)
+        pred = np.asarray(self.predictor(batch), dtype=np.float64).reshape(n, j, 3)
+        self.calls += 1
+        bad = ~np.isfinite(pred).all(axis=(1, 2))
+        phi_hi, phi_lo = pred[:, 0, 0], pred[:, 1, 0]
+        amp = phi_hi - phi_lo
+        offset = 0.5 * (phi_hi + phi_lo)
+        amp_c = np.clip(np.where(bad, 0.0, amp), *self.bounds)
+        off_c = np.clip(np.where(bad, 0.0, offset), -self.max_offset, self.max_offset)
+        clipped = ~bad & ((amp_c != amp) | (off_c != offset))
+        strokes = np.stack([amp_c, np.full(n, self.windows.character.bw_k), off_c + offsets], axis=1)
+        if bad.any():
+            table = self.fallback.command(lifts, offsets, t_beat).strokes
+            strokes[bad] = table[bad]
+            self.nan_fallbacks += int(bad.sum())
+        self.clipped += int(clipped.sum())
+        return StrokeCommand(strokes=strokes, t_beat=t_beat, phases=self.phases, predicted=pred,
+                             fallback=bad, clipped=clipped)
