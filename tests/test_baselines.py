@@ -358,8 +358,10 @@ def test_config_loads_and_builds(path: Path) -> None:
             assert model.eval()(torch.randn(1, cfg.feature_win, f)).shape == (1, cfg.target_win, 3)
 
 
-@pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.name)
+@pytest.mark.parametrize("path", [p for p in CONFIGS if p.name in EXPECTED], ids=lambda p: p.name)
 def test_config_shares_data_training_and_quick_preset_with_seq2seq_asl(path: Path) -> None:
+    """The benchmark's models share split, windows and training settings (the embedded
+    preset is sized for a flight controller and is not one of them)."""
     raw = tomllib.loads(path.read_text(encoding="utf-8"))
     reference = tomllib.loads((CONFIG_DIR / f"{raw['dataset']}-seq2seq-asl.toml").read_text(encoding="utf-8"))
     for table in (raw, reference):

@@ -7,6 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from flapinv import __version__
+from flapinv.bench import cli as bench_cli
 from flapinv.cli import data_cmd, train_cmd
 from flapinv.controller import cli as controller_cli
 from flapinv.firmware_sim import cli as firmware_cli
@@ -28,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     data_cmd.register(sub)
     train_cmd.register(sub)
+    bench_cli.register(sub)
     controller_cli.register(sub)
     firmware_cli.register(sub)
     return parser

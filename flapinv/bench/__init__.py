@@ -1,0 +1,1 @@
+"""The paper's comparison: benchmark table and figures, ASL ablations, hyperparameter sweeps."""

@@ -1,0 +1,252 @@
+"""``flapinv benchmark``: every model on the same split and test events → table, JSON, figures.
+
+Each model is trained from ``<configs>/<dataset>-<model>.toml`` (with ``--preset``) into
+``<out>/<model>``; a run whose trainer state says finished is reused, a partial one resumes.
+All models are evaluated in this process (so batch-1 latencies are comparable) and compared
+with the reference model (Seq2Seq+ASL) event by event: Wilcoxon signed-rank p-value and the
+share of test events where the reference has the lower MAE.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import shlex
+import sys
+import time
+import tomllib
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from flapinv.atomic import write_text_atomic
+from flapinv.bench import figures
+from flapinv.bench.runs import ensure_trained
+from flapinv.bench.stats import paired, share_won, wilcoxon_p
+from flapinv.bench.tables import benchmark_table, fmt
+from flapinv.data.dataset import Dataset
+from flapinv.data.sources import open_dataset
+from flapinv.errors import FlapinvError
+from flapinv.train import run_dir as rd
+from flapinv.train.config import TrainConfig, load_config
+from flapinv.train.evaluate import evaluate_run
+
+DATASETS = ("bench-air", "oil-bayiz")
+MODELS = ("seq2seq-asl", "seq2seq", "linear", "nlinear", "transformer", "autoformer", "fedformer", "informer")
+REFERENCE = "seq2seq-asl"
+SCALING_MODELS = ("seq2seq-asl", "transformer")
+SHARED_KEYS = ("data_seed", "train_percent", "val_percent", "split_scheme", "target_win")
+
+Log = Callable[[str], None]
+
+
+def config_path(config_dir: Path, dataset: str, model: str) -> Path:
+    """``<config_dir>/<dataset>-<model>.toml``."""
+    return Path(config_dir) / f"{dataset}-{model}.toml"
+
+
+def load_model_config(config_dir: Path, dataset: str, model: str, preset: str | None,
+                      data: str | None = None) -> TrainConfig:
+    """The config of ``model`` on ``dataset``; unknown models are one-line errors."""
+    path = config_path(config_dir, dataset, model)
+    if not path.exists():
+        known = sorted(p.stem[len(dataset) + 1:] for p in Path(config_dir).glob(f"{dataset}-*.toml"))
+        raise FlapinvError(f"model {model!r}: no config {path}; models with a config for {dataset}: "
+                           f"{', '.join(known) or 'none'}")
+    cfg = load_config(path, preset=resolve_preset(path, preset))
+    if data is not None:
+        cfg.dataset = data
+    return cfg
+
+
+def resolve_preset(path: Path, preset: str | None) -> str | None:
+    """``paper`` means the config as written unless it has its own ``[presets.paper]``."""
+    if preset != "paper":
+        return preset
+    try:
+        presets = tomllib.loads(Path(path).read_text(encoding="utf-8")).get("presets", {})
+    except (OSError, tomllib.TOMLDecodeError):
+        return preset
+    return preset if "paper" in presets else None
+
+
+def scaled_config(cfg: TrainConfig, factor: float) -> TrainConfig:
+    """``cfg`` with the model's widths multiplied by ``factor`` (scaling figure).
+
+    Seq2Seq: embedding and hidden sizes; Transformer family: ``d_model``/``d_ff`` (kept a
+    multiple of ``n_heads``).
+    """
+    args = dict(cfg.model_args)
+    if cfg.model_name == "seq2seq":
+        for key in ("enc_embedding_size", "enc_hidden_size", "dec_embedding_size", "dec_hidden_size"):
+            if key in args:
+                args[key] = max(1, round(args[key] * factor))
+    elif "d_model" in args:
+        heads = int(args.get("n_heads", 1))
+        for key in ("d_model", "d_ff"):
+            args[key] = max(heads, heads * round(args[key] * factor / heads))
+    else:
+        raise FlapinvError(f"scaling: model {cfg.model_name!r} has no width to scale")
+    return dataclasses.replace(cfg, model_args=args)
+
+
+class DatasetCache:
+    """Open each (spec, seed) dataset once."""
+
+    def __init__(self) -> None:
+        self._open: dict[tuple[str, int], Dataset] = {}
+
+    def get(self, cfg: TrainConfig) -> Dataset:
+        key = (str(cfg.dataset), cfg.data_seed)
+        if key not in self._open:
+            self._open[key] = open_dataset(cfg.dataset, seed=cfg.data_seed)
+        return self._open[key]
+
+
+def summarize(name: str, res: dict[str, Any], val: dict[str, Any] | None, action: str,
+              train_s: float, run: Path) -> dict[str, Any]:
+    """The JSON record of one model."""
+    return {
+        "model": name, "run_dir": str(run), "training": action, "train_seconds": train_s,
+        "mae_mean": res["mae_mean"], "mae_median": res["mae_median"],
+        "mae_per_angle_mean": res["mae_per_angle_mean"], "mae_per_angle_median": res["mae_per_angle_median"],
+        "n_parameters": res["n_parameters"], "latency_batch1": res["latency_batch1"],
+        "baseline_train_mean": res["baseline_train_mean"],
+        "val_mae_mean": None if val is None else val["mae_mean"],
+        "per_event": [{"event": e["event"], "mae": e["mae"]} for e in res["per_event"]],
+    }
+
+
+def compare_to_reference(models: list[dict[str, Any]], reference: str) -> None:
+    """Add ``vs_reference`` (Wilcoxon p, share of events the reference wins) to each model."""
+    ref = next((m for m in models if m["model"] == reference), None)
+    if ref is None:
+        return
+    ref_events = {e["event"]: e["mae"] for e in ref["per_event"]}
+    for m in models:
+        if m is ref:
+            continue
+        a, b = paired(ref_events, {e["event"]: e["mae"] for e in m["per_event"]})
+        m["vs_reference"] = {"events": int(a.size), "wilcoxon_p": wilcoxon_p(a, b), "share_won": share_won(a, b)}
+
+
+def _check_same_split(records: dict[str, dict[str, Any]]) -> None:
+    splits = {name: rec["split"] for name, rec in records.items()}
+    first_name, first = next(iter(splits.items()))
+    for name, split in splits.items():
+        if split != first:
+            raise FlapinvError(f"benchmark: {name} was trained on another split than {first_name}; "
+                               f"give every config the same {', '.join(SHARED_KEYS)}")
+
+
+def run_benchmark(dataset: str, preset: str | None, models: Sequence[str], out: Path, results: Path,
+                  config_dir: Path = Path("configs"), data: str | None = None,
+                  scaling: Sequence[float] = (), latency_repeats: int = 100,
+                  log: Log = print, command: str | None = None) -> dict[str, Any]:
+    """Train (or reuse) and evaluate ``models`` on ``dataset``; write Markdown, JSON and figures."""
+    if not models:
+        raise FlapinvError("benchmark: no models given")
+    configs = {m: load_model_config(config_dir, dataset, m, preset, data) for m in models}
+    shared = {m: tuple(getattr(c, k) for k in SHARED_KEYS) for m, c in configs.items()}
+    if len(set(shared.values())) > 1:
+        raise FlapinvError(f"benchmark: the {dataset} configs differ in {', '.join(SHARED_KEYS)}; "
+                           "every model must use the same split")
+    cache = DatasetCache()
+    tag = f"{dataset}-{preset or 'default'}"
+    records: list[dict[str, Any]] = []
+    data_records: dict[str, dict[str, Any]] = {}
+    for name, cfg in configs.items():
+        ds = cache.get(cfg)
+        run = Path(out) / name
+        t0 = time.perf_counter()
+        action = ensure_trained(cfg, ds, run)
+        train_s = time.perf_counter() - t0
+        data_records[name] = rd.read_json(run / rd.DATA, "data record")
+        res = evaluate_run(run, ds, "test", latency_repeats=latency_repeats)
+        val = evaluate_run(run, ds, "val", latency_repeats=1) if name in SCALING_MODELS else None
+        records.append(summarize(name, res, val, action, train_s, run))
+        log(f"{name}: {action} ({train_s:.0f} s), test MAE mean {res['mae_mean']:.4f} median "
+            f"{res['mae_median']:.4f} rad, {res['n_parameters']:,} parameters")
+    _check_same_split(data_records)
+    compare_to_reference(records, REFERENCE)
+
+    points = []
+    for name in SCALING_MODELS:
+        if name not in configs:
+            continue
+        base = next(r for r in records if r["model"] == name)
+        points.append({"family": name, "factor": 1.0, "n_parameters": base["n_parameters"],
+                       "latency_p50_ms": base["latency_batch1"]["p50_ms"], "val_mae": base["val_mae_mean"]})
+        for factor in scaling:
+            cfg = scaled_config(configs[name], factor)
+            ds = cache.get(cfg)
+            run = Path(out) / "scaling" / f"{name}-x{factor:g}"
+            action = ensure_trained(cfg, ds, run)
+            val = evaluate_run(run, ds, "val", latency_repeats=latency_repeats)
+            points.append({"family": name, "factor": factor, "n_parameters": val["n_parameters"],
+                           "latency_p50_ms": val["latency_batch1"]["p50_ms"], "val_mae": val["mae_mean"]})
+            log(f"scaling {name} x{factor:g}: {action}, {val['n_parameters']:,} parameters, "
+                f"val MAE {val['mae_mean']:.4f} rad")
+
+    results = Path(results)
+    box = figures.box_plot(records, results / f"{tag}-box.png", f"{dataset} ({preset or 'default'}): per-event test MAE")
+    scaling_png = (figures.scaling_figure(points, results / f"{tag}-scaling.png",
+                                          f"{dataset} ({preset or 'default'}): scaling")
+                   if points else None)
+    first = records[0]
+    report = {
+        "dataset": dataset, "preset": preset, "command": command, "reference": REFERENCE,
+        "test_events": len(first["per_event"]), "torch_threads": torch.get_num_threads(),
+        "latency_repeats": latency_repeats, "models": records, "scaling": points,
+        "figures": {"box": box.name, "scaling": scaling_png.name if scaling_png else None},
+    }
+    rd.write_json(results / f"{tag}.json", _json_safe(report))
+    write_text_atomic(results / f"{tag}.md", markdown_report(report))
+    return report
+
+
+def _json_safe(obj: Any) -> Any:
+    """NaN → null, recursively (strict JSON)."""
+    if isinstance(obj, float) and math.isnan(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def markdown_report(report: dict[str, Any]) -> str:
+    """The benchmark as Markdown: command, table, notes and figures."""
+    lines = [f"# Benchmark: {report['dataset']}, preset {report['preset'] or 'default'}", ""]
+    if report.get("command"):
+        lines += ["```", report["command"], "```", ""]
+    lines += [benchmark_table(report["models"], report["reference"]), ""]
+    base = report["models"][0]["baseline_train_mean"]
+    lines += [
+        f"- Training-mean baseline (predicts each angle's training mean): mean MAE {base['mae_mean']:.4f}, "
+        f"median {base['mae_median']:.4f} rad.",
+        f"- {report['test_events']} test events, the same for every model (one seeded split); "
+        "MAE in radians per event, averaged over the three angles; **best** bold, <u>second</u> underlined.",
+        f"- Wilcoxon signed-rank (two-sided, `scipy.stats.wilcoxon`) of {report['reference']} against each "
+        f"model over the per-event test MAE; \"wins\" is the share of test events where {report['reference']} "
+        "has the lower MAE.",
+        f"- Batch-1 latency: {report['latency_repeats']} forward passes after 10 warm-up runs, in one process, "
+        f"{report['torch_threads']} torch thread(s); numbers on a shared machine are noisy.",
+        "- Training time per model: " + ", ".join(
+            f"{m['model']} {fmt(m['train_seconds'], '.0f')} s ({m['training']})" for m in report["models"]) + ".",
+        "",
+        f"![per-event test MAE]({report['figures']['box']})",
+    ]
+    if report["figures"]["scaling"]:
+        lines += ["", f"![scaling]({report['figures']['scaling']})"]
+    else:
+        lines += ["", f"No scaling figure: neither of {', '.join(SCALING_MODELS)} was benchmarked."]
+    return "\n".join(lines) + "\n"
+
+
+def command_line() -> str:
+    """The invoking command line, for the report."""
+    return "flapinv " + " ".join(shlex.quote(a) for a in sys.argv[1:])

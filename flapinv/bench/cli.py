@@ -1,0 +1,104 @@
+"""``flapinv benchmark``, ``flapinv ablate`` and ``flapinv sweep``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from flapinv.bench.ablate import run_ablations, variants
+from flapinv.bench.benchmark import DATASETS, MODELS, command_line, run_benchmark
+from flapinv.bench.sweep import run_sweep
+from flapinv.errors import FlapinvError
+
+
+def _datasets(name: str, data: str | None) -> list[str]:
+    if name == "all" and data is not None:
+        raise FlapinvError("--data replaces one dataset; name it with --dataset (not all)")
+    return list(DATASETS) if name == "all" else [name]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``benchmark``, ``ablate`` and ``sweep``."""
+    bm = sub.add_parser("benchmark", help="train and compare every model on one split: table, JSON, figures")
+    bm.add_argument("--dataset", default="all", help="bench-air, oil-bayiz or all (default all); any name with --configs")
+    bm.add_argument("--preset", default="quick", help="config preset (quick or paper; paper = the configs as written)")
+    bm.add_argument("--models", nargs="+", default=list(MODELS), metavar="MODEL",
+                    help=f"models to compare (default: {' '.join(MODELS)})")
+    bm.add_argument("--out", type=Path, default=Path("out/benchmark"),
+                    help="root of the run directories <out>/<dataset>-<preset>/<model> (default out/benchmark)")
+    bm.add_argument("--results", type=Path, default=Path("benchmarks/results"), help="where tables and figures go")
+    bm.add_argument("--configs", type=Path, default=Path("configs"), help="folder of <dataset>-<model>.toml configs")
+    bm.add_argument("--data", default=None, help="dataset file to use instead of the configs' dataset")
+    bm.add_argument("--scaling", type=float, nargs="*", default=[], metavar="FACTOR",
+                    help="extra width factors of seq2seq-asl and transformer for the scaling figure (e.g. 0.5 2)")
+    bm.add_argument("--latency-repeats", type=int, default=100)
+    bm.set_defaults(func=cmd_benchmark)
+
+    ab = sub.add_parser("ablate", help="the paper's ASL ablations of the seq2seq-asl config: one table")
+    ab.add_argument("--dataset", default="all", help="bench-air, oil-bayiz or all (default all)")
+    ab.add_argument("--preset", default="quick")
+    ab.add_argument("--variants", nargs="+", default=None, metavar="NAME",
+                    help=f"subset of: {' '.join(v[0] for v in variants())}")
+    ab.add_argument("--out", type=Path, default=Path("out/ablate"),
+                    help="root of the run directories <out>/<dataset>-<preset>/<variant> (default out/ablate)")
+    ab.add_argument("--results", type=Path, default=Path("benchmarks/results"))
+    ab.add_argument("--configs", type=Path, default=Path("configs"))
+    ab.add_argument("--data", default=None, help="dataset file to use instead of the config's dataset")
+    ab.set_defaults(func=cmd_ablate)
+
+    sw = sub.add_parser("sweep", help="Optuna hyperparameter search; many workers may share one study")
+    sw.add_argument("config", type=Path, help="base TOML config; an optional [sweep] table narrows the space")
+    sw.add_argument("--trials", type=int, required=True, help="total trials of the study (over all workers and runs)")
+    sw.add_argument("--storage", default=None, help="SQLAlchemy URL or SQLite file (default out/sweep/optuna.db)")
+    sw.add_argument("--study", default=None, help="study name (default: config name[-preset])")
+    sw.add_argument("--preset", default=None)
+    sw.add_argument("--data", default=None, help="dataset file or name (overrides the config)")
+    sw.add_argument("--out", type=Path, default=Path("out/sweep"), help="trial run directories and the best config")
+    sw.set_defaults(func=cmd_sweep)
+
+
+def cmd_benchmark(args: argparse.Namespace) -> int:
+    for dataset in _datasets(args.dataset, args.data):
+        out = args.out / f"{dataset}-{args.preset}"
+        report = run_benchmark(dataset, args.preset, args.models, out, args.results, config_dir=args.configs,
+                               data=args.data, scaling=args.scaling, latency_repeats=args.latency_repeats,
+                               command=command_line())
+        print(f"wrote {args.results / (dataset + '-' + args.preset)}.md/.json and figures "
+              f"({len(report['models'])} models, {report['test_events']} test events)")
+    return 0
+
+
+def cmd_ablate(args: argparse.Namespace) -> int:
+    for dataset in _datasets(args.dataset, args.data):
+        out = args.out / f"{dataset}-{args.preset}"
+        run_ablations(dataset, args.preset, out, args.results, config_dir=args.configs, data=args.data,
+                      only=args.variants, command=command_line())
+        print(f"wrote {args.results / (dataset + '-' + args.preset)}-ablations.md/.json")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    summary = run_sweep(args.config, args.trials, storage=args.storage, study_name=args.study,
+                        preset=args.preset, data=args.data, out=args.out)
+    print(f"study {summary['study']}: " + ", ".join(f"{v} {k}" for k, v in summary["trials"].items() if v))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Stand-alone entry point (``python -m flapinv.bench.cli``) with the same options as ``flapinv``."""
+    import torch
+
+    from flapinv.cli.main import run_cli
+
+    parser = argparse.ArgumentParser(prog="flapinv")
+    parser.add_argument("--threads", type=int, default=1)
+    register(parser.add_subparsers(dest="command", required=True, metavar="COMMAND"))
+    args = parser.parse_args(argv)
+    torch.set_num_threads(max(1, args.threads))
+    return run_cli(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,57 @@
+"""The paper's comparison figures: per-event MAE box plot and the scaling figure."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from flapinv.atomic import atomic_path  # noqa: E402
+
+
+def _save(fig: plt.Figure, out: Path) -> Path:
+    with atomic_path(out, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=130, format="png")
+    plt.close(fig)
+    return Path(out)
+
+
+def box_plot(models: Sequence[dict[str, Any]], out: Path, title: str) -> Path:
+    """Box plot of per-event test MAE (rad) per model."""
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.1 * len(models) + 2), 4.2))
+    data = [[e["mae"] for e in m["per_event"]] for m in models]
+    ax.boxplot(data, showmeans=True)
+    ax.set_xticks(range(1, len(models) + 1), [m["model"] for m in models], rotation=30, ha="right")
+    ax.set_ylabel("per-event test MAE [rad]")
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, out)
+
+
+def scaling_figure(points: Sequence[dict[str, Any]], out: Path, title: str) -> Path:
+    """Batch-1 latency and validation MAE against parameter count, one line per model family.
+
+    ``points``: dicts with ``family``, ``n_parameters``, ``latency_p50_ms``, ``val_mae``.
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    families = sorted({p["family"] for p in points})
+    for family in families:
+        pts = sorted((p for p in points if p["family"] == family), key=lambda p: p["n_parameters"])
+        n = [p["n_parameters"] for p in pts]
+        axes[0].plot(n, [p["latency_p50_ms"] for p in pts], "o-", label=family)
+        axes[1].plot(n, [p["val_mae"] for p in pts], "o-", label=family)
+    for ax, label in zip(axes, ("batch-1 latency p50 [ms]", "validation MAE [rad]")):
+        ax.set_xscale("log")
+        ax.set_xlabel("parameters")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, out)

@@ -1,0 +1,39 @@
+"""Train-or-reuse of run directories shared by benchmark, ablate and sweep."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from flapinv.data.dataset import Dataset
+from flapinv.errors import FlapinvError
+from flapinv.train import run_dir as rd
+from flapinv.train.config import TrainConfig
+from flapinv.train.trainer import train
+
+
+def run_state(run: Path) -> str:
+    """``"finished"``, ``"partial"`` (resumable) or ``"new"`` for run directory ``run``."""
+    state = Path(run) / rd.STATE / "trainer.json"
+    if not state.exists():
+        return "new"
+    return "finished" if rd.read_json(state, "trainer state").get("finished") else "partial"
+
+
+def ensure_trained(cfg: TrainConfig, ds: Dataset, run: Path, progress: bool = False) -> str:
+    """Train ``cfg`` into ``run`` unless it already finished there; returns what was done.
+
+    A finished run with another config or other data is an error (choose a new ``--out``);
+    a partial one resumes from its last epoch.
+    """
+    run = Path(run)
+    status = run_state(run)
+    if status == "finished":
+        saved = rd.read_json(run / rd.CONFIG, "config")
+        if saved != json.loads(json.dumps(cfg.to_dict())):
+            raise FlapinvError(f"{run / rd.CONFIG}: a finished run with a different config; delete it or use another --out")
+        if rd.read_json(run / rd.DATA, "data record")["fingerprint"] != rd.dataset_fingerprint(ds):
+            raise FlapinvError(f"{run / rd.DATA}: a finished run on different data; delete it or use another --out")
+        return "reused"
+    train(cfg, ds, run, resume=True, progress=progress)
+    return "resumed" if status == "partial" else "trained"

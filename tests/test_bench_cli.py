@@ -1,0 +1,176 @@
+"""``benchmark``, ``ablate`` and ``sweep`` end to end on the toy dataset with tiny models."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from flapinv.bench.cli import main
+from flapinv.data.npz_format import save_dataset
+from flapinv.train.config import load_config
+from flapinv.train.trainer import train
+from flapinv.data.sources import open_dataset
+
+from conftest import make_toy_dataset
+
+COMMON = """
+dataset = "toy"
+feature_win = 32
+stride = 4
+eval_stride = 4
+batch_size = 32
+n_epochs = 2
+learning_rate = 0.01
+[presets.quick]
+n_epochs = 2
+"""
+SEQ2SEQ = """
+model_name = "seq2seq"
+[model_args]
+enc_embedding_size = 6
+enc_hidden_size = 12
+dec_embedding_size = 6
+dec_hidden_size = 12
+[model_args.asl]
+freq_threshold = 100.0
+"""
+SWEEP = """
+[sweep]
+feature_win = [16, 32, 8]
+embedding = [4, 8]
+hidden_size = [8, 16]
+num_layers = [1, 1]
+attention_heads = [1, 2]
+batch_size = [32, 64]
+"""
+
+
+def bench(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "flapinv.bench.cli", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=300)
+
+
+def in_process(capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch, cwd: Path, *args: str) -> tuple[int, str]:
+    """Run the commands in this process (no interpreter start-up); returns (exit code, stderr)."""
+    monkeypatch.chdir(cwd)
+    capsys.readouterr()
+    code = main(list(args))
+    return code, capsys.readouterr().err
+
+
+def assert_one_line_error(result: tuple[int, str], *needles: str) -> None:
+    code, err = result
+    assert code == 2, err
+    lines = [line for line in err.strip().splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("flapinv: error: "), err
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+
+
+def write_config(path: Path, body: str) -> Path:
+    """A toy config: the common keys, then ``body`` (top-level keys before its tables), then the preset."""
+    top_common, preset = COMMON.split("[presets.quick]")
+    first_table = body.find("\n[")
+    body_top, body_tables = (body, "") if first_table < 0 else (body[:first_table], body[first_table:])
+    path.write_text(top_common + body_top + body_tables + "\n[presets.quick]" + preset, encoding="utf-8")
+    return path
+
+
+@pytest.fixture()
+def workdir(tmp_path: Path) -> Path:
+    save_dataset(make_toy_dataset(), tmp_path / "toy.npz")
+    (tmp_path / "cfg").mkdir()
+    write_config(tmp_path / "cfg" / "toy-seq2seq-asl.toml", SEQ2SEQ)
+    write_config(tmp_path / "cfg" / "toy-linear.toml", 'model_name = "linear"\n')
+    return tmp_path
+
+
+def test_benchmark_end_to_end_and_resumes(workdir: Path, capsys, monkeypatch) -> None:
+    args = ["benchmark", "--dataset", "toy", "--preset", "quick", "--data", "toy.npz", "--configs", "cfg",
+            "--models", "seq2seq-asl", "linear", "--results", "res", "--latency-repeats", "5"]
+    proc = bench(*args, cwd=workdir)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads((workdir / "res" / "toy-quick.json").read_text())
+    assert [m["model"] for m in res["models"]] == ["seq2seq-asl", "linear"]
+    assert all(m["training"] == "trained" for m in res["models"])
+    events = [[e["event"] for e in m["per_event"]] for m in res["models"]]
+    assert events[0] == events[1] and res["test_events"] == len(events[0])
+    vs = res["models"][1]["vs_reference"]
+    assert 0 <= vs["share_won"] <= 1 and vs["events"] == len(events[0])
+    md = (workdir / "res" / "toy-quick.md").read_text()
+    assert "**" in md and "<u>" in md and "Wilcoxon" in md
+    assert (workdir / "res" / "toy-quick-box.png").stat().st_size > 1000
+    assert (workdir / "res" / "toy-quick-scaling.png").stat().st_size > 1000
+    assert (workdir / "out" / "benchmark" / "toy-quick" / "linear" / "model.safetensors").exists()
+
+    again = bench(*args, cwd=workdir)
+    assert again.returncode == 0, again.stderr
+    res2 = json.loads((workdir / "res" / "toy-quick.json").read_text())
+    assert all(m["training"] == "reused" for m in res2["models"])
+    assert [m["mae_mean"] for m in res2["models"]] == [m["mae_mean"] for m in res["models"]]
+
+    assert_one_line_error(in_process(capsys, monkeypatch, workdir, *args[:-7], "--models", "nosuchmodel"), "nosuchmodel")
+
+
+def test_ablate_subset_writes_one_table(workdir: Path, capsys, monkeypatch) -> None:
+    proc = bench("ablate", "--dataset", "toy", "--data", "toy.npz", "--configs", "cfg", "--results", "res",
+                 "--variants", "gate-off", "phase-sincos", cwd=workdir)
+    assert proc.returncode == 0, proc.stderr
+    md = (workdir / "res" / "toy-quick-ablations.md").read_text()
+    assert "gate-off" in md and "phase-sincos (sin/cos phase) = config" in md and "median MAE" in md
+    rows = json.loads((workdir / "res" / "toy-quick-ablations.json").read_text())["variants"]
+    assert [r["name"] for r in rows] == ["config", "phase-sincos", "gate-off"]
+    assert rows[2]["model_args"]["asl"]["gate"] is False
+    assert_one_line_error(in_process(capsys, monkeypatch, workdir, "ablate", "--dataset", "toy", "--data", "toy.npz",
+                                     "--configs", "cfg", "--variants", "bogus"), "bogus")
+
+
+def test_two_sweep_workers_share_the_default_storage(workdir: Path, capsys, monkeypatch) -> None:
+    import optuna
+
+    cfg = write_config(workdir / "sweep.toml", SEQ2SEQ + SWEEP)
+    cmd = [sys.executable, "-m", "flapinv.bench.cli", "sweep", "sweep.toml", "--trials", "6", "--data", "toy.npz"]
+    workers = [subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+               for _ in range(2)]
+    outs = [w.communicate(timeout=300) for w in workers]
+    for w, (_, err) in zip(workers, outs):
+        assert w.returncode == 0, err
+    storage = f"sqlite:///{workdir / 'out' / 'sweep' / 'optuna.db'}"
+    study = optuna.load_study(study_name="sweep", storage=storage)
+    counted = [t for t in study.trials if t.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)]
+    assert len(counted) == 6
+    assert not [t for t in study.trials if t.state == optuna.trial.TrialState.RUNNING]
+    run_dirs = [t.user_attrs["run_dir"] for t in counted]
+    assert len(set(run_dirs)) == 6
+    assert len(list((workdir / "out" / "sweep" / "sweep").glob("trial-*"))) == 6
+    logged = [line for _, err in outs for line in err.splitlines() + _.splitlines() if line.startswith("trial ")]
+    assert len(logged) == 6 and len({line.split(":")[0] for line in logged}) == 6
+
+    best = load_config(workdir / "out" / "sweep" / "sweep-best.toml")
+    best_trial = min((t for t in counted if t.state == optuna.trial.TrialState.COMPLETE), key=lambda t: t.value)
+    ds = open_dataset(workdir / "toy.npz")
+    again = train(best, ds, workdir / "replay", progress=False)
+    assert again.best_val_loss == pytest.approx(best_trial.value, rel=1e-6)
+
+    code, _ = in_process(capsys, monkeypatch, workdir, *cmd[3:])
+    assert code == 0 and len(optuna.load_study(study_name="sweep", storage=storage).trials) == len(study.trials)
+
+
+def test_sweep_bad_input_is_a_one_line_error(workdir: Path, capsys, monkeypatch) -> None:
+    write_config(workdir / "sweep.toml", SEQ2SEQ + SWEEP)
+    write_config(workdir / "bad.toml", 'model_name = "nosuchnet"\n')
+    write_config(workdir / "lin.toml", 'model_name = "linear"\n')
+
+    def run(*args: str) -> tuple[int, str]:
+        return in_process(capsys, monkeypatch, workdir, "sweep", *args, "--trials", "1", "--data", "toy.npz")
+
+    assert_one_line_error(run("bad.toml"), "nosuchnet")
+    assert_one_line_error(run("sweep.toml", "--storage", f"sqlite:///{workdir}/no/such/dir/x.db"), "--storage")
+    assert_one_line_error(run("sweep.toml", "--storage", "nosuchdialect://x"), "--storage")
+    assert run("lin.toml", "--study", "shared")[0] == 0
+    assert_one_line_error(run("sweep.toml", "--study", "shared"), "shared", "search space")
