@@ -31,7 +31,7 @@ from torch.nn import functional as F
 
 from flapinv.data.normalize import Normalizer
 from flapinv.errors import FlapinvError
-from flapinv.models.asl import _ZERO_POWER, AdaptiveSpectrumLayer, PerBinLinear
+from flapinv.models.asl import AdaptiveSpectrumLayer, PerBinLinear, safe_polar
 from flapinv.models.seq2seq import Seq2Seq
 
 Taps = dict[str, Tensor]
@@ -106,12 +106,7 @@ class PlainASL(nn.Module):
         re, im = spec[..., :nf], spec[..., nf:]
         if self.config.cross_spectral_density:
             re = re + (re.mean(dim=1, keepdim=True) ** 2 + im.mean(dim=1, keepdim=True) ** 2)
-        power = re * re + im * im
-        nonzero = power > _ZERO_POWER
-        safe_mag = torch.sqrt(torch.where(nonzero, power, torch.ones_like(power)))
-        mag = torch.where(nonzero, safe_mag, torch.zeros_like(power))
-        cos = torch.where(nonzero, re / safe_mag, torch.ones_like(power))
-        sin = torch.where(nonzero, im / safe_mag, torch.zeros_like(power))
+        mag, cos, sin, _ = safe_polar(re, im)
         feats = [mag, cos, sin]
         if self.config.use_freqs:
             feats.append(self.bin_frequencies[None, None, :].expand_as(mag))

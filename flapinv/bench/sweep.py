@@ -19,7 +19,6 @@ import fcntl
 import json
 import math
 import time
-import tomllib
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -31,7 +30,7 @@ from flapinv.data.sources import open_dataset
 from flapinv.errors import FlapinvError
 from flapinv.models.registry import MODEL_REGISTRY
 from flapinv.train import run_dir as rd
-from flapinv.train.config import NORM_METHODS, TrainConfig, config_from_dict
+from flapinv.train.config import NORM_METHODS, TrainConfig, config_from_dict, read_toml
 from flapinv.train.trainer import train
 
 HEARTBEAT_S = 5
@@ -224,12 +223,7 @@ def run_sweep(config: Path, trials: int, storage: str | None = None, study_name:
     if trials < 1:
         raise FlapinvError("--trials must be at least 1")
     config = Path(config)
-    try:
-        raw = tomllib.loads(config.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FlapinvError(f"{config}: config file not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise FlapinvError(f"{config}: not valid TOML ({exc}); fix the syntax") from None
+    raw = read_toml(config)
     overrides = raw.pop("sweep", {})
     base = config_from_dict(raw, source=str(config), preset=preset)
     if data is not None:

@@ -101,7 +101,7 @@ class PerBinLinear(nn.Module):
         return torch.einsum("bkci,kio->bkco", x, self.weight) + self.bias[None, :, None, :]
 
 
-def _safe_polar(re: Tensor, im: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+def safe_polar(re: Tensor, im: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Magnitude, cos and sin of the phase, and a mask of non-zero bins, with finite gradients.
 
     Uses the double-``where`` trick so that exact zeros get |X| = 0, cos = 1, sin = 0 and
@@ -190,7 +190,7 @@ class AdaptiveSpectrumLayer(nn.Module):
 
     def _features(self, re: Tensor, im: Tensor) -> Tensor:
         """Fourier features [B, Nf, F, n_ff] (|X|, cos∠X, sin∠X or |X|, ∠X; + f in Hz)."""
-        mag, cos, sin, nonzero = _safe_polar(re, im)
+        mag, cos, sin, nonzero = safe_polar(re, im)
         if self.config.phase_encoding == "angle":
             feats = [mag, _safe_angle(re, im, nonzero)]
         else:

@@ -134,13 +134,17 @@ def config_from_dict(raw: dict[str, Any], source: str = "config", preset: str | 
     return cfg
 
 
-def load_config(path: str | Path, preset: str | None = None) -> TrainConfig:
-    """Read a TOML config (optionally applying ``[presets.<preset>]``)."""
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """The raw tables of a TOML config; a missing or malformed file is a one-line error."""
     path = Path(path)
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise FlapinvError(f"{path}: config file not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise FlapinvError(f"{path}: not valid TOML ({exc}); fix the syntax") from None
-    return config_from_dict(raw, source=str(path), preset=preset)
+
+
+def load_config(path: str | Path, preset: str | None = None) -> TrainConfig:
+    """Read a TOML config (optionally applying ``[presets.<preset>]``)."""
+    return config_from_dict(read_toml(path), source=str(path), preset=preset)
