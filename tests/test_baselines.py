@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from pathlib import Path
 
@@ -197,7 +196,6 @@ def test_weights_round_trip_through_run_dir_checkpoints(name: str, tmp_path: Pat
 
 def test_informer_works_at_target_win_one() -> None:
     # The official sample count c·⌈ln L⌉ is 0 for L = 1 (factor 1): IndexError there.
-    assert 1 * math.ceil(math.log(1)) == 0
     assert prob_sample_count(1, 1) == 1
     assert prob_sample_count(1, 512) == 7
     assert prob_sample_count(5, 3) == 3  # never more than L
