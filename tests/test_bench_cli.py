@@ -133,7 +133,7 @@ def test_ablate_subset_writes_one_table(workdir: Path, capsys, monkeypatch) -> N
 def test_two_sweep_workers_share_the_default_storage(workdir: Path, capsys, monkeypatch) -> None:
     import optuna
 
-    cfg = write_config(workdir / "sweep.toml", SEQ2SEQ + SWEEP)
+    write_config(workdir / "sweep.toml", SEQ2SEQ + SWEEP)
     cmd = [sys.executable, "-m", "flapinv.bench.cli", "sweep", "sweep.toml", "--trials", "6", "--data", "toy.npz"]
     workers = [subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                for _ in range(2)]
