@@ -28,6 +28,20 @@ def _title(result: "SimResult") -> str:
     return f"{m['scenario']} · {m['controller']} · {m['vehicle']} · seed {m['seed']}"
 
 
+def _finish(plt, fig, ax, title: str, path: Path, legend_size: int = 8, legend_cols: int = 1) -> Path:
+    """Legend, axis label and title, then write ``path`` atomically and close the figure."""
+    from flapinv.atomic import atomic_path
+
+    ax[0].legend(loc="upper right", fontsize=legend_size, ncol=legend_cols)
+    ax[-1].set_xlabel("time [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    return path
+
+
 def write_plots(result: "SimResult", out: Path) -> list[Path]:
     """Write ``attitude.png``, ``wrench.png`` and ``wing_angles.png`` into ``out``."""
     out = Path(out)
@@ -39,13 +53,7 @@ def write_plots(result: "SimResult", out: Path) -> list[Path]:
         ax[i].plot(s["t"], np.degrees(s["euler"][:, i]), lw=0.8, label="attitude")
         ax[i].step(b["t"], np.degrees(b["euler_ref"][:, i]), where="post", lw=1.0, ls="--", label="setpoint")
         ax[i].set_ylabel(f"{name} [deg]")
-    ax[0].legend(loc="upper right", fontsize=8)
-    ax[-1].set_xlabel("time [s]")
-    fig.suptitle(_title(result) + ": attitude")
-    fig.tight_layout()
-    paths.append(out / "attitude.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_finish(plt, fig, ax, _title(result) + ": attitude", out / "attitude.png"))
 
     plt, fig, ax = _figure(4)
     scale = np.array([1e3, 1e6, 1e6, 1e6])
@@ -55,13 +63,7 @@ def write_plots(result: "SimResult", out: Path) -> list[Path]:
         ax[i].step(b["t"], b["model_wrench"][:, i] * scale[i], where="post", lw=0.8, ls=":", label="allocated (model)")
         ax[i].step(b["t"], b["achieved"][:, i] * scale[i], where="post", lw=0.8, label="achieved (plant mean)")
         ax[i].set_ylabel(f"{name} [{units[i]}]")
-    ax[0].legend(loc="upper right", fontsize=8)
-    ax[-1].set_xlabel("time [s]")
-    fig.suptitle(_title(result) + ": wingbeat-mean wrench")
-    fig.tight_layout()
-    paths.append(out / "wrench.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_finish(plt, fig, ax, _title(result) + ": wingbeat-mean wrench", out / "wrench.png"))
 
     plt, fig, ax = _figure(3)
     n = s["wing_angles"].shape[1]
@@ -73,11 +75,6 @@ def write_plots(result: "SimResult", out: Path) -> list[Path]:
                 ax[j].plot(tp.ravel(), np.degrees(b["predicted"][:, w, :, j]).ravel(), ".", ms=3,
                            color=line.get_color(), label=f"wing {w} predicted")
         ax[j].set_ylabel(f"{name} [deg]")
-    ax[0].legend(loc="upper right", fontsize=7, ncol=2)
-    ax[-1].set_xlabel("time [s]")
-    fig.suptitle(_title(result) + ": wing angles")
-    fig.tight_layout()
-    paths.append(out / "wing_angles.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_finish(plt, fig, ax, _title(result) + ": wing angles", out / "wing_angles.png",
+                         legend_size=7, legend_cols=2))
     return paths

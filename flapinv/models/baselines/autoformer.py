@@ -30,6 +30,7 @@ from torch import Tensor, nn
 
 from flapinv.errors import FlapinvError
 from flapinv.models.baselines.layers import (
+    WindowModel,
     AttentionLayer,
     DecompDecoderLayer,
     DecompEncoderLayer,
@@ -38,7 +39,6 @@ from flapinv.models.baselines.layers import (
     check_dropout,
     check_label_len,
     check_positive,
-    check_sizes,
     check_window,
     log_count,
 )
@@ -113,20 +113,15 @@ class AutoCorrelation(nn.Module):
         return out.permute(0, 3, 1, 2)
 
 
-class AutoformerModel(nn.Module):
+class AutoformerModel(WindowModel):
     """Force window → kinematics with Autoformer's decomposition encoder–decoder."""
 
     def __init__(
         self, config: AutoformerConfig, n_features: int, feature_win: int, target_win: int, fs: float
     ) -> None:
-        super().__init__()
-        check_sizes("Autoformer", n_features, feature_win, target_win)
+        super().__init__("Autoformer", config, n_features, feature_win, target_win)
         check_label_len("model_args", config.label_len, feature_win)
         c = config
-        self.config = config
-        self.n_features = n_features
-        self.feature_win = feature_win
-        self.target_win = target_win
 
         def correlation() -> AttentionLayer:
             return AttentionLayer(AutoCorrelation(c.factor), c.d_model, c.n_heads)

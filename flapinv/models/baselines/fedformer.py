@@ -44,6 +44,7 @@ from torch import Tensor, nn
 
 from flapinv.errors import FlapinvError
 from flapinv.models.baselines.layers import (
+    WindowModel,
     AttentionLayer,
     DecompDecoderLayer,
     DecompEncoderLayer,
@@ -52,7 +53,6 @@ from flapinv.models.baselines.layers import (
     check_dropout,
     check_label_len,
     check_positive,
-    check_sizes,
     check_window,
 )
 
@@ -165,20 +165,15 @@ class FourierCrossAttention(nn.Module):
         return out.permute(0, 3, 1, 2)
 
 
-class FEDformerModel(nn.Module):
+class FEDformerModel(WindowModel):
     """Force window → kinematics with FEDformer-f (Fourier-enhanced decomposition Transformer)."""
 
     def __init__(
         self, config: FEDformerConfig, n_features: int, feature_win: int, target_win: int, fs: float
     ) -> None:
-        super().__init__()
-        check_sizes("FEDformer", n_features, feature_win, target_win)
+        super().__init__("FEDformer", config, n_features, feature_win, target_win)
         check_label_len("model_args", config.label_len, feature_win)
         c = config
-        self.config = config
-        self.n_features = n_features
-        self.feature_win = feature_win
-        self.target_win = target_win
         dec_len = c.label_len + target_win
         rng = np.random.default_rng(c.mode_seed)
         enc_index = frequency_modes(feature_win, c.modes, c.mode_select, rng)

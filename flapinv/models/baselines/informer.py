@@ -33,6 +33,7 @@ from torch.nn import functional as F
 
 from flapinv.errors import FlapinvError
 from flapinv.models.baselines.layers import (
+    WindowModel,
     AttentionLayer,
     DataEmbedding,
     DecoderLayer,
@@ -41,7 +42,6 @@ from flapinv.models.baselines.layers import (
     check_activation,
     check_dropout,
     check_positive,
-    check_sizes,
     check_window,
 )
 
@@ -148,19 +148,14 @@ class DistilConv(nn.Module):
         return self.pool(y).transpose(1, 2)
 
 
-class InformerModel(nn.Module):
+class InformerModel(WindowModel):
     """Force window → kinematics with Informer (ProbSparse encoder with distilling, zero decoder input)."""
 
     def __init__(
         self, config: InformerConfig, n_features: int, feature_win: int, target_win: int, fs: float
     ) -> None:
-        super().__init__()
-        check_sizes("Informer", n_features, feature_win, target_win)
+        super().__init__("Informer", config, n_features, feature_win, target_win)
         c = config
-        self.config = config
-        self.n_features = n_features
-        self.feature_win = feature_win
-        self.target_win = target_win
         self.enc_embedding = DataEmbedding(n_features, c.d_model, feature_win, c.dropout, positional=True)
         self.dec_embedding = DataEmbedding(OUT_SIZE, c.d_model, target_win, c.dropout, positional=True)
         self.encoder_layers = nn.ModuleList(

@@ -58,6 +58,18 @@ def check_sizes(name: str, n_features: int, feature_win: int, target_win: int) -
         )
 
 
+class WindowModel(nn.Module):
+    """Base of the baselines: checks the window geometry and keeps it with the config."""
+
+    def __init__(self, name: str, config: object, n_features: int, feature_win: int, target_win: int) -> None:
+        super().__init__()
+        check_sizes(name, n_features, feature_win, target_win)
+        self.config = config
+        self.n_features = n_features
+        self.feature_win = feature_win
+        self.target_win = target_win
+
+
 class TokenEmbedding(nn.Module):
     """LTSF value embedding: Conv1d(c_in → d_model, kernel 3, circular padding, no bias)."""
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from flapinv.models.baselines.layers import check_sizes, check_window
+from flapinv.models.baselines.layers import WindowModel, check_window
 
 OUT_SIZE = 3
 
@@ -35,18 +35,13 @@ class NLinearConfig(LinearConfig):
     """Same options as :class:`LinearConfig`."""
 
 
-class LinearModel(nn.Module):
+class LinearModel(WindowModel):
     """LTSF-Linear: temporal Linear(H → target_win) per channel, then channel mixing F_in → 3."""
 
     subtract_last = False
 
     def __init__(self, config: LinearConfig, n_features: int, feature_win: int, target_win: int, fs: float) -> None:
-        super().__init__()
-        check_sizes(type(self).__name__, n_features, feature_win, target_win)
-        self.config = config
-        self.n_features = n_features
-        self.feature_win = feature_win
-        self.target_win = target_win
+        super().__init__(type(self).__name__, config, n_features, feature_win, target_win)
         if config.individual:
             bound = 1.0 / math.sqrt(feature_win)
             self.weight = nn.Parameter(torch.empty(n_features, target_win, feature_win).uniform_(-bound, bound))

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from torch import Tensor, nn
 
 from flapinv.models.baselines.layers import (
+    WindowModel,
     AttentionLayer,
     DataEmbedding,
     DecoderLayer,
@@ -29,7 +30,6 @@ from flapinv.models.baselines.layers import (
     check_activation,
     check_dropout,
     check_positive,
-    check_sizes,
     check_window,
 )
 
@@ -56,19 +56,14 @@ class TransformerConfig:
         check_activation(where, self.activation)
 
 
-class TransformerModel(nn.Module):
+class TransformerModel(WindowModel):
     """Force window → kinematics with an encoder–decoder Transformer and a zero decoder input."""
 
     def __init__(
         self, config: TransformerConfig, n_features: int, feature_win: int, target_win: int, fs: float
     ) -> None:
-        super().__init__()
-        check_sizes("Transformer", n_features, feature_win, target_win)
+        super().__init__("Transformer", config, n_features, feature_win, target_win)
         c = config
-        self.config = config
-        self.n_features = n_features
-        self.feature_win = feature_win
-        self.target_win = target_win
         self.enc_embedding = DataEmbedding(n_features, c.d_model, feature_win, c.dropout, positional=True)
         self.dec_embedding = DataEmbedding(OUT_SIZE, c.d_model, target_win, c.dropout, positional=True)
         self.encoder_layers = nn.ModuleList(
