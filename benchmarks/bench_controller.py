@@ -28,12 +28,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import torch
-
 from flapinv.controller.allocation import Allocator, vehicle_problem
+from flapinv.controller.chain import CONTROLLERS
 from flapinv.controller.characterize import TrainingRanges, vehicle_character
 from flapinv.controller.codegen import qp_function, time_c
 from flapinv.controller.inverse import open_model
-from flapinv.controller.simulate import CONTROLLERS, SimOptions, run
+from flapinv.controller.simulate import SimOptions, run
 from flapinv.controller.vehicle import vehicle_by_name
 
 

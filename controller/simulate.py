@@ -9,7 +9,7 @@ a wingbeat).
 
 The run starts with ``spinup_beats`` wingbeats with the body held on a stand (wings fading in
 from rest to periodic flapping at the hover command); scenario time 0 is the release, with the
-body rates and velocity of the periodic motion (:func:`_release`). Stand trim (as a vehicle is
+body rates and velocity of the periodic motion (:func:`release_state`). Stand trim (as a vehicle is
 trimmed before release): from held wingbeat ``TRIM_START`` on, every ``TRIM_EVERY`` held
 wingbeats (the passive hinges need about two wingbeats to settle after a change), each wing's
 actual lift is solved from the wrench the stand measures and the factor on the lift target
@@ -48,29 +48,29 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from flapinv.atomic import write_text_atomic
-from flapinv.controller.allocation import Allocator, vehicle_problem
+from flapinv.controller.allocation import Allocator
 from flapinv.controller.attitude import AttitudeController, euler_to_quat
-from flapinv.controller.baselines import LookupTable, QuasiSteadyInversion
-from flapinv.controller.characterize import TrainingRanges, envelope_summary, hover_check, vehicle_character
+from flapinv.controller.chain import build_chain
+from flapinv.controller.characterize import envelope_summary
 from flapinv.controller.commands import StrokePolicy
-from flapinv.controller.force_windows import ForceWindows
-from flapinv.controller.inverse import LearnedInverse, OnnxInverse, TorchInverse, check_channels
-from flapinv.controller.plant import Plant, make_context, quaternion_to_euler, stroke_input
+from flapinv.controller.inverse import OnnxInverse, TorchInverse
+from flapinv.controller.plant import (
+    Plant,
+    make_context,
+    quaternion_to_euler,
+    stroke_input,
+)
 from flapinv.controller.scenarios import scenario_by_name
 from flapinv.controller.vehicle import (
-    FORCE_CHANNELS,
-    FORCE_FS,
-    FORCE_UNITS,
     WRENCH_AXES,
     body_wrench_command_axes,
     vehicle_by_name,
 )
+
+from flapinv.atomic import write_text_atomic
 from flapinv.errors import FlapinvError
 
 Array = np.ndarray
-CONTROLLERS: tuple[str, ...] = ("learned", "qs-inversion", "lookup")
 TRIM_START = 4
 TRIM_EVERY = 2
 
@@ -107,7 +107,8 @@ class SimResult:
     series: dict[str, Array]
 
 
-def _mean_state(states: Array, body0: int) -> tuple[Array, Array, Array, Array]:
+def wingbeat_mean_state(states: Array, body0: int) -> tuple[Array, Array, Array, Array]:
+    """Mean attitude (normalised quaternion mean), rates, velocity and position of ``states``."""
     q = states[:, body0:body0 + 4]
     q = q * np.sign(q @ q[-1])[:, None]
     qm = q.mean(axis=0)
@@ -116,7 +117,7 @@ def _mean_state(states: Array, body0: int) -> tuple[Array, Array, Array, Array]:
         states[:, body0 + 10:body0 + 13].mean(0)
 
 
-def _release(x: Array, wrench: Array, dt: float, vehicle, b0: int) -> Array:
+def release_state(x: Array, wrench: Array, dt: float, vehicle, b0: int) -> Array:
     """The state at release with the periodic body motion's mean rates: a wingbeat-periodic
     torque τ(t) released at an arbitrary phase would otherwise leave the mean of ∫τ/I as a
     constant rate (and likewise the force ripple a constant velocity), so start from
@@ -142,22 +143,6 @@ def stand_trim(problem, wrench: Array, u: Array) -> Array:
     return np.clip(u[:n] / np.maximum(made, 1e-9), 0.8, 1.25)
 
 
-def make_policy(name: str, model: TorchInverse | OnnxInverse | None, windows: ForceWindows,
-                table: LookupTable, qs: QuasiSteadyInversion,
-                predictor: Callable[[Array], Array] | None = None) -> StrokePolicy:
-    """The stroke policy ``name`` (the learned one needs ``model``; ``predictor`` replaces its
-    prediction function, e.g. by one that fails)."""
-    if name == "learned":
-        if model is None:
-            raise FlapinvError("the learned controller needs a model: pass --model RUN_DIR|EXPORT_DIR")
-        return LearnedInverse(model, windows, table, predictor=predictor)
-    if name == "qs-inversion":
-        return qs
-    if name == "lookup":
-        return table
-    raise FlapinvError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
-
-
 def run(opts: SimOptions, model: TorchInverse | OnnxInverse | None = None,
         predictor: Callable[[Array], Array] | None = None) -> SimResult:
     """Run one closed-loop simulation (see the module docstring). ``model`` must be loaded
@@ -169,20 +154,8 @@ def run(opts: SimOptions, model: TorchInverse | OnnxInverse | None = None,
         raise FlapinvError(f"--duration {opts.duration!r}: must be a number of seconds in (0, 600]")
     nominal = vehicle_by_name(opts.vehicle)
     vehicle = nominal.with_wing_spread(opts.seed, opts.wing_spread)
-    if model is not None:
-        check_channels(model.info, FORCE_CHANNELS, FORCE_UNITS, FORCE_FS)
-        ranges = model.info.ranges
-    else:
-        ranges = TrainingRanges.from_provenance(None)
-    character = vehicle_character(nominal, ranges)
-    hover_check(nominal, character)
-    problem = vehicle_problem(nominal, character)
-    allocator = Allocator(problem)
-    table = LookupTable(character)
-    qs = QuasiSteadyInversion(nominal, table.bounds)
-    feature_win = model.info.feature_win if model is not None else 512
-    windows = ForceWindows(character, FORCE_FS, feature_win)
-    pol = make_policy(opts.controller, model, windows, table, qs, predictor)
+    chain = build_chain(opts.vehicle, opts.controller, model, predictor)
+    character, problem, allocator, pol = chain.character, chain.problem, chain.allocator, chain.policy
     plant = Plant(vehicle, opts.steps_per_beat)
     period = 1.0 / vehicle.flap_hz
     attitude = AttitudeController(nominal, period, actuated=problem.actuated)
@@ -208,7 +181,7 @@ def run(opts: SimOptions, model: TorchInverse | OnnxInverse | None = None,
     for k in range(n_spin + n_run):
         held = k < n_spin
         t_beat = (k - n_spin) * period
-        q, rates, vel, pos = _mean_state(last_states, b0)
+        q, rates, vel, pos = wingbeat_mean_state(last_states, b0)
         sp = scenario.setpoint(max(t_beat, 0.0))
         q_ref = euler_to_quat(*sp.euler)
         cmd = attitude.command(q, rates, vel, pos, q_ref, sp.rates, sp.altitude, hold=held,
@@ -240,7 +213,7 @@ def run(opts: SimOptions, model: TorchInverse | OnnxInverse | None = None,
         if held and opts.stand_trim and k >= TRIM_START and (k - TRIM_START) % TRIM_EVERY == 0:
             trim = trim * stand_trim(problem, body_wrench_command_axes(wrench[:3], wrench[3:]), alloc.u)
         if k == n_spin - 1:
-            x = _release(x, wrench_series, plant.dt, vehicle, b0)
+            x = release_state(x, wrench_series, plant.dt, vehicle, b0)
         if held:
             continue
         r = recs
@@ -319,7 +292,7 @@ def _metrics(opts: SimOptions, scenario, vehicle, problem, allocator: Allocator,
     pol_s = beats["policy_s"] * 1e3
     pol: dict[str, Any] = {
         "name": policy.name,
-        "calls": int(len(pol_s)),
+        "calls": len(pol_s),
         "nan_fallbacks": int(beats["policy_fallback"].sum()),
         "clipped_commands": int(beats["policy_clipped"].sum()),
         "time_ms_p50": float(np.percentile(pol_s, 50)),
@@ -340,7 +313,7 @@ def _metrics(opts: SimOptions, scenario, vehicle, problem, allocator: Allocator,
         "model": None if model is None else {"kind": model.info.kind, "source": model.info.source},
         "options": asdict(opts),
         "duration_s": duration,
-        "wingbeats": int(len(beats["t"])),
+        "wingbeats": len(beats["t"]),
         "flap_hz": vehicle.flap_hz,
         "envelope": envelope_summary(character),
         "wrench": {"tracking_error": tracking, "axes": per_axis},

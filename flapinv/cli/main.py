@@ -10,7 +10,9 @@ from flapinv import __version__
 from flapinv.bench import cli as bench_cli
 from flapinv.cli import data_cmd, train_cmd
 from flapinv.controller import cli as controller_cli
+from flapinv.demo import cli as demo_cli
 from flapinv.firmware_sim import cli as firmware_cli
+from flapinv.mavlink_bridge import cli as bridge_cli
 from flapinv.errors import FlapinvError
 
 
@@ -32,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench_cli.register(sub)
     controller_cli.register(sub)
     firmware_cli.register(sub)
+    bridge_cli.register(sub)
+    demo_cli.register(sub)
     return parser
 
 

@@ -1,0 +1,113 @@
+"""The stages of ``flapinv demo`` on the embedded default data, and where each writes.
+
+data → train (quick Seq2Seq+ASL on bench-air) → evaluate → export (``flapinv-export --int8``) →
+embedded (the embedded preset: train, evaluate, export — the model sized for a Cortex-M4F) →
+firmware (its int8 C on emulated Cortex-M4F, budget verdict) → controller (closed-loop hover and
+roll step with the quick model) → hil (lockstep replay of the step-roll fixture through the
+bridge, golden check) → report.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from flapinv.demo.stages import ROOT, Command, Stage
+
+CONFIG = ROOT / "configs" / "bench-air-seq2seq-asl.toml"
+EMBEDDED_CONFIG = ROOT / "configs" / "bench-air-seq2seq-asl-embedded.toml"
+FIXTURE = ROOT / "hil_fixtures" / "step-roll"
+SCENARIOS = ("hover", "step-roll")
+FIRMWARE_TARGET = "cortex-m4"
+
+
+@dataclass(frozen=True)
+class Paths:
+    """Every output location under ``out``."""
+
+    out: Path
+
+    @property
+    def run(self) -> Path:
+        return self.out / "runs" / "bench-air-seq2seq-asl-quick"
+
+    @property
+    def export(self) -> Path:
+        return self.out / "exports" / "bench-air-seq2seq-asl-quick"
+
+    @property
+    def embedded_run(self) -> Path:
+        return self.out / "runs" / "bench-air-seq2seq-asl-embedded-quick"
+
+    @property
+    def embedded_export(self) -> Path:
+        return self.out / "exports" / "bench-air-seq2seq-asl-embedded-quick"
+
+    @property
+    def data(self) -> Path:
+        return self.out / "demo" / "data"
+
+    @property
+    def firmware(self) -> Path:
+        return self.out / "firmware" / f"{FIRMWARE_TARGET}.json"
+
+    @property
+    def sim(self) -> Path:
+        return self.out / "sim"
+
+    @property
+    def hil(self) -> Path:
+        return self.out / "hil" / f"{FIXTURE.name}.json"
+
+    @property
+    def report(self) -> Path:
+        return self.out / "report"
+
+
+def _train(config: Path, run: Path, export: Path, data: str | None) -> tuple[Command, ...]:
+    d = ("--data", data) if data else ()
+    return (Command(("flapinv", "train", str(config), "--preset", "quick", "--out", str(run), *d),
+                    resume_if=run / "state" / "trainer.json"),
+            Command(("flapinv", "evaluate", str(run), *d)),
+            Command(("flapinv-export", "--int8", str(run), "-o", str(export), "--force", *d)))
+
+
+def stages(p: Paths, data: str | None = None) -> list[Stage]:
+    """The demo's stages for outputs under ``p.out``; ``data`` (a recording in a supported format)
+    replaces the simulated bench-air data for training, evaluation and export."""
+    from flapinv.demo.report import write_report
+
+    data_cmds = [Command(("flapinv", "data", "build", "all", "--no-progress"))]
+    for ds in ("bench-air", "oil-bayiz"):
+        data_cmds.append(Command(("flapinv", "data", "info", ds), stdout=p.data / f"{ds}.txt"))
+        data_cmds.append(Command(("flapinv", "data", "plot", ds, "--event", "0", "-o", str(p.data / f"{ds}.png"))))
+    train_cmd, eval_cmd, export_cmd = _train(CONFIG, p.run, p.export, data)
+    data_inputs = (Path(data),) if data and Path(data).exists() else ()
+    sim = [Command(("flapinv", "simulate", "--scenario", ",".join(SCENARIOS), "--controller", "learned",
+                    "--model", str(p.run), "--out", str(p.sim)))]
+    return [
+        Stage("data", "simulate bench-air and oil-bayiz (cached by parameters), summaries and plots",
+              tuple(data_cmds), outputs=(p.data / "bench-air.txt", p.data / "bench-air.png",
+                                         p.data / "oil-bayiz.txt", p.data / "oil-bayiz.png")),
+        Stage("train", "train Seq2Seq+ASL on bench-air, quick preset", (train_cmd,), inputs=(CONFIG, *data_inputs),
+              outputs=(p.run / "model.safetensors",)),
+        Stage("evaluate", "per-event test MAE against the training-mean baseline", (eval_cmd,),
+              outputs=(p.run / "eval" / "test.json",)),
+        Stage("export", "flapinv-export --int8: ONNX fp32/int8, C kernel, parity report", (export_cmd,),
+              outputs=(p.export / "report.json",)),
+        Stage("embedded", "train, evaluate and export the embedded preset (sized for a Cortex-M4F)",
+              _train(EMBEDDED_CONFIG, p.embedded_run, p.embedded_export, data), inputs=(EMBEDDED_CONFIG, *data_inputs),
+              outputs=(p.embedded_export / "report.json",)),
+        Stage("firmware", "int8 C of the embedded model as firmware on emulated Cortex-M4F (QEMU), budget",
+              (Command(("flapinv", "firmware", "run", str(p.embedded_export), "--target", FIRMWARE_TARGET,
+                        "--events", "test", "--check-budget", "--json", str(p.firmware))),),
+              outputs=(p.firmware,)),
+        Stage("controller", "closed-loop hover and roll step against the physics plant", tuple(sim),
+              outputs=tuple(p.sim / f"{s}-learned" / "metrics.json" for s in SCENARIOS)),
+        Stage("hil", "lockstep replay of the step-roll fixture through the MAVLink bridge, golden check",
+              (Command(("flapinv", "hil", "replay", str(FIXTURE), "--lockstep", "--summary", str(p.hil))),),
+              inputs=(FIXTURE,), outputs=(p.hil,)),
+        Stage("report", "report/index.md + PNGs and a self-contained report/index.html", (),
+              inputs=(ROOT / "flapinv" / "demo",),
+              outputs=(p.report / "index.md", p.report / "index.html"), python=lambda: write_report(p)),
+    ]

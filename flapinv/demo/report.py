@@ -1,0 +1,249 @@
+"""The demo report: ``report/index.md`` with its PNGs, and a self-contained ``report/index.html``.
+
+Built from what the stages wrote (dataset summaries and plots, the run's metrics and evaluation,
+the export report, the firmware report, the closed-loop metrics and plots, the HIL replay
+summary), as a list of blocks rendered twice: Markdown (images as files next to it) and HTML
+(images inlined as base64 data URIs, so the one file renders anywhere). Every figure and table
+names the command that reproduces it. The HTML sets ``data-images`` / ``data-images-loaded`` on
+``<body>`` after loading, which the test reads from headless Chromium.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from flapinv.atomic import atomic_path, write_text_atomic
+from flapinv.demo.pipeline import FIRMWARE_TARGET, FIXTURE, SCENARIOS, Paths
+from flapinv.errors import FlapinvError
+
+
+@dataclass
+class Block:
+    """``kind`` heading | text | table | image | code, with ``data``."""
+
+    kind: str
+    data: Any
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise FlapinvError(f"report: cannot read {path} ({exc}); rerun the stage that writes it") from None
+
+
+def _f(v: Any, spec: str = ".4f") -> str:
+    return "–" if v is None else format(v, spec)
+
+
+def _command(text: str) -> Block:
+    return Block("code", text)
+
+
+def training_curve(run: Path, out: Path) -> Path:
+    """Train and validation loss per epoch of a run (``metrics.jsonl``) as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    fig, ax = plt.subplots(figsize=(6, 3.2), dpi=110)
+    ax.plot([r["epoch"] for r in rows], [r["train_loss"] for r in rows], "o-", label="train")
+    ax.plot([r["epoch"] for r in rows], [r["val_loss"] for r in rows], "s-", label="validation")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("L1 loss (normalized targets)")
+    ax.set_title(f"{run.name}: training curve")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    with atomic_path(out, suffix=".png") as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return out
+
+
+def build(p: Paths) -> tuple[list[Block], list[Path]]:
+    """The report's blocks and the image files it refers to (copied into ``p.report``)."""
+    b: list[Block] = []
+    images: list[Path] = []
+    rep = p.report
+
+    def image(src: Path, name: str, caption: str, command: str) -> None:
+        dst = rep / name
+        if Path(src) != dst:
+            shutil.copyfile(src, dst)
+        images.append(dst)
+        b.append(Block("image", (name, caption)))
+        b.append(_command(command))
+
+    b.append(Block("heading", (1, "flapinv end-to-end report")))
+    b.append(Block("text", "Every stage of `flapinv demo` on the embedded default data (simulated datasets; see "
+                           "the README for real recordings). Each figure and table gives the command that "
+                           "reproduces it; `flapinv demo` reruns only stages whose inputs changed."))
+    b.append(Block("heading", (2, "Datasets")))
+    for ds in ("bench-air", "oil-bayiz"):
+        b.append(Block("code", (p.data / f"{ds}.txt").read_text().strip()))
+        image(p.data / f"{ds}.png", f"dataset-{ds}.png", f"{ds}, event 0: forces and kinematics",
+              f"flapinv data info {ds}; flapinv data plot {ds} --event 0 -o dataset-{ds}.png")
+
+    b.append(Block("heading", (2, "Training: Seq2Seq + ASL, bench-air, quick preset")))
+    image(training_curve(p.run, rep / "training-curve.png"), "training-curve.png", "train and validation loss",
+          f"flapinv train configs/bench-air-seq2seq-asl.toml --preset quick --out {p.run}")
+
+    ev = _read(p.run / "eval" / "test.json")
+    base = ev["baseline_train_mean"]
+    pa_mean, pa_med = ev["mae_per_angle_mean"], ev["mae_per_angle_median"]
+    b.append(Block("heading", (2, "Test MAE")))
+    rows = [["Seq2Seq+ASL (quick)", _f(ev["mae_mean"]), _f(ev["mae_median"]), _f(pa_mean["stroke"]),
+             _f(pa_mean["elevation"]), _f(pa_mean["pitch"]), f"{ev['n_parameters']:,}"],
+            ["training-mean baseline", _f(base["mae_mean"]), _f(base["mae_median"]), "", "", "", "0"]]
+    emb = _read(p.embedded_run / "eval" / "test.json")
+    rows.insert(1, ["Seq2Seq+ASL embedded", _f(emb["mae_mean"]), _f(emb["mae_median"]),
+                    _f(emb["mae_per_angle_mean"]["stroke"]), _f(emb["mae_per_angle_mean"]["elevation"]),
+                    _f(emb["mae_per_angle_mean"]["pitch"]), f"{emb['n_parameters']:,}"])
+    b.append(Block("table", (["model", "mean MAE [rad]", "median MAE [rad]", "φ mean", "θ mean", "ψ mean",
+                              "parameters"], rows)))
+    b.append(Block("text", f"{ev['events']} test events; batch-1 latency p50 {ev['latency_batch1']['p50_ms']:.2f} ms, "
+                           f"p99 {ev['latency_batch1']['p99_ms']:.2f} ms (PyTorch, one thread). Per-angle medians "
+                           f"φ {_f(pa_med['stroke'])}, θ {_f(pa_med['elevation'])}, ψ {_f(pa_med['pitch'])} rad."))
+    b.append(_command(f"flapinv evaluate {p.run}; flapinv evaluate {p.embedded_run}"))
+    image(p.run / "eval" / "test_prediction.png", "prediction.png", "predicted vs true kinematics, test events",
+          f"flapinv evaluate {p.run}")
+
+    b.append(Block("heading", (2, "Export: ONNX and C")))
+    for name, path in (("quick", p.export), ("embedded", p.embedded_export)):
+        er = _read(path / "report.json")
+        par = er["parity"]
+        rows = [[k, _f(v.get("max_abs_err"), ".3g"), _f(v.get("test_median_mae")),
+                 "bit-identical" if v.get("vs_golden", {}).get("all_identical") else ""]
+                for k, v in par.items()]
+        b.append(Block("text", f"**{name}** ({path.name}): {er['macs']['total']:,} MACs per window; int8 constants "
+                               f"{er['weights_bytes']['int8']['total']:,} B vs fp32 {er['weights_bytes']['fp32_c_arrays']:,} B; "
+                               f"checks: {'all pass' if all(er['checks'].values()) else er['checks']}."))
+        b.append(Block("table", (["path", "max abs err vs PyTorch [rad]", "test median MAE [rad]", "C int8 vs golden"],
+                                 rows)))
+        b.append(_command(f"flapinv-export --int8 {path.parent.parent / 'runs' / path.name} -o {path}"))
+
+    fw = _read(p.firmware)
+    t = fw["timing"]
+    b.append(Block("heading", (2, f"Firmware: embedded model on {fw['device']}")))
+    b.append(Block("table", (["budget", "need", "limit", "unit", "ok"],
+                             [[it["name"], f"{it['need']:,.0f}", f"{it['limit']:,.0f}", it["unit"],
+                               "yes" if it["ok"] else "NO"] for it in fw["budget"]])))
+    b.append(Block("text", f"{fw['windows']} test windows; {t['instructions_per_inference_max']:,} instructions per "
+                           f"inference (worst window, QEMU -icount) → {t['ms_per_inference_est']:.2f} ms at "
+                           f"{t['clock_hz'] / 1e6:.0f} MHz with CPI {t['cpi']}; deadline misses "
+                           f"{fw['deadline']['misses']}; parity vs golden: "
+                           f"{'bit-identical' if fw['parity_vs_golden']['ok'] else 'DIFFERS'}. Verdict: "
+                           f"**{'fits the budget' if fw['fits_budget'] else 'over budget'}**."))
+    b.append(_command(f"flapinv firmware run {p.embedded_export} --target {FIRMWARE_TARGET} --events test "
+                      "--check-budget"))
+
+    b.append(Block("heading", (2, "Controller: closed loop against the physics plant")))
+    rows = []
+    for sc in SCENARIOS:
+        m = _read(p.sim / f"{sc}-learned" / "metrics.json")
+        rows.append([sc, _f(m["wrench"]["tracking_error"], ".3f"), _f(m["attitude"]["angle_rms_deg"], ".2f"),
+                     _f(m["attitude"]["angle_max_deg"], ".2f"), _f(m["settling_time_s"], ".2f"),
+                     str(m["allocation"]["fallbacks"]), str(m["policy"]["nan_fallbacks"]),
+                     _f(m["speed"]["x_real_time"], ".1f")])
+    b.append(Block("table", (["scenario", "wrench tracking error", "attitude RMS [deg]", "max [deg]", "settling [s]",
+                              "alloc fallbacks", "policy NaN fallbacks", "× real time"], rows)))
+    cmd = f"flapinv simulate --scenario {','.join(SCENARIOS)} --controller learned --model {p.run} --out {p.sim}"
+    for sc in SCENARIOS:
+        for fig in ("attitude", "wrench"):
+            image(p.sim / f"{sc}-learned" / f"{fig}.png", f"sim-{sc}-{fig}.png", f"{sc}: {fig}", cmd)
+
+    h = _read(p.hil)
+    hb = h["bridge"]
+    b.append(Block("heading", (2, f"HIL replay: {FIXTURE.name} fixture through the MAVLink bridge (lockstep)")))
+    g = h.get("golden", {})
+    b.append(Block("table", (["simulated s", "× real time", "setpoints", "wing commands", "bad frames",
+                              "failsafe entries", "golden outputs compared", "differences", "verdict"],
+                             [[_f(h["simulated_s"], ".2f"), _f(h["x_real_time"], ".1f"), str(hb["setpoints"]),
+                               str(h["wing_commands"]), str(hb["bad_frames"]), str(hb["failsafe_events"]),
+                               str(g.get("compared", "–")), str(len(g.get("differences", []))),
+                               "OK" if h["ok"] else "REGRESSION"]])))
+    b.append(_command(f"flapinv hil replay {FIXTURE.relative_to(FIXTURE.parents[1])} --lockstep"))
+    return b, images
+
+
+def stage_table(states: list[dict]) -> Block:
+    return Block("table", (["stage", "seconds (when it last ran)", "log"],
+                           [[s["stage"], f"{s['seconds']:.0f}", s.get("log", "")] for s in states]))
+
+
+def to_markdown(blocks: list[Block]) -> str:
+    out: list[str] = []
+    for blk in blocks:
+        if blk.kind == "heading":
+            out.append("#" * blk.data[0] + " " + blk.data[1])
+        elif blk.kind == "text":
+            out.append(blk.data)
+        elif blk.kind == "code":
+            out.append("```\n" + blk.data + "\n```")
+        elif blk.kind == "image":
+            out.append(f"![{blk.data[1]}]({blk.data[0]})")
+        elif blk.kind == "table":
+            head, rows = blk.data
+            out.append("\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+                                 + ["| " + " | ".join(r) + " |" for r in rows]))
+    return "\n\n".join(out) + "\n"
+
+
+def _inline(text: str) -> str:
+    """HTML of one text line with ``code`` and **bold** spans."""
+    parts = html.escape(text).split("`")
+    s = "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
+    bold = s.split("**")
+    return "".join(f"<b>{p}</b>" if i % 2 else p for i, p in enumerate(bold))
+
+
+def to_html(blocks: list[Block], image_dir: Path) -> str:
+    body: list[str] = []
+    for blk in blocks:
+        if blk.kind == "heading":
+            body.append(f"<h{blk.data[0]}>{html.escape(blk.data[1])}</h{blk.data[0]}>")
+        elif blk.kind == "text":
+            body.append(f"<p>{_inline(blk.data)}</p>")
+        elif blk.kind == "code":
+            body.append(f"<pre>{html.escape(blk.data)}</pre>")
+        elif blk.kind == "image":
+            data = base64.b64encode((image_dir / blk.data[0]).read_bytes()).decode()
+            body.append(f'<figure><img alt="{html.escape(blk.data[1])}" src="data:image/png;base64,{data}">'
+                        f"<figcaption>{html.escape(blk.data[1])}</figcaption></figure>")
+        elif blk.kind == "table":
+            head, rows = blk.data
+            body.append("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"
+                        + "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in rows)
+                        + "</table>")
+    style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em;line-height:1.4}"
+             "table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #bbb;padding:.2em .5em;"
+             "text-align:right}th{background:#eee}pre{background:#f6f6f6;padding:.5em;overflow-x:auto}"
+             "img{max-width:100%}figure{margin:1em 0}figcaption{color:#555;font-size:.9em}")
+    script = ("window.addEventListener('load',function(){var im=document.images,n=0;for(var i=0;i<im.length;i++)"
+              "{if(im[i].complete&&im[i].naturalWidth>0)n++;}document.body.setAttribute('data-images',im.length);"
+              "document.body.setAttribute('data-images-loaded',n);});")
+    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>flapinv report</title>"
+            f"<style>{style}</style><script>{script}</script></head><body>\n" + "\n".join(body) + "\n</body></html>\n")
+
+
+def write_report(p: Paths, states: list[dict] | None = None) -> Path:
+    """Write ``report/index.md`` (+ PNGs) and ``report/index.html``; returns the HTML path."""
+    p.report.mkdir(parents=True, exist_ok=True)
+    blocks, _ = build(p)
+    state_dir = p.out / "demo" / "state"
+    states = states or sorted((json.loads(f.read_text()) for f in state_dir.glob("*.json")),
+                              key=lambda s: s.get("order", 0))
+    if states:
+        blocks += [Block("heading", (2, "Stages")), stage_table(states)]
+    write_text_atomic(p.report / "index.md", to_markdown(blocks))
+    write_text_atomic(p.report / "index.html", to_html(blocks, p.report))
+    return p.report / "index.html"

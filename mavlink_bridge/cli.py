@@ -1,0 +1,194 @@
+"""``flapinv bridge``, ``flapinv autopilot-sim`` and ``flapinv hil record|replay``.
+
+Bad input (an unknown scenario or mode, a URL that cannot be opened, a missing fixture file, a
+bad ``--inject`` item) is one line and exit 2; a replay that differs from its golden outputs or
+loses commands prints the differences and exits 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from flapinv.atomic import write_text_atomic
+from flapinv.errors import FlapinvError
+
+DEFAULT_AUTOPILOT = "udpout:127.0.0.1:14550"
+DEFAULT_BRIDGE = "udpin:127.0.0.1:14550"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``bridge``, ``autopilot-sim`` and ``hil``."""
+    br = sub.add_parser("bridge", help="MAVLink bridge: autopilot setpoints → controller chain → wing commands")
+    br.add_argument("--autopilot", default=DEFAULT_AUTOPILOT,
+                    help=f"pymavlink URL of the autopilot link (default {DEFAULT_AUTOPILOT}: talk first)")
+    br.add_argument("--model", type=Path, default=None, help="run directory, export folder or .onnx (default: lookup table)")
+    br.add_argument("--vehicle", default="pair")
+    br.add_argument("--duration", type=float, default=None, help="seconds to run (default: until Ctrl-C)")
+    br.add_argument("--heartbeat-timeout", type=float, default=2.0)
+    br.add_argument("--setpoint-timeout", type=float, default=0.25)
+    br.add_argument("--setpoint-rate", type=float, default=50.0, help="Hz the attitude loop is updated at")
+    br.set_defaults(func=cmd_bridge)
+
+    ap = sub.add_parser("autopilot-sim", help="simulated FW-MAV autopilot (plant in the loop) on a MAVLink link")
+    ap.add_argument("--bridge", default=DEFAULT_BRIDGE, help=f"pymavlink URL (default {DEFAULT_BRIDGE}: listen)")
+    _autopilot_args(ap)
+    ap.add_argument("--tlog", type=Path, default=None, help="write the session (both directions) as a tlog")
+    ap.add_argument("--summary", type=Path, default=None, help="write the summary JSON here")
+    ap.set_defaults(func=cmd_autopilot)
+
+    hil = sub.add_parser("hil", help="HIL fixtures: record a lockstep session, replay it through the bridge")
+    hsub = hil.add_subparsers(dest="hil_command", required=True, metavar="ACTION")
+    rec = hsub.add_parser("record", help="fly a scenario in lockstep and write a fixture folder")
+    rec.add_argument("--model", type=Path, required=True, help="ONNX model or export folder the bridge runs")
+    rec.add_argument("--out", type=Path, required=True, help="fixture folder (replaced atomically)")
+    _autopilot_args(rec)
+    rec.set_defaults(func=cmd_record)
+    rep = hsub.add_parser("replay", help="replay a fixture through the bridge and compare with its golden outputs")
+    rep.add_argument("fixture", type=Path)
+    rep.add_argument("--rate", default=None, help="1, 10, … × real time, or max (lockstep only; its default)")
+    rep.add_argument("--lockstep", action="store_true", help="simulated clock, deterministic (default: real time "
+                     "over UDP on 127.0.0.1)")
+    rep.add_argument("--inject", default=None, metavar="SPEC",
+                     help="faults: drop=P,jitter=MS,reorder=P,duplicate=P,corrupt=P,heartbeat-loss=T:D,blackout=T:D")
+    rep.add_argument("--seek", type=float, default=0.0, help="start at this fixture time (s)")
+    rep.add_argument("--duration", type=float, default=None, help="replay this many seconds")
+    rep.add_argument("--types", default=None, help="comma list of message types to deliver (default all)")
+    rep.add_argument("--model", type=Path, default=None, help="replay with this model instead of the fixture's")
+    rep.add_argument("--seed", type=int, default=0, help="seed of the fault injection")
+    rep.add_argument("--summary", type=Path, default=None, help="write the summary JSON here")
+    rep.set_defaults(func=cmd_replay)
+
+
+def _autopilot_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="hover", help="hover, step-roll, step-pitch, yaw-turn, gust")
+    p.add_argument("--mode", default="attitude", help="attitude (SET_ATTITUDE_TARGET) or wrench (FLAPINV_WRENCH_SETPOINT)")
+    p.add_argument("--duration", type=float, default=None, help="seconds after the release (default: the scenario's)")
+    p.add_argument("--rate", type=float, default=50.0, help="setpoint rate, Hz (default 50)")
+    p.add_argument("--vehicle", default="pair")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--wing-spread", type=float, default=0.0)
+
+
+def _autopilot_config(args: argparse.Namespace):
+    from flapinv.mavlink_bridge.autopilot import AutopilotConfig
+
+    return AutopilotConfig(scenario=args.scenario, mode=args.mode, vehicle=args.vehicle, duration=args.duration,
+                           setpoint_hz=args.rate, seed=args.seed, wing_spread=args.wing_spread)
+
+
+def _command() -> str:
+    return "flapinv " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def cmd_bridge(args: argparse.Namespace) -> int:
+    from flapinv.mavlink_bridge.core import BridgeConfig
+    from flapinv.mavlink_bridge.link import BridgeLink
+    from flapinv.mavlink_bridge.replay import build_bridge
+
+    cfg = BridgeConfig(heartbeat_timeout_s=args.heartbeat_timeout, setpoint_timeout_s=args.setpoint_timeout,
+                       setpoint_hz=args.setpoint_rate)
+    core = build_bridge(args.model, args.vehicle, cfg)
+    link = BridgeLink(core, args.autopilot).start()
+    print(f"bridge: {args.autopilot}, model {core.model_name}, vehicle {args.vehicle}", flush=True)
+    t0 = time.monotonic()
+    try:
+        while args.duration is None or time.monotonic() - t0 < args.duration:
+            time.sleep(min(1.0, args.duration or 1.0))
+            s = core.stats
+            print(f"bridge: state {['waiting', 'active', 'failsafe'][core.state]}, setpoints {s.setpoints}, "
+                  f"commands {s.commands}, bad frames {s.bad_frames}, ignored {s.ignored}, "
+                  f"failsafes {s.failsafe_events}", flush=True)
+            if link.endpoint.errors:
+                raise link.endpoint.errors[0]
+    except KeyboardInterrupt:
+        pass
+    finally:
+        link.close()
+    return 0
+
+
+def cmd_autopilot(args: argparse.Namespace) -> int:
+    from flapinv.mavlink_bridge.autopilot import AutopilotSim
+    from flapinv.mavlink_bridge.link import AutopilotLink
+    from flapinv.mavlink_bridge.tlog import TlogWriter
+
+    sim = AutopilotSim(_autopilot_config(args))
+    tlog = TlogWriter(args.tlog) if args.tlog else None
+    try:
+        summary = AutopilotLink(sim, args.bridge, tlog).run()
+    except BaseException:
+        if tlog is not None:
+            tlog.abort()
+        raise
+    if tlog is not None:
+        tlog.close()
+    text = json.dumps(summary, indent=2, sort_keys=True)
+    if args.summary:
+        write_text_atomic(args.summary, text + "\n")
+    print(text)
+    return 0
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from flapinv.mavlink_bridge.record import record_fixture
+
+    meta = record_fixture(args.out, args.model, _autopilot_config(args), command=_command())
+    s = meta["autopilot_summary"]
+    print(f"wrote {args.out}: {meta['records']} tlog records, {meta['outputs']} bridge outputs; "
+          f"attitude RMS {s.get('attitude_rms_deg')} deg, deadline misses {s['counts'].get('deadline_misses', 0)}")
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from flapinv.mavlink_bridge.replay import ReplayOptions, replay
+
+    rate = None
+    if args.rate not in (None, "max"):
+        try:
+            rate = float(args.rate)
+        except ValueError:
+            raise FlapinvError(f"--rate {args.rate!r}: a number (× real time) or max") from None
+    elif args.rate is None and not args.lockstep:
+        rate = 1.0
+    types = tuple(t.strip() for t in args.types.split(",") if t.strip()) if args.types else None
+    opts = ReplayOptions(lockstep=args.lockstep, rate=rate, inject=args.inject, seek_s=args.seek,
+                         duration_s=args.duration, types=types, model=args.model, seed=args.seed)
+    summary = replay(args.fixture, opts)
+    if args.summary:
+        write_text_atomic(args.summary, json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    print(format_summary(summary))
+    return 0 if summary["ok"] else 1
+
+
+def format_summary(s: dict) -> str:
+    """The replay summary as a few readable lines."""
+    b = s["bridge"]
+    lat = s["latency_ms"]
+    lines = [
+        f"replay {s['fixture']} ({s['mode']}, rate {s['rate']}): {s['simulated_s']:.2f} s in {s['wall_s']:.2f} s "
+        f"({s['x_real_time']:.1f}× real time)",
+        f"  in {s['packets_in']} packets, out {s['outputs']} ({s['wing_commands']} wing commands, "
+        f"{s['failsafe_commands']} failsafe)",
+        f"  bridge: setpoints {b['setpoints']}, commands {b['commands']}, bad frames {b['bad_frames']} "
+        f"(CRC {b['crc_errors']}), ignored {b['ignored']}, stale setpoints {b['stale_setpoints']}, "
+        f"failsafe entries {b['failsafe_events']} at {[round(t / 1e6, 3) for t in b['failsafe_times_us']]} s, "
+        f"recoveries {b['recoveries']} at {[round(t / 1e6, 3) for t in b['recovery_times_us']]} s",
+        f"  latency setpoint → command p50 {lat.get('p50')} ms, p99 {lat.get('p99')} ms",
+    ]
+    if "missing_commands" in s:
+        lines.append(f"  missing commands {s['missing_commands']}, deadline misses {s['deadline_misses']}")
+    if s["injected"]:
+        lines.append(f"  injected: {s['injected']}")
+    if "golden" in s:
+        g = s["golden"]
+        lines.append(f"  golden: {g['compared']} outputs compared, {len(g['differences'])} differences")
+        lines += [f"    {d}" for d in g["differences"]]
+    else:
+        lines.append("  golden: not compared (faults, type filter or seek)")
+    lines.append("  OK" if s["ok"] else "  REGRESSION")
+    return "\n".join(lines)

@@ -1,0 +1,378 @@
+"""The bridge's control logic, free of sockets and clocks: bytes and a time in, packets out.
+
+:class:`BridgeCore` is driven by :meth:`~BridgeCore.receive` (one datagram at the core's time
+``now_us``) and :meth:`~BridgeCore.poll` (timers), and collects outgoing packets that the caller
+sends (:mod:`flapinv.mavlink_bridge.link` over UDP in real time, the lockstep replay and the
+fixture recorder with simulated time), so a lockstep run is deterministic.
+
+From the autopilot (system/component ids in :class:`BridgeConfig`; anything else is ignored and
+counted): HEARTBEAT, SYSTEM_TIME (maps the core clock to autopilot boot time, min filter over
+the link delay), TIMESYNC requests (answered: tc1 = core time ns, ts1 mirrored), the state estimate ATTITUDE_QUATERNION +
+LOCAL_POSITION_NED (NED/FRD, converted to the controller's NWU/FLU by
+:mod:`~flapinv.mavlink_bridge.frames`) and setpoints:
+
+- SET_ATTITUDE_TARGET (targets = the bridge): attitude quaternion, body rates and normalised
+  thrust (0..1, hover = 0.5: thrust N = 2·weight·thrust; ignored throttle = hover). The bridge's
+  attitude loop (:class:`~flapinv.controller.attitude.AttitudeController`, updated at the
+  setpoint rate) turns it and the latest state into the torques; needs a state younger than
+  ``state_timeout_s``.
+- FLAPINV_WRENCH_SETPOINT: a wrench from the autopilot's own attitude loop (HOLD = on the stand).
+
+Every accepted setpoint runs one control step: wrench → allocation → force windows → inverse
+model (:class:`~flapinv.controller.chain.Chain`) → one FLAPINV_WING_KINEMATICS per wing for the
+next wingbeat (first boundary strictly after the setpoint time; boundaries at multiples of
+1/f in autopilot boot time) plus the HIL_ACTUATOR_CONTROLS mirror (per wing w, channels
+4w..4w+3: Φ/π, K, φ0/(π/2), lift / weight; flags bit 0 = lockstep). FLAPINV_BRIDGE_STATUS at
+``status_hz``, HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) at 1 Hz.
+
+Failsafe: no heartbeat for ``heartbeat_timeout_s`` or no setpoint for ``setpoint_timeout_s``
+after the link was up → state FAILSAFE: the lookup table's command for ``failsafe_lift`` × the
+hover lift per wing (level, bounded by the envelope) once per wingbeat; back to ACTIVE when a
+heartbeat and a setpoint are fresh again. Malformed frames and CRC errors are counted (robust
+parsing) and never stop the loop; so are setpoints that cannot be used.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from flapinv.controller.attitude import AttitudeController
+from flapinv.controller.chain import Chain
+from flapinv.controller.commands import StrokeCommand
+from flapinv.mavlink_bridge import dialect
+from flapinv.mavlink_bridge.frames import flip_quaternion, flip_vector
+
+Array = np.ndarray
+WAITING, ACTIVE, FAILSAFE = 0, 1, 2
+STATE_NAMES = {WAITING: "waiting", ACTIVE: "active", FAILSAFE: "failsafe"}
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+HIL_MODE = 32 | 128  # MAV_MODE_FLAG_HIL_ENABLED | MAV_MODE_FLAG_SAFETY_ARMED
+IGNORE_THROTTLE = 64
+F_POLICY_FALLBACK, F_CLIPPED, F_FAILSAFE, F_ALLOC_FALLBACK, F_SATURATED, F_NO_PREDICTION = 1, 2, 4, 8, 16, 32
+WRENCH_HOLD = 1
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    """Ids (``system``/``component`` of the bridge, ``autopilot_system``/``autopilot_component``
+    it listens to), timeouts (s), ``failsafe_lift`` (share of the hover lift, –),
+    ``setpoint_hz`` (the rate the attitude loop is updated at), ``status_hz`` and
+    ``lockstep`` (simulated time: status reports no compute time, the mirror sets flag 1)."""
+
+    system: int = 1
+    component: int = MAV_COMP_ID_ONBOARD_COMPUTER
+    autopilot_system: int = 1
+    autopilot_component: int = 1
+    heartbeat_timeout_s: float = 2.0
+    setpoint_timeout_s: float = 0.25
+    state_timeout_s: float = 0.1
+    failsafe_lift: float = 0.9
+    setpoint_hz: float = 50.0
+    status_hz: float = 2.0
+    lockstep: bool = False
+
+
+@dataclass
+class BridgeStats:
+    """Counters of one bridge run (all reported by FLAPINV_BRIDGE_STATUS or the replay summary)."""
+
+    datagrams: int = 0
+    messages: int = 0
+    bad_frames: int = 0
+    crc_errors: int = 0
+    ignored: int = 0
+    setpoints: int = 0
+    stale_setpoints: int = 0
+    commands: int = 0
+    allocation_fallbacks: int = 0
+    policy_fallbacks: int = 0
+    failsafe_events: int = 0
+    recoveries: int = 0
+    queue_drops: int = 0
+    by_type: Counter = field(default_factory=Counter)
+    failsafe_times_us: list[int] = field(default_factory=list)
+    recovery_times_us: list[int] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        d = {k: v for k, v in self.__dict__.items() if k != "by_type"}
+        d["by_type"] = dict(sorted(self.by_type.items()))
+        return d
+
+
+def reset_parser(parser: Any) -> None:
+    """Drop a partial frame from a pymavlink parser (its state after construction)."""
+    parser.buf = bytearray()
+    parser.buf_index = 0
+    parser.expected_length = dialect.load().HEADER_LEN_V1 + 2
+    parser.have_prefix_error = False
+
+
+def model_id(path: Path | None) -> tuple[int, str]:
+    """(first 4 bytes of the sha256 of the model's files, short name) for the status message."""
+    if path is None:
+        return 0, "none"
+    path = Path(path)
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    h = hashlib.sha256()
+    for p in files:
+        if p.suffix in (".onnx", ".safetensors", ".json"):
+            h.update(p.read_bytes())
+    return int.from_bytes(h.digest()[:4], "big"), path.stem if path.is_file() else path.name
+
+
+class BridgeCore:
+    """One bridge (see the module docstring): ``chain`` of the vehicle, ``config``, and the
+    ``model_name``/``model_id`` it reports."""
+
+    def __init__(self, chain: Chain, config: BridgeConfig | None = None, model_name: str = "",
+                 model_ident: int = 0) -> None:
+        self.chain = chain
+        self.config = cfg = config or BridgeConfig()
+        self.mod = dialect.load()
+        self.mav = dialect.mavlink(cfg.system, cfg.component)
+        self.parser = dialect.mavlink(cfg.system, cfg.component)
+        vehicle = chain.vehicle
+        self.period_us = 1e6 / vehicle.flap_hz
+        self.attitude = AttitudeController(vehicle, 1.0 / cfg.setpoint_hz, actuated=chain.problem.actuated)
+        chain.allocator.reset(chain.problem.preferred)
+        self.model_name = model_name[:16]
+        self.model_ident = int(model_ident) & 0xFFFFFFFF
+        self.stats = BridgeStats()
+        self.state = WAITING
+        self.outbox: list[bytes] = []
+        self.boot_offset_us: float | None = None
+        self.last_heartbeat_us: int | None = None
+        self.last_setpoint_us: int | None = None
+        self.attitude_state: tuple[int, Array, Array] | None = None
+        self.position_state: tuple[int, Array, Array] | None = None
+        self.last_saturated = False
+        self.seq = 0
+        self.next_heartbeat_us = 0
+        self.next_status_us = 0
+        self.next_failsafe_beat = -1
+        self.last_step_us = 0
+
+    # --- time -------------------------------------------------------------------------------
+    def boot_time_us(self, now_us: int) -> int:
+        """The autopilot boot time at core time ``now_us`` (0-offset before any SYSTEM_TIME)."""
+        return int(round(now_us - (self.boot_offset_us or 0.0)))
+
+    def next_beat(self, boot_us: float) -> int:
+        """Index of the first wingbeat boundary strictly after ``boot_us``."""
+        return int(math.floor(boot_us / self.period_us + 1e-9)) + 1
+
+    def beat_start_us(self, k: int) -> int:
+        return int(round(k * self.period_us))
+
+    # --- input ------------------------------------------------------------------------------
+    def receive(self, data: bytes, now_us: int) -> None:
+        """Parse one datagram received at ``now_us`` and act on each message in it."""
+        self.stats.datagrams += 1
+        try:
+            msgs = self.parser.parse_buffer(data) or []
+        except Exception:  # robust parsing should not raise; a parser bug must not stop control
+            self.stats.bad_frames += 1
+            reset_parser(self.parser)
+            return
+        for msg in msgs:
+            self._dispatch(msg, now_us)
+        if self.parser.buf_len() > 0:  # a datagram never continues in the next one
+            self.stats.bad_frames += 1
+            reset_parser(self.parser)
+
+    def _dispatch(self, msg: Any, now_us: int) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.stats.bad_frames += 1
+            if "CRC" in str(getattr(msg, "reason", "")):
+                self.stats.crc_errors += 1
+            return
+        self.stats.messages += 1
+        cfg = self.config
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != (cfg.autopilot_system, cfg.autopilot_component):
+            self.stats.ignored += 1
+            return
+        self.stats.by_type[kind] += 1
+        handler = getattr(self, "_on_" + kind.lower(), None)
+        if handler is None:
+            self.stats.ignored += 1
+            return
+        handler(msg, now_us)
+
+    def _targets_me(self, msg: Any) -> bool:
+        ok = (msg.target_system, msg.target_component) == (self.config.system, self.config.component)
+        if not ok:
+            self.stats.ignored += 1
+        return ok
+
+    def _on_heartbeat(self, msg: Any, now_us: int) -> None:
+        self.last_heartbeat_us = now_us
+        self._maybe_recover(now_us)
+
+    def _on_system_time(self, msg: Any, now_us: int) -> None:
+        offset = now_us - msg.time_boot_ms * 1000.0
+        self.boot_offset_us = offset if self.boot_offset_us is None else min(self.boot_offset_us, offset)
+
+    def _on_timesync(self, msg: Any, now_us: int) -> None:
+        if msg.tc1 == 0:
+            self._send(self.mav.timesync_encode(now_us * 1000, msg.ts1))
+
+    def _on_attitude_quaternion(self, msg: Any, now_us: int) -> None:
+        q = flip_quaternion([msg.q1, msg.q2, msg.q3, msg.q4])
+        self.attitude_state = (now_us, q / np.linalg.norm(q), flip_vector([msg.rollspeed, msg.pitchspeed, msg.yawspeed]))
+
+    def _on_local_position_ned(self, msg: Any, now_us: int) -> None:
+        self.position_state = (now_us, flip_vector([msg.x, msg.y, msg.z]), flip_vector([msg.vx, msg.vy, msg.vz]))
+
+    def _on_set_attitude_target(self, msg: Any, now_us: int) -> None:
+        if not self._targets_me(msg):
+            return
+        fresh = self.config.state_timeout_s * 1e6
+        if any(s is None or now_us - s[0] > fresh for s in (self.attitude_state, self.position_state)):
+            self.stats.stale_setpoints += 1
+            return
+        _, q, rates = self.attitude_state
+        _, pos, vel = self.position_state
+        q_ref = flip_quaternion(msg.q)
+        rates_ref = flip_vector([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate])
+        if not (np.isfinite(q_ref).all() and np.linalg.norm(q_ref) > 0.5 and np.isfinite(rates_ref).all()
+                and math.isfinite(msg.thrust)):
+            self.stats.stale_setpoints += 1
+            return
+        wrench = self.attitude.command(q, rates, vel, pos, q_ref / np.linalg.norm(q_ref), rates_ref,
+                                       float(pos[2]), saturated=self.last_saturated)
+        weight = self.chain.vehicle.weight
+        thrust = weight if msg.type_mask & IGNORE_THROTTLE else 2.0 * weight * min(max(msg.thrust, 0.0), 1.0)
+        wrench[0] = thrust
+        self._control(wrench, msg.time_boot_ms, now_us)
+
+    def _on_flapinv_wrench_setpoint(self, msg: Any, now_us: int) -> None:
+        if not self._targets_me(msg):
+            return
+        wrench = np.array([msg.thrust, msg.torque_x, msg.torque_y, msg.torque_z], dtype=np.float64)
+        if not np.isfinite(wrench).all():
+            self.stats.stale_setpoints += 1
+            return
+        self._control(wrench, msg.time_boot_ms, now_us)
+
+    # --- control ----------------------------------------------------------------------------
+    def _control(self, wrench: Array, setpoint_ms: int, now_us: int) -> None:
+        self.stats.setpoints += 1
+        self.last_setpoint_us = now_us
+        self._maybe_recover(now_us)
+        if self.state == WAITING and self.last_heartbeat_us is not None:
+            self.state = ACTIVE
+        if self.state != ACTIVE:
+            return
+        t0 = time.perf_counter()
+        k = self.next_beat(setpoint_ms * 1000.0)
+        alloc, stroke = self.chain.allocate_and_command(wrench, k * self.period_us * 1e-6)
+        n = self.chain.vehicle.n_wings
+        self.last_saturated = bool(alloc.saturated[:n].any())
+        flags = np.zeros(n, dtype=np.int64)
+        flags |= np.where(alloc.saturated[:n], F_SATURATED, 0)
+        if alloc.fallback:
+            flags |= F_ALLOC_FALLBACK
+            self.stats.allocation_fallbacks += 1
+        self._emit_command(stroke, alloc.u[:n], flags, k, setpoint_ms, now_us)
+        self.last_step_us = 0 if self.config.lockstep else int((time.perf_counter() - t0) * 1e6)
+
+    def _emit_command(self, stroke: StrokeCommand, lifts: Array, flags: Array, k: int, setpoint_ms: int,
+                      now_us: int) -> None:
+        n = len(lifts)
+        if stroke.fallback is not None:
+            flags = flags | np.where(stroke.fallback, F_POLICY_FALLBACK, 0)
+            self.stats.policy_fallbacks += int(np.sum(stroke.fallback))
+        if stroke.clipped is not None:
+            flags = flags | np.where(stroke.clipped, F_CLIPPED, 0)
+        if stroke.predicted is None:
+            flags = flags | F_NO_PREDICTION
+            phases = np.array([0.25, 0.75])
+        else:
+            phases = np.asarray(stroke.phases, dtype=np.float64)
+        t_us = self.boot_time_us(now_us)
+        f = self.chain.vehicle.flap_hz
+        controls = np.zeros(16)
+        for w in range(n):
+            amp, shape, offset = (float(v) for v in stroke.strokes[w])
+            if stroke.predicted is None:
+                stroke_at = np.array([offset + 0.5 * amp, offset - 0.5 * amp])
+                elev = pitch = np.zeros(2)
+            else:
+                stroke_at = stroke.predicted[w, :, 0]
+                elev, pitch = stroke.predicted[w, :, 1], stroke.predicted[w, :, 2]
+            self._send(self.mod.MAVLink_flapinv_wing_kinematics_message(
+                t_us, self.beat_start_us(k), setpoint_ms, self.seq & 0xFFFFFFFF, w, int(flags[w]), f, amp, shape,
+                offset, float(lifts[w]), phases.tolist(), np.asarray(stroke_at).tolist(),
+                np.asarray(elev).tolist(), np.asarray(pitch).tolist()))
+            if w < 4:
+                controls[4 * w:4 * w + 4] = [amp / np.pi, shape, offset / (np.pi / 2.0),
+                                             float(lifts[w]) / self.chain.vehicle.weight]
+        self._send(self.mav.hil_actuator_controls_encode(t_us, np.clip(controls, -1.0, 1.0).tolist(), HIL_MODE,
+                                                         1 if self.config.lockstep else 0))
+        self.seq += 1
+        self.stats.commands += 1
+
+    # --- timers -----------------------------------------------------------------------------
+    def _maybe_recover(self, now_us: int) -> None:
+        if self.state == FAILSAFE and self._link_fresh(now_us):
+            self.state = ACTIVE
+            self.stats.recoveries += 1
+            self.stats.recovery_times_us.append(now_us)
+
+    def _link_fresh(self, now_us: int) -> bool:
+        cfg = self.config
+        return (self.last_heartbeat_us is not None and self.last_setpoint_us is not None
+                and now_us - self.last_heartbeat_us <= cfg.heartbeat_timeout_s * 1e6
+                and now_us - self.last_setpoint_us <= cfg.setpoint_timeout_s * 1e6)
+
+    def poll(self, now_us: int) -> None:
+        """Timers at core time ``now_us``: heartbeat, status, failsafe entry and its commands."""
+        if self.state == ACTIVE and not self._link_fresh(now_us):
+            self.state = FAILSAFE
+            self.stats.failsafe_events += 1
+            self.stats.failsafe_times_us.append(now_us)
+            self.next_failsafe_beat = -1
+        if self.state == FAILSAFE:
+            k = self.next_beat(self.boot_time_us(now_us))
+            if k != self.next_failsafe_beat:
+                self.next_failsafe_beat = k
+                self._failsafe_command(k, now_us)
+        if now_us >= self.next_heartbeat_us:
+            self.next_heartbeat_us = now_us + 1_000_000
+            self._send(self.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0,
+                                                 4 if self.state != FAILSAFE else 5))
+        if now_us >= self.next_status_us:
+            self.next_status_us = now_us + int(1e6 / self.config.status_hz)
+            self._send(self.status_message(now_us))
+
+    def _failsafe_command(self, k: int, now_us: int) -> None:
+        n = self.chain.vehicle.n_wings
+        lift = self.config.failsafe_lift * self.chain.vehicle.weight / n
+        lifts = np.full(n, lift)
+        stroke = self.chain.table.command(lifts, np.zeros(n), k * self.period_us * 1e-6)
+        self._emit_command(stroke, lifts, np.full(n, F_FAILSAFE), k, 0, now_us)
+
+    def status_message(self, now_us: int) -> Any:
+        s = self.stats
+        return self.mod.MAVLink_flapinv_bridge_status_message(
+            self.boot_time_us(now_us), self.state, min(s.failsafe_events, 0xFFFF), s.commands, s.setpoints,
+            s.allocation_fallbacks, s.policy_fallbacks, s.bad_frames, s.ignored, s.queue_drops, self.model_ident,
+            min(self.last_step_us, 0xFFFFFFFF), self.model_name.encode())
+
+    def _send(self, msg: Any) -> None:
+        self.outbox.append(msg.pack(self.mav))
+
+    def take(self) -> list[bytes]:
+        """The packets produced since the last call, in order."""
+        out, self.outbox = self.outbox, []
+        return out

@@ -1,0 +1,214 @@
+"""Real-time endpoints over pymavlink UDP connections (loopback in every test).
+
+Each endpoint owns one ``mavutil`` connection (``udpin:HOST:PORT`` listens and answers the peers
+it has heard, ``udpout:HOST:PORT`` talks first; any mavutil URL works) and two threads: a
+reader that stamps each datagram with its arrival time and puts it in a bounded queue (when
+full the oldest datagram is dropped and counted, so a flood never grows memory or stalls the
+reader), and the loop that drains the queue into the clock-free core and runs its timers.
+pymavlink sockets are non-blocking, so sending from the loop never waits on I/O.
+"""
+
+from __future__ import annotations
+
+import queue
+import select
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from flapinv.mavlink_bridge import dialect
+
+from flapinv.errors import FlapinvError
+
+QUEUE_SIZE = 1024
+
+
+def connect(url: str, system: int, component: int) -> Any:
+    """A pymavlink connection of ``url`` with the flapinv dialect; one-line error if it cannot open."""
+    dialect.load()
+    from pymavlink import mavutil
+
+    if not url.startswith(("udpin:", "udpout:", "udp:", "tcp:", "tcpin:")):
+        raise FlapinvError(f"{url!r}: expected a MAVLink URL such as udpin:127.0.0.1:14550 or udpout:127.0.0.1:14550")
+    try:
+        return mavutil.mavlink_connection(url, source_system=system, source_component=component,
+                                          dialect=dialect.DIALECT, autoreconnect=False)
+    except (OSError, ValueError) as exc:
+        raise FlapinvError(f"{url}: cannot open the MAVLink connection ({exc})") from None
+
+
+class Endpoint:
+    """A reader thread feeding ``on_datagram(data, t_arrival)`` and a loop calling ``on_idle(now)``
+    at least every ``poll_s``; ``clock`` gives seconds (monotonic)."""
+
+    def __init__(self, conn: Any, on_datagram: Callable[[bytes, float], None], on_idle: Callable[[float], None],
+                 clock: Callable[[], float] = time.monotonic, poll_s: float = 0.002,
+                 queue_size: int = QUEUE_SIZE) -> None:
+        self.conn = conn
+        self.on_datagram, self.on_idle, self.clock, self.poll_s = on_datagram, on_idle, clock, poll_s
+        self.rx: queue.Queue[tuple[bytes, float]] = queue.Queue(maxsize=queue_size)
+        self.queue_drops = 0
+        self.received = 0
+        self.errors: list[BaseException] = []
+        self._stop = threading.Event()
+        self._threads = [threading.Thread(target=self._read, daemon=True, name="mav-reader"),
+                         threading.Thread(target=self._loop, daemon=True, name="mav-loop")]
+
+    def start(self) -> Endpoint:
+        for th in self._threads:
+            th.start()
+        return self
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        for th in self._threads:
+            th.join(timeout)
+
+    def close(self) -> None:
+        self.stop()
+        self.conn.close()
+
+    def send(self, packet: bytes) -> None:
+        self.conn.write(packet)
+
+    def _read(self) -> None:
+        port = self.conn.port
+        while not self._stop.is_set():
+            ready, _, _ = select.select([port], [], [], 0.05)
+            if not ready:
+                continue
+            while True:
+                data = self.conn.recv()
+                if not data:
+                    break
+                self.received += 1
+                item = (bytes(data), self.clock())
+                try:
+                    self.rx.put_nowait(item)
+                except queue.Full:
+                    try:
+                        self.rx.get_nowait()
+                    except queue.Empty:
+                        pass
+                    self.queue_drops += 1
+                    self.rx.put_nowait(item)
+
+    def _loop(self) -> None:
+        try:
+            while not self._stop.is_set():
+                try:
+                    data, t = self.rx.get(timeout=self.poll_s)
+                    self.on_datagram(data, t)
+                    while True:
+                        data, t = self.rx.get_nowait()
+                        self.on_datagram(data, t)
+                except queue.Empty:
+                    pass
+                self.on_idle(self.clock())
+        except BaseException as exc:  # reported by the owner; the thread must not die silently
+            self.errors.append(exc)
+            self._stop.set()
+
+
+class BridgeLink:
+    """A :class:`~flapinv.mavlink_bridge.core.BridgeCore` served over ``url`` in real time (core
+    time = µs of ``clock`` since start × ``rate``)."""
+
+    def __init__(self, core: Any, url: str, rate: float = 1.0, queue_size: int = QUEUE_SIZE) -> None:
+        self.core = core
+        self.rate = rate
+        self.conn = connect(url, core.config.system, core.config.component)
+        self.t0 = time.monotonic()
+        self.lock = threading.Lock()
+        self.endpoint = Endpoint(self.conn, self._datagram, self._idle, queue_size=queue_size)
+
+    def now_us(self, t: float) -> int:
+        return int((t - self.t0) * 1e6 * self.rate)
+
+    def _datagram(self, data: bytes, t: float) -> None:
+        with self.lock:
+            self.core.receive(data, self.now_us(t))
+            self._flush()
+
+    def _idle(self, t: float) -> None:
+        with self.lock:
+            self.core.stats.queue_drops = self.endpoint.queue_drops
+            self.core.poll(self.now_us(t))
+            self._flush()
+
+    def _flush(self) -> None:
+        for pkt in self.core.take():
+            self.endpoint.send(pkt)
+
+    def start(self) -> BridgeLink:
+        self.t0 = time.monotonic()
+        self.endpoint.start()
+        return self
+
+    def close(self) -> None:
+        self.endpoint.close()
+        if self.endpoint.errors:
+            raise self.endpoint.errors[0]
+
+
+class AutopilotLink:
+    """A :class:`~flapinv.mavlink_bridge.autopilot.AutopilotSim` served over ``url`` in real time:
+    ticks paced by the wall clock, every packet both ways logged to ``tlog`` (if given)."""
+
+    def __init__(self, sim: Any, url: str, tlog: Any = None, epoch_us: int | None = None) -> None:
+        self.sim = sim
+        self.conn = connect(url, sim.config.system, sim.config.component)
+        self.ticks = [t & ~3 for t in sim.tick_times()]
+        self.next = 0
+        self.tlog = tlog
+        self.epoch_us = int(time.time() * 1e6) if epoch_us is None else epoch_us
+        self.lock = threading.Lock()
+        self.done = threading.Event()
+        self.t0 = time.monotonic()
+        self.endpoint = Endpoint(self.conn, self._datagram, self._idle)
+
+    def now_us(self, t: float) -> int:
+        return int((t - self.t0) * 1e6)
+
+    def _log(self, t_us: int, pkt: bytes) -> None:
+        if self.tlog is not None:
+            self.tlog.write(self.epoch_us + t_us, pkt)
+
+    def _datagram(self, data: bytes, t: float) -> None:
+        with self.lock:
+            now = self.now_us(t)
+            self._log(now, data)
+            self.sim.receive(data, now)
+
+    def _idle(self, t: float) -> None:
+        with self.lock:
+            now = self.now_us(t)
+            while self.next < len(self.ticks) and self.ticks[self.next] <= now:
+                self.sim.tick(self.ticks[self.next])
+                self.next += 1
+                for pkt in self.sim.take():
+                    self._log(self.now_us(time.monotonic()), pkt)
+                    self.endpoint.send(pkt)
+            if self.next >= len(self.ticks):
+                self.done.set()
+
+    def run(self, grace_s: float = 0.3) -> dict[str, Any]:
+        """Fly the whole session in real time; the autopilot's summary."""
+        self.t0 = time.monotonic()
+        self.endpoint.start()
+        try:
+            total = self.ticks[-1] / 1e6 + 10.0
+            while not self.done.wait(0.1):
+                if self.endpoint.errors:
+                    raise self.endpoint.errors[0]
+                if time.monotonic() - self.t0 > total:
+                    raise FlapinvError("autopilot-sim: the session overran its duration by 10 s (machine overloaded?)")
+            time.sleep(grace_s)
+        finally:
+            self.endpoint.close()
+        if self.endpoint.errors:
+            raise self.endpoint.errors[0]
+        out = self.sim.summary()
+        out["queue_drops"] = self.endpoint.queue_drops
+        return out

@@ -1,0 +1,286 @@
+"""``flapinv hil replay``: drive the bridge from a fixture and check it against the golden outputs.
+
+The autopilot's packets of ``session.tlog`` (by source system/component) are fed to a fresh
+bridge built from the fixture's model (or ``model``), optionally faulted
+(:mod:`~flapinv.mavlink_bridge.inject`), filtered by message type and started at ``seek_s``:
+
+- lockstep: on the simulated clock of :mod:`~flapinv.mavlink_bridge.session` (deterministic; any
+  speed, ``rate`` None = as fast as possible); an unfiltered, unfaulted replay must reproduce the
+  golden outputs (:func:`~flapinv.mavlink_bridge.fixture.compare_outputs`, floats within the
+  fixture's tolerances);
+- real time: the bridge runs on its own thread behind a real UDP socket on 127.0.0.1
+  (:class:`~flapinv.mavlink_bridge.link.BridgeLink`) and the replayer sends each packet at its
+  fixture time / ``rate``; the wing commands are matched to the golden ones by (setpoint time,
+  wing) on every field but ``time_usec``, and the latency setpoint sent → last wing command
+  received is measured.
+
+The summary reports outputs, setpoints answered, missing commands, deadline misses (a command that
+arrives after its wingbeat started), latency p50/p99, failsafe entries/recoveries (times), the
+bridge's counters and the injected faults; ``ok`` is False on any golden difference, lost
+command or crash of the bridge.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from flapinv.controller.chain import build_chain
+from flapinv.controller.inverse import open_model
+from flapinv.mavlink_bridge import dialect, inject
+from flapinv.mavlink_bridge.core import (
+    F_FAILSAFE,
+    FAILSAFE,
+    BridgeConfig,
+    BridgeCore,
+    model_id,
+)
+from flapinv.mavlink_bridge.fixture import (
+    EPOCH_US,
+    compare_outputs,
+    decode_packets,
+    open_fixture,
+    read_golden,
+)
+from flapinv.mavlink_bridge.link import BridgeLink
+from flapinv.mavlink_bridge.session import replay_lockstep
+from flapinv.mavlink_bridge.tlog import read_tlog
+
+from flapinv.errors import FlapinvError
+
+KINEMATICS = "FLAPINV_WING_KINEMATICS"
+
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    """``lockstep`` or real time, ``rate`` (× real time; None = max, lockstep only), ``inject``
+    spec, ``seek_s`` start (s of fixture time), ``duration_s`` (None = to the end), ``types``
+    (message types delivered; None = all), ``model`` (None = the fixture's), ``seed`` of the
+    injection, ``port`` of the real-time bridge (0 = any free port)."""
+
+    lockstep: bool = True
+    rate: float | None = None
+    inject: str | None = None
+    seek_s: float = 0.0
+    duration_s: float | None = None
+    types: tuple[str, ...] | None = None
+    model: Path | None = None
+    seed: int = 0
+    port: int = 0
+
+
+def build_bridge(model_path: Path | None, vehicle: str, config: BridgeConfig) -> BridgeCore:
+    """A bridge with the learned policy of ``model_path`` (the lookup table without one)."""
+    model = None
+    if model_path is not None:
+        model = open_model(Path(model_path))
+        model.load()
+    chain = build_chain(vehicle, "learned" if model is not None else "lookup", model)
+    if model is not None:  # first inference allocates; keep it out of the control loop
+        model.predict(np.zeros((1, model.info.feature_win, len(model.info.force_channels))))
+    ident, name = model_id(model_path)
+    return BridgeCore(chain, config, model_name=name, model_ident=ident)
+
+
+def autopilot_packets(fixture: Any) -> list[tuple[int, bytes]]:
+    """``(boot time µs, packet)`` of the autopilot's packets in the fixture's tlog."""
+    ap = fixture.meta["autopilot"]
+    sys_id, comp_id = ap["system"], ap["component"]
+    out = []
+    for ts, pkt in read_tlog(fixture.session):
+        if pkt[0] == 0xFD and pkt[5] == sys_id and pkt[6] == comp_id:
+            out.append((ts - EPOCH_US, pkt))
+    return out
+
+
+def _type_ids(types: tuple[str, ...]) -> set[int]:
+    mod = dialect.load()
+    ids = set()
+    for name in types:
+        mid = getattr(mod, f"MAVLINK_MSG_ID_{name.upper()}", None)
+        if mid is None:
+            raise FlapinvError(f"--types {name!r}: not a message of the flapinv dialect (e.g. HEARTBEAT, "
+                               "SET_ATTITUDE_TARGET, FLAPINV_WRENCH_SETPOINT)")
+        ids.add(mid)
+    return ids
+
+
+def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
+    """Replay one fixture (see the module docstring); the JSON-able summary."""
+    fixture = open_fixture(path)
+    if opts.model is None:
+        fixture.check_model()
+    model = fixture.model if opts.model is None else Path(opts.model)
+    if opts.rate is not None and not (opts.rate > 0 and np.isfinite(opts.rate)):
+        raise FlapinvError(f"--rate {opts.rate}: must be a positive number or max")
+    if not opts.lockstep and opts.rate is None:
+        raise FlapinvError("--rate max needs --lockstep: a real-time replay needs a finite rate (e.g. 1 or 10)")
+    packets = autopilot_packets(fixture)
+    end_us = int(fixture.meta["end_us"])
+    start_us = int(round(opts.seek_s * 1e6)) & ~3
+    if opts.duration_s is not None:
+        end_us = min(end_us, start_us + int(round(opts.duration_s * 1e6)))
+    if not 0 <= start_us < end_us:
+        raise FlapinvError(f"--seek {opts.seek_s}: must lie in [0, {fixture.meta['end_us'] / 1e6:.2f}) s")
+    packets = [(t, p) for t, p in packets if start_us <= t <= end_us]
+    if opts.types:
+        ids = _type_ids(opts.types)
+        packets = [(t, p) for t, p in packets if inject.msg_id(p) in ids]
+    injection = inject.parse_injection(opts.inject)
+    fed = inject.apply(injection, packets, opts.seed) if injection.active else packets
+    config = BridgeConfig(**dict(fixture.meta["bridge"], lockstep=opts.lockstep))
+    bridge = build_bridge(model, fixture.meta["autopilot"]["vehicle"], config)
+    golden = read_golden(fixture.golden)
+    # a replay from the start of an unfaulted fixture must reproduce the golden outputs up to its end
+    exact = not injection.active and not opts.types and start_us == 0
+    golden = [g for g in golden if g["t_us"] <= end_us]
+    t0 = time.perf_counter()
+    if opts.lockstep:
+        outputs = replay_lockstep(fed, bridge, end_us, opts.rate, start_us)
+        wall = time.perf_counter() - t0
+        decoded = decode_packets(outputs)
+        summary = _summary(fixture, bridge, decoded, packets, wall, (end_us - start_us) / 1e6, opts, injection)
+        summary["latency_ms"] = {"p50": 0.0, "p99": 0.0, "note": "lockstep: simulated time, zero by construction"}
+        if exact:
+            ignore = fixture.meta.get("ignore_fields", [])
+            diffs = compare_outputs(golden, decoded, ignore=ignore, abs_tol=fixture.meta["tolerance"]["abs"],
+                                    rel_tol=fixture.meta["tolerance"]["rel"])
+            summary["golden"] = {"compared": len(golden), "differences": diffs}
+    else:
+        decoded, latency, missing, late = _realtime(fixture, bridge, fed, start_us, end_us, opts)
+        wall = time.perf_counter() - t0
+        summary = _summary(fixture, bridge, [d for _, d in decoded], packets, wall, (end_us - start_us) / 1e6,
+                           opts, injection)
+        summary["latency_ms"] = {"n": len(latency), "p50": _pct(latency, 50), "p99": _pct(latency, 99),
+                                 "max": float(np.max(latency)) if latency else None}
+        summary["missing_commands"] = missing
+        summary["deadline_misses"] = late
+        if exact:
+            diffs = _match_kinematics(golden, [d for _, d in decoded])
+            summary["golden"] = {"compared": sum(map(_answer, golden)), "differences": diffs}
+    lost = summary.get("missing_commands", 0) if not injection.active else 0
+    summary["ok"] = bool(not summary.get("golden", {}).get("differences") and not lost)
+    return summary
+
+
+def _answer(d: dict[str, Any]) -> bool:
+    """A wing command that answers a setpoint (not a failsafe command)."""
+    return d["type"] == KINEMATICS and not d["fields"]["flags"] & F_FAILSAFE
+
+
+def _pct(values: list[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None
+
+
+def _summary(fixture: Any, bridge: BridgeCore, decoded: list[dict[str, Any]], packets: list, wall: float,
+             sim_s: float, opts: ReplayOptions, injection: inject.Injection) -> dict[str, Any]:
+    s = bridge.stats
+    kin = [d for d in decoded if d["type"] == KINEMATICS]
+    return {
+        "fixture": str(fixture.root),
+        "mode": "lockstep" if opts.lockstep else "real-time",
+        "rate": "max" if opts.rate is None else opts.rate,
+        "model": str(opts.model or fixture.meta["model"]),
+        "seek_s": opts.seek_s,
+        "simulated_s": sim_s,
+        "wall_s": wall,
+        "x_real_time": sim_s / wall if wall > 0 else None,
+        "packets_in": len(packets),
+        "outputs": len(decoded),
+        "outputs_by_type": dict(sorted({t: sum(d["type"] == t for d in decoded)
+                                        for t in {d["type"] for d in decoded}}.items())),
+        "wing_commands": len(kin),
+        "failsafe_commands": sum(bool(d["fields"]["flags"] & F_FAILSAFE) for d in kin),
+        "bridge": s.as_dict(),
+        "bridge_final_state": "failsafe" if bridge.state == FAILSAFE else ("active" if bridge.state else "waiting"),
+        "injected": dict(sorted(injection.counts.items())),
+    }
+
+
+def _match_kinematics(golden: list[dict[str, Any]], got: list[dict[str, Any]], limit: int = 10) -> list[str]:
+    want = {(g["fields"]["setpoint_time_ms"], g["fields"]["wing_id"]): g for g in golden if _answer(g)}
+    have = {(d["fields"]["setpoint_time_ms"], d["fields"]["wing_id"]): d for d in got if _answer(d)}
+    diffs = [f"command for setpoint t={k[0] / 1e3:.3f} s wing {k[1]} missing in the replay"
+             for k in sorted(set(want) - set(have))][:limit]
+    keys = sorted(set(want) & set(have))
+    diffs += compare_outputs([want[k] for k in keys], [have[k] for k in keys], ignore=("time_usec", "seq"),
+                             compare_time=False, limit=limit)
+    return diffs
+
+
+def _realtime(fixture: Any, bridge: BridgeCore, fed: list[tuple[int, bytes]], start_us: int, end_us: int,
+              opts: ReplayOptions) -> tuple[list[tuple[float, dict[str, Any]]], list[float], int, int]:
+    """Send ``fed`` to a UDP bridge at fixture time / rate; returns (decoded outputs with their
+    arrival time, latencies ms, setpoints without a complete command, late commands)."""
+    rate = float(opts.rate)
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    listener.bind(("127.0.0.1", opts.port))
+    port = listener.getsockname()[1]
+    listener.close()
+    link = BridgeLink(bridge, f"udpin:127.0.0.1:{port}", rate=rate).start()
+    arrivals: list[tuple[float, bytes]] = []
+    stop = threading.Event()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    sock.settimeout(0.05)
+
+    def receive() -> None:
+        while not stop.is_set():
+            try:
+                data = sock.recv(65536)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            arrivals.append((time.monotonic(), data))
+
+    rx = threading.Thread(target=receive, daemon=True)
+    sent_at: dict[int, float] = {}
+    try:
+        sock.sendto(b"", ("127.0.0.1", port))  # let the bridge learn our address before the first packet
+        rx.start()
+        wall0 = time.monotonic()
+        for t, pkt in fed:
+            due = wall0 + (t - start_us) / 1e6 / rate
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            sock.sendto(pkt, ("127.0.0.1", port))
+            if inject.msg_id(pkt) in (82, 60501):
+                sent_at.setdefault(int.from_bytes(pkt[10:14], "little"), time.monotonic())
+            if link.endpoint.errors:
+                raise link.endpoint.errors[0]
+        time.sleep(0.3)
+    finally:
+        stop.set()
+        rx.join(1.0)
+        sock.close()
+        link.close()
+    decoded = []
+    for t_arr, data in arrivals:
+        for d in decode_packets([(0, data)]):
+            decoded.append((t_arr, d))
+    n_wings = bridge.chain.vehicle.n_wings
+    done: dict[int, float] = {}
+    first_arrival: dict[tuple[int, int], float] = {}
+    for t_arr, d in decoded:
+        if not _answer(d):
+            continue
+        f = d["fields"]
+        ms = f["setpoint_time_ms"]
+        if f["wing_id"] == n_wings - 1 and ms in sent_at:
+            done[ms] = t_arr
+        fixture_us = start_us + (t_arr - wall0) * 1e6 * rate
+        key = (f["beat_start_usec"], f["wing_id"])
+        first_arrival[key] = min(first_arrival.get(key, fixture_us), fixture_us)
+    # a deadline miss: a wingbeat that started before any command for it arrived
+    late = sum(t >= beat for (beat, _), t in first_arrival.items())
+    latency = [(done[ms] - sent_at[ms]) * 1e3 for ms in sorted(done)]
+    missing = len(set(sent_at) - set(done))
+    return decoded, latency, missing, late
