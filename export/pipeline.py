@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -92,8 +94,14 @@ def _c_info(src: ExportSource, meta: dict[str, str]) -> dict[str, Any]:
             "source run sha256": meta["flapinv.source_run_sha256"], "reverse_input": src.cfg.reverse_input}
 
 
+def _progress(step: str, t0: float) -> None:
+    """One progress line on stderr per export step (the parity runs take minutes on big models)."""
+    print(f"flapinv-export: {step} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+
+
 def _build(tmp: Path, src: ExportSource, ds: Dataset, opts: ExportOptions) -> dict[str, Any]:
     """Write every artifact into ``tmp`` and return the report."""
+    t0 = time.perf_counter()
     cfg = src.cfg
     run_digest = run_dir_digest(src.run_dir)
     deployed = deploy(src.model, src.features_normalizer, src.targets_normalizer)
@@ -103,7 +111,9 @@ def _build(tmp: Path, src: ExportSource, ds: Dataset, opts: ExportOptions) -> di
                            "retrain without it")
     meta = _metadata(src, run_digest["sha256"])
     test = split_windows(cfg, ds, src.data["split"]["test"], cfg.eval_stride)
+    _progress(f"PyTorch reference on {len(test.x)} test windows", t0)
     ref = reference_predict(src.model, src.features_normalizer, src.targets_normalizer, test.x)
+    _progress("deployment form and ONNX fp32 parity", t0)
     rows: dict[str, Any] = {"pytorch_fp32": parity.parity_row(ref, ref, test),
                             "pytorch_deploy_form": parity.parity_row(run_deployed(deployed, test.x), ref, test)}
 
@@ -117,6 +127,7 @@ def _build(tmp: Path, src: ExportSource, ds: Dataset, opts: ExportOptions) -> di
     golden: np.ndarray | None = None
     extra: dict[str, Any] = {"file_bytes": {FP32_ONNX: (tmp / FP32_ONNX).stat().st_size}}
     if opts.int8:
+        _progress("int8: calibration, QDQ quantization and ONNX int8 parity", t0)
         calib = calibration_windows(cfg, ds, src.data["split"]["train"], opts.calibration)
         int8 = quantize.quantize_int8(fp32, calib.x, opts.calibration_method, meta)
         onnx_export.save(int8, tmp / INT8_ONNX)
@@ -124,10 +135,12 @@ def _build(tmp: Path, src: ExportSource, ds: Dataset, opts: ExportOptions) -> di
         rows["onnx_int8"] = parity.parity_row(
             onnx_export.run_session(onnx_export.make_session(tmp / INT8_ONNX), test.x), ref, test)
         extra["onnx_int8_ops"] = quantize.float_ops(int8)
+        _progress("int8: integer model and its golden outputs", t0)
         im = build_int_model(deployed, capture_taps(deployed, calib.x), opts.calibration_method)
         golden = run_int8(im, test.x)
         rows["golden_int8"] = parity.parity_row(golden, ref, test)
 
+    _progress("C: emit, compile (gcc, arm-none-eabi-gcc) and run on the test windows", t0)
     c_dir = tmp / C_DIR
     c_emitter.emit_c(c_dir, deployed, _c_info(src, meta), im)
     extra["c"] = _check_c(c_dir, deployed, test, ref, rows, golden)

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from flapinv.errors import FlapinvError
 from flapinv.firmware_sim.build import PATHS, TARGETS, build_firmware
+from flapinv.atomic import write_text_atomic
 from flapinv.firmware_sim.report import BudgetItem, check_budget, firmware_report, format_report, memory_items
 
 
@@ -69,7 +70,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     rep = firmware_report(args.export_dir, args.target, args.path, args.events, args.control_hz, args.timeout)
     print(format_report(rep))
     if args.json:
-        args.json.write_text(json.dumps(rep, indent=1, default=str))
+        write_text_atomic(args.json, json.dumps(rep, indent=1, default=str) + "\n")
     failed = []
     if args.path == "int8" and not rep["parity_vs_host"]["bit_identical"]:
         failed.append("target vs host build not bit-identical")

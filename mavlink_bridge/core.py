@@ -367,7 +367,7 @@ class BridgeCore:
         return self.mod.MAVLink_flapinv_bridge_status_message(
             self.boot_time_us(now_us), self.state, min(s.failsafe_events, 0xFFFF), s.commands, s.setpoints,
             s.allocation_fallbacks, s.policy_fallbacks, s.bad_frames, s.ignored, s.queue_drops, self.model_ident,
-            min(self.last_step_us, 0xFFFFFFFF), self.model_name.encode())
+            min(self.last_step_us, 0xFFFFFFFF), self.model_name.encode("ascii", "replace"))
 
     def _send(self, msg: Any) -> None:
         self.outbox.append(msg.pack(self.mav))

@@ -172,5 +172,6 @@ def test_sweep_bad_input_is_a_one_line_error(workdir: Path, capsys, monkeypatch)
     assert_one_line_error(run("bad.toml"), "nosuchnet")
     assert_one_line_error(run("sweep.toml", "--storage", f"sqlite:///{workdir}/no/such/dir/x.db"), "--storage")
     assert_one_line_error(run("sweep.toml", "--storage", "nosuchdialect://x"), "--storage")
-    assert run("lin.toml", "--study", "shared")[0] == 0
+    code, err = run("lin.toml", "--study", "shared")
+    assert code == 0, err
     assert_one_line_error(run("sweep.toml", "--study", "shared"), "shared", "search space")

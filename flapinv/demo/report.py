@@ -20,7 +20,19 @@ from typing import Any
 
 from flapinv.atomic import atomic_path, write_text_atomic
 from flapinv.demo.pipeline import FIRMWARE_TARGET, FIXTURE, SCENARIOS, Paths
+from flapinv.demo.stages import ROOT
 from flapinv.errors import FlapinvError
+
+
+PARITY_ORDER = ("pytorch_fp32", "pytorch_deploy_form", "onnx_fp32", "c_fp32", "onnx_int8", "golden_int8", "c_int8")
+
+
+def _rel(path: Path) -> str:
+    """``path`` relative to the repository when inside it (commands to paste from its root)."""
+    try:
+        return str(Path(path).resolve().relative_to(ROOT))
+    except ValueError:
+        return str(path)
 
 
 @dataclass
@@ -75,13 +87,14 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
     images: list[Path] = []
     rep = p.report
 
-    def image(src: Path, name: str, caption: str, command: str) -> None:
+    def image(src: Path, name: str, caption: str, command: str | None) -> None:
         dst = rep / name
         if Path(src) != dst:
             shutil.copyfile(src, dst)
         images.append(dst)
         b.append(Block("image", (name, caption)))
-        b.append(_command(command))
+        if command:
+            b.append(_command(command))
 
     b.append(Block("heading", (1, "flapinv end-to-end report")))
     b.append(Block("text", "Every stage of `flapinv demo` on the embedded default data (simulated datasets; see "
@@ -95,7 +108,7 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
 
     b.append(Block("heading", (2, "Training: Seq2Seq + ASL, bench-air, quick preset")))
     image(training_curve(p.run, rep / "training-curve.png"), "training-curve.png", "train and validation loss",
-          f"flapinv train configs/bench-air-seq2seq-asl.toml --preset quick --out {p.run}")
+          f"flapinv train configs/bench-air-seq2seq-asl.toml --preset quick --out {_rel(p.run)}")
 
     ev = _read(p.run / "eval" / "test.json")
     base = ev["baseline_train_mean"]
@@ -113,23 +126,23 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
     b.append(Block("text", f"{ev['events']} test events; batch-1 latency p50 {ev['latency_batch1']['p50_ms']:.2f} ms, "
                            f"p99 {ev['latency_batch1']['p99_ms']:.2f} ms (PyTorch, one thread). Per-angle medians "
                            f"φ {_f(pa_med['stroke'])}, θ {_f(pa_med['elevation'])}, ψ {_f(pa_med['pitch'])} rad."))
-    b.append(_command(f"flapinv evaluate {p.run}; flapinv evaluate {p.embedded_run}"))
+    b.append(_command(f"flapinv evaluate {_rel(p.run)}; flapinv evaluate {_rel(p.embedded_run)}"))
     image(p.run / "eval" / "test_prediction.png", "prediction.png", "predicted vs true kinematics, test events",
-          f"flapinv evaluate {p.run}")
+          f"flapinv evaluate {_rel(p.run)}")
 
     b.append(Block("heading", (2, "Export: ONNX and C")))
     for name, path in (("quick", p.export), ("embedded", p.embedded_export)):
         er = _read(path / "report.json")
         par = er["parity"]
-        rows = [[k, _f(v.get("max_abs_err"), ".3g"), _f(v.get("test_median_mae")),
-                 "bit-identical" if v.get("vs_golden", {}).get("all_identical") else ""]
-                for k, v in par.items()]
+        rows = [[k, _f(par[k].get("max_abs_err"), ".3g"), _f(par[k].get("test_median_mae")),
+                 "bit-identical" if par[k].get("vs_golden", {}).get("all_identical") else ""]
+                for k in sorted(par, key=lambda k: PARITY_ORDER.index(k) if k in PARITY_ORDER else 99)]
         b.append(Block("text", f"**{name}** ({path.name}): {er['macs']['total']:,} MACs per window; int8 constants "
                                f"{er['weights_bytes']['int8']['total']:,} B vs fp32 {er['weights_bytes']['fp32_c_arrays']:,} B; "
                                f"checks: {'all pass' if all(er['checks'].values()) else er['checks']}."))
         b.append(Block("table", (["path", "max abs err vs PyTorch [rad]", "test median MAE [rad]", "C int8 vs golden"],
                                  rows)))
-        b.append(_command(f"flapinv-export --int8 {path.parent.parent / 'runs' / path.name} -o {path}"))
+        b.append(_command(f"flapinv-export --int8 {_rel(path.parent.parent / 'runs' / path.name)} -o {_rel(path)}"))
 
     fw = _read(p.firmware)
     t = fw["timing"]
@@ -143,7 +156,7 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
                            f"{fw['deadline']['misses']}; parity vs golden: "
                            f"{'bit-identical' if fw['parity_vs_golden']['ok'] else 'DIFFERS'}. Verdict: "
                            f"**{'fits the budget' if fw['fits_budget'] else 'over budget'}**."))
-    b.append(_command(f"flapinv firmware run {p.embedded_export} --target {FIRMWARE_TARGET} --events test "
+    b.append(_command(f"flapinv firmware run {_rel(p.embedded_export)} --target {FIRMWARE_TARGET} --events test "
                       "--check-budget"))
 
     b.append(Block("heading", (2, "Controller: closed loop against the physics plant")))
@@ -156,10 +169,11 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
                      _f(m["speed"]["x_real_time"], ".1f")])
     b.append(Block("table", (["scenario", "wrench tracking error", "attitude RMS [deg]", "max [deg]", "settling [s]",
                               "alloc fallbacks", "policy NaN fallbacks", "× real time"], rows)))
-    cmd = f"flapinv simulate --scenario {','.join(SCENARIOS)} --controller learned --model {p.run} --out {p.sim}"
     for sc in SCENARIOS:
         for fig in ("attitude", "wrench"):
-            image(p.sim / f"{sc}-learned" / f"{fig}.png", f"sim-{sc}-{fig}.png", f"{sc}: {fig}", cmd)
+            image(p.sim / f"{sc}-learned" / f"{fig}.png", f"sim-{sc}-{fig}.png", f"{sc}: {fig}", None)
+    b.append(_command(f"flapinv simulate --scenario {','.join(SCENARIOS)} --controller learned "
+                      f"--model {_rel(p.run)} --out {_rel(p.sim)}"))
 
     h = _read(p.hil)
     hb = h["bridge"]
@@ -177,7 +191,7 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
 
 def stage_table(states: list[dict]) -> Block:
     return Block("table", (["stage", "seconds (when it last ran)", "log"],
-                           [[s["stage"], f"{s['seconds']:.0f}", s.get("log", "")] for s in states]))
+                           [[s["stage"], f"{s['seconds']:.0f}", _rel(Path(s.get("log", "")))] for s in states]))
 
 
 def to_markdown(blocks: list[Block]) -> str:
