@@ -164,7 +164,8 @@ def test_two_sweep_workers_share_the_default_storage(workdir: Path, capsys, monk
 def test_sweep_bad_input_is_a_one_line_error(workdir: Path, capsys, monkeypatch) -> None:
     write_config(workdir / "sweep.toml", SEQ2SEQ + SWEEP)
     write_config(workdir / "bad.toml", 'model_name = "nosuchnet"\n')
-    write_config(workdir / "lin.toml", 'model_name = "linear"\n')
+    # the default space draws feature_win up to 512, longer than the toy events: narrow it
+    write_config(workdir / "lin.toml", 'model_name = "linear"\n[sweep]\nfeature_win = [16, 32, 8]\n')
 
     def run(*args: str) -> tuple[int, str]:
         return in_process(capsys, monkeypatch, workdir, "sweep", *args, "--trials", "1", "--data", "toy.npz")
