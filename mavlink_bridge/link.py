@@ -5,11 +5,13 @@ it has heard, ``udpout:HOST:PORT`` talks first; any mavutil URL works) and two t
 reader that stamps each datagram with its arrival time and puts it in a bounded queue (when
 full the oldest datagram is dropped and counted, so a flood never grows memory or stalls the
 reader), and the loop that drains the queue into the clock-free core and runs its timers.
-pymavlink sockets are non-blocking, so sending from the loop never waits on I/O.
+pymavlink sockets are non-blocking, so sending from the loop never waits on I/O. The heap alive
+after set-up is frozen (:func:`freeze_heap`) so garbage collection does not stall the loop.
 """
 
 from __future__ import annotations
 
+import gc
 import queue
 import select
 import threading
@@ -36,6 +38,14 @@ def connect(url: str, system: int, component: int) -> Any:
                                           dialect=dialect.DIALECT, autoreconnect=False)
     except (OSError, ValueError) as exc:
         raise FlapinvError(f"{url}: cannot open the MAVLink connection ({exc})") from None
+
+
+def freeze_heap() -> None:
+    """Collect, then move every object alive after set-up (torch, onnxruntime, CasADi, the model)
+    out of the collector's reach: a full collection of that heap took up to 150 ms, which showed
+    up as control-step spikes; afterwards collections only scan what the loop allocates."""
+    gc.collect()
+    gc.freeze()
 
 
 class Endpoint:
@@ -142,6 +152,7 @@ class BridgeLink:
             self.endpoint.send(pkt)
 
     def start(self) -> BridgeLink:
+        freeze_heap()
         self.t0 = time.monotonic()
         self.endpoint.start()
         return self
@@ -195,6 +206,7 @@ class AutopilotLink:
 
     def run(self, grace_s: float = 0.3) -> dict[str, Any]:
         """Fly the whole session in real time; the autopilot's summary."""
+        freeze_heap()
         self.t0 = time.monotonic()
         self.endpoint.start()
         try:
