@@ -98,3 +98,29 @@ def test_report_html_is_self_contained_and_every_image_loads_in_chromium(tmp_pat
     broken = tmp_path / "broken.html"
     broken.write_text(page.read_text().replace("base64,", "base64,AAAA", 1))
     assert browser.images_loaded(broken) == (3, 2)
+
+
+def test_a_killed_stage_resumes_and_changed_inputs_start_over(tmp_path: Path) -> None:
+    inp = tmp_path / "config.toml"
+    inp.write_text("x = 1")
+    owned = tmp_path / "run"
+    flag = tmp_path / "fail-once"
+    script = ("import pathlib, sys; r = pathlib.Path(sys.argv[1]); r.mkdir(exist_ok=True); "
+              "(r / 'argv.txt').write_text(' '.join(sys.argv[3:])); flag = pathlib.Path(sys.argv[2]); "
+              "sys.exit(0) if not flag.exists() else (flag.unlink(), sys.exit(1))")
+    stage = [Stage("train", "resumable", (Command((sys.executable, "-c", script, str(owned), str(flag)),
+                                                  resumable=True),),
+                   inputs=(inp,), outputs=(owned / "argv.txt",), clean=(owned,))]
+    owned.mkdir()
+    flag.write_text("")
+    (owned / "old-epoch").write_text("")
+    with pytest.raises(FlapinvError):
+        Runner(stage, tmp_path / "out", log=lambda s: None).run()
+    assert (owned / "argv.txt").read_text() == ""  # fresh start: no --resume, old folder cleared
+    assert not (owned / "old-epoch").exists()
+    (owned / "partial-epoch").write_text("")
+    Runner(stage, tmp_path / "out", log=lambda s: None).run()
+    assert (owned / "argv.txt").read_text() == "--resume" and (owned / "partial-epoch").exists()
+    inp.write_text("x = 2")
+    Runner(stage, tmp_path / "out", log=lambda s: None).run()
+    assert (owned / "argv.txt").read_text() == "" and not (owned / "partial-epoch").exists()

@@ -66,8 +66,7 @@ class Paths:
 
 def _train(config: Path, run: Path, export: Path, data: str | None) -> tuple[Command, ...]:
     d = ("--data", data) if data else ()
-    return (Command(("flapinv", "train", str(config), "--preset", "quick", "--out", str(run), *d),
-                    resume_if=run / "state" / "trainer.json"),
+    return (Command(("flapinv", "train", str(config), "--preset", "quick", "--out", str(run), *d), resumable=True),
             Command(("flapinv", "evaluate", str(run), *d)),
             Command(("flapinv-export", "--int8", str(run), "-o", str(export), "--force", *d)))
 
@@ -90,14 +89,14 @@ def stages(p: Paths, data: str | None = None) -> list[Stage]:
               tuple(data_cmds), outputs=(p.data / "bench-air.txt", p.data / "bench-air.png",
                                          p.data / "oil-bayiz.txt", p.data / "oil-bayiz.png")),
         Stage("train", "train Seq2Seq+ASL on bench-air, quick preset", (train_cmd,), inputs=(CONFIG, *data_inputs),
-              outputs=(p.run / "model.safetensors",)),
+              outputs=(p.run / "model.safetensors",), clean=(p.run,)),
         Stage("evaluate", "per-event test MAE against the training-mean baseline", (eval_cmd,),
               outputs=(p.run / "eval" / "test.json",)),
         Stage("export", "flapinv-export --int8: ONNX fp32/int8, C kernel, parity report", (export_cmd,),
               outputs=(p.export / "report.json",)),
         Stage("embedded", "train, evaluate and export the embedded preset (sized for a Cortex-M4F)",
               _train(EMBEDDED_CONFIG, p.embedded_run, p.embedded_export, data), inputs=(EMBEDDED_CONFIG, *data_inputs),
-              outputs=(p.embedded_export / "report.json",)),
+              outputs=(p.embedded_export / "report.json",), clean=(p.embedded_run,)),
         Stage("firmware", "int8 C of the embedded model as firmware on emulated Cortex-M4F (QEMU), budget",
               (Command(("flapinv", "firmware", "run", str(p.embedded_export), "--target", FIRMWARE_TARGET,
                         "--events", "test", "--check-budget", "--json", str(p.firmware))),),

@@ -7,7 +7,9 @@ its commands, the contents of its input files, the keys of the stages before it 
 source code of flapinv (``*.py``, C sources, TOML, XML of the package folders); when
 ``OUT/demo/state/<stage>.json`` holds the same key and every output exists, the stage is
 skipped. A stage's state is written only after it succeeded, so a failure leaves everything
-finished before it intact, and the next run starts at the failed stage.
+finished before it intact, and the next run starts at the failed stage. A stage killed or failed
+with the same key resumes (training continues from its last epoch); with a changed key the
+folders it owns are cleared and it starts over.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import hashlib
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -44,22 +47,22 @@ def _tail(path: Path, start: int) -> str:
 @dataclass(frozen=True)
 class Command:
     """One subprocess: ``argv`` (``flapinv …`` runs this interpreter's flapinv), if set a file that
-    receives its stdout, and a file whose existence adds ``--resume`` (not part of the cache key)."""
+    receives its stdout, and whether it takes ``--resume`` when its stage is rerun after being killed."""
 
     argv: tuple[str, ...]
     stdout: Path | None = None
-    resume_if: Path | None = None
+    resumable: bool = False
 
-    def resolved(self) -> list[str]:
-        """The argv to run (``--resume`` added when ``resume_if`` exists: a killed run continues)."""
+    def resolved(self, resuming: bool = False) -> list[str]:
+        """The argv to run (``--resume`` added to a resumable command when its stage was killed)."""
         head, *rest = self.argv
-        if self.resume_if is not None and self.resume_if.exists():
+        if self.resumable and resuming:
             rest.append("--resume")
         if head == "flapinv":
             return [sys.executable, "-m", "flapinv", *rest]
         if head == "flapinv-export":
             return [sys.executable, "-m", "flapinv.export.cli", *rest]
-        return list(self.argv)
+        return [head, *rest]
 
     def text(self) -> str:
         return " ".join(shlex.quote(a) for a in self.argv)
@@ -68,14 +71,15 @@ class Command:
 @dataclass(frozen=True)
 class Stage:
     """``name``, one-line ``description``, ``commands``, ``inputs`` (files whose content is part of
-    the key), ``outputs`` (files that must exist afterwards); ``python`` runs in-process after the
-    commands (the report)."""
+    the key), ``outputs`` (files that must exist afterwards), ``clean`` (folders it owns, removed before
+    a fresh run); ``python`` runs in-process after the commands (the report)."""
 
     name: str
     description: str
     commands: tuple[Command, ...] = ()
     inputs: tuple[Path, ...] = ()
     outputs: tuple[Path, ...] = ()
+    clean: tuple[Path, ...] = ()
     python: Callable[[], None] | None = field(default=None, compare=False)
 
 
@@ -166,8 +170,17 @@ class Runner:
         return results
 
     def _execute(self, stage: Stage, key: str, order: int) -> dict:
+        """Run one stage. Killed before with the same key → its resumable commands resume; otherwise
+        the folders it owns are cleared first (changed inputs train from scratch)."""
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.state_dir.mkdir(parents=True, exist_ok=True)
         log_path = self.log_dir / f"{stage.name}.log"
+        marker = self.state_dir / f"{stage.name}.running"
+        resuming = marker.is_file() and marker.read_text().strip() == key
+        if not resuming:
+            for folder in stage.clean:
+                shutil.rmtree(folder, ignore_errors=True)
+        marker.write_text(key + "\n")
         t0 = time.perf_counter()
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         with open(log_path, "w", encoding="utf-8") as log:
@@ -175,7 +188,7 @@ class Runner:
                 log.write(f"$ {cmd.text()}\n")
                 log.flush()
                 start = log.tell()
-                rc, stdout = self._subprocess(stage, cmd, log, log_path, env)
+                rc, stdout = self._subprocess(stage, cmd, log, log_path, env, resuming)
                 if rc != 0:
                     self._fail(stage, f"`{cmd.text()}` exited {rc}", _tail(log_path, start), log_path)
                 if cmd.stdout is not None:
@@ -192,13 +205,15 @@ class Runner:
         state = {"stage": stage.name, "order": order, "key": key, "seconds": time.perf_counter() - t0,
                  "commands": [c.text() for c in stage.commands], "log": str(log_path)}
         write_text_atomic(self.state_path(stage), json.dumps(state, indent=2) + "\n")
+        marker.unlink()
         return state
 
-    def _subprocess(self, stage: Stage, cmd: Command, log, log_path: Path, env: dict) -> tuple[int, str]:
+    def _subprocess(self, stage: Stage, cmd: Command, log, log_path: Path, env: dict,
+                    resuming: bool) -> tuple[int, str]:
         """Run ``cmd`` with its output appended to ``log``; every ``PROGRESS_S`` print the log's
         last line (the command's progress bar or message). Returns (exit code, stdout if kept)."""
         keep = cmd.stdout is not None
-        proc = subprocess.Popen(cmd.resolved(), stdout=subprocess.PIPE if keep else log, stderr=log, text=True,
+        proc = subprocess.Popen(cmd.resolved(resuming), stdout=subprocess.PIPE if keep else log, stderr=log, text=True,
                                 env=env, cwd=ROOT)
         if keep:
             out, _ = proc.communicate()
