@@ -113,6 +113,9 @@ def test_benchmark_end_to_end_and_resumes(workdir: Path, capsys, monkeypatch) ->
     res2 = json.loads((workdir / "res" / "toy-quick.json").read_text())
     assert all(m["training"] == "reused" for m in res2["models"])
     assert [m["mae_mean"] for m in res2["models"]] == [m["mae_mean"] for m in res["models"]]
+    # a reused run still reports the time its training epochs took
+    assert [m["epoch_seconds"] for m in res2["models"]] == [m["epoch_seconds"] for m in res["models"]]
+    assert all(m["epoch_seconds"] > 0 for m in res2["models"])
 
     assert_one_line_error(in_process(capsys, monkeypatch, workdir, *args[:-7], "--models", "nosuchmodel"), "nosuchmodel")
 

@@ -10,6 +10,7 @@ share of test events where the reference has the lower MAE.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import shlex
 import sys
@@ -105,11 +106,21 @@ class DatasetCache:
         return self._open[key]
 
 
+def epoch_seconds(run: Path) -> float | None:
+    """Sum of the epoch times in ``run/metrics.jsonl`` (None without one)."""
+    path = Path(run) / "metrics.jsonl"
+    if not path.is_file():
+        return None
+    return float(sum(json.loads(line)["seconds"] for line in path.read_text().splitlines() if line.strip()))
+
+
 def summarize(name: str, res: dict[str, Any], val: dict[str, Any] | None, action: str,
               train_s: float, run: Path) -> dict[str, Any]:
-    """The JSON record of one model."""
+    """The JSON record of one model (``epoch_seconds``: time in its training epochs, from the run's
+    metrics, so a reused run still reports what training it cost)."""
     return {
         "model": name, "run_dir": str(run), "training": action, "train_seconds": train_s,
+        "epoch_seconds": epoch_seconds(run),
         "mae_mean": res["mae_mean"], "mae_median": res["mae_median"],
         "mae_per_angle_mean": res["mae_per_angle_mean"], "mae_per_angle_median": res["mae_per_angle_median"],
         "n_parameters": res["n_parameters"], "latency_batch1": res["latency_batch1"],
@@ -235,8 +246,9 @@ def markdown_report(report: dict[str, Any]) -> str:
         "has the lower MAE.",
         f"- Batch-1 latency: {report['latency_repeats']} forward passes after 10 warm-up runs, in one process, "
         f"{report['torch_threads']} torch thread(s); numbers on a shared machine are noisy.",
-        "- Training time per model: " + ", ".join(
-            f"{m['model']} {fmt(m['train_seconds'], '.0f')} s ({m['training']})" for m in report["models"]) + ".",
+        "- Time in training epochs per model (from each run's metrics; this invocation trained, resumed or "
+        "reused it): " + ", ".join(f"{m['model']} {fmt(m.get('epoch_seconds'), '.0f')} s ({m['training']})"
+                                   for m in report["models"]) + ".",
         "",
         f"![per-event test MAE]({report['figures']['box']})",
     ]
