@@ -213,6 +213,20 @@ def _match_kinematics(golden: list[dict[str, Any]], got: list[dict[str, Any]], l
     return diffs
 
 
+def _drain(arrivals: list[tuple[float, bytes]], last_ms: int | None, n_wings: int, limit_s: float = 10.0) -> None:
+    """Wait (at most ``limit_s``) until the last wing command of the last setpoint sent has arrived, so
+    a bridge that fell behind can answer its backlog; then a short grace for stragglers."""
+    deadline = time.monotonic() + limit_s
+    checked = 0
+    while last_ms is not None and time.monotonic() < deadline:
+        new, checked = arrivals[checked:], len(arrivals)
+        if any(_answer(d) and d["fields"]["setpoint_time_ms"] == last_ms and d["fields"]["wing_id"] == n_wings - 1
+               for d in decode_packets([(0, pkt) for _, pkt in new])):
+            break
+        time.sleep(0.05)
+    time.sleep(0.1)
+
+
 def _realtime(fixture: Any, bridge: BridgeCore, fed: list[tuple[int, bytes]], start_us: int, end_us: int,
               opts: ReplayOptions) -> tuple[list[tuple[float, dict[str, Any]]], list[float], int, int]:
     """Send ``fed`` to a UDP bridge at fixture time / rate; returns (decoded outputs with their
@@ -256,7 +270,7 @@ def _realtime(fixture: Any, bridge: BridgeCore, fed: list[tuple[int, bytes]], st
                 sent_at.setdefault(int.from_bytes(pkt[10:14], "little"), time.monotonic())
             if link.endpoint.errors:
                 raise link.endpoint.errors[0]
-        time.sleep(0.3)
+        _drain(arrivals, max(sent_at, default=None), bridge.chain.vehicle.n_wings)
     finally:
         stop.set()
         rx.join(1.0)
