@@ -28,13 +28,11 @@ from flapinv.mavlink_bridge.replay import (
     replay,
 )
 
+from test_cli import assert_one_line_error, flapinv
+
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "hil_fixtures"
 MODEL = FIXTURES / "hover" / "model.onnx"
-
-
-def flapinv(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "flapinv", *args], capture_output=True, text=True, timeout=timeout)
 
 
 def free_port() -> int:
@@ -205,7 +203,7 @@ def test_mavproxy_routes_autopilot_and_bridge_and_its_tlog_reads_back(tmp_path: 
         time.sleep(3.0)
         summary = tmp_path / "ap.json"
         proc = flapinv("autopilot-sim", "--bridge", f"udpout:127.0.0.1:{p_master}", "--duration", "1.5",
-                       "--tlog", str(tmp_path / "ap.tlog"), "--summary", str(summary), timeout=120)
+                       "--tlog", str(tmp_path / "ap.tlog"), "--summary", str(summary))
         assert proc.returncode == 0, proc.stderr
         counts = json.loads(summary.read_text())["counts"]
         assert counts["commands_accepted"] > 100 and counts.get("rejected_commands", 0) == 0
@@ -236,7 +234,4 @@ def test_mavproxy_routes_autopilot_and_bridge_and_its_tlog_reads_back(tmp_path: 
     (["bridge", "--autopilot", "udpin:256.0.0.1:1", "--duration", "1"], "cannot open"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args: list[str], needle: str) -> None:
-    proc = flapinv(*args)
-    assert proc.returncode == 2, proc.stdout + proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("flapinv: error: ") and needle in lines[0], proc.stderr
+    assert_one_line_error(flapinv(*args), needle)

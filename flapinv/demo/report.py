@@ -19,10 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from flapinv.atomic import atomic_path, write_text_atomic
+from flapinv.bench.tables import fmt
 from flapinv.demo.pipeline import FIRMWARE_TARGET, FIXTURE, SCENARIOS, Paths
 from flapinv.demo.stages import ROOT
 from flapinv.errors import FlapinvError
-
 
 PARITY_ORDER = ("pytorch_fp32", "pytorch_deploy_form", "onnx_fp32", "c_fp32", "onnx_int8", "golden_int8", "c_int8")
 
@@ -51,7 +51,7 @@ def _read(path: Path) -> dict[str, Any]:
 
 
 def _f(v: Any, spec: str = ".4f") -> str:
-    return "–" if v is None else format(v, spec)
+    return fmt(v, spec)
 
 
 def _command(text: str) -> Block:
