@@ -7,9 +7,10 @@ Usage::
 
 Lockstep: ``--repeats`` replays of every committed fixture (the fixture's model), median
 simulated seconds per wall second. Real time: the ``--fixture`` session (60 s of 50 Hz setpoints
-for hover) sent at its timestamps over UDP on 127.0.0.1 to a bridge on its own thread, latency =
+for hover) sent at its timestamps over UDP on 127.0.0.1 to a bridge in its own process, latency =
 setpoint sent → last wing command of that setpoint received (p50/p99/max, ms), plus lost
-commands and deadline misses. With ``--model`` (e.g. the quick bench-air export) the real-time run
+commands and deadline misses. ``benchmarks/bench_realtime.py`` measures the same latency next to
+the machine's wake-up jitter floor. With ``--model`` (e.g. the quick bench-air export) the real-time run
 uses that model instead (its outputs then differ from the golden ones; only timing is reported).
 One thread for torch and onnxruntime.
 """

@@ -18,7 +18,7 @@ only gets what is left. (Axes the vehicle cannot produce at all, e.g. pitch and 
 two-wing pair, simply keep their error; within a level the weights W_v decide.)
 
 All QPs are solved by DAQP from the casadi wheel (never qrqp, which can report success while
-violating bounds; shared/design/mavlink-and-allocation.md §3.5), warm-started from the previous
+violating bounds; docs/allocation.md §3), warm-started from the previous
 solution, on variables scaled into [−1, 1] and wrench rows scaled by ``axis_scale``. Every solve
 is checked — solver status, finiteness, bound and constraint violation, KKT stationarity residual
 with the returned multipliers, and (box-only levels) that the objective is no worse than the
@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
+from flapinv.controller.codegen import STEP_REASONS
 from flapinv.errors import FlapinvError
 
 if TYPE_CHECKING:
@@ -158,6 +159,29 @@ def daqp_solver(n_vars: int, n_rows: int) -> QPSolver:
     return solve
 
 
+def c_solver(n_vars: int, n_rows: int) -> QPSolver:
+    """The generated C solver of :mod:`flapinv.controller.codegen` (compiled on first use)."""
+    from flapinv.controller.codegen import CQPSolver
+
+    return CQPSolver(n_vars, n_rows)
+
+
+c_solver.backend = "generated C (DAQP)"  # type: ignore[attr-defined]
+daqp_solver.backend = "CasADi DAQP"  # type: ignore[attr-defined]
+
+
+def default_solver_factory(n_vars: int = 4) -> Callable[[int, int], QPSolver]:
+    """:func:`c_solver` if the generated solver of ``n_vars`` variables compiles here (gcc), else
+    :func:`daqp_solver`."""
+    from flapinv.controller.codegen import load_library
+
+    try:
+        load_library(n_vars)
+    except (FlapinvError, OSError):
+        return daqp_solver
+    return c_solver
+
+
 @dataclass
 class _Level:
     rows: tuple[int, ...]
@@ -171,8 +195,10 @@ class Allocator:
     """Solves :class:`AllocationProblem` for one command at a time, keeping the warm start,
     the previous answer (for the change penalty) and the counters.
 
-    ``solver_factory(n_vars, n_rows)`` builds the QP solver of each level (DAQP by default; the
-    tests pass a lying one). Tolerances: bounds ``bound_tol`` (DAQP's primal tolerance; an
+    ``solver_factory(n_vars, n_rows)`` builds the QP solver of each level (default
+    :func:`default_solver_factory`: the generated C solver, the CasADi DAQP call if it cannot be
+    compiled; the tests pass a lying one and one that checks the C solver against CasADi on every
+    solve). ``backend`` names the solver in use. Tolerances: bounds ``bound_tol`` (DAQP's primal tolerance; an
     accepted answer is then projected onto the box, so returned answers never leave it) and
     constraints ``constraint_tol`` in scaled units, KKT stationarity ``kkt_tol`` relative to the
     gradient scale, objective ``objective_tol`` relative, and feasibility ``feasible_tol`` of the
@@ -182,7 +208,7 @@ class Allocator:
     def __init__(
         self,
         problem: AllocationProblem,
-        solver_factory: Callable[[int, int], QPSolver] = daqp_solver,
+        solver_factory: Callable[[int, int], QPSolver] | None = None,
         bound_tol: float = 1e-6,
         constraint_tol: float = 1e-6,
         kkt_tol: float = 1e-6,
@@ -190,6 +216,11 @@ class Allocator:
         feasible_tol: float = 1e-4,
     ) -> None:
         self.problem = p = problem
+        whole_in_c = solver_factory is None
+        if solver_factory is None:
+            solver_factory = default_solver_factory(p.n_vars)
+        whole_in_c = whole_in_c and solver_factory is c_solver
+        self.backend = getattr(solver_factory, "backend", getattr(solver_factory, "__name__", "custom"))
         self.tol = dict(bound=bound_tol, constraint=constraint_tol, kkt=kkt_tol, objective=objective_tol)
         self.feasible_tol = feasible_tol
         self.saturation_tol = 1e-6
@@ -204,6 +235,8 @@ class Allocator:
         self._rp = (p.preference_penalty if p.preferred is not None else 0.0) * wu**2
         self._pref = np.zeros(m) if p.preferred is None else np.asarray(p.preferred, dtype=np.float64) / self._sx
         self._wv2 = np.asarray(p.axis_weights, dtype=np.float64) ** 2
+        self._r2, self._pref_g = 2.0 * self._r, 2.0 * self._rp * self._pref
+        self._cache: dict[tuple[int, ...], tuple] = {}
         all_rows = tuple(range(4))
         self._levels = [
             _Level(all_rows, (), solver_factory(m, 0), np.zeros(m), np.zeros(0)),
@@ -211,11 +244,25 @@ class Allocator:
             _Level(SECONDARY_AXES, PRIMARY_AXES, solver_factory(m, len(PRIMARY_AXES)), np.zeros(m),
                    np.zeros(len(PRIMARY_AXES))),
         ]
+        self._a = {lv.constrained: self._b[list(lv.constrained)] for lv in self._levels}
+        self._none = np.zeros(0)
+        self._step = self._c_step() if whole_in_c else None
+        if self._step is not None:
+            self.backend = "generated C (DAQP, levels and checks in C)"
         self.previous = np.clip(np.zeros(m), self._lb, self._ub)
         self.solves = 0
         self.fallbacks = 0
         self.fallback_reasons: dict[str, int] = {}
         self.solve_times: list[float] = []
+
+    def _c_step(self):
+        """The whole checked solve in C (:class:`flapinv.controller.codegen.CAllocStep`) on this
+        allocator's levels, terms and tolerances."""
+        from flapinv.controller.codegen import CAllocStep
+
+        levels = [self._terms(lv.rows) for lv in self._levels]
+        return CAllocStep(levels, self._a[PRIMARY_AXES], self._lb, self._ub, self._r2, self._pref_g, self.tol,
+                          self.saturation_tol)
 
     def reset(self, u: Array) -> None:
         """Set the previous answer (the change penalty's reference), e.g. to the hover trim."""
@@ -227,32 +274,43 @@ class Allocator:
         h, g = self._quadratic(tuple(range(4)), np.asarray(v, dtype=np.float64) / self.problem.axis_scale, xp)
         return np.linalg.solve(h, -g) * self._sx
 
+    def _terms(self, rows: tuple[int, ...]) -> tuple[Array, Array, Array, Array, Array, Array]:
+        """The constant parts of a level's QP (computed once): row indices, H, 2BᵀW_v², c0 rows,
+        H⁻¹ and max|H|."""
+        terms = self._cache.get(rows)
+        if terms is None:
+            idx = np.asarray(rows, dtype=np.intp)
+            b, w = self._b[idx], self._wv2[idx]
+            h = 2.0 * (b.T * w) @ b + 2.0 * np.diag(self._r + self._rp)
+            terms = (idx, h, 2.0 * (b.T * w), self._c0[idx], np.linalg.inv(h), np.abs(h).max())
+            self._cache[rows] = terms
+        return terms
+
     def _quadratic(self, rows: tuple[int, ...], v_scaled: Array, xp: Array) -> tuple[Array, Array]:
-        b = self._b[list(rows)]
-        w = self._wv2[list(rows)]
-        err0 = self._c0[list(rows)] - v_scaled[list(rows)]
-        h = 2.0 * (b.T * w) @ b + 2.0 * np.diag(self._r + self._rp)
-        g = 2.0 * (b.T * w) @ err0 - 2.0 * self._r * xp - 2.0 * self._rp * self._pref
+        idx, h, bw2, c0, _, _ = self._terms(rows)
+        g = bw2 @ (c0 - v_scaled[idx]) - self._r2 * xp - self._pref_g
         return h, g
 
     def _check(self, res: dict[str, Array], h: Array, g: Array, a: Array, lba: Array, uba: Array,
-               reference: Array | None) -> str:
-        """Empty string if the answer is trustworthy, else the first reason it is not."""
+               reference: Array | None, h_max: float | None = None) -> str:
+        """Empty string if the answer is trustworthy, else the first reason it is not
+        (``h_max`` = max|H|, computed here if not given)."""
         x, lam_x, lam_a = res["x"], res["lam_x"], res["lam_a"]
         if not res["success"]:
             return f"solver status {res['status'] or 'failed'}"
         if not (np.isfinite(x).all() and np.isfinite(lam_x).all() and np.isfinite(lam_a).all()):
             return "non-finite solution"
-        if max(np.max(self._lb - x), np.max(x - self._ub)) > self.tol["bound"]:
+        if max((self._lb - x).max(), (x - self._ub).max()) > self.tol["bound"]:
             return "bound violation"
         if a.shape[0]:
             ax = a @ x
-            if max(np.max(lba - ax), np.max(ax - uba)) > self.tol["constraint"]:
+            if max((lba - ax).max(), (ax - uba).max()) > self.tol["constraint"]:
                 return "constraint violation"
         grad = h @ x + g
         stat = grad + lam_x + (a.T @ lam_a if a.shape[0] else 0.0)
-        scale = 1.0 + np.max(np.abs(g)) + np.max(np.abs(h)) * np.max(np.abs(x))
-        if np.max(np.abs(stat)) > self.tol["kkt"] * scale:
+        h_max = np.abs(h).max() if h_max is None else h_max
+        scale = 1.0 + np.abs(g).max() + h_max * np.abs(x).max()
+        if np.abs(stat).max() > self.tol["kkt"] * scale:
             return "KKT residual"
         if reference is not None:
             f = 0.5 * x @ h @ x + g @ x
@@ -264,16 +322,17 @@ class Allocator:
     def _solve_level(self, level: _Level, v_scaled: Array, xp: Array, x0: Array,
                      hold: Array | None) -> tuple[Array | None, str]:
         h, g = self._quadratic(level.rows, v_scaled, xp)
+        a = self._a[level.constrained]
         if level.constrained:
-            a = self._b[list(level.constrained)]
             lba = hold - self.tol["constraint"] / 4.0
             uba = hold + self.tol["constraint"] / 4.0
         else:
-            a, lba, uba = np.zeros((0, len(xp))), np.zeros(0), np.zeros(0)
+            lba = uba = self._none
         res = level.solver(h=h, g=g, a=a, lbx=self._lb, ubx=self._ub, lba=lba, uba=uba, x0=x0,
                            lam_x0=level.lam_x, lam_a0=level.lam_a)
-        reference = None if level.constrained else np.clip(np.linalg.solve(h, -g), self._lb, self._ub)
-        reason = self._check(res, h, g, a, lba, uba, reference)
+        _, _, _, _, h_inv, h_max = self._terms(level.rows)
+        reference = None if level.constrained else np.clip(h_inv @ -g, self._lb, self._ub)
+        reason = self._check(res, h, g, a, lba, uba, reference, h_max)
         if reason:
             return None, reason
         level.lam_x, level.lam_a = res["lam_x"], res["lam_a"]
@@ -289,16 +348,12 @@ class Allocator:
         t0 = time.perf_counter()
         vs = v / self.problem.axis_scale
         xp = self.previous
-        x, reason = self._solve_level(self._levels[0], vs, xp, xp, None)
-        levels = 1
-        if x is not None and self._at_bound(x).any():
-            levels = 3
-            x1, reason = self._solve_level(self._levels[1], vs, xp, x, None)
-            if x1 is not None:
-                hold = self._b[list(PRIMARY_AXES)] @ x1
-                x, reason = self._solve_level(self._levels[2], vs, xp, x1, hold)
-            else:
-                x = None
+        if self._step is not None:
+            x, levels, code = self._step.solve(vs, xp)
+            reason = STEP_REASONS.get(code, f"C step code {code}") if code else ""
+            x = None if code else x
+        else:
+            x, levels, reason = self._solve_levels(vs, xp)
         fallback = x is None
         if fallback:
             h, g = self._quadratic(tuple(range(4)), vs, xp)
@@ -324,6 +379,20 @@ class Allocator:
             reason=reason,
             solve_s=elapsed,
         )
+
+    def _solve_levels(self, vs: Array, xp: Array) -> tuple[Array | None, int, str]:
+        """The priority levels in Python through the level solvers: (answer or None, levels, reason)."""
+        x, reason = self._solve_level(self._levels[0], vs, xp, xp, None)
+        levels = 1
+        if x is not None and self._at_bound(x).any():
+            levels = 3
+            x1, reason = self._solve_level(self._levels[1], vs, xp, x, None)
+            if x1 is not None:
+                hold = self._b[list(PRIMARY_AXES)] @ x1
+                x, reason = self._solve_level(self._levels[2], vs, xp, x1, hold)
+            else:
+                x = None
+        return x, levels, reason
 
     def _at_bound(self, x: Array) -> Array:
         return (x <= self._lb + self.saturation_tol) | (x >= self._ub - self.saturation_tol)

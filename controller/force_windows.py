@@ -15,6 +15,7 @@ within 1 % of the channel's peak-to-peak (a wingbeat is not an integer number of
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,5 +61,34 @@ class ForceWindows:
         return ((1.0 - frac) * wave[k0] + frac * wave[(k0 + 1) % p]).astype(np.float32)
 
     def windows(self, lifts: Array, starts: Array, t_beat: float) -> Array:
-        """Windows for every wing and start time: [len(lifts) · len(starts), H, 4], wing-major."""
-        return np.stack([self.window(float(lift), float(s), t_beat) for lift in lifts for s in starts])
+        """Windows for every wing and start time: [len(lifts) · len(starts), H, 4], wing-major;
+        the same numbers as :meth:`window` per pair, one waveform per wing and one phase grid
+        for all starts."""
+        starts = np.asarray(starts, dtype=np.float64)
+        p = self.character.cell_waveforms.shape[1]
+        t = starts[:, None] + np.arange(self.feature_win) / self.fs
+        phase = np.mod((t - t_beat) * self.character.flap_hz, 1.0) * p
+        k0 = np.floor(phase).astype(np.int64) % p
+        k1 = (k0 + 1) % p
+        frac = (phase - np.floor(phase))[..., None]
+        out = np.empty((len(lifts), len(starts), self.feature_win, 4), dtype=np.float32)
+        for i, wave in enumerate(self._waveforms(lifts)):
+            out[i] = (1.0 - frac) * wave[k0] + frac * wave[k1]
+        return out.reshape(-1, self.feature_win, 4)
+
+    def _waveforms(self, lifts: Array) -> Array:
+        """:meth:`waveform` of every lift [n, P, 4] (the same arithmetic, brackets in plain floats)."""
+        grid = self.character.lifts
+        lo, hi, last = float(grid[0]), float(grid[-1]), len(grid) - 2
+        js, lams = [], []
+        for lift in lifts:
+            x = min(max(float(lift), lo), hi)
+            j = min(max(bisect.bisect_left(grid, x) - 1, 0), last)
+            lam = (x - grid[j]) / (grid[j + 1] - grid[j])
+            js.append(j)
+            lams.append(min(max(float(lam), 0.0), 1.0))
+        j, lam = np.asarray(js), np.asarray(lams)[:, None, None]
+        w, m = self.character.cell_waveforms, self.character.mean_cells
+        blend = (1.0 - lam) * w[j] + lam * w[j + 1]
+        target = (1.0 - lam[:, 0]) * m[j] + lam[:, 0] * m[j + 1]
+        return blend + (target[:, None, :] - blend.mean(axis=1, keepdims=True))

@@ -57,6 +57,48 @@ class ModelInfo:
     ranges: TrainingRanges
 
 
+class ResultCache:
+    """Model outputs by the exact bytes of their input (bounded, oldest dropped first): the loop
+    asks for the same float32 windows again and again (hover: 1 070 distinct windows among the
+    12 236 of the 60 s fixture), and a deterministic single-threaded model gives the same answer
+    for the same bytes, so a hit returns exactly what a run would."""
+
+    def __init__(self, size: int = 2048) -> None:
+        self.size = size
+        self._store: dict[bytes, Array] = {}
+        self.hits = 0
+        self.misses = 0
+
+    def get(self, key: bytes) -> Array | None:
+        out = self._store.get(key)
+        if out is None:
+            self.misses += 1
+        else:
+            self.hits += 1
+        return out
+
+    def put(self, key: bytes, value: Array) -> None:
+        if self.size <= 0:
+            return
+        if len(self._store) >= self.size:
+            del self._store[next(iter(self._store))]
+        self._store[key] = value
+
+
+def session_options():
+    """onnxruntime options for the control loop: one intra-op and one inter-op thread and spinning
+    off, so no worker pool busy-waits on the other core after each run against the loop."""
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
+    opts.log_severity_level = 3
+    return opts
+
+
 class TorchInverse:
     """A run directory's model on raw forward-time windows (normalizers and input reversal as
     in training; a per-event feature normalizer normalizes each window by its own statistics);
@@ -98,6 +140,7 @@ class TorchInverse:
         self.backend_used = ""
         self._session = None
         self._raw_session = False
+        self.cache = ResultCache(256)
 
     def load(self) -> None:
         """Build the model and load its weights (call after the channel check)."""
@@ -150,11 +193,7 @@ class TorchInverse:
                 torch.onnx.export(net, (probe,), buf, dynamo=False, opset_version=17,
                                   input_names=["x"], output_names=["y"],
                                   dynamic_axes={"x": {0: "batch"}, "y": {0: "batch"}})
-            opts = ort.SessionOptions()
-            opts.intra_op_num_threads = 1
-            opts.inter_op_num_threads = 1
-            opts.log_severity_level = 3
-            session = ort.InferenceSession(buf.getvalue(), opts, providers=["CPUExecutionProvider"])
+            session = ort.InferenceSession(buf.getvalue(), session_options(), providers=["CPUExecutionProvider"])
             got = session.run(["y"], {"x": probe.numpy()})[0]
         except Exception:  # any exporter/runtime failure: PyTorch runs the model instead
             return None
@@ -193,9 +232,16 @@ class TorchInverse:
         return np.ascontiguousarray(x, dtype=np.float32)
 
     def predict(self, windows: Array) -> Array:
-        if self._session is None:
-            return self._torch_predict(windows)
-        return self._session_output(self._session.run(["y"], {"x": self._session_input(windows)})[0])
+        """[B, H, F] raw windows → [B, 3] rad; a batch already seen comes from :attr:`cache`
+        (keyed by the whole batch: a different batch size may round differently)."""
+        x = np.ascontiguousarray(windows)
+        key = x.tobytes() + bytes(f"{x.dtype}{x.shape}", "ascii")
+        hit = self.cache.get(key)
+        if hit is None:
+            hit = self._torch_predict(x) if self._session is None else \
+                self._session_output(self._session.run(["y"], {"x": self._session_input(x)})[0])
+            self.cache.put(key, hit)
+        return hit.copy()
 
 
 class OnnxInverse:
@@ -236,23 +282,40 @@ class OnnxInverse:
         self._reverse = "reverse_input=true" in meta.get("flapinv.window_order", "")
         self._path, self._in, self._out = path, INPUT_NAME, OUTPUT_NAME
         self._session = None
+        self.cache = ResultCache()
 
     def load(self) -> None:
-        """An onnxruntime session, one thread, graph optimizations on (the export's parity
-        oracle turns them off; here speed matters and the graph is the same)."""
+        """An onnxruntime session (:func:`session_options`: one thread, no spinning, graph
+        optimizations on — the export's parity oracle turns them off; here speed matters and the
+        graph is the same), bound once to fixed input and output buffers (I/O binding: a run
+        then skips the per-call name lookup and output allocation, ~70 µs of ~160 µs)."""
         import onnxruntime as ort
 
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = 1
-        opts.inter_op_num_threads = 1
-        opts.log_severity_level = 3
-        self._session = ort.InferenceSession(str(self._path), sess_options=opts, providers=["CPUExecutionProvider"])
+        self._session = ort.InferenceSession(str(self._path), sess_options=session_options(),
+                                             providers=["CPUExecutionProvider"])
+        shape_in = (1, self.info.feature_win, len(self.info.force_channels))
+        shape_out = tuple(int(d) for d in self._session.get_outputs()[0].shape)
+        self._x = np.zeros(shape_in, dtype=np.float32)
+        self._y = np.zeros(shape_out, dtype=np.float32)
+        self._binding = self._session.io_binding()
+        self._binding.bind_input(self._in, "cpu", 0, np.float32, list(shape_in), self._x.ctypes.data)
+        self._binding.bind_output(self._out, "cpu", 0, np.float32, list(shape_out), self._y.ctypes.data)
 
     def predict(self, windows: Array) -> Array:
+        """[B, H, F] raw windows → [B, 3] rad, one bound run per window (the export is batch 1)
+        that is not in :attr:`cache`."""
         x = windows[:, ::-1, :] if self._reverse else windows
-        outs = [self._session.run([self._out], {self._in: np.ascontiguousarray(x[i:i + 1], dtype=np.float32)})[0]
-                for i in range(len(x))]
-        return np.concatenate(outs)[:, 0, :].astype(np.float64)
+        out = np.empty((len(x), 3), dtype=np.float64)
+        for i in range(len(x)):
+            self._x[0] = x[i]
+            key = self._x.tobytes()
+            hit = self.cache.get(key)
+            if hit is None:
+                self._session.run_with_iobinding(self._binding)
+                hit = self._y[0, 0].astype(np.float64)
+                self.cache.put(key, hit)
+            out[i] = hit
+        return out
 
 
 def open_model(path: Path, backend: str = "onnxruntime") -> TorchInverse | OnnxInverse:

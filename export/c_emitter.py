@@ -2,8 +2,10 @@
 
 Output folder ``c/``:
 
-- ``flapinv.h``, ``flapinv_f32.c``, ``flapinv_ring.c`` (and ``flapinv_s8.c`` with int8):
-  the kernel, copied verbatim from the package's ``c_src/``;
+- ``flapinv.h``, ``flapinv_f32.c``, ``flapinv_ring.c`` (and with int8 ``flapinv_s8.c``, the
+  reference kernel, ``flapinv_s8_fast.c``, the DSP-optimized one, and ``flapinv_s8_ops.h``):
+  the kernel, copied verbatim from the package's ``c_src/``; int8 weight rows are zero-padded
+  to whole 32-bit words (``int8_model.padded_rows``);
 - ``flapinv_model.h``: dimensions, flags, zero points and per-tensor multipliers as
   macros, ``extern`` declarations of every array, the input/output contract in a comment;
 - ``flapinv_weights_f32.c`` (``flapinv_weights_s8.c``): ``const`` arrays (flash on an MCU).
@@ -22,11 +24,12 @@ from typing import Any
 import numpy as np
 
 from flapinv.export.deploy_model import DeployedSeq2Seq
-from flapinv.export.int8_model import IntModel, c_unsupported
+from flapinv.export.int8_model import IntModel, c_unsupported, padded_rows
 from flapinv.errors import FlapinvError
 
 KERNEL_FILES = ("README.md", "flapinv.h", "flapinv_f32.c", "flapinv_ring.c")
 KERNEL_S8 = "flapinv_s8.c"
+KERNEL_S8_FAST = ("flapinv_s8_fast.c", "flapinv_s8_ops.h")  # optimized int8 path and shared helpers
 CTYPES = {np.dtype(np.float32): "float", np.dtype(np.int8): "int8_t", np.dtype(np.int16): "int16_t",
           np.dtype(np.int32): "int32_t"}
 
@@ -72,7 +75,8 @@ def f32_arrays(model: DeployedSeq2Seq) -> list[CArray]:
     from flapinv.models.asl import PerBinLinear
 
     p = "flapinv_f32_"
-    out = [CArray(p + "in_scale", _f32(model.in_scale)), CArray(p + "in_shift", _f32(model.in_shift)),
+    fir = model.frontend.fir if model.frontend is not None else np.ones(1, np.float32)
+    out = [CArray("flapinv_fir", _f32(fir)), CArray(p + "in_scale", _f32(model.in_scale)), CArray(p + "in_shift", _f32(model.in_shift)),
            CArray(p + "out_scale", _f32(model.out_scale)), CArray(p + "out_shift", _f32(model.out_shift))]
     asl = model.asl
     if asl is not None:
@@ -108,7 +112,7 @@ def s8_arrays(im: IntModel) -> list[CArray]:
     out = [CArray(p + "in_mul", im.in_mul.astype(np.float32)), CArray(p + "in_add", im.in_add.astype(np.float32)),
            CArray(p + "out_mul", im.out_mul.astype(np.float32)), CArray(p + "out_add", im.out_add.astype(np.float32))]
     for name, q in im.fc.items():
-        out += [CArray(f"{p}{name}_w", q.w.astype(np.int8)), CArray(f"{p}{name}_b", q.bias.astype(np.int32)),
+        out += [CArray(f"{p}{name}_w", padded_rows(q.w)), CArray(f"{p}{name}_b", q.bias.astype(np.int32)),
                 CArray(f"{p}{name}_m", q.mult.astype(np.int32)), CArray(f"{p}{name}_s", q.shift.astype(np.int8))]
     if im.flags["asl"]:
         pr = im.proj
@@ -130,7 +134,9 @@ def _dims(model: DeployedSeq2Seq) -> dict[str, int]:
     c = model.config
     nf = model.asl.n_bins if model.asl is not None else 0
     p = model.asl.hidden_size if model.asl is not None else 0
-    d = {"H": model.feature_win, "F": model.n_features, "T": model.target_win, "O": c.dec_output_size,
+    fe = model.frontend
+    d = {"RAW_H": model.feature_win, "DECIMATE": fe.factor if fe is not None else 1,
+         "TAPS": fe.taps if fe is not None else 1, "H": model.model_win, "F": model.n_features, "T": model.target_win, "O": c.dec_output_size,
          "E": c.enc_embedding_size, "HE": c.enc_hidden_size, "D": c.dec_hidden_size,
          "DE": c.dec_embedding_size, "NF": nf, "P": p}
     d["GMAX"] = max(d["HE"], d["D"])
@@ -186,7 +192,7 @@ def emit_c(out_dir: Path, model: DeployedSeq2Seq, info: dict[str, Any], im: IntM
     s8 = s8_arrays(im) if im is not None else []
     written = []
     src = resources.files("flapinv.export") / "c_src"
-    for name in KERNEL_FILES + ((KERNEL_S8,) if im is not None else ()):
+    for name in KERNEL_FILES + ((KERNEL_S8, *KERNEL_S8_FAST) if im is not None else ()):
         with resources.as_file(src / name) as path:
             shutil.copyfile(path, out_dir / name)
         written.append(out_dir / name)

@@ -12,6 +12,9 @@ Input/output contract of :class:`DeployedSeq2Seq` (also the ONNX and C contract)
 - input ``forces`` [B, H, F] float32: raw forces in the dataset's sensor units, one
   window in the order the model sees it. With ``reverse_input`` (the default) row 0 is
   the *newest* sample F(t+H−1) and row H−1 the oldest F(t); otherwise row i is F(t+i).
+  With a decimating front end (``model_args.decimation``) H is still the raw window
+  (``feature_win``); the model proper runs on ``model_win`` decimated rows, and the C
+  kernel's inference functions take that decimated window (see ``docs/decimation.md``).
 - output ``kinematics`` [B, target_win, 3] float32 in radians (stroke φ, elevation θ,
   pitch ψ), step j being K(t + intersect − 1 + j).
 
@@ -32,6 +35,7 @@ from torch.nn import functional as F
 from flapinv.data.normalize import Normalizer
 from flapinv.errors import FlapinvError
 from flapinv.models.asl import AdaptiveSpectrumLayer, PerBinLinear, safe_polar
+from flapinv.models.decimation import DecimatingFrontEnd, unwrap
 from flapinv.models.seq2seq import Seq2Seq
 
 Taps = dict[str, Tensor]
@@ -62,8 +66,9 @@ def dft_bases(history_size: int, n_bins: int) -> tuple[np.ndarray, np.ndarray]:
     return forward, np.concatenate([inv_re, inv_im], axis=0)
 
 
-def check_deployable(model: Seq2Seq) -> None:
+def check_deployable(model: nn.Module) -> None:
     """Raise a one-line error for model options the plain-op form does not implement."""
+    model = unwrap(model)[1]
     if not isinstance(model, Seq2Seq):
         raise FlapinvError(f"export: unknown architecture {type(model).__name__}; supported: Seq2Seq")
     if model.asl is not None:
@@ -125,12 +130,31 @@ class PlainASL(nn.Module):
         return out
 
 
+class PlainFrontEnd(nn.Module):
+    """The decimating FIR as a depthwise strided Conv (ONNX ``Conv``); taps as in training."""
+
+    def __init__(self, frontend: DecimatingFrontEnd) -> None:
+        super().__init__()
+        self.factor = frontend.factor
+        self.taps = frontend.taps
+        self.fs_in = frontend.fs_in
+        self.register_buffer("fir", frontend.fir.clone())
+        self.register_buffer("kernel", frontend.fir.flip(0).expand(frontend.n_features, 1, frontend.taps).clone())
+        self.n_features = frontend.n_features
+
+    def forward(self, x: Tensor) -> Tensor:
+        """x [B, feature_win, F] → [B, model_win, F]."""
+        return F.conv1d(x.transpose(1, 2), self.kernel, stride=self.factor, groups=self.n_features).transpose(1, 2)
+
+
 class DeployedSeq2Seq(nn.Module):
     """Raw force window → radians with plain ops; see the module docstring for the contract."""
 
-    def __init__(self, model: Seq2Seq, features: Normalizer, targets: Normalizer) -> None:
+    def __init__(self, model: nn.Module, features: Normalizer, targets: Normalizer) -> None:
         super().__init__()
         check_deployable(model)
+        frontend, model = unwrap(model)
+        self.frontend = PlainFrontEnd(frontend) if frontend is not None else None
         for role, norm in (("features", features), ("targets", targets)):
             if norm.per_event or norm.shift is None or norm.scale is None:
                 raise FlapinvError(f"normalizers.json {role}: per-event normalization cannot be folded into "
@@ -138,7 +162,8 @@ class DeployedSeq2Seq(nn.Module):
         model = copy.deepcopy(model).eval()
         c = model.config
         self.config = c
-        self.feature_win = model.feature_win
+        self.model_win = model.feature_win
+        self.feature_win = frontend.feature_win if frontend is not None else model.feature_win
         self.target_win = model.target_win
         self.n_features = model.n_features
         inv = 1.0 / np.asarray(features.scale, dtype=np.float64)
@@ -181,6 +206,8 @@ class DeployedSeq2Seq(nn.Module):
     def forward(self, forces: Tensor, taps: Taps | None = None) -> Tensor:
         """forces [B, H, F] raw → kinematics [B, target_win, 3] rad; ``taps`` collects intermediates."""
         xn = self.normalize(forces)
+        if self.frontend is not None:
+            xn = self.frontend(xn)
         x = xn
         if self.asl is not None:
             a = self.asl(xn, taps)
@@ -213,7 +240,7 @@ class DeployedSeq2Seq(nn.Module):
 
 def deploy(model: torch.nn.Module, features: Normalizer, targets: Normalizer) -> DeployedSeq2Seq:
     """The deployment form of a trained model (raises a one-line error if it has none)."""
-    check_deployable(model)  # type: ignore[arg-type]
+    check_deployable(model)
     return DeployedSeq2Seq(model, features, targets).eval()
 
 
@@ -256,8 +283,11 @@ def capture_taps(model: DeployedSeq2Seq, windows: np.ndarray, batch_size: int = 
 def describe(model: DeployedSeq2Seq) -> dict[str, Any]:
     """Shapes of the deployment form for reports and metadata."""
     c = model.config
+    fe = model.frontend
     return {
         "feature_win": model.feature_win, "target_win": model.target_win, "n_features": model.n_features,
+        "model_win": model.model_win, "decimate": fe.factor if fe is not None else 1,
+        "decimate_taps": fe.taps if fe is not None else 1,
         "asl_bins": model.asl.n_bins if model.asl is not None else 0,
         "enc_hidden_size": c.enc_hidden_size, "enc_embedding_size": c.enc_embedding_size,
         "dec_hidden_size": c.dec_hidden_size, "dec_embedding_size": c.dec_embedding_size,

@@ -20,11 +20,11 @@ I64 = np.int64
 
 
 def rq(acc: np.ndarray, mult: np.ndarray | int, shift: np.ndarray | int) -> np.ndarray:
-    """(acc·m + 2^(s−1)) >> s with a floor shift, saturated to ±2^28."""
+    """(acc·m + 2^(s−1)) >> s with a floor shift, saturated to [−2^28, 2^28 − 1] (one SSAT #29 on Arm)."""
     mult = np.asarray(mult, dtype=I64)
     shift = np.asarray(shift, dtype=I64)
     out = (acc.astype(I64) * mult + np.left_shift(I64(1), shift - 1)) >> shift
-    return np.clip(out, -RQ_LIMIT, RQ_LIMIT)
+    return np.clip(out, -RQ_LIMIT, RQ_LIMIT - 1)
 
 
 def rq_scale(acc: np.ndarray, s: QScale) -> np.ndarray:

@@ -1,12 +1,14 @@
 """Integer-only parameters of the C int8 kernel: int8 weights, int32 biases, fixed-point multipliers.
 
-Scheme (Jacob et al. 2018 / TFLite, see shared/design/embedded-deployment.md §4):
+Scheme (Jacob et al. 2018 / TFLite, see docs/quantization.md §2–§4, §6):
 
 - weights int8 symmetric per output row (zero point 0, [−127, 127]); activations int8
   asymmetric per tensor; biases int32 in the accumulator scale with the input zero point
   folded in (bias − Z_x·Σw), so an FC is ``acc = bias + Σ w·x`` over raw integers;
-- requantization ``rq(acc) = (acc·m + 2^(s−1)) >> s`` (int64 product, floor shift, result
-  saturated to ±2^28) with m ∈ [2^30, 2^31) and s ∈ [1, 62], one (m, s) per row;
+- requantization ``rq(acc) = (acc·m + 2^(s−1)) >> s`` (exact product, floor shift, result
+  saturated to [−2^28, 2^28 − 1], the range of one Arm SSAT #29) with m ∈ [2^30, 2^31) and
+  s ∈ [1, 62], one (m, s) per row. For s ≥ 33 (every row but degenerate ones) it equals the
+  32-bit form ((⌊acc·m / 2^32⌋ >> (s − 33)) + 1) >> 1 the fast C kernel uses;
 - the ASL spectrum, the GRU hidden states and the decoded outputs are int16 (16x8 layers:
   int16 activations × int8 weights → int32); gate pre-activations are int16 Q3.12, gate
   outputs and hidden states Q0.15, from 513-entry sigmoid/tanh tables with linear
@@ -80,6 +82,14 @@ class QFC:
         if cached is None:
             cached = self.__dict__["_w_t64"] = np.ascontiguousarray(self.w.astype(np.float64).T)
         return cached
+
+
+def padded_rows(w: np.ndarray) -> np.ndarray:
+    """int8 weights [out, in] as the C kernels store them: each row zero-padded to a multiple of 4
+    bytes (one 32-bit word), so the fast path reads whole words and needs no tail loop."""
+    out, n_in = w.shape
+    pad = np.zeros((out, -n_in % 4), dtype=np.int8)
+    return np.ascontiguousarray(np.concatenate([w.astype(np.int8), pad], axis=1))
 
 
 def _row_scales(w: np.ndarray) -> np.ndarray:
@@ -159,7 +169,7 @@ class IntModel:
     def byte_counts(self) -> dict[str, int]:
         """Constant bytes of the int8 path by kind (what the C arrays hold)."""
         pr = self.proj
-        w8 = sum(q.w.nbytes for q in self.fc.values()) + self.v.nbytes  # type: ignore[union-attr]
+        w8 = sum(padded_rows(q.w).nbytes for q in self.fc.values()) + self.v.nbytes  # type: ignore[union-attr]
         bias = sum(q.bias.nbytes for q in self.fc.values())
         rq = sum(q.mult.nbytes + q.shift.size for q in self.fc.values())
         if pr:
@@ -207,12 +217,13 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
     bad = c_unsupported(model)
     if bad:
         raise FlapinvError(f"C export: {', '.join(bad)} is not supported by the C kernel; retrain without it")
-    if model.feature_win >= 2048:
-        raise FlapinvError(f"C export: feature_win = {model.feature_win} ≥ 2048 overflows the int8 softmax sum; "
+    if model.model_win >= 2048:
+        raise FlapinvError(f"C export: a model window of {model.model_win} steps (feature_win after decimation) ≥ 2048 "
+                           "overflows the int8 softmax sum; "
                            "use a shorter window")
     c = model.config
     n_in, hid_e, hid_d = model.n_features, c.enc_hidden_size, c.dec_hidden_size
-    dims = {"H": model.feature_win, "F": n_in, "T": model.target_win, "E": c.enc_embedding_size,
+    dims = {"H": model.model_win, "F": n_in, "T": model.target_win, "E": c.enc_embedding_size,
             "HE": hid_e, "D": hid_d, "DE": c.dec_embedding_size, "O": c.dec_output_size,
             "NF": 0, "P": 0}
     act: dict[str, tuple[float, int]] = {"x": _act(taps, "input_norm", method)}
@@ -235,7 +246,7 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
                      per_bin_bias=asl.config.per_freq_layer or asl.config.use_freqs)
         s_spec = cal.int16_scale(taps["asl_spectrum"])
         act["spec"] = (s_spec, 0)
-        fwd, inv_basis = dft_bases(model.feature_win, nf)
+        fwd, inv_basis = dft_bases(model.model_win, nf)
         fc["dft"] = quant_fc("ASL DFT", fwd.T, None, sx, zx, s_spec)
         act["proj"] = _act(taps, "asl_hidden", method)
         sp, zp = act["proj"]

@@ -2,13 +2,12 @@
 
 Everything is built in a temporary folder next to OUT_DIR and renamed into place only
 when every step succeeded, so a failed export leaves no partial output (and an existing
-OUT_DIR untouched unless ``force``).
+OUT_DIR untouched unless ``force``); temporary folders of killed exports are removed by the next.
 """
 
 from __future__ import annotations
 
 import json
-import shutil
 import sys
 import tempfile
 import time
@@ -19,10 +18,12 @@ from typing import Any
 import numpy as np
 
 from flapinv import __version__
+from flapinv.atomic import atomic_dir
 from flapinv.data.dataset import Dataset
 from flapinv.errors import FlapinvError
 from flapinv.export import budget, c_emitter, c_harness, onnx_export, parity, quantize, report
 from flapinv.export.deploy_model import capture_taps, deploy, describe, reference_predict, run_deployed
+from flapinv.export.frontend import model_windows
 from flapinv.export.golden import run_int8
 from flapinv.export.int8_model import build_int_model, c_unsupported
 from flapinv.export.source import ExportSource, load_source, open_source_dataset, run_dir_digest
@@ -137,13 +138,13 @@ def _build(tmp: Path, src: ExportSource, ds: Dataset, opts: ExportOptions) -> di
         extra["onnx_int8_ops"] = quantize.float_ops(int8)
         _progress("int8: integer model and its golden outputs", t0)
         im = build_int_model(deployed, capture_taps(deployed, calib.x), opts.calibration_method)
-        golden = run_int8(im, test.x)
+        golden = run_int8(im, model_windows(deployed, test.x, cfg.reverse_input))
         rows["golden_int8"] = parity.parity_row(golden, ref, test)
 
     _progress("C: emit, compile (gcc, arm-none-eabi-gcc) and run on the test windows", t0)
     c_dir = tmp / C_DIR
     c_emitter.emit_c(c_dir, deployed, _c_info(src, meta), im)
-    extra["c"] = _check_c(c_dir, deployed, test, ref, rows, golden)
+    extra["c"] = _check_c(c_dir, deployed, test, ref, rows, golden, cfg.reverse_input)
     return report.build_report(
         src=src, ds=ds, opts=opts, run_digest=run_digest, rows=rows, test=test, calib=calib,
         n_params=count_parameters(src.model), shapes=describe(deployed), macs=budget.macs(deployed),
@@ -152,18 +153,19 @@ def _build(tmp: Path, src: ExportSource, ds: Dataset, opts: ExportOptions) -> di
 
 
 def _check_c(c_dir: Path, deployed: Any, test: WindowSet, ref: np.ndarray, rows: dict[str, Any],
-             golden: np.ndarray | None) -> dict[str, Any]:
+             golden: np.ndarray | None, reverse_input: bool) -> dict[str, Any]:
     """Compile the C for the host (and Cortex-M4F), run it on the test windows, fill the parity rows."""
     info: dict[str, Any] = {"host_compiler": c_harness.have_compiler("gcc"),
                             "arm_compiler": c_harness.have_compiler(c_harness.ARM_CC)}
     if info["host_compiler"]:
         with tempfile.TemporaryDirectory(prefix="flapinv-c-") as build:
             lib = c_harness.build_shared(c_dir, Path(build) / "libflapinv.so", extra=c_harness.FAST_FLAGS)
-            kernel = c_harness.CKernel(lib, (deployed.feature_win, deployed.n_features),
+            kernel = c_harness.CKernel(lib, (deployed.model_win, deployed.n_features),
                                        (deployed.target_win, deployed.config.dec_output_size))
-            rows["c_fp32"] = parity.parity_row(kernel.infer("f32", test.x), ref, test)
+            x = model_windows(deployed, test.x, reverse_input)
+            rows["c_fp32"] = parity.parity_row(kernel.infer("f32", x), ref, test)
             if golden is not None:
-                c_s8 = kernel.infer("s8", test.x)
+                c_s8 = kernel.infer("s8", x)
                 rows["c_int8"] = parity.parity_row(c_s8, ref, test)
                 rows["c_int8"]["vs_golden"] = parity.bit_identical(c_s8, golden)
     if info["arm_compiler"]:
@@ -180,20 +182,7 @@ def export_run(run_dir: Path, out_dir: Path, opts: ExportOptions, ds: Dataset | 
     src = load_source(run_dir)
     if ds is None:
         ds = open_source_dataset(src, opts.data)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".tmp", dir=out_dir.parent))
-    try:
+    with atomic_dir(out_dir) as tmp:
         rep = _build(tmp, src, ds, opts)
         report.write_reports(tmp, rep)
-        if out_dir.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", suffix=".old", dir=out_dir.parent))
-            old.rmdir()
-            out_dir.rename(old)
-            tmp.rename(out_dir)
-            shutil.rmtree(old) if old.is_dir() else old.unlink()
-        else:
-            tmp.rename(out_dir)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return rep

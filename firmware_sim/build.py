@@ -29,6 +29,9 @@ COMMON_FLAGS = (*WARN_FLAGS, "-O2", "-ffp-contract=off", "-ffunction-sections", 
 STACK_RESERVE = 8192
 REQUIRED_C = ("flapinv.h", "flapinv_model.h", "flapinv_f32.c", "flapinv_ring.c", "flapinv_weights_f32.c")
 INT8_C = ("flapinv_s8.c", "flapinv_weights_s8.c")
+S8_KERNELS: tuple[str, ...] = ("auto", "fast", "ref")
+S8_FAST_C = "flapinv_s8_fast.c"
+DSP_TARGETS = ("cortex-m4", "cortex-m7")  # cores with the Arm DSP extension (SMLAD, SXTB16, SSAT)
 EXCEPTION_FRAME_FP = 104  # bytes an exception stacks with the FP context (ARMv7-M, lazy stacking reserved)
 
 
@@ -45,6 +48,7 @@ class FirmwareImage:
     sizes: dict[str, int] = field(default_factory=dict)
     stack: dict[str, Any] = field(default_factory=dict)
     fits_machine: bool = True
+    s8_kernel: str = "ref"
 
 
 def package_dir() -> Path:
@@ -99,17 +103,39 @@ def _run(cmd: list[str], what: str) -> subprocess.CompletedProcess:
     return proc
 
 
-def _defines(path_kind: str, control_hz: float, budget: dict[str, Any], host: bool) -> list[str]:
+def resolve_s8_kernel(c_dir: Path, target: str, s8_kernel: str = "auto") -> str:
+    """The int8 kernel an image gets: ``fast`` (flapinv_s8_fast.c) or ``ref`` (flapinv_s8.c).
+
+    ``auto`` is what the C chooses by itself: the fast path where the core has the DSP
+    extension (Cortex-M4F/M7), the reference elsewhere (host). ``fast`` on the host runs the
+    fast path's portable emulation. An export older than the fast path only has ``ref``.
+    """
+    if s8_kernel not in S8_KERNELS:
+        raise FlapinvError(f"--s8-kernel {s8_kernel}: unknown int8 kernel; choose one of {', '.join(S8_KERNELS)}")
+    has_fast = (Path(c_dir) / S8_FAST_C).is_file()
+    if s8_kernel == "fast" and not has_fast:
+        raise FlapinvError(f"--s8-kernel fast: {c_dir} has no {S8_FAST_C}; re-export with this flapinv-export")
+    if s8_kernel == "auto":
+        return "fast" if has_fast and target in DSP_TARGETS else "ref"
+    return s8_kernel
+
+
+def _defines(path_kind: str, control_hz: float, budget: dict[str, Any], host: bool,
+             s8_kernel: str = "ref") -> list[str]:
     cpi_milli = int(round(float(budget.get("cpi", 1.0)) * 1000))
     return [f"-DFW_INT8={1 if path_kind == 'int8' else 0}", f"-DFW_CONTROL_HZ={int(round(control_hz))}",
-            f"-DFW_CLOCK_HZ={int(budget['clock_hz'])}", f"-DFW_CPI_MILLI={cpi_milli}", f"-DFW_HOST={int(host)}"]
+            f"-DFW_CLOCK_HZ={int(budget['clock_hz'])}", f"-DFW_CPI_MILLI={cpi_milli}", f"-DFW_HOST={int(host)}",
+            f"-DFLAPINV_S8_FAST={1 if s8_kernel == 'fast' else 0}"]
 
 
 def build_firmware(export_dir: Path, target: str, out_dir: Path, path_kind: str = "int8",
-                   control_hz: float | None = None) -> FirmwareImage:
-    """Compile and link the firmware for ``target`` into ``out_dir``; returns the image with its figures."""
+                   control_hz: float | None = None, s8_kernel: str = "auto") -> FirmwareImage:
+    """Compile and link the firmware for ``target`` into ``out_dir``; returns the image with its figures.
+
+    ``s8_kernel`` picks the int8 kernel compiled in (see :func:`resolve_s8_kernel`)."""
     budget = target_budget(target)
     c_dir = check_export(export_dir, path_kind)
+    kind = resolve_s8_kernel(c_dir, target, s8_kernel)
     rate = float(control_hz if control_hz is not None else budget["control"]["rate_hz"])
     if rate <= 0:
         raise FlapinvError(f"--control-hz {rate:g}: the control rate must be positive")
@@ -123,10 +149,10 @@ def build_firmware(export_dir: Path, target: str, out_dir: Path, path_kind: str 
         if cc is None:
             raise FlapinvError("--target host: no C compiler (gcc) found; install gcc")
         exe = out / "firmware-host"
-        _run([cc, *COMMON_FLAGS, *_defines(path_kind, rate, budget, True), *includes, *kernel,
+        _run([cc, *COMMON_FLAGS, *_defines(path_kind, rate, budget, True, kind), *includes, *kernel,
               str(fw / "src" / "fw_main.c"), str(fw / "src" / "hal_host.c"), "-o", str(exe), "-lm"],
              f"host firmware build of {export_dir}")
-        return FirmwareImage(exe, target, path_kind, Path(export_dir), rate, budget)
+        return FirmwareImage(exe, target, path_kind, Path(export_dir), rate, budget, s8_kernel=kind)
     if not have_arm_toolchain():
         raise FlapinvError(f"--target {target}: {ARM_CC} not found; install gcc-arm-none-eabi and "
                            "libnewlib-arm-none-eabi")
@@ -141,7 +167,7 @@ def build_firmware(export_dir: Path, target: str, out_dir: Path, path_kind: str 
     for src in sources:
         obj = out / (Path(src).stem + ".o")
         _run([ARM_CC, *COMMON_FLAGS, *budget["cflags"], "-fstack-usage", "-fcallgraph-info=su",
-              *_defines(path_kind, rate, budget, False), *includes, "-c", src, "-o", str(obj)],
+              *_defines(path_kind, rate, budget, False, kind), *includes, "-c", src, "-o", str(obj)],
              f"{target} build of {Path(src).name}")
         objs.append(str(obj))
     link = [ARM_CC, *budget["cflags"], "-nostartfiles", "-nostdlib", "-Wl,--gc-sections",
@@ -154,7 +180,8 @@ def build_firmware(export_dir: Path, target: str, out_dir: Path, path_kind: str 
             first = proc.stderr.strip().splitlines()
             raise FlapinvError(f"{target} link of {export_dir} failed: {first[0] if first else 'unknown error'}")
         _run([*link, "-T", str(fw / "targets" / "measure.ld"), "-o", str(elf)], f"{target} measuring link")
-    img = FirmwareImage(elf, target, path_kind, Path(export_dir), rate, budget, fits_machine=fits_machine)
+    img = FirmwareImage(elf, target, path_kind, Path(export_dir), rate, budget, fits_machine=fits_machine,
+                        s8_kernel=kind)
     img.sizes = elf_sizes(elf)
     img.stack = worst_case_stack(out)
     return img

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from flapinv.errors import FlapinvError
-from flapinv.firmware_sim.build import PATHS, TARGETS, build_firmware
+from flapinv.firmware_sim.build import PATHS, S8_KERNELS, TARGETS, build_firmware
 from flapinv.atomic import write_text_atomic
 from flapinv.firmware_sim.report import BudgetItem, check_budget, firmware_report, format_report, memory_items
 
@@ -31,6 +31,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--path", default="int8", choices=PATHS, help="inference path compiled in (default int8)")
     p.add_argument("--control-hz", type=float, default=None,
                    help="control rate of the loop (default: budgets.toml, 50 Hz)")
+    p.add_argument("--s8-kernel", default="auto", choices=S8_KERNELS,
+                   help="int8 kernel: auto (the DSP-optimized one on Cortex-M4F/M7, the reference on the host), "
+                        "fast or ref (default auto)")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -55,8 +58,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def cmd_build(args: argparse.Namespace) -> int:
     export = Path(args.export_dir)
     out = args.out or export.parent / f"{export.name}-firmware" / f"{args.target}-{args.path}"
-    img = build_firmware(args.export_dir, args.target, out, args.path, args.control_hz)
-    print(f"built {img.path}")
+    img = build_firmware(args.export_dir, args.target, out, args.path, args.control_hz, args.s8_kernel)
+    print(f"built {img.path}" + (f" ({img.s8_kernel} int8 kernel)" if img.path_kind == "int8" else ""))
     if img.target != "host":
         s, st = img.sizes, img.stack
         print(f"  flash {s['flash']:,} B of {img.budget['flash_bytes']:,}  RAM {s['ram']:,} B of "
@@ -67,7 +70,8 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    rep = firmware_report(args.export_dir, args.target, args.path, args.events, args.control_hz, args.timeout)
+    rep = firmware_report(args.export_dir, args.target, args.path, args.events, args.control_hz, args.timeout,
+                          s8_kernel=args.s8_kernel)
     print(format_report(rep))
     if args.json:
         write_text_atomic(args.json, json.dumps(rep, indent=1, default=str) + "\n")

@@ -112,7 +112,9 @@ def reference_outputs(src: Any, ds: Any, rep: dict[str, Any], windows: np.ndarra
     opts = rep.get("options", {})
     calib = calibration_windows(src.cfg, ds, src.data["split"]["train"], int(opts.get("calibration", 256)))
     im = build_int_model(deployed, capture_taps(deployed, calib.x), opts.get("calibration_method", "minmax"))
-    return run_int8(im, windows)
+    from flapinv.export.frontend import model_windows
+
+    return run_int8(im, model_windows(deployed, windows, src.cfg.reverse_input))
 
 
 def _parity(a: np.ndarray, b: np.ndarray) -> dict[str, Any]:
@@ -121,8 +123,9 @@ def _parity(a: np.ndarray, b: np.ndarray) -> dict[str, Any]:
             "max_abs_err_rad": float(np.max(np.abs(a.astype(np.float64) - b))) if len(a) else 0.0}
 
 
-def timing(img: FirmwareImage, run: FirmwareRun) -> dict[str, Any]:
-    """Instructions, cycles and ms per inference (worst window) at the target clock, with the CPI used."""
+def timing(img: FirmwareImage, run: FirmwareRun, raw_rows: int = 0) -> dict[str, Any]:
+    """Instructions, cycles and ms per inference (worst window) at the target clock, with the CPI used;
+    with ``raw_rows`` (raw samples per recorded window) also the streaming front end's cost per sample."""
     b = img.budget
     if run.instructions is None:
         ns = run.ticks.astype(np.float64)
@@ -130,28 +133,39 @@ def timing(img: FirmwareImage, run: FirmwareRun) -> dict[str, Any]:
     insn = run.instructions
     worst = int(insn.max())
     cycles = worst * b["cpi"]
-    return {"instructions_per_inference_max": worst, "instructions_per_inference_min": int(insn.min()),
-            "instructions_per_inference_mean": float(insn.mean()), "cpi": b["cpi"], "cpi_source": b["cpi_source"],
-            "cycles_per_inference_est": cycles, "clock_hz": b["clock_hz"],
-            "ms_per_inference_est": 1e3 * cycles / b["clock_hz"],
-            "icount": "QEMU -icount: exact guest instruction count, includes the SysTick wrap interrupts"}
+    out = {"instructions_per_inference_max": worst, "instructions_per_inference_min": int(insn.min()),
+           "instructions_per_inference_mean": float(insn.mean()), "cpi": b["cpi"], "cpi_source": b["cpi_source"],
+           "cycles_per_inference_est": cycles, "clock_hz": b["clock_hz"],
+           "ms_per_inference_est": 1e3 * cycles / b["clock_hz"],
+           "icount": "QEMU -icount: exact guest instruction count, includes the SysTick wrap interrupts"}
+    if run.frontend_instructions is not None and len(run.frontend_instructions) and raw_rows:
+        # streaming front end: every raw sample of a window pushed once (ring copy, FIR when decimating)
+        out["frontend_instructions_per_window_max"] = int(run.frontend_instructions.max())
+        out["frontend_instructions_per_raw_sample"] = float(run.frontend_instructions.mean() / raw_rows)
+    return out
 
 
 def firmware_report(export_dir: Path, target: str, path_kind: str = "int8", events: str | int = "test",
                     control_hz: float | None = None, timeout_s: float = 300.0, work_dir: Path | None = None,
-                    golden: bool = True) -> dict[str, Any]:
-    """Build and run the firmware for ``target`` (and the host build as parity oracle) on test windows."""
+                    golden: bool = True, s8_kernel: str = "auto") -> dict[str, Any]:
+    """Build and run the firmware for ``target`` (and the host build as parity oracle) on test windows.
+
+    ``s8_kernel`` (int8 path): ``auto`` (fast on Cortex-M4F/M7), ``fast`` or ``ref``; the host
+    build compiles the same kernel as the target (the fast one through its portable emulation)."""
     with tempfile.TemporaryDirectory(prefix="flapinv-fwbuild-") as tmp:
         root = Path(work_dir) if work_dir else Path(tmp)
-        img = build_firmware(export_dir, target, root / target, path_kind, control_hz)
+        img = build_firmware(export_dir, target, root / target, path_kind, control_hz, s8_kernel)
         check_budget(target, memory_items(img))
         windows, src, ds, rep = recorded_windows(export_dir, events)
         run = run_firmware(img, windows, timeout_s)
         host = run if target == "host" else run_firmware(
-            build_firmware(export_dir, "host", root / "host", path_kind, control_hz), windows, timeout_s)
+            build_firmware(export_dir, "host", root / "host", path_kind, control_hz, img.s8_kernel), windows,
+            timeout_s)
     out: dict[str, Any] = {"export": str(export_dir), "target": target, "path": path_kind,
                            "device": img.budget["description"], "windows": len(windows),
                            "control_hz": img.control_hz}
+    if path_kind == "int8":
+        out["s8_kernel"] = img.s8_kernel
     out["parity_vs_host"] = _parity(run.outputs, host.outputs)
     if golden:
         ref = reference_outputs(src, ds, rep, windows, path_kind)
@@ -159,7 +173,9 @@ def firmware_report(export_dir: Path, target: str, path_kind: str = "int8", even
         row["expected"] = "bit-identical" if path_kind == "int8" else f"max|err| <= {FP32_TOLERANCE_RAD:g} rad"
         row["ok"] = row["bit_identical"] if path_kind == "int8" else row["max_abs_err_rad"] <= FP32_TOLERANCE_RAD
         out["parity_vs_golden"] = row
-    out["timing"] = timing(img, run)
+    out["timing"] = timing(img, run, raw_rows=windows.shape[1])
+    if path_kind == "int8" and "instructions_per_inference_max" in out["timing"]:
+        out["timing"].update(_per_mac(img, out["timing"]["instructions_per_inference_max"]))
     out["deadline"] = {"misses": run.summary["misses"], "skipped_ticks": run.summary["skipped_ticks"],
                        "period_cycles": run.summary["period_cycles"], "worst_cycles": run.summary["worst_cycles"]}
     if target != "host":
@@ -179,9 +195,27 @@ def firmware_report(export_dir: Path, target: str, path_kind: str = "int8", even
     return out
 
 
+def _per_mac(img: FirmwareImage, instructions: int) -> dict[str, Any]:
+    """MACs of the compiled int8 kernel (cost model, from the export's flapinv_model.h), instructions
+    per MAC and the cost model's prediction; empty if the header cannot be read."""
+    from flapinv.export import cost_model
+
+    try:
+        dims = cost_model.ModelDims.from_header(Path(img.export_dir) / "c" / "flapinv_model.h")
+    except (OSError, ValueError, KeyError):
+        return {}
+    path = "fast" if img.s8_kernel == "fast" else "ref"
+    macs = cost_model.macs(dims)[f"total_{path}"]
+    out: dict[str, Any] = {"macs_per_inference": macs, "instructions_per_mac": instructions / macs if macs else 0.0}
+    if img.target in cost_model.TARGETS:
+        out["instructions_predicted"] = cost_model.predict_instructions(dims, path, img.target)
+    return out
+
+
 def format_report(rep: dict[str, Any]) -> str:
     """Human-readable summary of :func:`firmware_report`."""
-    lines = [f"firmware {rep['path']} on {rep['target']} ({rep['device']}), {rep['windows']} windows, "
+    kernel = f", {rep['s8_kernel']} kernel" if "s8_kernel" in rep else ""
+    lines = [f"firmware {rep['path']}{kernel} on {rep['target']} ({rep['device']}), {rep['windows']} windows, "
              f"control {rep['control_hz']:g} Hz"]
     p = rep["parity_vs_host"]
     same = "bit-identical" if p["bit_identical"] else ("DIFFERS" if rep["path"] == "int8" else
@@ -196,8 +230,16 @@ def format_report(rep: dict[str, Any]) -> str:
     if "instructions_per_inference_max" in t:
         lines.append(f"  instructions/inference: {t['instructions_per_inference_max']:,} (max; min "
                      f"{t['instructions_per_inference_min']:,}), exact (QEMU -icount)")
+        if "instructions_per_mac" in t:
+            pred = (f"; cost model predicts {t['instructions_predicted']:,}" if "instructions_predicted" in t
+                    else "")
+            lines.append(f"  {t['instructions_per_mac']:.2f} instructions per MAC ({t['macs_per_inference']:,} "
+                         f"MACs{pred})")
         lines.append(f"  estimated {t['cycles_per_inference_est']:,.0f} cycles = {t['ms_per_inference_est']:.3f} ms at "
                      f"{t['clock_hz'] / 1e6:g} MHz with CPI {t['cpi']} (assumption; source in budgets.toml)")
+        if "frontend_instructions_per_raw_sample" in t:
+            lines.append(f"  streaming front end: {t['frontend_instructions_per_raw_sample']:.1f} instructions per raw "
+                         "sample (ring, and the FIR when decimating), outside the inference")
     else:
         lines.append(f"  host latency: median {t['host_latency_us_median']:.1f} us, "
                      f"max {t['host_latency_us_max']:.1f} us")

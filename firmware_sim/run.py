@@ -1,7 +1,8 @@
 """Run a built firmware on recorded force windows: natively (host) or on QEMU (Cortex-M).
 
-The firmware reads ``fw_in.bin`` and writes ``fw_out.bin``, ``fw_ticks.bin`` and
-``fw_summary.bin`` in its working folder (semihosting on QEMU). Every run is bounded by a
+The firmware reads ``fw_in.bin`` (raw windows) and writes ``fw_out.bin``, ``fw_ticks.bin``
+(per inference), ``fw_frontend_ticks.bin`` (per window: streaming its raw samples through the
+front end) and ``fw_summary.bin`` in its working folder (semihosting on QEMU). Every run is bounded by a
 timeout; a hung image, a fault or a missing summary is a one-line error.
 """
 
@@ -29,13 +30,19 @@ EXIT_MEANING = {2: "could not open its files (semihosting)", 3: "faulted (HardFa
 
 @dataclass
 class FirmwareRun:
-    """Outputs [N, T, 3] (rad), raw ticks per inference, the firmware's summary, instructions if exact."""
+    """Outputs [N, T, 3] (rad), raw ticks per inference, the firmware's summary, instructions if exact.
+
+    ``frontend_ticks`` / ``frontend_instructions``: per window, the cost of pushing its raw
+    samples through the streaming front end (ring copy, and the FIR when decimating).
+    """
 
     outputs: np.ndarray
     ticks: np.ndarray
     summary: dict[str, int]
     instructions: np.ndarray | None
     wall_s: float
+    frontend_ticks: np.ndarray | None = None
+    frontend_instructions: np.ndarray | None = None
 
 
 def qemu_command(image: FirmwareImage) -> list[str]:
@@ -56,7 +63,7 @@ def instructions_from_ticks(ticks: np.ndarray, summary: dict[str, int]) -> np.nd
 
 
 def run_firmware(image: FirmwareImage, windows: np.ndarray, timeout_s: float = 120.0) -> FirmwareRun:
-    """Stream ``windows`` [N, H, F] float32 through the firmware; one control tick per window."""
+    """Stream raw ``windows`` [N, RAW_H, F] float32 through the firmware; one control tick per window."""
     if not image.fits_machine:
         raise FlapinvError(f"{image.path.name}: the image overflows the {image.budget.get('qemu_machine')} memory map "
                            "and cannot run; see 'flapinv firmware build' for the excess")
@@ -83,9 +90,12 @@ def run_firmware(image: FirmwareImage, windows: np.ndarray, timeout_s: float = 1
         summary = {k: int(v) for k, v in zip(FW_SUMMARY_FIELDS, raw)}
         outputs = np.fromfile(work / "fw_out.bin", dtype=np.float32)
         ticks = np.fromfile(work / "fw_ticks.bin", dtype=np.uint64)
+        fe_ticks = np.fromfile(work / "fw_frontend_ticks.bin", dtype=np.uint64)
     n = summary["ticks_count"]
     if n != len(windows):
         raise FlapinvError(f"{image.target} firmware processed {n} of {len(windows)} windows")
     outputs = outputs.reshape(n, -1, 3)
-    insn = None if image.target == "host" else instructions_from_ticks(ticks, summary)
-    return FirmwareRun(outputs, ticks, summary, insn, wall)
+    host = image.target == "host"
+    insn = None if host else instructions_from_ticks(ticks, summary)
+    fe_insn = None if host else instructions_from_ticks(fe_ticks, summary)
+    return FirmwareRun(outputs, ticks, summary, insn, wall, fe_ticks, fe_insn)

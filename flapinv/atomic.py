@@ -1,12 +1,19 @@
-"""Atomic file writes: write to a temporary file in the target folder, then rename."""
+"""Atomic writes: build a file or folder under a temporary name in the target folder, then rename."""
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+
+try:
+    import fcntl
+except ImportError:  # no flock: stale folders are never removed
+    fcntl = None  # type: ignore[assignment]
 
 
 def _umask() -> int:
@@ -41,3 +48,92 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``path`` atomically (UTF-8)."""
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def _lock_dir(path: Path) -> int | None:
+    """An open descriptor holding an exclusive flock on folder ``path``, or None if it is taken or unsupported."""
+    if fcntl is None:
+        return None
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def temp_dir_pattern(path: str | os.PathLike) -> re.Pattern[str]:
+    """Names :func:`atomic_dir` gives its temporary folders for ``path``: ``.NAME.XXXXXXXX.tmp``."""
+    return re.compile(re.escape(f".{Path(path).name}.") + r"[a-z0-9_]{8}\.tmp")
+
+
+def remove_stale_temp_dirs(path: str | os.PathLike) -> list[Path]:
+    """Remove temporary folders that killed :func:`atomic_dir` runs left next to ``path``.
+
+    Only folders (not links or files) named exactly as :func:`temp_dir_pattern` are touched,
+    and only when no live process holds their lock. Returns the removed folders.
+    """
+    target = Path(path)
+    pattern = temp_dir_pattern(target)
+    removed = []
+    try:
+        entries = [e for e in os.scandir(target.parent) if pattern.fullmatch(e.name)]
+    except OSError:
+        return []
+    for entry in entries:
+        if not entry.is_dir(follow_symlinks=False):
+            continue
+        fd = _lock_dir(Path(entry.path))
+        if fd is None:
+            continue
+        try:
+            shutil.rmtree(entry.path, ignore_errors=True)
+        finally:
+            os.close(fd)
+        removed.append(Path(entry.path))
+    return removed
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a fresh temporary folder next to ``path``; on success swap it into place.
+
+    An existing ``path`` is replaced (the caller decides whether that is allowed). On any
+    exception the temporary folder is removed and ``path`` is left untouched. The folder is
+    flock-ed while in use; stale ones of killed earlier runs are removed first.
+    """
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temp_dirs(target)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    lock = _lock_dir(tmp)
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700; give the folder normal permissions
+        yield tmp
+        if target.exists() or target.is_symlink():
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
+            old.rmdir()
+            target.rename(old)
+            tmp.rename(target)
+            if old.is_dir() and not old.is_symlink():
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                old.unlink()
+        else:
+            tmp.rename(target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    finally:
+        if lock is not None:
+            os.close(lock)

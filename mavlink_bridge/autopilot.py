@@ -87,6 +87,12 @@ class AutopilotSim:
         self.config = cfg = config or AutopilotConfig()
         if cfg.mode not in MODES:
             raise FlapinvError(f"autopilot: unknown mode {cfg.mode!r}; choose one of {', '.join(MODES)}")
+        if not (isinstance(cfg.setpoint_hz, (int, float)) and math.isfinite(cfg.setpoint_hz) and cfg.setpoint_hz > 0):
+            raise FlapinvError(f"autopilot: --rate {cfg.setpoint_hz!r} must be a finite number of Hz > 0; try 50")
+        if not (isinstance(cfg.wing_spread, (int, float)) and 0.0 <= cfg.wing_spread <= 0.5):
+            raise FlapinvError(f"autopilot: --wing-spread {cfg.wing_spread!r} must be a number in [0, 0.5]")
+        if not (isinstance(cfg.seed, int) and cfg.seed >= 0):
+            raise FlapinvError(f"autopilot: --seed {cfg.seed!r} must be a whole number >= 0")
         self.scenario = scenario_by_name(cfg.scenario)
         duration = self.scenario.duration if cfg.duration is None else float(cfg.duration)
         if not (math.isfinite(duration) and 0.0 < duration <= 600.0):

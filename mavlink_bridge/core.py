@@ -26,10 +26,15 @@ next wingbeat (first boundary strictly after the setpoint time; boundaries at mu
 ``status_hz``, HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) at 1 Hz.
 
 Failsafe: no heartbeat for ``heartbeat_timeout_s`` or no setpoint for ``setpoint_timeout_s``
-after the link was up → state FAILSAFE: the lookup table's command for ``failsafe_lift`` × the
-hover lift per wing (level, bounded by the envelope) once per wingbeat; back to ACTIVE when a
-heartbeat and a setpoint are fresh again. Malformed frames and CRC errors are counted (robust
-parsing) and never stop the loop; so are setpoints that cannot be used.
+after the link was up, or a control step that fails → state FAILSAFE: the lookup table's command
+for ``failsafe_lift`` × the hover lift per wing (level, bounded by the envelope) once per
+wingbeat; back to ACTIVE when a heartbeat and a setpoint are fresh again. Malformed frames and
+CRC errors are counted (robust parsing) and never stop the loop. Well-framed messages with bad
+content (NaN, ±Inf, a zero quaternion, values beyond physical limits, a time stamp off the
+autopilot's clock: :mod:`~flapinv.mavlink_bridge.checks`) are rejected and counted per reason
+(``rejected``, ``rejects``); a rejected state message leaves the last good state, which ages
+until setpoints go stale and the failsafe takes over; a rejected setpoint does not refresh the
+link. Nothing a peer sends stops the loop.
 """
 
 from __future__ import annotations
@@ -46,8 +51,9 @@ import numpy as np
 from flapinv.controller.attitude import AttitudeController
 from flapinv.controller.chain import Chain
 from flapinv.controller.commands import StrokeCommand
-from flapinv.mavlink_bridge import dialect
-from flapinv.mavlink_bridge.frames import flip_quaternion, flip_vector
+from flapinv.mavlink_bridge import checks, dialect
+
+from flapinv.errors import FlapinvError
 
 Array = np.ndarray
 WAITING, ACTIVE, FAILSAFE = 0, 1, 2
@@ -56,7 +62,6 @@ MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 HIL_MODE = 32 | 128  # MAV_MODE_FLAG_HIL_ENABLED | MAV_MODE_FLAG_SAFETY_ARMED
-IGNORE_THROTTLE = 64
 F_POLICY_FALLBACK, F_CLIPPED, F_FAILSAFE, F_ALLOC_FALLBACK, F_SATURATED, F_NO_PREDICTION = 1, 2, 4, 8, 16, 32
 WRENCH_HOLD = 1
 
@@ -65,8 +70,10 @@ WRENCH_HOLD = 1
 class BridgeConfig:
     """Ids (``system``/``component`` of the bridge, ``autopilot_system``/``autopilot_component``
     it listens to), timeouts (s), ``failsafe_lift`` (share of the hover lift, –),
-    ``setpoint_hz`` (the rate the attitude loop is updated at), ``status_hz`` and
-    ``lockstep`` (simulated time: status reports no compute time, the mirror sets flag 1)."""
+    ``setpoint_hz`` (the rate the attitude loop is updated at), ``status_hz``,
+    ``clock_tolerance_s`` (how far a time stamp may lie from the autopilot's clock) and
+    ``lockstep`` (simulated time: status reports no compute time, the mirror sets flag 1).
+    Checked on construction: one-line error naming the field."""
 
     system: int = 1
     component: int = MAV_COMP_ID_ONBOARD_COMPUTER
@@ -78,12 +85,25 @@ class BridgeConfig:
     failsafe_lift: float = 0.9
     setpoint_hz: float = 50.0
     status_hz: float = 2.0
+    clock_tolerance_s: float = 0.5
     lockstep: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("system", "component", "autopilot_system", "autopilot_component"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and 0 <= value <= 255):
+                raise FlapinvError(f"bridge config: {name} = {value!r} must be a MAVLink id in 0..255")
+        for name in ("heartbeat_timeout_s", "setpoint_timeout_s", "state_timeout_s", "failsafe_lift",
+                     "setpoint_hz", "status_hz", "clock_tolerance_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise FlapinvError(f"bridge config: {name} = {value!r} must be a finite number > 0")
 
 
 @dataclass
 class BridgeStats:
-    """Counters of one bridge run (all reported by FLAPINV_BRIDGE_STATUS or the replay summary)."""
+    """Counters of one bridge run (reported by FLAPINV_BRIDGE_STATUS or the replay summary);
+    ``rejected`` messages with bad content, ``rejects`` of them per reason (message.field: problem)."""
 
     datagrams: int = 0
     messages: int = 0
@@ -98,13 +118,17 @@ class BridgeStats:
     failsafe_events: int = 0
     recoveries: int = 0
     queue_drops: int = 0
+    rejected: int = 0
+    control_failures: int = 0
     by_type: Counter = field(default_factory=Counter)
+    rejects: Counter = field(default_factory=Counter)
     failsafe_times_us: list[int] = field(default_factory=list)
     recovery_times_us: list[int] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
-        d = {k: v for k, v in self.__dict__.items() if k != "by_type"}
+        d = {k: v for k, v in self.__dict__.items() if k not in ("by_type", "rejects")}
         d["by_type"] = dict(sorted(self.by_type.items()))
+        d["rejects"] = dict(sorted(self.rejects.items()))
         return d
 
 
@@ -142,14 +166,14 @@ class BridgeCore:
         self.parser = dialect.mavlink(cfg.system, cfg.component)
         vehicle = chain.vehicle
         self.period_us = 1e6 / vehicle.flap_hz
-        self.attitude = AttitudeController(vehicle, 1.0 / cfg.setpoint_hz, actuated=chain.problem.actuated)
+        self.attitude = self._attitude_controller()
         chain.allocator.reset(chain.problem.preferred)
         self.model_name = model_name[:16]
         self.model_ident = int(model_ident) & 0xFFFFFFFF
         self.stats = BridgeStats()
         self.state = WAITING
         self.outbox: list[bytes] = []
-        self.boot_offset_us: float | None = None
+        self.clock = checks.BootClock(cfg.clock_tolerance_s * 1e6)
         self.last_heartbeat_us: int | None = None
         self.last_setpoint_us: int | None = None
         self.attitude_state: tuple[int, Array, Array] | None = None
@@ -161,7 +185,17 @@ class BridgeCore:
         self.next_failsafe_beat = -1
         self.last_step_us = 0
 
+    def _attitude_controller(self) -> AttitudeController:
+        """A fresh attitude loop (zero integrators) updated at the setpoint rate."""
+        return AttitudeController(self.chain.vehicle, 1.0 / self.config.setpoint_hz,
+                                  actuated=self.chain.problem.actuated)
+
     # --- time -------------------------------------------------------------------------------
+    @property
+    def boot_offset_us(self) -> float | None:
+        """Core time − autopilot boot time (µs), None before an accepted SYSTEM_TIME."""
+        return self.clock.offset
+
     def boot_time_us(self, now_us: int) -> int:
         """The autopilot boot time at core time ``now_us`` (0-offset before any SYSTEM_TIME)."""
         return int(round(now_us - (self.boot_offset_us or 0.0)))
@@ -206,7 +240,15 @@ class BridgeCore:
         if handler is None:
             self.stats.ignored += 1
             return
-        handler(msg, now_us)
+        try:
+            handler(msg, now_us)
+        except checks.Rejected as exc:
+            self._reject(exc.reason)
+
+    def _reject(self, reason: str) -> None:
+        """Count a message whose content cannot be used (``reason``: message.field: problem)."""
+        self.stats.rejected += 1
+        self.stats.rejects[reason] += 1
 
     def _targets_me(self, msg: Any) -> bool:
         ok = (msg.target_system, msg.target_component) == (self.config.system, self.config.component)
@@ -219,49 +261,44 @@ class BridgeCore:
         self._maybe_recover(now_us)
 
     def _on_system_time(self, msg: Any, now_us: int) -> None:
-        offset = now_us - msg.time_boot_ms * 1000.0
-        self.boot_offset_us = offset if self.boot_offset_us is None else min(self.boot_offset_us, offset)
+        self.clock.system_time(msg.time_boot_ms, now_us)
 
     def _on_timesync(self, msg: Any, now_us: int) -> None:
         if msg.tc1 == 0:
             self._send(self.mav.timesync_encode(now_us * 1000, msg.ts1))
 
     def _on_attitude_quaternion(self, msg: Any, now_us: int) -> None:
-        q = flip_quaternion([msg.q1, msg.q2, msg.q3, msg.q4])
-        self.attitude_state = (now_us, q / np.linalg.norm(q), flip_vector([msg.rollspeed, msg.pitchspeed, msg.yawspeed]))
+        q, rates = checks.attitude_state(msg)
+        self.clock.stamp("ATTITUDE_QUATERNION", msg.time_boot_ms, now_us)
+        self.attitude_state = (now_us, q, rates)
 
     def _on_local_position_ned(self, msg: Any, now_us: int) -> None:
-        self.position_state = (now_us, flip_vector([msg.x, msg.y, msg.z]), flip_vector([msg.vx, msg.vy, msg.vz]))
+        pos, vel = checks.position_state(msg)
+        self.clock.stamp("LOCAL_POSITION_NED", msg.time_boot_ms, now_us)
+        self.position_state = (now_us, pos, vel)
 
     def _on_set_attitude_target(self, msg: Any, now_us: int) -> None:
         if not self._targets_me(msg):
             return
+        q_ref, rates_ref, thrust = checks.attitude_setpoint(msg)
+        self.clock.stamp("SET_ATTITUDE_TARGET", msg.time_boot_ms, now_us)
         fresh = self.config.state_timeout_s * 1e6
         if any(s is None or now_us - s[0] > fresh for s in (self.attitude_state, self.position_state)):
             self.stats.stale_setpoints += 1
             return
         _, q, rates = self.attitude_state
         _, pos, vel = self.position_state
-        q_ref = flip_quaternion(msg.q)
-        rates_ref = flip_vector([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate])
-        if not (np.isfinite(q_ref).all() and np.linalg.norm(q_ref) > 0.5 and np.isfinite(rates_ref).all()
-                and math.isfinite(msg.thrust)):
-            self.stats.stale_setpoints += 1
-            return
-        wrench = self.attitude.command(q, rates, vel, pos, q_ref / np.linalg.norm(q_ref), rates_ref,
-                                       float(pos[2]), saturated=self.last_saturated)
+        wrench = self.attitude.command(q, rates, vel, pos, q_ref, rates_ref, float(pos[2]),
+                                       saturated=self.last_saturated)
         weight = self.chain.vehicle.weight
-        thrust = weight if msg.type_mask & IGNORE_THROTTLE else 2.0 * weight * min(max(msg.thrust, 0.0), 1.0)
-        wrench[0] = thrust
+        wrench[0] = weight if thrust is None else 2.0 * weight * min(max(thrust, 0.0), 1.0)
         self._control(wrench, msg.time_boot_ms, now_us)
 
     def _on_flapinv_wrench_setpoint(self, msg: Any, now_us: int) -> None:
         if not self._targets_me(msg):
             return
-        wrench = np.array([msg.thrust, msg.torque_x, msg.torque_y, msg.torque_z], dtype=np.float64)
-        if not np.isfinite(wrench).all():
-            self.stats.stale_setpoints += 1
-            return
+        wrench = checks.wrench_setpoint(msg, self.chain.problem.axis_scale)
+        self.clock.stamp("FLAPINV_WRENCH_SETPOINT", msg.time_boot_ms, now_us)
         self._control(wrench, msg.time_boot_ms, now_us)
 
     # --- control ----------------------------------------------------------------------------
@@ -275,7 +312,11 @@ class BridgeCore:
             return
         t0 = time.perf_counter()
         k = self.next_beat(setpoint_ms * 1000.0)
-        alloc, stroke = self.chain.allocate_and_command(wrench, k * self.period_us * 1e-6)
+        try:
+            alloc, stroke = self.chain.allocate_and_command(wrench, k * self.period_us * 1e-6)
+        except (FlapinvError, ArithmeticError, np.linalg.LinAlgError):
+            self._control_failed(now_us)
+            return
         n = self.chain.vehicle.n_wings
         self.last_saturated = bool(alloc.saturated[:n].any())
         flags = np.zeros(n, dtype=np.int64)
@@ -322,6 +363,14 @@ class BridgeCore:
         self.seq += 1
         self.stats.commands += 1
 
+    def _control_failed(self, now_us: int) -> None:
+        """A control step that raised (the checks should make this impossible): count it, restart
+        the attitude loop (its integrators may hold the bad value) and fly the failsafe until the
+        next accepted setpoint tries again."""
+        self.stats.control_failures += 1
+        self.attitude = self._attitude_controller()
+        self._enter_failsafe(now_us)
+
     # --- timers -----------------------------------------------------------------------------
     def _maybe_recover(self, now_us: int) -> None:
         if self.state == FAILSAFE and self._link_fresh(now_us):
@@ -338,10 +387,7 @@ class BridgeCore:
     def poll(self, now_us: int) -> None:
         """Timers at core time ``now_us``: heartbeat, status, failsafe entry and its commands."""
         if self.state == ACTIVE and not self._link_fresh(now_us):
-            self.state = FAILSAFE
-            self.stats.failsafe_events += 1
-            self.stats.failsafe_times_us.append(now_us)
-            self.next_failsafe_beat = -1
+            self._enter_failsafe(now_us)
         if self.state == FAILSAFE:
             k = self.next_beat(self.boot_time_us(now_us))
             if k != self.next_failsafe_beat:
@@ -355,6 +401,13 @@ class BridgeCore:
             self.next_status_us = now_us + int(1e6 / self.config.status_hz)
             self._send(self.status_message(now_us))
 
+    def _enter_failsafe(self, now_us: int) -> None:
+        """State FAILSAFE from ``now_us`` (its commands start at the next :meth:`poll`)."""
+        self.state = FAILSAFE
+        self.stats.failsafe_events += 1
+        self.stats.failsafe_times_us.append(now_us)
+        self.next_failsafe_beat = -1
+
     def _failsafe_command(self, k: int, now_us: int) -> None:
         n = self.chain.vehicle.n_wings
         lift = self.config.failsafe_lift * self.chain.vehicle.weight / n
@@ -367,7 +420,8 @@ class BridgeCore:
         return self.mod.MAVLink_flapinv_bridge_status_message(
             self.boot_time_us(now_us), self.state, min(s.failsafe_events, 0xFFFF), s.commands, s.setpoints,
             s.allocation_fallbacks, s.policy_fallbacks, s.bad_frames, s.ignored, s.queue_drops, self.model_ident,
-            min(self.last_step_us, 0xFFFFFFFF), self.model_name.encode("ascii", "replace"))
+            min(self.last_step_us, 0xFFFFFFFF), self.model_name.encode("ascii", "replace"),
+            min(s.rejected, 0xFFFFFFFF))
 
     def _send(self, msg: Any) -> None:
         self.outbox.append(msg.pack(self.mav))

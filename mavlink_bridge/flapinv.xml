@@ -92,6 +92,8 @@
       <field type="uint32_t" name="model_id">First 4 bytes of the model's sha256 (big-endian).</field>
       <field type="uint32_t" name="last_step_us" units="us">Compute time of the last control step (0 in lockstep).</field>
       <field type="char[16]" name="model">Model kind and name.</field>
+      <extensions/>
+      <field type="uint32_t" name="rejected">Well-framed messages rejected for their content (NaN or infinite values, a zero quaternion, values beyond physical limits, a time stamp off the autopilot clock).</field>
     </message>
   </messages>
 </mavlink>

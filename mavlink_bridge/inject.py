@@ -13,6 +13,7 @@ Spec: comma list of ``name=value``:
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -45,30 +46,50 @@ def parse_injection(spec: str | None) -> Injection:
     if not spec:
         return inj
     for item in spec.split(","):
-        name, sep, value = item.strip().partition("=")
         try:
-            if not sep:
-                raise ValueError("expected name=value")
-            if name in PROBABILITIES:
-                p = float(value)
-                if not 0.0 <= p <= 1.0:
-                    raise ValueError("a probability must lie in [0, 1]")
-                inj.probabilities[name] = p
-            elif name == "jitter":
-                inj.jitter_ms = float(value.removesuffix("ms"))
-                if not 0.0 <= inj.jitter_ms <= 1000.0:
-                    raise ValueError("jitter must lie in [0, 1000] ms")
-            elif name in INTERVALS:
-                start, _, dur = value.partition(":")
-                a, b = float(start), float(dur)
-                if a < 0 or b <= 0:
-                    raise ValueError("START:DURATION need START >= 0 and DURATION > 0 (s)")
-                inj.intervals[name] = (a, b)
-            else:
-                raise ValueError(f"unknown fault; choose from {', '.join(PROBABILITIES + ('jitter',) + INTERVALS)}")
+            _parse_item(inj, item.strip())
         except ValueError as exc:
             raise FlapinvError(f"--inject {item.strip()!r}: {exc}") from None
     return inj
+
+
+def _number(text: str) -> float:
+    """A finite number (ValueError for words, NaN and ±Inf)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise ValueError(f"{text!r} is not a finite number")
+    return value
+
+
+def _parse_item(inj: Injection, item: str) -> None:
+    """Add one ``name=value`` item to ``inj``; ValueError saying what a valid item looks like."""
+    name, sep, value = item.partition("=")
+    if not sep:
+        raise ValueError("expected name=value")
+    if name in PROBABILITIES:
+        p = _number(value)
+        if not 0.0 <= p <= 1.0:
+            raise ValueError("a probability must lie in [0, 1]")
+        inj.probabilities[name] = p
+    elif name == "jitter":
+        inj.jitter_ms = _number(value.removesuffix("ms"))
+        if not 0.0 <= inj.jitter_ms <= 1000.0:
+            raise ValueError("jitter must lie in [0, 1000] ms")
+    elif name in INTERVALS:
+        start, _, dur = value.partition(":")
+        try:
+            a, b = _number(start), _number(dur)
+        except ValueError:
+            a = b = math.nan
+        if not (a >= 0 and b > 0):
+            raise ValueError("START:DURATION need finite numbers of seconds, START >= 0 and DURATION > 0 "
+                             f"(e.g. {name}=5:1)")
+        inj.intervals[name] = (a, b)
+    else:
+        raise ValueError(f"unknown fault; choose from {', '.join(PROBABILITIES + ('jitter',) + INTERVALS)}")
 
 
 def msg_id(packet: bytes) -> int:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import gc
 import queue
 import select
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -24,15 +25,37 @@ from flapinv.mavlink_bridge import dialect
 from flapinv.errors import FlapinvError
 
 QUEUE_SIZE = 1024
+SCHEMES = ("udpin", "udpout", "udp", "tcp", "tcpin")
+
+
+def check_url(url: str) -> str:
+    """``url`` if it is ``SCHEME:HOST:PORT`` (schemes :data:`SCHEMES`) with a host that resolves
+    and a port in 1..65535; a one-line error naming the part to fix otherwise. pymavlink does not
+    resolve a ``udpout`` host until it sends and then drops every packet silently, so an
+    unresolvable host must be refused here, before the link starts."""
+    parts = url.split(":")
+    if len(parts) != 3 or parts[0] not in SCHEMES or not parts[1]:
+        raise FlapinvError(f"{url!r}: expected a MAVLink URL such as udpin:127.0.0.1:14550 or udpout:127.0.0.1:14550")
+    scheme, host, port = parts
+    if not (port.isdigit() and 1 <= int(port) <= 65535):
+        raise FlapinvError(f"{url!r}: cannot open: port {port!r} must be a number in 1..65535")
+    kind = socket.SOCK_DGRAM if scheme.startswith("udp") else socket.SOCK_STREAM
+    try:
+        socket.getaddrinfo(host, int(port), socket.AF_INET, kind)
+    except (OSError, UnicodeError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc)
+        raise FlapinvError(f"{url!r}: cannot open: host {host!r} does not resolve ({reason}); "
+                           "give an IPv4 address or a known host name") from None
+    return url
 
 
 def connect(url: str, system: int, component: int) -> Any:
-    """A pymavlink connection of ``url`` with the flapinv dialect; one-line error if it cannot open."""
+    """A pymavlink connection of ``url`` (checked by :func:`check_url`) with the flapinv dialect;
+    one-line error if it cannot open."""
+    check_url(url)
     dialect.load()
     from pymavlink import mavutil
 
-    if not url.startswith(("udpin:", "udpout:", "udp:", "tcp:", "tcpin:")):
-        raise FlapinvError(f"{url!r}: expected a MAVLink URL such as udpin:127.0.0.1:14550 or udpout:127.0.0.1:14550")
     try:
         return mavutil.mavlink_connection(url, source_system=system, source_component=component,
                                           dialect=dialect.DIALECT, autoreconnect=False)

@@ -4,7 +4,9 @@ The simulated autopilot (plant in the loop) and a bridge with the given model ru
 simulated clock (:func:`~flapinv.mavlink_bridge.session.record`); the fixture folder gets the
 session tlog, the golden outputs, a copy of the model and ``fixture.json``
 (:mod:`~flapinv.mavlink_bridge.fixture`). Built in a temporary folder and renamed into place, so
-a failed recording leaves the old fixture untouched. Same inputs → byte-identical files.
+a failed recording leaves the old fixture untouched. Same inputs → byte-identical files. The
+output is checked before anything is written (:func:`check_out`): only a new path, an empty
+folder or an existing fixture is replaced, never a user's file or other folder.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from flapinv.mavlink_bridge.fixture import (
     FLOAT_ABS_TOL,
     FLOAT_REL_TOL,
     GOLDEN,
+    META,
     SESSION,
     decode_packets,
     sha256,
@@ -37,9 +40,56 @@ from flapinv.errors import FlapinvError
 MODEL_FILE = "model.onnx"
 
 
+def check_out(out: Path) -> None:
+    """Refuse an ``--out`` that is not a new path, an empty folder or a fixture folder (a file, a
+    link, a folder of something else, a path below a file), before anything is touched."""
+    out = Path(out)
+    if out.is_symlink():
+        raise FlapinvError(f"--out {out}: is a symbolic link; give the fixture folder itself")
+    if out.exists() and not out.is_dir():
+        raise FlapinvError(f"--out {out}: is a file, not a fixture folder; choose a new folder "
+                           "(it is left as it is)")
+    if out.is_dir() and any(out.iterdir()) and not (out / META).is_file():
+        raise FlapinvError(f"--out {out}: folder exists and is not a HIL fixture (no {META}); choose a new "
+                           "folder or an existing fixture to replace")
+    parent = out.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise FlapinvError(f"--out {out}: {parent} is a file, not a folder; choose another path")
+
+
+def _make_tmp(out: Path) -> Path:
+    """The temporary folder the fixture is built in (next to ``out``); one-line error if it
+    cannot be created."""
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    except OSError as exc:
+        raise FlapinvError(f"--out {out}: cannot create the fixture folder ({exc.strerror}); "
+                           "choose a writable folder") from None
+    tmp.chmod(0o755)
+    return tmp
+
+
+def _move_into_place(tmp: Path, out: Path) -> None:
+    """Rename the finished fixture ``tmp`` onto ``out``; an old fixture there is set aside under a
+    name unique to this recording (never another file) and removed afterwards."""
+    if not out.exists():
+        tmp.rename(out)
+        return
+    old = tmp.with_name(tmp.name + ".old")
+    out.rename(old)
+    tmp.rename(out)
+    shutil.rmtree(old)
+
+
 def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: BridgeConfig | None = None,
                    command: str = "", progress: bool = True) -> dict[str, Any]:
-    """Record one fixture into ``out`` (replaced atomically); returns its ``fixture.json`` content."""
+    """Record one fixture into ``out`` (checked by :func:`check_out`, replaced atomically); returns
+    its ``fixture.json`` content."""
+    out = Path(out)
+    check_out(out)
     model = Path(model)
     if model.is_dir():
         model = model / "model_fp32.onnx"
@@ -49,13 +99,10 @@ def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: B
                                      autopilot_system=autopilot.system, autopilot_component=autopilot.component,
                                      system=autopilot.bridge_system, component=autopilot.bridge_component,
                                      setpoint_hz=autopilot.setpoint_hz)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    tmp.chmod(0o755)
+    sim = AutopilotSim(autopilot)
+    tmp = _make_tmp(out)
     try:
         shutil.copy(model, tmp / MODEL_FILE)
-        sim = AutopilotSim(autopilot)
         core = build_bridge(tmp / MODEL_FILE, autopilot.vehicle, bridge_cfg)
         tlog = TlogWriter(tmp / SESSION)
         bar = tqdm(total=100, desc=f"record {out.name}", unit="%", disable=not progress, leave=False)
@@ -89,14 +136,7 @@ def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: B
             "command": command,
         }
         write_meta(tmp, meta)
-        if out.exists():
-            old = out.with_name(f".{out.name}.old")
-            shutil.rmtree(old, ignore_errors=True)
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old)
-        else:
-            tmp.rename(out)
+        _move_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

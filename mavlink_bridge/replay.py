@@ -8,11 +8,11 @@ bridge built from the fixture's model (or ``model``), optionally faulted
   speed, ``rate`` None = as fast as possible); an unfiltered, unfaulted replay must reproduce the
   golden outputs (:func:`~flapinv.mavlink_bridge.fixture.compare_outputs`, floats within the
   fixture's tolerances);
-- real time: the bridge runs on its own thread behind a real UDP socket on 127.0.0.1
-  (:class:`~flapinv.mavlink_bridge.link.BridgeLink`) and the replayer sends each packet at its
-  fixture time / ``rate``; the wing commands are matched to the golden ones by (setpoint time,
-  wing) on every field but ``time_usec``, and the latency setpoint sent → last wing command
-  received is measured.
+- real time: the bridge runs in its own process (:mod:`~flapinv.mavlink_bridge.serve`, numeric
+  libraries on one thread each) behind a real UDP socket on 127.0.0.1, as on a vehicle, and the
+  replayer (the autopilot's side) sends each packet at its fixture time / ``rate``; the wing
+  commands are matched to the golden ones by (setpoint time, wing) on every field but
+  ``time_usec``, and the latency setpoint sent → last wing command received is measured.
 
 The summary reports outputs, setpoints answered, missing commands, deadline misses (a command that
 arrives after its wingbeat started), latency p50/p99, failsafe entries/recoveries (times), the
@@ -22,16 +22,22 @@ command or crash of the bridge.
 
 from __future__ import annotations
 
+import json
+import os
+import select
 import socket
+import subprocess
+import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from flapinv.controller.chain import build_chain
 from flapinv.controller.inverse import open_model
+from flapinv.controller.vehicle import vehicle_by_name
 from flapinv.mavlink_bridge import dialect, inject
 from flapinv.mavlink_bridge.core import (
     F_FAILSAFE,
@@ -47,13 +53,14 @@ from flapinv.mavlink_bridge.fixture import (
     open_fixture,
     read_golden,
 )
-from flapinv.mavlink_bridge.link import BridgeLink
 from flapinv.mavlink_bridge.session import replay_lockstep
 from flapinv.mavlink_bridge.tlog import read_tlog
 
 from flapinv.errors import FlapinvError
 
 KINEMATICS = "FLAPINV_WING_KINEMATICS"
+SETPOINT_IDS = (82, 60501)  # SET_ATTITUDE_TARGET, FLAPINV_WRENCH_SETPOINT
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
 
 
 @dataclass(frozen=True)
@@ -61,7 +68,8 @@ class ReplayOptions:
     """``lockstep`` or real time, ``rate`` (× real time; None = max, lockstep only), ``inject``
     spec, ``seek_s`` start (s of fixture time), ``duration_s`` (None = to the end), ``types``
     (message types delivered; None = all), ``model`` (None = the fixture's), ``seed`` of the
-    injection, ``port`` of the real-time bridge (0 = any free port)."""
+    injection, ``port`` of the real-time bridge (0 = any free port), ``profile`` (real time: the
+    bridge process times each stage of the hot path)."""
 
     lockstep: bool = True
     rate: float | None = None
@@ -72,6 +80,7 @@ class ReplayOptions:
     model: Path | None = None
     seed: int = 0
     port: int = 0
+    profile: bool = False
 
 
 def build_bridge(model_path: Path | None, vehicle: str, config: BridgeConfig) -> BridgeCore:
@@ -120,6 +129,11 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
         raise FlapinvError(f"--rate {opts.rate}: must be a positive number or max")
     if not opts.lockstep and opts.rate is None:
         raise FlapinvError("--rate max needs --lockstep: a real-time replay needs a finite rate (e.g. 1 or 10)")
+    if not (np.isfinite(opts.seek_s) and opts.seek_s >= 0):
+        raise FlapinvError(f"--seek {opts.seek_s}: must be a finite number of seconds >= 0")
+    if opts.duration_s is not None and not (np.isfinite(opts.duration_s) and opts.duration_s > 0):
+        raise FlapinvError(f"--duration {opts.duration_s}: must be a finite number of seconds > 0")
+    injection = inject.parse_injection(opts.inject)
     packets = autopilot_packets(fixture)
     end_us = int(fixture.meta["end_us"])
     start_us = int(round(opts.seek_s * 1e6)) & ~3
@@ -131,20 +145,21 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
     if opts.types:
         ids = _type_ids(opts.types)
         packets = [(t, p) for t, p in packets if inject.msg_id(p) in ids]
-    injection = inject.parse_injection(opts.inject)
     fed = inject.apply(injection, packets, opts.seed) if injection.active else packets
     config = BridgeConfig(**dict(fixture.meta["bridge"], lockstep=opts.lockstep))
-    bridge = build_bridge(model, fixture.meta["autopilot"]["vehicle"], config)
+    vehicle = fixture.meta["autopilot"]["vehicle"]
     golden = read_golden(fixture.golden)
     # a replay from the start of an unfaulted fixture must reproduce the golden outputs up to its end
     exact = not injection.active and not opts.types and start_us == 0
     golden = [g for g in golden if g["t_us"] <= end_us]
-    t0 = time.perf_counter()
     if opts.lockstep:
+        bridge = build_bridge(model, vehicle, config)
+        t0 = time.perf_counter()
         outputs = replay_lockstep(fed, bridge, end_us, opts.rate, start_us)
         wall = time.perf_counter() - t0
         decoded = decode_packets(outputs)
-        summary = _summary(fixture, bridge, decoded, packets, wall, (end_us - start_us) / 1e6, opts, injection)
+        summary = _summary(fixture, bridge.stats.as_dict(), _state(bridge.state), decoded, packets, wall,
+                           (end_us - start_us) / 1e6, opts, injection)
         summary["latency_ms"] = {"p50": 0.0, "p99": 0.0, "note": "lockstep: simulated time, zero by construction"}
         if exact:
             ignore = fixture.meta.get("ignore_fields", [])
@@ -152,12 +167,15 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
                                     rel_tol=fixture.meta["tolerance"]["rel"])
             summary["golden"] = {"compared": len(golden), "differences": diffs}
     else:
-        decoded, latency, missing, late = _realtime(fixture, bridge, fed, start_us, end_us, opts)
-        wall = time.perf_counter() - t0
-        summary = _summary(fixture, bridge, [d for _, d in decoded], packets, wall, (end_us - start_us) / 1e6,
-                           opts, injection)
+        decoded, latency, missing, late, child, wall = _realtime(model, vehicle, config, fed, start_us, opts)
+        summary = _summary(fixture, child.pop("bridge"), child.pop("state"), [d for _, d in decoded], packets,
+                           wall, (end_us - start_us) / 1e6, opts, injection)
         summary["latency_ms"] = {"n": len(latency), "p50": _pct(latency, 50), "p99": _pct(latency, 99),
-                                 "max": float(np.max(latency)) if latency else None}
+                                 "p99.9": _pct(latency, 99.9), "max": float(np.max(latency)) if latency else None}
+        summary["latencies_ms"] = latency
+        summary["bridge_process"] = child
+        summary["setpoints_sent"] = sum(inject.msg_id(p) in SETPOINT_IDS for _, p in fed)
+        summary["lost_setpoints"] = summary["setpoints_sent"] - summary["bridge"]["setpoints"]
         summary["missing_commands"] = missing
         summary["deadline_misses"] = late
         if exact:
@@ -177,9 +195,12 @@ def _pct(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
 
-def _summary(fixture: Any, bridge: BridgeCore, decoded: list[dict[str, Any]], packets: list, wall: float,
-             sim_s: float, opts: ReplayOptions, injection: inject.Injection) -> dict[str, Any]:
-    s = bridge.stats
+def _state(state: int) -> str:
+    return "failsafe" if state == FAILSAFE else ("active" if state else "waiting")
+
+
+def _summary(fixture: Any, stats: dict[str, Any], state: str, decoded: list[dict[str, Any]], packets: list,
+             wall: float, sim_s: float, opts: ReplayOptions, injection: inject.Injection) -> dict[str, Any]:
     kin = [d for d in decoded if d["type"] == KINEMATICS]
     return {
         "fixture": str(fixture.root),
@@ -196,8 +217,8 @@ def _summary(fixture: Any, bridge: BridgeCore, decoded: list[dict[str, Any]], pa
                                         for t in {d["type"] for d in decoded}}.items())),
         "wing_commands": len(kin),
         "failsafe_commands": sum(bool(d["fields"]["flags"] & F_FAILSAFE) for d in kin),
-        "bridge": s.as_dict(),
-        "bridge_final_state": "failsafe" if bridge.state == FAILSAFE else ("active" if bridge.state else "waiting"),
+        "bridge": stats,
+        "bridge_final_state": state,
         "injected": dict(sorted(injection.counts.items())),
     }
 
@@ -227,60 +248,117 @@ def _drain(arrivals: list[tuple[float, bytes]], last_ms: int | None, n_wings: in
     time.sleep(0.1)
 
 
-def _realtime(fixture: Any, bridge: BridgeCore, fed: list[tuple[int, bytes]], start_us: int, end_us: int,
-              opts: ReplayOptions) -> tuple[list[tuple[float, dict[str, Any]]], list[float], int, int]:
-    """Send ``fed`` to a UDP bridge at fixture time / rate; returns (decoded outputs with their
-    arrival time, latencies ms, setpoints without a complete command, late commands)."""
+def _start_bridge(spec: dict[str, Any], timeout_s: float = 300.0) -> subprocess.Popen:
+    """The bridge process of ``spec`` (:mod:`~flapinv.mavlink_bridge.serve`), once it listens."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    proc = subprocess.Popen([sys.executable, "-m", "flapinv.mavlink_bridge.serve", json.dumps(spec)],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    line = _read_line(proc, timeout_s)
+    if line.strip() != "ready":
+        proc.kill()
+        proc.wait()
+        raise FlapinvError(f"real-time replay: the bridge process did not start ({_child_error(line)})")
+    return proc
+
+
+def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
+    ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
+    return proc.stdout.readline() if ready else ""
+
+
+def _child_error(line: str) -> str:
+    try:
+        return json.loads(line)["error"]
+    except (ValueError, KeyError, TypeError):
+        return line.strip() or "no answer"
+
+
+def _stop_bridge(proc: subprocess.Popen, timeout_s: float = 60.0) -> dict[str, Any]:
+    """Close the bridge process's stdin; its summary."""
+    proc.stdin.close()
+    line = _read_line(proc, timeout_s)
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    try:
+        out = json.loads(line)
+    except ValueError:
+        out = {"error": line.strip() or f"exit code {proc.returncode}"}
+    if "error" in out:
+        raise FlapinvError(f"real-time replay: the bridge process failed ({out['error']})")
+    return out
+
+
+def _realtime(model: Path | None, vehicle: str, config: BridgeConfig, fed: list[tuple[int, bytes]],
+              start_us: int, opts: ReplayOptions) -> tuple[list[tuple[float, dict[str, Any]]], list[float], int,
+                                                             int, dict[str, Any], float]:
+    """Send ``fed`` to a bridge process over UDP at fixture time / rate; returns (decoded outputs
+    with their arrival time, latencies ms, setpoints without a complete command, late commands,
+    the bridge process's summary, wall seconds). Arrival times are the kernel's receive stamps
+    (SO_TIMESTAMPNS), send times are taken right after each send, both on CLOCK_REALTIME."""
     rate = float(opts.rate)
     listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    listener.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
     listener.bind(("127.0.0.1", opts.port))
     port = listener.getsockname()[1]
     listener.close()
-    link = BridgeLink(bridge, f"udpin:127.0.0.1:{port}", rate=rate).start()
+    n_wings = vehicle_by_name(vehicle).n_wings
+    if model is not None:
+        open_model(model)  # a bad model path is this process's one-line error, before any process starts
+    spec = {"model": str(model) if model is not None else None, "vehicle": vehicle, "config": asdict(config),
+            "port": port, "rate": rate, "profile": opts.profile}
+    proc = _start_bridge(spec)
     arrivals: list[tuple[float, bytes]] = []
     stop = threading.Event()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
     sock.settimeout(0.05)
 
     def receive() -> None:
         while not stop.is_set():
             try:
-                data = sock.recv(65536)
+                data, anc, _, _ = sock.recvmsg(65536, 64)
             except TimeoutError:
                 continue
             except OSError:
                 return
-            arrivals.append((time.monotonic(), data))
+            stamp = next((int.from_bytes(d[:8], "little") + int.from_bytes(d[8:16], "little") * 1e-9
+                          for lvl, typ, d in anc if lvl == socket.SOL_SOCKET and typ == SO_TIMESTAMPNS), time.time())
+            arrivals.append((stamp, data))
 
     rx = threading.Thread(target=receive, daemon=True)
     sent_at: dict[int, float] = {}
+    child: dict[str, Any] | None = None
     try:
         sock.sendto(b"", ("127.0.0.1", port))  # let the bridge learn our address before the first packet
         rx.start()
-        wall0 = time.monotonic()
+        wall0 = time.time()
         for t, pkt in fed:
             due = wall0 + (t - start_us) / 1e6 / rate
-            delay = due - time.monotonic()
+            delay = due - time.time()
             if delay > 0:
                 time.sleep(delay)
             sock.sendto(pkt, ("127.0.0.1", port))
-            if inject.msg_id(pkt) in (82, 60501):
-                sent_at.setdefault(int.from_bytes(pkt[10:14], "little"), time.monotonic())
-            if link.endpoint.errors:
-                raise link.endpoint.errors[0]
-        _drain(arrivals, max(sent_at, default=None), bridge.chain.vehicle.n_wings)
+            if inject.msg_id(pkt) in SETPOINT_IDS:
+                sent_at.setdefault(int.from_bytes(pkt[10:14], "little"), time.time())
+            if proc.poll() is not None:
+                raise FlapinvError(f"real-time replay: the bridge process exited (code {proc.returncode})")
+        _drain(arrivals, max(sent_at, default=None), n_wings)
+        wall = time.time() - wall0
+        child = _stop_bridge(proc)
     finally:
         stop.set()
         rx.join(1.0)
         sock.close()
-        link.close()
+        if child is None and proc.poll() is None:
+            proc.kill()
+            proc.wait()
     decoded = []
     for t_arr, data in arrivals:
         for d in decode_packets([(0, data)]):
             decoded.append((t_arr, d))
-    n_wings = bridge.chain.vehicle.n_wings
     done: dict[int, float] = {}
     first_arrival: dict[tuple[int, int], float] = {}
     for t_arr, d in decoded:
@@ -297,4 +375,4 @@ def _realtime(fixture: Any, bridge: BridgeCore, fed: list[tuple[int, bytes]], st
     late = sum(t >= beat for (beat, _), t in first_arrival.items())
     latency = [(done[ms] - sent_at[ms]) * 1e3 for ms in sorted(done)]
     missing = len(set(sent_at) - set(done))
-    return decoded, latency, missing, late
+    return decoded, latency, missing, late, child, wall

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import copy
+import tomllib
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -12,13 +16,15 @@ from flapinv.data.dataset import Dataset, Event
 torch.set_num_threads(1)
 
 
-def make_toy_dataset(n_events: int = 16, seed: int = 0, fs: float = 1000.0) -> Dataset:
+def make_toy_dataset(n_events: int = 16, seed: int = 0, fs: float = 1000.0,
+                     lengths: tuple[int, int] = (180, 260)) -> Dataset:
     """Events of a sinusoidal stroke whose phase and amplitude are encoded in four force
-    channels (a learnable forward map), with per-event frequency and amplitude."""
+    channels (a learnable forward map), with per-event frequency and amplitude; event lengths
+    drawn from ``lengths`` (samples)."""
     rng = np.random.default_rng(seed)
     events = []
     for _ in range(n_events):
-        n = int(rng.integers(180, 260))
+        n = int(rng.integers(*lengths))
         t = np.arange(n) / fs
         f, amp, ph = rng.uniform(8, 16), rng.uniform(0.4, 1.0), rng.uniform(0, 2 * np.pi)
         phase = 2 * np.pi * f * t + ph
@@ -33,3 +39,45 @@ def make_toy_dataset(n_events: int = 16, seed: int = 0, fs: float = 1000.0) -> D
 @pytest.fixture(scope="session")
 def toy_dataset() -> Dataset:
     return make_toy_dataset()
+
+
+EMBEDDED = Path(__file__).resolve().parents[1] / "configs" / "bench-air-seq2seq-asl-embedded.toml"
+BENCH_AIR_FS = 5000.0
+
+
+def embedded_shape_config(data: Path, fs: float) -> dict:
+    """The embedded preset's window and model (front end included), with the ASL cut-off
+    scaled so that a toy at ``fs`` keeps the same bins; a short training budget."""
+    raw = tomllib.loads(EMBEDDED.read_text())
+    args = copy.deepcopy(raw["model_args"])
+    args["asl"]["freq_threshold"] = raw["model_args"]["asl"]["freq_threshold"] * fs / BENCH_AIR_FS
+    return dict(dataset=str(data), feature_win=raw["feature_win"], target_win=raw["target_win"], stride=4,
+                eval_stride=4, batch_size=32, n_epochs=2, patience=10, learning_rate=0.01, model_args=args)
+
+
+def embedded_toy_dataset() -> Dataset:
+    """The toy dataset with events long enough for the embedded preset's raw window."""
+    win = tomllib.loads(EMBEDDED.read_text())["feature_win"]
+    return make_toy_dataset(n_events=12, lengths=(win + 60, win + 160))
+
+
+def train_and_export(dataset: Dataset, root: Path, cfg: dict) -> Path:
+    """Train ``cfg`` on ``dataset`` (saved as ``root/toy.npz``) and ``flapinv-export --int8`` it."""
+    from flapinv.data.npz_format import save_dataset
+    from flapinv.export.cli import main as export_main
+    from flapinv.train.config import config_from_dict
+    from flapinv.train.trainer import train
+
+    save_dataset(dataset, root / "toy.npz")
+    train(config_from_dict(cfg), dataset, root / "run", progress=False)
+    out = root / "export"
+    assert export_main(["--int8", str(root / "run"), "-o", str(out), "--calibration", "32"]) == 0
+    return out
+
+
+@pytest.fixture(scope="session")
+def embedded_export(tmp_path_factory) -> Path:
+    """The embedded preset's shapes trained briefly on a toy and exported once per session."""
+    root = tmp_path_factory.mktemp("embedded_export")
+    toy = embedded_toy_dataset()
+    return train_and_export(toy, root, embedded_shape_config(root / "toy.npz", toy.fs))

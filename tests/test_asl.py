@@ -168,7 +168,7 @@ def test_per_freq_layer_has_separate_projection_weights_per_bin() -> None:
 
 
 def test_official_asl_parameter_count() -> None:
-    # Reference §1: F=4, H=512, hid=110, gate: 440 + Nf·110·Nf + Nf.
+    # docs/reference-implementation.md §1: F=4, H=512, hid=110, gate: 440 + Nf·110·Nf + Nf.
     for f_max, expected in ((200.0, 48_971), (210.0, 53_702)):
         asl = AdaptiveSpectrumLayer(ASLConfig(freq_threshold=f_max), 4, 512, 110, 5000.0)
         assert count_parameters(asl) == expected

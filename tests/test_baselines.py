@@ -109,7 +109,7 @@ def test_sample_does_not_depend_on_batch_position(name: str, args: dict) -> None
 
 # --- parameter counts -----------------------------------------------------------------------
 
-# Official counts (reference-implementation §4), "ours" = bench-air (F=4, H=512),
+# Official counts (docs/reference-implementation.md §4), "ours" = bench-air (F=4, H=512),
 # PRSSM = oil-bayiz (F=5, H=256), target_win 1.
 OFFICIAL = {
     "bench-air": {"linear": 528, "transformer": 4963, "autoformer": 2695, "fedformer": 69895},

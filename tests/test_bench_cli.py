@@ -179,3 +179,45 @@ def test_sweep_bad_input_is_a_one_line_error(workdir: Path, capsys, monkeypatch)
     code, err = run("lin.toml", "--study", "shared")
     assert code == 0, err
     assert_one_line_error(run("sweep.toml", "--study", "shared"), "shared", "search space")
+
+
+BUDGET_SWEEP = """
+[sweep]
+feature_win = [64, 64]
+embedding = [6, 6]
+hidden_size = [8, 96, 88]
+num_layers = [1, 1]
+attention_heads = [1, 1]
+batch_size = [32]
+decimate = [1, 4]
+"""
+
+
+def test_budgeted_sweep_rejects_before_training_and_writes_the_measured_front(workdir: Path, capsys,
+                                                                              monkeypatch) -> None:
+    from flapinv.bench.front import dominated
+    from flapinv.firmware_sim.build import have_arm_toolchain, have_qemu
+
+    if not (have_arm_toolchain() and have_qemu()):
+        pytest.skip("arm-none-eabi-gcc and qemu-system-arm measure the front")
+    write_config(workdir / "budget.toml", SEQ2SEQ + BUDGET_SWEEP)
+    code, err = in_process(capsys, monkeypatch, workdir, "sweep", "budget.toml", "--trials", "4", "--data",
+                           "toy.npz", "--grid", "--target", "cortex-m4", "--latency-ms", "4")
+    assert code == 0, err
+    rep = json.loads((workdir / "out" / "sweep" / "budget-front.json").read_text())
+    trained = {p["trial"]: p for p in rep["trials"]}
+    # hidden 96 without decimation is ~60 ms on the M4F: costed and rejected, never trained
+    assert rep["rejected_before_training"] >= 1
+    assert all(p["ms"] <= 4 for p in trained.values())
+    assert not any(p["params"]["hidden_size"] == 96 and p["params"]["decimate"] == 1 for p in trained.values())
+    runs = sorted((workdir / "out" / "sweep" / "budget").glob("trial-????"))
+    assert len(runs) == len(trained) and all((r.with_suffix(".toml")).exists() for r in runs)
+    front = [trained[n] for n in rep["front"]]
+    assert front and all(not dominated(p, q) for p in front for q in trained.values())
+    for p in front:
+        m = p["measured"]
+        # the cost model's prediction within its stated tolerance of QEMU's exact count
+        assert abs(m["measured_instructions"] - p["predicted_instructions"]) <= 0.1 * m["measured_instructions"]
+        assert m["int8_test_mae_median"] > 0 and p["train_command"].startswith("flapinv train ")
+    md = (workdir / "out" / "sweep" / "budget-front.md").read_text()
+    assert "rejected before training" in md and (workdir / "out" / "sweep" / "budget-front.png").stat().st_size > 1000

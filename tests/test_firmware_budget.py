@@ -21,7 +21,7 @@ from flapinv.firmware_sim.build import build_firmware, have_arm_toolchain, have_
 from flapinv.firmware_sim.cli import main as fw_main
 from flapinv.firmware_sim.report import BudgetError, check_budget, latency_item, memory_items, recorded_windows
 from flapinv.firmware_sim.run import run_firmware
-from test_firmware_sim import embedded_shape_config, train_and_export
+from conftest import embedded_shape_config, train_and_export
 
 pytestmark = [
     pytest.mark.skipif(not have_arm_toolchain(), reason="arm-none-eabi-gcc/arm-none-eabi-size not installed "
@@ -32,9 +32,8 @@ OVERSIZED_MODEL = {"enc_embedding_size": 16, "enc_hidden_size": 64, "dec_embeddi
 
 
 @pytest.fixture(scope="module")
-def embedded(toy_dataset, tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("budget_embedded")
-    return train_and_export(toy_dataset, root, embedded_shape_config(root / "toy.npz", toy_dataset.fs))
+def embedded(embedded_export: Path) -> Path:
+    return embedded_export
 
 
 @pytest.fixture(scope="module")
@@ -42,6 +41,7 @@ def oversized(toy_dataset, tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("budget_oversized")
     cfg = embedded_shape_config(root / "toy.npz", toy_dataset.fs)
     cfg.update(feature_win=128, n_epochs=1)
+    cfg["model_args"].pop("decimation", None)
     cfg["model_args"].update(OVERSIZED_MODEL)
     return train_and_export(toy_dataset, root, cfg)
 
@@ -68,7 +68,7 @@ def test_instruction_counts_repeat_exactly(embedded: Path, tmp_path: Path) -> No
     first = _instructions(embedded, "cortex-m4", tmp_path / "a")
     second = _instructions(embedded, "cortex-m4", tmp_path / "b")
     assert np.array_equal(first, second)
-    assert len(np.unique(first)) >= 1 and first.min() > 10_000
+    assert first.min() > 10_000
 
 
 def test_oversized_configuration_fails_the_latency_budget(oversized: Path, tmp_path: Path) -> None:
@@ -103,7 +103,7 @@ def test_image_over_the_machine_memory_is_measured_not_run(embedded: Path, tmp_p
     img = build_firmware(embedded, "cortex-m4", tmp_path / "img", "int8")
     assert not img.fits_machine and img.sizes["ram"] > 4096
     with pytest.raises(FlapinvError, match="overflows"):
-        run_firmware(img, np.zeros((1, 28, 4), np.float32))
+        run_firmware(img, np.zeros((1, 512, 4), np.float32))
 
 
 def test_check_budget_flag_fails_the_oversized_run_in_one_line(oversized: Path, capsys) -> None:

@@ -1,31 +1,23 @@
 """flapinv firmware on host and emulated Cortex-M4F/M7: int8 parity, deadline misses, crashes, bad input.
 
 Uses a toy model with the embedded preset's shapes (configs/bench-air-seq2seq-asl-embedded.toml),
-exported once per module; skips only when the ARM toolchain or qemu-system-arm is missing.
+exported once per session (tests/conftest.py); skips only when the ARM toolchain or qemu-system-arm is missing.
 """
 
 from __future__ import annotations
 
-import copy
 import shutil
-import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from flapinv.data.npz_format import save_dataset
 from flapinv.errors import FlapinvError
-from flapinv.export.cli import main as export_main
 from flapinv.firmware_sim.build import build_firmware, have_arm_toolchain, have_qemu
 from flapinv.firmware_sim.cli import main as fw_main
 from flapinv.firmware_sim.report import firmware_report
 from flapinv.firmware_sim.run import run_firmware
-from flapinv.train.config import config_from_dict
-from flapinv.train.trainer import train
 
-EMBEDDED = Path(__file__).resolve().parents[1] / "configs" / "bench-air-seq2seq-asl-embedded.toml"
-BENCH_AIR_FS = 5000.0
 ARM_TARGETS = ("cortex-m4", "cortex-m7")
 
 needs_arm = pytest.mark.skipif(not have_arm_toolchain(), reason="arm-none-eabi-gcc/arm-none-eabi-size not installed "
@@ -33,28 +25,9 @@ needs_arm = pytest.mark.skipif(not have_arm_toolchain(), reason="arm-none-eabi-g
 needs_qemu = pytest.mark.skipif(not have_qemu(), reason="qemu-system-arm not installed (Debian qemu-system-arm)")
 
 
-def embedded_shape_config(data: Path, fs: float) -> dict:
-    """The embedded preset's window and model, with the ASL cut-off scaled so the toy keeps the same bins."""
-    raw = tomllib.loads(EMBEDDED.read_text())
-    args = copy.deepcopy(raw["model_args"])
-    args["asl"]["freq_threshold"] = raw["model_args"]["asl"]["freq_threshold"] * fs / BENCH_AIR_FS
-    return dict(dataset=str(data), feature_win=raw["feature_win"], target_win=raw["target_win"], stride=4,
-                eval_stride=4, batch_size=32, n_epochs=2, patience=10, learning_rate=0.01, model_args=args)
-
-
-def train_and_export(dataset, root: Path, cfg: dict) -> Path:
-    data = root / "toy.npz"
-    save_dataset(dataset, data)
-    train(config_from_dict(cfg), dataset, root / "run", progress=False)
-    out = root / "export"
-    assert export_main(["--int8", str(root / "run"), "-o", str(out), "--calibration", "32"]) == 0
-    return out
-
-
 @pytest.fixture(scope="module")
-def exported(toy_dataset, tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("fw_embedded")
-    return train_and_export(toy_dataset, root, embedded_shape_config(root / "toy.npz", toy_dataset.fs))
+def exported(embedded_export: Path) -> Path:
+    return embedded_export
 
 
 @needs_arm
@@ -124,9 +97,9 @@ def _window_shape(export_dir: Path) -> tuple[int, int]:
     dims = {}
     for line in header.splitlines():
         parts = line.split()
-        if len(parts) == 3 and parts[0] == "#define" and parts[1] in ("FLAPINV_H", "FLAPINV_F"):
+        if len(parts) == 3 and parts[0] == "#define" and parts[1] in ("FLAPINV_RAW_H", "FLAPINV_F"):
             dims[parts[1]] = int(parts[2])
-    return dims["FLAPINV_H"], dims["FLAPINV_F"]
+    return dims["FLAPINV_RAW_H"], dims["FLAPINV_F"]
 
 
 def test_export_without_c_artifacts_is_a_one_line_error(exported: Path, tmp_path: Path, capsys) -> None:

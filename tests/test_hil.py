@@ -225,7 +225,7 @@ def test_mavproxy_routes_autopilot_and_bridge_and_its_tlog_reads_back(tmp_path: 
 
 @pytest.mark.parametrize("args,needle", [
     (["hil", "replay", "nowhere"], "not a HIL fixture"),
-    (["hil", "replay", str(FIXTURES / "gust"), "--inject", "drop=7"], "--inject 'drop=7'"),
+    (["hil", "replay", str(FIXTURES / "gust"), "--inject", "drop=7"], "--inject: 'drop=7'"),
     (["hil", "replay", str(FIXTURES / "gust"), "--rate", "max"], "--rate max needs --lockstep"),
     (["hil", "replay", str(FIXTURES / "gust"), "--lockstep", "--types", "NOPE"], "--types 'NOPE'"),
     (["hil", "replay", str(FIXTURES / "gust"), "--lockstep", "--seek", "99"], "--seek 99"),

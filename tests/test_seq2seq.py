@@ -140,7 +140,7 @@ def paper_bench_air_parameters(
 
 
 def test_paper_bench_air_parameter_count() -> None:
-    # Official best "ours" (reference-implementation §2): 208,500 at f_max 210, 203,769 at 200.
+    # Official best "ours" (docs/reference-implementation.md §2): 208,500 at f_max 210, 203,769 at 200.
     # Our per_freq_layer=False equals the official per_freq_layer=True (which shares one module),
     # skip and positional encoding add no parameters, so the counts match exactly.
     args = {"asl": {"freq_threshold": 210.0, "gate": True, "per_freq_layer": False, "skip": False}}

@@ -35,7 +35,7 @@ def revolving(m: QuasiSteadyModel, omega: float, psi: float):
 
 
 def test_dickinson_fit_values_quoted_in_physics_md() -> None:
-    # Dickinson, Lehmann & Sane 1999 (Science 284:1954) fits, physics.md §1.2:
+    # Dickinson, Lehmann & Sane 1999 (Science 284:1954) fits, docs/physics.md §1.2:
     # C_L(45°) = 0.225 + 1.58 sin(2.13·45 − 7.2)° = 1.80, C_D(0) = 0.39, C_D(90°) = 3.46.
     c_l, c_d = force_coefficients(np.array([0.0, 45 * DEG, 90 * DEG]))
     assert c_l[1] == pytest.approx(1.80, abs=0.01)
@@ -46,7 +46,7 @@ def test_dickinson_fit_values_quoted_in_physics_md() -> None:
 
 
 def test_revolving_wing_reproduces_the_robofly_lift_coefficient() -> None:
-    # Constant-α revolving wing (planar, no deviation): F_L = ½ρΦ̇²C_L R³c̄F̂2, physics.md §1.2;
+    # Constant-α revolving wing (planar, no deviation): F_L = ½ρΦ̇²C_L R³c̄F̂2, docs/physics.md §1.2;
     # normalising the simulated vertical force back must return the published fit.
     rho, omega = 800.0, 0.9
     m = model(rho)

@@ -1,4 +1,4 @@
-"""Planform integrals and wing mass against closed forms and physics.md §1.7 / §2.3."""
+"""Planform integrals and wing mass against closed forms and docs/physics.md §1.7 / §2.3."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def test_half_ellipse_moments_match_beta_function_closed_forms() -> None:
     }
     for key, value in expected.items():
         assert m[key] == pytest.approx(value, rel=1e-3), key
-    # The table of physics.md §1.7 (half-ellipse row), three decimals.
+    # The table of docs/physics.md §1.7 (half-ellipse row), three decimals.
     table = {"r1": 0.500, "r2": 0.559, "r3": 0.603, "c2": 1.081, "rc2": 0.540, "c3": 1.216, "c4": 1.402}
     for key, value in table.items():
         assert m[key] == pytest.approx(value, abs=2e-3), key
@@ -65,7 +65,7 @@ def test_quarter_ellipse_and_rectangle_moments() -> None:
 
 
 def test_root_offset_second_moment_matches_f2_formula() -> None:
-    # F̂2 = r̂2² + 2x̂_r r̂1 + x̂_r² (physics.md §1.2) for a rectangle r̂1 = 1/2, r̂2² = 1/3.
+    # F̂2 = r̂2² + 2x̂_r r̂1 + x̂_r² (docs/physics.md §1.2) for a rectangle r̂1 = 1/2, r̂2² = 1/3.
     span, chord, x_r = 0.18, 0.06, 0.055
     g = Planform("rectangle", span, chord, x_r).integrals()
     xh = x_r / span
@@ -75,7 +75,7 @@ def test_root_offset_second_moment_matches_f2_formula() -> None:
 
 
 def test_air_wing_mass_and_added_inertia_match_physics_table() -> None:
-    # physics.md §2.3: Mylar 12.7 µm at 1390 kg/m³ → 29 mg, d_g = 12.7 mm below the LE,
+    # docs/physics.md §2.3: Mylar 12.7 µm at 1390 kg/m³ → 29 mg, d_g = 12.7 mm below the LE,
     # I_yy = 6.6e-9 kg·m², S_y = 3.7e-7 kg·m, added pitch inertia in air 8.0e-9 kg·m².
     pf = Planform("half-ellipse", 0.070, 0.030, 0.0, 0.0)
     m = wing_mass(pf, 12.7e-6 * 1390.0, rod_mass=0.0)

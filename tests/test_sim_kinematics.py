@@ -45,7 +45,7 @@ def test_derivatives_match_finite_differences() -> None:
     plus, minus = berman_wang(t + h, 12.0, 0.8, 1.0), berman_wang(t - h, 12.0, 0.8, 1.0)
     assert np.allclose(phi_d, (plus[0] - minus[0]) / (2 * h), atol=1e-4)
     assert np.allclose(phi_dd, (plus[1] - minus[1]) / (2 * h), rtol=1e-5, atol=1e-2)
-    # Peak acceleration relative to a sine: 1.84 at K = 0.9 (physics.md §2.3).
+    # Peak acceleration relative to a sine: 1.84 at K = 0.9 (docs/physics.md §2.3).
     _, _, dd9 = berman_wang(np.linspace(0, 0.1, 200001), 10.0, 0.9, 1.0)
     assert np.abs(dd9).max() / (0.5 * (2 * math.pi * 10.0) ** 2) == pytest.approx(1.84, abs=0.01)
 

@@ -29,7 +29,7 @@ def test_square_statics_closed_form_and_balance() -> None:
     assert np.allclose(r.sum(-1), -f_z, atol=1e-15)
     assert np.allclose(r @ y, -m_x, atol=1e-15)
     assert np.allclose(r @ x, m_y, atol=1e-15)
-    # Square of equal cells: R_i = −F_z/4 − M_x·y_i/(4s²) + M_y·x_i/(4s²) (physics.md §3.2).
+    # Square of equal cells: R_i = −F_z/4 − M_x·y_i/(4s²) + M_y·x_i/(4s²) (docs/physics.md §3.2).
     closed = -f_z[:, None] / 4 - m_x[:, None] * y / (4 * s * s) + m_y[:, None] * x / (4 * s * s)
     assert np.allclose(r, closed, atol=1e-15)
     # The rig's torque formula τ_x = (r/2)[(F1+F2) − (F3+F4)] reads the moment Σ y_i R_i.
@@ -96,7 +96,7 @@ def ideal_run():
 
 
 def test_tared_cell_sum_equals_the_vertical_load(ideal_run) -> None:
-    # ΣR = m z̈_cg − F_fluid,z (physics.md §3.2), with m z_cg = mx sinθ − my cosθ cosψ.
+    # ΣR = m z̈_cg − F_fluid,z (docs/physics.md §3.2), with m z_cg = mx sinθ − my cosθ cosψ.
     cfg, res = ideal_run
     kin = res.truth["true_kinematics"]
     dt = 1.0 / cfg.fs

@@ -77,7 +77,7 @@ def test_small_build_structure_and_provenance(small) -> None:
     assert prov["published_split"] == {"train": list(range(6)), "test": []}
     json.dumps(prov)
     json.dumps([e.params for e in ds.events])
-    # Loads at Bayiz & Cheng's scale: forces O(0.1–1) N, moments O(10–100) N·mm (physics.md §4.3).
+    # Loads at Bayiz & Cheng's scale: forces O(0.1–1) N, moments O(10–100) N·mm (docs/physics.md §4.3).
     f = np.stack([e.forces for e in ds.events])
     assert 0.03 < np.abs(f[..., 0]).mean() < 1.0
     assert 3.0 < np.abs(f[..., 3]).mean() < 100.0

@@ -5,10 +5,16 @@
  * flapinv_model.h / flapinv_weights_*.c of this export.
  *
  * Window layout: FLAPINV_H rows x FLAPINV_F channels, row-major (window[t * FLAPINV_F + c]),
- * raw forces in the sensor units listed in flapinv_model.h. Row order is the order the model
- * was trained with: with FLAPINV_REVERSE_INPUT == 1, row 0 is the NEWEST sample and row
- * FLAPINV_H - 1 the oldest; with 0, row 0 is the oldest. The ring-buffer helpers below build
- * this layout from a stream of samples.
+ * in the sensor units listed in flapinv_model.h. Row order is the order the model was trained
+ * with: with FLAPINV_REVERSE_INPUT == 1, row 0 is the NEWEST sample and row FLAPINV_H - 1 the
+ * oldest; with 0, row 0 is the oldest.
+ *
+ * Decimating front end (FLAPINV_DECIMATE > 1): the model was trained on raw windows of
+ * FLAPINV_RAW_H samples at the sensor rate, low-pass filtered (FLAPINV_TAPS-tap FIR
+ * flapinv_fir) and decimated by FLAPINV_DECIMATE to FLAPINV_H rows, which is what the
+ * inference functions take. Build that window from a raw stream with the ring helpers
+ * (each raw sample is filtered once, when it arrives) or from a raw window with
+ * flapinv_frontend_window. Without decimation FLAPINV_RAW_H == FLAPINV_H and both are copies.
  *
  * Output: FLAPINV_T steps x FLAPINV_O angles (stroke, elevation, pitch) in radians,
  * out[j * FLAPINV_O + k]; step 0 is the kinematics at the oldest window sample (intersect 1).
@@ -36,13 +42,16 @@ int flapinv_infer_f32(const float *window, float *out);
 int flapinv_infer_s8(const float *window, float *out);
 #endif
 
-/* Ring buffer of the latest FLAPINV_H samples (FLAPINV_F values each). */
+/* Streaming input: raw samples (FLAPINV_F values each, oldest first) -> the model window. */
 void flapinv_ring_reset(void);
-void flapinv_ring_push(const float *sample);
-/* Number of samples pushed so far, saturating at FLAPINV_H. */
+/* Adds one raw sample; returns 1 when it completed a new model-rate row, else 0. */
+int flapinv_ring_push(const float *sample);
+/* Model-rate rows stored so far, saturating at FLAPINV_H. */
 int flapinv_ring_count(void);
-/* Writes the latest FLAPINV_H samples into window in model order; returns -1 until full, else 0. */
+/* Writes the latest FLAPINV_H model-rate rows into window in model order; -1 until full, else 0. */
 int flapinv_ring_window(float *window);
+/* Batch front end: a raw window of FLAPINV_RAW_H rows (model order) -> FLAPINV_H rows. */
+void flapinv_frontend_window(const float *raw_window, float *window);
 
 #ifdef __cplusplus
 }

@@ -1,24 +1,28 @@
 /*
- * Integer-only int8 path of the flapinv kernel. Each step mirrors export/golden.py (same
- * names); the golden model is the specification and the tests check bit equality.
+ * Integer-only int8 path of the flapinv kernel: the portable reference. Each step mirrors
+ * export/golden.py (same names); the golden model is the specification and the tests check
+ * bit equality. The optimized kernels for cores with the Arm DSP extension are in
+ * flapinv_s8_fast.c (FLAPINV_S8_FAST, see flapinv_s8_ops.h); flapinv_infer_s8 runs one of
+ * the two, chosen at compile time, and both give the same bits.
  *
  * Formats: activations int8 with per-tensor (scale, zero point); ASL spectrum, GRU states
  * and outputs int16; gate pre-activations Q3.12, gate outputs and states Q0.15; attention
- * weights Q0.20. rq() is the fixed-point requantization (acc * m + 2^(s-1)) >> s.
+ * weights Q0.20. rq() is the fixed-point requantization (acc * m + 2^(s-1)) >> s, saturated
+ * to [-2^28, 2^28 - 1]. Weight rows are stored padded to FLAPINV_ROW(n_in) bytes.
  * Float is used only to quantize the input window and to dequantize the output.
  */
-#include <math.h>
 #include <stdint.h>
 
-#include "flapinv.h"
+#include "flapinv_s8_ops.h"
 
 #if FLAPINV_HAS_INT8
+
+#if !FLAPINV_S8_FAST
 
 #define H FLAPINV_H
 #define F FLAPINV_F
 #define HE FLAPINV_HE
 #define D FLAPINV_D
-#define RQ_LIMIT (1L << 28)
 
 static int8_t xq[H * F];
 static int8_t enc[H * HE];
@@ -46,92 +50,19 @@ static int8_t hidden[FLAPINV_NF * FLAPINV_P];
 #define A_IN xq
 #endif
 
-/* floor(v / 2^s) for any sign (a plain >> of a negative value is implementation-defined). */
-static int64_t floor_shift(int64_t v, int s)
-{
-    return v >= 0 ? (v >> s) : -(((-v) - 1) >> s) - 1;
-}
-
-static int32_t rq(int32_t acc, int32_t mult, int shift)
-{
-    int64_t v = floor_shift((int64_t)acc * mult + ((int64_t)1 << (shift - 1)), shift);
-    if (v > RQ_LIMIT) {
-        v = RQ_LIMIT;
-    }
-    if (v < -RQ_LIMIT) {
-        v = -RQ_LIMIT;
-    }
-    return (int32_t)v;
-}
-
-static int32_t sat(int32_t v, int32_t lo, int32_t hi)
-{
-    return v < lo ? lo : (v > hi ? hi : v);
-}
-
 /* Q0.15 product with rounding. */
 static int32_t mulq15(int32_t a, int32_t b)
 {
     return (int32_t)floor_shift((int64_t)a * b + (1 << 14), 15);
 }
 
-/* sigmoid/tanh of a Q3.12 value from a 513-entry Q0.15 table with linear interpolation. */
-static int32_t lut(const int16_t *table, int32_t x)
-{
-    int32_t u = x + 32768;
-    int32_t idx = u >> 7;
-    int32_t frac = u & 127;
-    int32_t lo = table[idx];
-    return lo + (((table[idx + 1] - lo) * frac + 64) >> 7);
-}
-
-/* exp of a Q.12 value in [-16, 0] -> Q0.20. */
-static int32_t exp_lut(int32_t xs)
-{
-    int32_t u = -xs;
-    int32_t idx = u >> 8;
-    int32_t lo;
-    if (idx >= 256) {
-        return flapinv_s8_exp_table[256];
-    }
-    lo = flapinv_s8_exp_table[idx];
-    return lo - (((lo - flapinv_s8_exp_table[idx + 1]) * (u & 255) + 128) >> 8);
-}
-
-#if FLAPINV_HAS_ASL
-static uint32_t isqrt(uint32_t n)
-{
-    uint32_t root = 0, bit = (uint32_t)1 << 30;
-    while (bit > n) {
-        bit >>= 2;
-    }
-    while (bit) {
-        if (n >= root + bit) {
-            n -= root + bit;
-            root = (root >> 1) + bit;
-        } else {
-            root >>= 1;
-        }
-        bit >>= 2;
-    }
-    return root;
-}
-
-/* n / d rounded half away from zero, d > 0. */
-static int32_t div_round(int32_t n, int32_t d)
-{
-    int32_t q = ((n < 0 ? -n : n) + d / 2) / d;
-    return n < 0 ? -q : q;
-}
-#endif
-
 /* out[o] (+)= rq(bias[o] + sum_i w[o][i] * x[i]); int8 inputs (zero point folded into bias). */
-static void fc_s8(const int8_t *x, int n_in, const int8_t *w, const int32_t *bias, const int32_t *mult,
-                  const int8_t *shift, int n_out, int32_t *out, int add)
+FLAPINV_NOINLINE static void fc_s8(const int8_t *x, int n_in, const int8_t *w, const int32_t *bias,
+                                   const int32_t *mult, const int8_t *shift, int n_out, int32_t *out, int add)
 {
     int o, i;
     for (o = 0; o < n_out; ++o) {
-        const int8_t *row = w + o * n_in;
+        const int8_t *row = w + o * FLAPINV_ROW(n_in);
         int32_t acc = bias[o];
         for (i = 0; i < n_in; ++i) {
             acc += (int32_t)row[i] * x[i];
@@ -141,12 +72,12 @@ static void fc_s8(const int8_t *x, int n_in, const int8_t *w, const int32_t *bia
 }
 
 /* Same for int16 inputs (zero point 0). */
-static void fc_s16(const int16_t *x, int n_in, const int8_t *w, const int32_t *bias, const int32_t *mult,
-                   const int8_t *shift, int n_out, int32_t *out, int add)
+FLAPINV_NOINLINE static void fc_s16(const int16_t *x, int n_in, const int8_t *w, const int32_t *bias,
+                                    const int32_t *mult, const int8_t *shift, int n_out, int32_t *out, int add)
 {
     int o, i;
     for (o = 0; o < n_out; ++o) {
-        const int8_t *row = w + o * n_in;
+        const int8_t *row = w + o * FLAPINV_ROW(n_in);
         int32_t acc = bias[o];
         for (i = 0; i < n_in; ++i) {
             acc += (int32_t)row[i] * x[i];
@@ -172,25 +103,6 @@ static void gru_gates(const int32_t *gxv, const int32_t *ghv, int16_t *h, int n)
         int32_t hn = sat(ghv[2 * n + j], -32768, 32767);
         int32_t nn = lut(flapinv_s8_tanh_table, sat(gxv[2 * n + j] + mulq15(r, hn), -32768, 32767));
         h[j] = (int16_t)sat(nn + mulq15(z, h[j] - nn), -32767, 32767);
-    }
-}
-
-static void quantize_input(const float *window)
-{
-    int t, c;
-    for (t = 0; t < H; ++t) {
-        for (c = 0; c < F; ++c) {
-            float v = window[t * F + c] * flapinv_s8_in_mul[c];
-            v = v + flapinv_s8_in_add[c];
-            v = v + 0.5f;
-            if (!(v >= -128.0f)) {
-                v = -128.0f;
-            }
-            if (v > 127.0f) {
-                v = 127.0f;
-            }
-            xq[t * F + c] = (int8_t)floorf(v);
-        }
     }
 }
 
@@ -286,10 +198,10 @@ static void attend(void)
     }
 }
 
-int flapinv_infer_s8(const float *window, float *out)
+static int infer_reference(const float *window, float *out)
 {
     int t, j, step;
-    quantize_input(window);
+    quantize_input(window, xq);
 #if FLAPINV_HAS_ASL
     for (t = 0; t < F; ++t) {
         asl_channel(t);
@@ -342,6 +254,17 @@ int flapinv_infer_s8(const float *window, float *out)
         }
     }
     return 0;
+}
+
+#endif /* !FLAPINV_S8_FAST */
+
+int flapinv_infer_s8(const float *window, float *out)
+{
+#if FLAPINV_S8_FAST
+    return flapinv_infer_s8_fast(window, out);
+#else
+    return infer_reference(window, out);
+#endif
 }
 
 #endif /* FLAPINV_HAS_INT8 */

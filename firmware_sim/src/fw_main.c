@@ -9,10 +9,13 @@
  * control period is a deadline miss; the ticks it overran are skipped, never queued, so an
  * overloaded loop reports misses instead of falling behind without bound.
  *
- * Recorded input (fw_in.bin): windows of FLAPINV_H x FLAPINV_F float32 in model order, one
- * per control tick (the samples the sensor delivered since the ring was last reset).
+ * Recorded input (fw_in.bin): raw windows of FLAPINV_RAW_H x FLAPINV_F float32 in model order,
+ * one per control tick (the samples the sensor delivered since the ring was last reset). Each
+ * sample goes through the kernel's streaming front end once (with decimation: the FIR runs
+ * when a decimated row is due), timed separately from the inference.
  * Outputs: fw_out.bin (FLAPINV_T x FLAPINV_O float32 per tick), fw_ticks.bin (uint64 ticks per
- * inference), fw_summary.bin (uint64 fields, order in FW_SUMMARY_FIELDS of firmware_sim/run.py).
+ * inference), fw_frontend_ticks.bin (uint64 ticks to stream one window's raw samples),
+ * fw_summary.bin (uint64 fields, order in FW_SUMMARY_FIELDS of firmware_sim/run.py).
  * Build flags: FW_INT8 (1: integer path, 0: fp32 path), FW_CONTROL_HZ, FW_CLOCK_HZ,
  * FW_CPI_MILLI (cycles per 1000 instructions), FW_HOST (1: ticks are host nanoseconds).
  */
@@ -40,13 +43,13 @@
 #define FW_MAGIC 0x464C4150u /* "FLAP" */
 #define FW_CAL_N1 1000u
 #define FW_CAL_N2 101000u
-#define WIN (FLAPINV_H * FLAPINV_F)
+#define RAW (FLAPINV_RAW_H * FLAPINV_F)
 #define OUTN (FLAPINV_T * FLAPINV_O)
 #define PERIOD_CYCLES ((uint64_t)FW_CLOCK_HZ / FW_CONTROL_HZ)
 
 /* Landing buffer of the recorded samples, then the model's input window (the ring copies the
  * samples before flapinv_ring_window overwrites it), so the harness adds no RAM of its own. */
-static float window[WIN];
+static float window[RAW];
 static float kinematics[OUTN];
 
 static uint64_t ticks_empty, ticks_cal1, ticks_cal2;
@@ -85,8 +88,8 @@ static void sensor_deliver(const float *w)
 {
     int i;
     flapinv_ring_reset();
-    for (i = 0; i < FLAPINV_H; ++i) {
-        int row = FLAPINV_REVERSE_INPUT ? FLAPINV_H - 1 - i : i;
+    for (i = 0; i < FLAPINV_RAW_H; ++i) {
+        int row = FLAPINV_REVERSE_INPUT ? FLAPINV_RAW_H - 1 - i : i;
         flapinv_ring_push(w + row * FLAPINV_F);
     }
 }
@@ -108,20 +111,23 @@ int main(void)
 {
     uint64_t summary[10];
     uint64_t n = 0, misses = 0, skipped = 0, worst = 0;
-    int fd_in, fd_out, fd_ticks, fd_sum, rc = 0;
+    int fd_in, fd_out, fd_ticks, fd_fe, fd_sum, rc = 0;
 
     hal_init();
     calibrate();
     fd_in = hal_open("fw_in.bin", 0);
     fd_out = hal_open("fw_out.bin", 1);
     fd_ticks = hal_open("fw_ticks.bin", 1);
+    fd_fe = hal_open("fw_frontend_ticks.bin", 1);
     fd_sum = hal_open("fw_summary.bin", 1);
-    if (fd_in < 0 || fd_out < 0 || fd_ticks < 0 || fd_sum < 0) {
+    if (fd_in < 0 || fd_out < 0 || fd_ticks < 0 || fd_fe < 0 || fd_sum < 0) {
         return 2;
     }
     while (hal_read(fd_in, window, sizeof(window)) == sizeof(window)) {
-        uint64_t t0, ticks, cycles;
+        uint64_t t0, ticks, cycles, fe_ticks;
+        t0 = hal_ticks();
         sensor_deliver(window);
+        fe_ticks = hal_ticks() - t0;
         t0 = hal_ticks();
         rc = control_tick();
         ticks = hal_ticks() - t0;
@@ -137,7 +143,8 @@ int main(void)
             misses++;
             skipped += cycles / PERIOD_CYCLES;
         }
-        if (hal_write(fd_out, kinematics, sizeof(kinematics)) != 0 || hal_write(fd_ticks, &ticks, sizeof(ticks)) != 0) {
+        if (hal_write(fd_out, kinematics, sizeof(kinematics)) != 0 || hal_write(fd_ticks, &ticks, sizeof(ticks)) != 0
+            || hal_write(fd_fe, &fe_ticks, sizeof(fe_ticks)) != 0) {
             rc = 5;
             break;
         }
@@ -159,6 +166,7 @@ int main(void)
     hal_close(fd_in);
     hal_close(fd_out);
     hal_close(fd_ticks);
+    hal_close(fd_fe);
     hal_close(fd_sum);
     return rc;
 }

@@ -6,7 +6,7 @@
 
 #include "fw_hal.h"
 
-#define MAX_FILES 4
+#define MAX_FILES 5
 
 static FILE *files[MAX_FILES];
 static uint64_t t_start;

@@ -56,6 +56,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     sw.add_argument("--preset", default=None)
     sw.add_argument("--data", default=None, help="dataset file or name (overrides the config)")
     sw.add_argument("--out", type=Path, default=Path("out/sweep"), help="trial run directories and the best config")
+    sw.add_argument("--target", default=None, choices=["cortex-m4", "cortex-m7"],
+                    help="firmware target of firmware_sim/budgets.toml: cost every config before training it")
+    sw.add_argument("--latency-ms", type=float, default=None,
+                    help="with --target: reject configs whose predicted int8 inference is slower; write the "
+                         "accuracy-latency front (<out>/<study>-front.md/.json/.png)")
+    sw.add_argument("--common-with", type=Path, nargs="+", default=[], metavar="RUN_DIR",
+                    help="with --target: score trials at the test instants they share with these runs")
+    sw.add_argument("--grid", action="store_true", help="every combination of categorical [sweep] choices once")
     sw.set_defaults(func=cmd_sweep)
 
 
@@ -81,7 +89,9 @@ def cmd_ablate(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     summary = run_sweep(args.config, args.trials, storage=args.storage, study_name=args.study,
-                        preset=args.preset, data=args.data, out=args.out)
+                        preset=args.preset, data=args.data, out=args.out, target=args.target,
+                        latency_ms=args.latency_ms, common_with=args.common_with, grid=args.grid,
+                        command=command_line())
     print(f"study {summary['study']}: " + ", ".join(f"{v} {k}" for k, v in summary["trials"].items() if v))
     return 0
 

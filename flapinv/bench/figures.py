@@ -55,3 +55,20 @@ def scaling_figure(points: Sequence[dict[str, Any]], out: Path, title: str) -> P
     fig.suptitle(title)
     fig.tight_layout()
     return _save(fig, out)
+
+
+def pareto_figure(points: Sequence[dict[str, Any]], front: Sequence[dict[str, Any]], target: str,
+                  latency_ms: float, out: Path) -> Path:
+    """Test median MAE vs predicted int8 latency of every sweep trial, the front joined."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.scatter([p["ms"] for p in points], [p["mae"] for p in points], c="0.6", s=18, label="trials")
+    ax.plot([p["ms"] for p in front], [p["mae"] for p in front], "o-", c="C3", label="Pareto front")
+    for p in front:
+        ax.annotate(str(p["trial"]), (p["ms"], p["mae"]), textcoords="offset points", xytext=(4, 4), fontsize=8)
+    ax.axvline(latency_ms, ls="--", c="0.3", lw=1, label=f"limit {latency_ms:g} ms")
+    ax.set_xlabel(f"{target} int8 inference [ms] (cost model)")
+    ax.set_ylabel("test median MAE [rad]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, out)

@@ -37,6 +37,7 @@ HEARTBEAT_S = 5
 GRACE_S = 20
 POLL_S = 1.0
 MAX_INVALID = 5
+MAX_REJECTED_PER_TRIAL = 50
 SEQ2SEQ = ("seq2seq",)
 TRANSFORMERS = ("transformer", "autoformer", "fedformer", "informer")
 
@@ -66,14 +67,26 @@ def default_space(model_name: str) -> Space:
     return space
 
 
+def optional_space(model_name: str) -> Space:
+    """Parameters searched only when the config's ``[sweep]`` table names them (the embedded
+    search: decimation factor, ASL cut-off and target lag); the value here is the default choice."""
+    if model_name not in SEQ2SEQ:
+        return {}
+    return {"decimate": ["cat", [1]], "freq_threshold": ["cat", [210.0]], "intersect": ["cat", [1]]}
+
+
 def resolve_space(model_name: str, overrides: dict[str, Any], source: str) -> Space:
     """Default space with ``[sweep]`` overrides: ``param = [lo, hi]`` or ``[lo, hi, step]`` for ranges
-    (integer step 1 unless given), a list of choices for categorical parameters."""
+    (integer step 1 unless given), a list of choices for categorical parameters; parameters of
+    :func:`optional_space` join the space only when named."""
     space = default_space(model_name)
+    optional = optional_space(model_name)
     for key, value in overrides.items():
+        if key in optional and key not in space:
+            space[key] = optional[key]
         if key not in space:
             raise FlapinvError(f"{source}: [sweep] {key!r} is not a search parameter of {model_name}; "
-                               f"choose from {', '.join(space)}")
+                               f"choose from {', '.join([*space, *optional])}")
         kind = space[key][0]
         if not isinstance(value, list) or not value:
             raise FlapinvError(f"{source}: [sweep] {key} must be a non-empty list")
@@ -104,9 +117,13 @@ def sample(trial: Any, space: Space) -> dict[str, Any]:
 
 def trial_config(base: TrainConfig, params: dict[str, Any]) -> TrainConfig:
     """``base`` with a trial's parameters applied (the whole run is then fixed by it and the seed)."""
-    top = {k: params[k] for k in ("batch_size", "feature_win", "features_norm_method", "targets_norm_method")
-           if k in params}
+    top = {k: params[k] for k in ("batch_size", "feature_win", "features_norm_method", "targets_norm_method",
+                                  "intersect") if k in params}
     args = dict(base.model_args)
+    if "decimate" in params:
+        args["decimation"] = {**args.get("decimation", {}), "factor": params["decimate"], "taps": 0}
+    if "freq_threshold" in params:
+        args["asl"] = {**args.get("asl", {}), "freq_threshold": params["freq_threshold"]}
     if "embedding" in params:
         args["enc_embedding_size"] = args["dec_embedding_size"] = params["embedding"]
     if "hidden_size" in params:
@@ -179,16 +196,20 @@ def open_storage(url: str) -> Any:
     )
 
 
-def open_study(url: str, name: str, signature: dict[str, Any]) -> Any:
-    """Create or load study ``name``; a study of the same name with another space is an error."""
+def open_study(url: str, name: str, signature: dict[str, Any], sampler: Any = None, prune: bool = True) -> Any:
+    """Create or load study ``name``; a study of the same name with another space is an error.
+
+    ``prune`` stops unpromising trials early by their validation loss (median rule); a budgeted
+    sweep turns it off, since the accuracy–latency front needs every trial trained to the end."""
     import optuna
 
     try:
         with _creation_lock(url):
             storage = open_storage(url)
             study = optuna.create_study(
-                storage=storage, study_name=name, direction="minimize", load_if_exists=True,
-                pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1),
+                storage=storage, study_name=name, direction="minimize", load_if_exists=True, sampler=sampler,
+                pruner=(optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1) if prune
+                        else optuna.pruners.NopPruner()),
             )
             saved = study.user_attrs.get("flapinv")
             if saved is None:
@@ -207,21 +228,46 @@ def open_study(url: str, name: str, signature: dict[str, Any]) -> Any:
     return study
 
 
-def _counted(state: Any) -> bool:
+def _counted(trial: Any) -> bool:
+    """Completed and pruned trials count towards ``--trials``; configs rejected by the budget do not."""
     import optuna
 
-    return state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+    return (trial.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+            and "over_budget_ms" not in trial.user_attrs)
+
+
+def grid_sampler(space: Space, source: str) -> Any:
+    """An Optuna grid over choices and integer ranges (each combination once, in a seeded order)."""
+    import optuna
+
+    bad = [k for k, spec in space.items() if spec[0] == "float"]
+    if bad:
+        raise FlapinvError(f"{source}: --grid needs choices or integer ranges; give lists for {', '.join(bad)}")
+    grid = {k: spec[1] if spec[0] == "cat" else list(range(spec[1], spec[2] + 1, spec[3])) for k, spec in space.items()}
+    return optuna.samplers.GridSampler(grid, seed=0)
 
 
 def run_sweep(config: Path, trials: int, storage: str | None = None, study_name: str | None = None,
               preset: str | None = None, data: str | None = None, out: Path = Path("out/sweep"),
-              log: Log = print) -> dict[str, Any]:
-    """Run trials until the study has ``trials`` completed or pruned ones; export the best config."""
+              log: Log = print, target: str | None = None, latency_ms: float | None = None,
+              common_with: list[Path] | None = None, grid: bool = False, command: str = "") -> dict[str, Any]:
+    """Run trials until the study has ``trials`` completed or pruned ones; export the best config.
+
+    With ``target`` and ``latency_ms`` every sampled config is costed first and rejected
+    without training when its predicted int8 inference is slower; trained trials are scored
+    on the test split and the accuracy–latency front is written (:mod:`flapinv.bench.front`).
+    """
     import optuna
     from optuna.trial import TrialState
 
+    from flapinv.bench import front as fr
+
     if trials < 1:
         raise FlapinvError("--trials must be at least 1")
+    if (target is None) != (latency_ms is None):
+        raise FlapinvError("--target and --latency-ms go together: give both or neither")
+    if latency_ms is not None and not (math.isfinite(latency_ms) and latency_ms > 0):
+        raise FlapinvError(f"--latency-ms {latency_ms}: must be a positive number of milliseconds")
     config = Path(config)
     raw = read_toml(config)
     overrides = raw.pop("sweep", {})
@@ -240,10 +286,12 @@ def run_sweep(config: Path, trials: int, storage: str | None = None, study_name:
         storage = f"sqlite:///{Path(storage).resolve()}"
     ds = open_dataset(base.dataset, seed=base.data_seed)
     base_sig = {k: v for k, v in base.to_dict().items() if k != "dataset"}
-    signature = json.loads(json.dumps({"space": space, "base": base_sig, "data": rd.dataset_fingerprint(ds)}))
+    signature = json.loads(json.dumps({"space": space, "base": base_sig, "data": rd.dataset_fingerprint(ds),
+                                       "target": target, "latency_ms": latency_ms}))
     optuna.logging.set_verbosity(optuna.logging.ERROR)
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    study = open_study(storage, name, signature)
+    study = open_study(storage, name, signature, grid_sampler(space, str(config)) if grid else None,
+                       prune=target is None)
     runs = out / name
 
     def objective(trial: optuna.Trial) -> float:
@@ -254,11 +302,23 @@ def run_sweep(config: Path, trials: int, storage: str | None = None, study_name:
             raise OverBudget(f"trial {trial.number}: the study already has {trials} trials")
         params = sample(trial, space)
         cfg = trial_config(base, params)
+        if target is not None:
+            try:
+                cost = fr.predicted_ms(cfg, ds.n_force_channels, ds.fs, target)
+            except FlapinvError as exc:
+                trial.set_user_attr("error", str(exc))
+                log(f"trial {trial.number}: invalid ({exc})")
+                return math.nan
+            trial.set_user_attr("predicted", cost)
+            if cost["ms"] > latency_ms:
+                trial.set_user_attr("over_budget_ms", cost["ms"])
+                raise optuna.TrialPruned(f"predicted {cost['ms']:.2f} ms on {target} > {latency_ms:g} ms")
         frozen = next(t for t in study.get_trials(deepcopy=False) if t.number == trial.number)
         origin = frozen.system_attrs.get("failed_trial")
         run = runs / f"trial-{trial.number if origin is None else origin:04d}"
         trial.set_user_attr("run_dir", str(run))
         trial.set_user_attr("seed", cfg.seed)
+        write_text_atomic(run.with_suffix(".toml"), toml_dumps(cfg.to_dict()))
         reported: set[int] = set()
 
         def report(check: bool) -> None:
@@ -280,10 +340,21 @@ def run_sweep(config: Path, trials: int, storage: str | None = None, study_name:
             log(f"trial {trial.number}: invalid ({exc})")
             return math.nan
         report(check=False)
+        if target is not None:
+            from flapinv.train.evaluate import evaluate_run
+
+            res_test = evaluate_run(run, ds, split="test", latency_repeats=5, common_with=common_with or [])
+            trial.set_user_attr("test_mae_median", res_test["mae_median"])
+            trial.set_user_attr("test_mae_mean", res_test["mae_mean"])
+            trial.set_user_attr("instants", res_test["instants"])
         return res.best_val_loss
 
     def finished(_: optuna.Study, frozen: optuna.trial.FrozenTrial) -> None:
-        if frozen.state != TrialState.FAIL:
+        if "over_budget_ms" in frozen.user_attrs:
+            log(f"trial {frozen.number}: rejected before training, predicted "
+                f"{frozen.user_attrs['over_budget_ms']:.2f} ms > {latency_ms:g} ms, "
+                f"params {json.dumps(frozen.params, sort_keys=True)}")
+        elif frozen.state != TrialState.FAIL:
             what = "last reported val loss" if frozen.state == TrialState.PRUNED else "best val loss"
             log(f"trial {frozen.number}: {frozen.state.name.lower()}"
                 + (f", {what} {frozen.value:.5f}" if frozen.value is not None else "")
@@ -297,15 +368,51 @@ def run_sweep(config: Path, trials: int, storage: str | None = None, study_name:
             raise FlapinvError(f"sweep: {len(invalid)} trials had invalid configs (last: {invalid[-1].user_attrs['error']}); "
                                "narrow the space in the config's [sweep] table")
         states = [t.state for t in frozen]
-        done = sum(_counted(s) for s in states)
+        done = sum(_counted(t) for t in frozen)
         if done >= trials:
+            break
+        rejected = sum("over_budget_ms" in t.user_attrs for t in frozen)
+        if rejected >= MAX_REJECTED_PER_TRIAL * trials:
+            raise FlapinvError(f"sweep: {rejected} sampled configs were over the {latency_ms:g} ms budget on "
+                               f"{target}; narrow the [sweep] space to smaller models or raise --latency-ms")
+        if grid and study.sampler.is_exhausted(study):
             break
         running = states.count(TrialState.RUNNING)
         if TrialState.WAITING not in states and done + running >= trials:
             time.sleep(POLL_S)
             continue
         study.optimize(objective, n_trials=1, catch=(OverBudget,), callbacks=[finished])
-    return export_best(study, base, out / f"{name}-best.toml", log)
+    summary = export_best(study, base, out / f"{name}-best.toml", log)
+    if target is not None:
+        summary["front"] = write_front(study, target, latency_ms, out / f"{name}-front", command, log)
+    return summary
+
+
+def write_front(study: Any, target: str, latency_ms: float, stem: Path, command: str, log: Log) -> dict[str, Any]:
+    """The accuracy–latency front of a budgeted study: measured on QEMU, written as md/json/png."""
+    from optuna.trial import TrialState
+
+    from flapinv.bench import front as fr
+
+    frozen = study.get_trials(deepcopy=False)
+    points = []
+    for t in frozen:
+        if t.state == TrialState.COMPLETE and "test_mae_median" in t.user_attrs:
+            run = Path(t.user_attrs["run_dir"])
+            points.append({"trial": t.number, "params": t.params, "mae": t.user_attrs["test_mae_median"],
+                           "mae_mean": t.user_attrs["test_mae_mean"], "instants": t.user_attrs["instants"],
+                           "ms": t.user_attrs["predicted"]["ms"], "macs": t.user_attrs["predicted"]["macs"],
+                           "predicted_instructions": t.user_attrs["predicted"]["instructions"],
+                           "run_dir": str(run), "val_loss": t.value,
+                           "train_command": f"flapinv train {run.with_suffix('.toml')} --out {run}"})
+    front = fr.pareto(points)
+    for p in front:
+        log(f"front: trial {p['trial']} ({p['ms']:.2f} ms predicted, median MAE {p['mae']:.4f}): export and QEMU")
+        p["measured"] = fr.measure_point(Path(p["run_dir"]), Path(p["run_dir"] + "-export"), target)
+    rejected = sum("over_budget_ms" in t.user_attrs for t in frozen)
+    report = fr.front_report(points, front, target, latency_ms, rejected, command, stem)
+    log(f"front: {len(front)} of {len(points)} trials -> {stem}.md/.json/.png")
+    return report
 
 
 def export_best(study: Any, base: TrainConfig, path: Path, log: Log) -> dict[str, Any]:

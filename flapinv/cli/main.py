@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from flapinv import __version__
 from flapinv.bench import cli as bench_cli
 from flapinv.cli import data_cmd, train_cmd
+from flapinv.cli.argtypes import OneLineParser
 from flapinv.controller import cli as controller_cli
 from flapinv.demo import cli as demo_cli
 from flapinv.firmware_sim import cli as firmware_cli
@@ -17,8 +18,9 @@ from flapinv.errors import FlapinvError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser (each stage registers its own subcommands)."""
-    parser = argparse.ArgumentParser(
+    """The full argument parser (each stage registers its own subcommands); argparse's errors
+    are one line and exit 2, like every other user error."""
+    parser = OneLineParser(
         prog="flapinv",
         description="Learned inverse-mapping control of flapping-wing MAVs: data, models, export.",
     )

@@ -29,6 +29,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--split", default="test", choices=["train", "val", "test"])
     ev.add_argument("--data", default=None, help="dataset (default: the one the run was trained on)")
     ev.add_argument("--stride", type=int, default=None, help="window stride (default: config eval_stride)")
+    ev.add_argument("--common-with", type=Path, nargs="+", default=[], metavar="RUN_DIR",
+                    help="score only the target instants at which these runs have a window too (compare runs "
+                         "with different feature_win or intersect at the same instants); results go to "
+                         "eval/<split>-common.*")
     ev.set_defaults(func=cmd_evaluate)
 
 
@@ -49,12 +53,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     run = args.run_dir
     cfg = config_from_dict(rd.read_json(run / rd.CONFIG, "config"), source=str(run / rd.CONFIG))
     ds = open_dataset(args.data or cfg.dataset, seed=cfg.data_seed)
-    res = evaluate_run(run, ds, split=args.split, stride=args.stride)
+    res = evaluate_run(run, ds, split=args.split, stride=args.stride, common_with=args.common_with)
     out = run / "eval"
-    rd.write_json(out / f"{args.split}.json", res)
+    name = args.split + ("-common" if args.common_with else "")
+    rd.write_json(out / f"{name}.json", res)
     report = markdown_report(res)
-    write_text_atomic(out / f"{args.split}.md", report)
-    fig = prediction_figure(run, ds, res, out / f"{args.split}_prediction.png")
+    write_text_atomic(out / f"{name}.md", report)
+    fig = prediction_figure(run, ds, res, out / f"{name}_prediction.png")
     print(report)
-    print(f"wrote {out / (args.split + '.json')}, {out / (args.split + '.md')}, {fig}")
+    print(f"wrote {out / (name + '.json')}, {out / (name + '.md')}, {fig}")
     return 0

@@ -71,6 +71,13 @@ def _train(config: Path, run: Path, export: Path, data: str | None) -> tuple[Com
             Command(("flapinv-export", "--int8", str(run), "-o", str(export), "--force", *d)))
 
 
+def _common_instants(run: Path, other: Path, data: str | None) -> tuple[Command, ...]:
+    """Evaluate each of two runs at the test instants both have a window for (other windows or lags)."""
+    d = ("--data", data) if data else ()
+    return (Command(("flapinv", "evaluate", str(other), "--common-with", str(run), *d)),
+            Command(("flapinv", "evaluate", str(run), "--common-with", str(other), *d)))
+
+
 def stages(p: Paths, data: str | None = None) -> list[Stage]:
     """The demo's stages for outputs under ``p.out``; ``data`` (a recording in a supported format)
     replaces the simulated bench-air data for training, evaluation and export."""
@@ -94,9 +101,13 @@ def stages(p: Paths, data: str | None = None) -> list[Stage]:
               outputs=(p.run / "eval" / "test.json",)),
         Stage("export", "flapinv-export --int8: ONNX fp32/int8, C kernel, parity report", (export_cmd,),
               outputs=(p.export / "report.json",)),
-        Stage("embedded", "train, evaluate and export the embedded preset (sized for a Cortex-M4F)",
-              _train(EMBEDDED_CONFIG, p.embedded_run, p.embedded_export, data), inputs=(EMBEDDED_CONFIG, *data_inputs),
-              outputs=(p.embedded_export / "report.json",), clean=(p.embedded_run,)),
+        Stage("embedded", "train, evaluate and export the embedded preset (sized for a Cortex-M4F); both models "
+              "scored again at the test instants they share",
+              (*_train(EMBEDDED_CONFIG, p.embedded_run, p.embedded_export, data),
+               *_common_instants(p.run, p.embedded_run, data)),
+              inputs=(EMBEDDED_CONFIG, *data_inputs),
+              outputs=(p.embedded_export / "report.json", p.embedded_run / "eval" / "test-common.json",
+                       p.run / "eval" / "test-common.json"), clean=(p.embedded_run,)),
         Stage("firmware", "int8 C of the embedded model as firmware on emulated Cortex-M4F (QEMU), budget",
               (Command(("flapinv", "firmware", "run", str(p.embedded_export), "--target", FIRMWARE_TARGET,
                         "--events", "test", "--check-budget", "--json", str(p.firmware))),),

@@ -117,16 +117,22 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
     rows = [["Seq2Seq+ASL (quick)", _f(ev["mae_mean"]), _f(ev["mae_median"]), _f(pa_mean["stroke"]),
              _f(pa_mean["elevation"]), _f(pa_mean["pitch"]), f"{ev['n_parameters']:,}"],
             ["training-mean baseline", _f(base["mae_mean"]), _f(base["mae_median"]), "", "", "", "0"]]
-    emb = _read(p.embedded_run / "eval" / "test.json")
-    rows.insert(1, ["Seq2Seq+ASL embedded", _f(emb["mae_mean"]), _f(emb["mae_median"]),
-                    _f(emb["mae_per_angle_mean"]["stroke"]), _f(emb["mae_per_angle_mean"]["elevation"]),
-                    _f(emb["mae_per_angle_mean"]["pitch"]), f"{emb['n_parameters']:,}"])
+    for name, path in (("Seq2Seq+ASL embedded, same instants", p.embedded_run),
+                       ("Seq2Seq+ASL (quick), same instants", p.run)):
+        com = _read(path / "eval" / "test-common.json")
+        rows.insert(len(rows) - 1, [name, _f(com["mae_mean"]), _f(com["mae_median"]),
+                                    _f(com["mae_per_angle_mean"]["stroke"]), _f(com["mae_per_angle_mean"]["elevation"]),
+                                    _f(com["mae_per_angle_mean"]["pitch"]), f"{com['n_parameters']:,}"])
     b.append(Block("table", (["model", "mean MAE [rad]", "median MAE [rad]", "φ mean", "θ mean", "ψ mean",
                               "parameters"], rows)))
     b.append(Block("text", f"{ev['events']} test events; batch-1 latency p50 {ev['latency_batch1']['p50_ms']:.2f} ms, "
                            f"p99 {ev['latency_batch1']['p99_ms']:.2f} ms (PyTorch, one thread). Per-angle medians "
                            f"φ {_f(pa_med['stroke'])}, θ {_f(pa_med['elevation'])}, ψ {_f(pa_med['pitch'])} rad."))
-    b.append(_command(f"flapinv evaluate {_rel(p.run)}; flapinv evaluate {_rel(p.embedded_run)}"))
+    b.append(Block("text", "The embedded model sees the same raw window through its decimating front end but "
+                           "predicts the kinematics at a later lag (intersect); the 'same instants' rows score both "
+                           "models at the test instants where each has a window (`--common-with`)."))
+    b.append(_command(f"flapinv evaluate {_rel(p.run)}; flapinv evaluate {_rel(p.embedded_run)} --common-with "
+                      f"{_rel(p.run)}; flapinv evaluate {_rel(p.run)} --common-with {_rel(p.embedded_run)}"))
     image(p.run / "eval" / "test_prediction.png", "prediction.png", "predicted vs true kinematics, test events",
           f"flapinv evaluate {_rel(p.run)}")
 

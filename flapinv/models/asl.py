@@ -4,7 +4,7 @@ The layer low-passes a window at ``freq_threshold`` and rescales every retained 
 bin of every channel by an input-conditioned gate weight. Shapes: input and output
 [B, H, F] (batch, window length, channels); time is dim 1.
 
-Differences from the official code (see ``shared/design/reference-implementation.md`` §8):
+Differences from the official code (see ``docs/reference-implementation.md`` §8):
 the sampling rate is a constructor argument (never a hard-coded 5000 Hz); the skip
 connection of the paper is explicit (``skip``); ``per_freq_layer`` really has separate
 weights per bin; ``complexify`` works with shared and per-bin projections; the

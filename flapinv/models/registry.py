@@ -15,6 +15,7 @@ from torch import nn
 
 from flapinv.errors import FlapinvError
 from flapinv.models.baselines import BASELINE_REGISTRY
+from flapinv.models.decimation import DecimatedModel, DecimatingFrontEnd, DecimationConfig
 from flapinv.models.seq2seq import Seq2Seq, Seq2SeqConfig
 
 MODEL_REGISTRY: dict[str, tuple[type, type[nn.Module]]] = {
@@ -97,12 +98,25 @@ def build_model(
     target_win: int,
     fs: float,
 ) -> nn.Module:
-    """Instantiate registered model ``name`` for windows [B, feature_win, n_features] at ``fs`` Hz."""
+    """Instantiate registered model ``name`` for windows [B, feature_win, n_features] at ``fs`` Hz.
+
+    ``model_args.decimation`` (see :mod:`flapinv.models.decimation`) puts an anti-aliasing
+    decimating front end before any model; the model itself then sees fs/D.
+    """
     if name not in MODEL_REGISTRY:
         raise FlapinvError(f"model: unknown model {name!r}; available: {', '.join(sorted(MODEL_REGISTRY))}")
     config_cls, model_cls = MODEL_REGISTRY[name]
-    config = config_from_dict(config_cls, dict(model_args or {}), where="model_args")
-    return model_cls(config, n_features, feature_win, target_win, fs)
+    args = dict(model_args or {})
+    decimation = config_from_dict(DecimationConfig, args.pop("decimation", {}), where="model_args.decimation")
+    config = config_from_dict(config_cls, args, where="model_args")
+    if not decimation.enabled:
+        return model_cls(config, n_features, feature_win, target_win, fs)
+    if target_win != 1:
+        raise FlapinvError(f"model_args.decimation.factor = {decimation.factor} needs target_win = 1 "
+                           f"(got {target_win}); the decoder's steps would be at the decimated rate")
+    frontend = DecimatingFrontEnd(decimation, n_features, feature_win, fs)
+    inner = model_cls(config, n_features, frontend.model_win, target_win, frontend.fs_out)
+    return DecimatedModel(frontend, inner)
 
 
 def count_parameters(model: nn.Module, trainable_only: bool = True) -> int:

@@ -1,7 +1,7 @@
 """Seq2Seq inverse model (paper §3.2): optional ASL → GRU encoder → additive-attention GRU decoder.
 
 Maps a force window x [B, H, F] to ``target_win`` kinematic steps [B, target_win, 3].
-Follows the official ``ML/Zoo/Seq2seq.py`` (shared/design/reference-implementation.md §2),
+Follows the official ``ML/Zoo/Seq2seq.py`` (docs/reference-implementation.md §2),
 except: the positional encoding is indexed by time step (the official one is indexed by
 batch position), the ASL uses the dataset's sampling rate, the ASL skip connection is a
 flag, and attention may have several heads.

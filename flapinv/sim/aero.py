@@ -1,6 +1,6 @@
 """Quasi-steady blade-element aerodynamics of a rigid flat wing that rotates about a fixed pivot.
 
-Effects modelled (physics.md §1; every coefficient is a field of :class:`AeroParams`):
+Effects modelled (docs/physics.md §1; every coefficient is a field of :class:`AeroParams`):
 
 1. Translational (delayed-stall) lift and drag per strip, dL, dD = ½ρV²C_{L,D}(α)c dr, with the
    Dickinson, Lehmann & Sane (1999) fits C_L = 0.225 + 1.58 sin(2.13α − 7.20°),
@@ -19,7 +19,7 @@ Effects modelled (physics.md §1; every coefficient is a field of :class:`AeroPa
    Φ(s) = 1 − 0.165 e^(−0.0455 s) − 0.335 e^(−0.3 s), s = 2∫V dt / c̄ at the radius of the
    second moment; applied to circulation (force / speed), so the force still vanishes at zero speed.
 6. Optional wake-capture pulse after each stroke reversal, a normal force A_wc·½ρΩ²_prev∫x²c dr
-   decaying with time constant τ_wc (heuristic, physics.md §1.8); its state is kept by the caller.
+   decaying with time constant τ_wc (heuristic, docs/physics.md §1.8); its state is kept by the caller.
 
 Frames and signs (see ``flapinv.sim.frames``): body x = span (root → tip), y = chord (leading →
 trailing edge), z = normal = x × y; the pivot O lies on the stroke axis and on the pitch axis.

@@ -1,6 +1,6 @@
 """The "bench-air" dataset: the air rig with four vertical load cells, simulated.
 
-Pipeline per event (physics.md §6): Berman–Wang stroke command faded in from rest → servo
+Pipeline per event (docs/physics.md §6): Berman–Wang stroke command faded in from rest → servo
 (2nd order, acceleration limit) → passive elevation θ and pitch ψ (``flapinv.sim.hinge``) driven
 by quasi-steady aerodynamics (``flapinv.sim.aero``), integrated with RK4 at dt = 1/(fs·substeps)
 (2×10⁻⁵ s by default) for all events at once → wing Newton–Euler reaction on the shaft → plate

@@ -149,7 +149,7 @@ def wing_mass(
     rod of mass ``rod_mass`` (kg) lying on the pitch axis over the membrane's span.
 
     Why: the passive hinges respond to these inertias, and the load cells feel the wing's
-    inertial reaction (physics.md §2.2–2.3).
+    inertial reaction (docs/physics.md §2.2–2.3).
     """
     x, c, dx = planform.strips()
     x0 = planform.pitch_axis

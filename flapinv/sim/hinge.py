@@ -2,11 +2,11 @@
 
 The wing is a rigid flat plate rotating about a fixed pivot O on the stroke axis, with stroke φ
 prescribed (the servo) and elevation θ, pitch ψ free behind damped torsional springs
-τ_θ = −k_θ(θ − θ0) − c_θθ̇, τ_ψ = −k_ψ(ψ − ψ0) − c_ψψ̇ (physics.md §2.1–2.2, full 3-DOF form).
+τ_θ = −k_θ(θ − θ0) − c_θθ̇, τ_ψ = −k_ψ(ψ − ψ0) − c_ψψ̇ (docs/physics.md §2.1–2.2, full 3-DOF form).
 Kane's equations with partial angular velocities J_θ, J_ψ (body axes) give
 M(q)·q̈ = J_qᵀ[M_fluid + M_gravity − ω × I_O ω − J_tot(J_φ φ̈ + J̇ q̇)] + τ,
 where J_tot = I_O + I_added: the added-mass moment is linear in ω̇, so it is moved to the left
-(added pitch inertia, physics.md §1.5) and the explicit integrator stays stable. Inertial
+(added pitch inertia, docs/physics.md §1.5) and the explicit integrator stays stable. Inertial
 coupling to stroke acceleration, the centrifugal "propeller" moment, gravity and centrifugal
 stiffening of the elevation hinge all come out of these terms, not from hand expansions.
 """

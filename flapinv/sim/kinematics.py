@@ -1,7 +1,7 @@
 """Stroke command and motor servo of the air rig.
 
 Berman & Wang (2007) stroke: φ(t) = (Φ/2)·asin(K sin 2πft)/asin K, peak-to-peak amplitude Φ;
-K → 0 is a sine, K → 1 a triangle wave (physics.md §2.3). The command is faded in from rest by
+K → 0 is a sine, K → 1 a triangle wave (docs/physics.md §2.3). The command is faded in from rest by
 a raised-cosine ramp, and the motor follows it as a second-order position servo
 φ̈ = ω_s²(φ_cmd − φ) − 2ζ_s ω_s φ̇ with a torque (acceleration) limit.
 """

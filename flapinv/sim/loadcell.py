@@ -1,6 +1,6 @@
 """Load cells under the motor plate: rigid-plate statics, plate dynamics, anti-aliasing, errors.
 
-Statics (physics.md §3.2): N equal vertical springs at (x_i, y_i) in the plane z = 0 carry the
+Statics (docs/physics.md §3.2): N equal vertical springs at (x_i, y_i) in the plane z = 0 carry the
 wrench (F_z up, M_x, M_y about the plate centre) applied from above. Compressions R_i (positive
 when pressed) satisfy ΣR_i = −F_z, Σy_iR_i = −M_x, Σx_iR_i = M_y; with equal stiffness the cells
 share the load by the minimum-norm solution R = Gᵀ(GGᵀ)⁻¹b. Dynamics (§3.3): the plate and motor

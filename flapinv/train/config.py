@@ -1,14 +1,17 @@
 """Training configuration: one flat dataclass with the paper's hyperparameter names.
 
 Configs are TOML files (``configs/*.toml``). Top-level keys are :class:`TrainConfig`
-fields; ``[model_args]`` holds the model's own arguments (validated by the model
-registry); ``[presets.<name>]`` tables override top-level fields, e.g. ``quick`` with a
-window stride and fewer epochs so a run fits in minutes on two CPU cores.
+fields (``dataset`` is required, the rest default to the paper's values); ``[model_args]``
+holds the model's own arguments (validated by the model registry); ``[presets.<name>]``
+tables override top-level fields, e.g. ``quick`` with a window stride and fewer epochs so a
+run fits in minutes on two CPU cores.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+import sys
 import tomllib
 import types
 import typing
@@ -23,6 +26,11 @@ OPTIMIZERS = ("Adam", "AdamW", "SGD")
 NORM_METHODS = ("zscore", "minmax", "identity")
 SPLIT_SCHEMES = ("random", "ordered", "published")
 REGULARIZERS = ("none", "l2")
+REQUIRED_KEYS = ("dataset",)  # an empty file would otherwise start a full paper-default run
+MAX_SEED = 2**32 - 1
+_FLOAT_MAX = sys.float_info.max
+_NEEDS = ('a config needs at least dataset = "NAME" (a default dataset or a file), usually also '
+          'model_name and [model_args]')
 
 
 @dataclass
@@ -67,7 +75,15 @@ class TrainConfig:
     targets_global_normalizer: bool = True
 
     def validate(self, source: str = "config") -> None:
-        """Raise :class:`FlapinvError` naming the field for any out-of-range value."""
+        """Raise :class:`FlapinvError` naming the field for any wrong-typed or out-of-range value."""
+        hints = typing.get_type_hints(TrainConfig)
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not _type_ok(value, hints[f.name]):
+                raise FlapinvError(f"{source}: {f.name} = {value!r} has type {type(value).__name__}, "
+                                   f"expected {_type_name(hints[f.name])}")
+            if isinstance(value, float) and not math.isfinite(value):
+                raise FlapinvError(f"{source}: {f.name} = {value} must be a finite number")
         choices = {
             "criterion_name": CRITERIA,
             "optimizer_name": OPTIMIZERS,
@@ -79,17 +95,28 @@ class TrainConfig:
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise FlapinvError(f"{source}: {name} = {getattr(self, name)!r}; choose one of {', '.join(allowed)}")
+        for name in ("dataset", "model_name"):
+            if not getattr(self, name).strip():
+                raise FlapinvError(f"{source}: {name} is empty; set it (e.g. {name} = {getattr(TrainConfig, name)!r})")
         for name in ("feature_win", "target_win", "stride", "eval_stride", "batch_size", "n_epochs", "patience"):
             if getattr(self, name) < 1:
                 raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be at least 1")
         if self.intersect < 0:
             raise FlapinvError(f"{source}: intersect = {self.intersect} must be >= 0")
-        for name in ("learning_rate",):
-            if not getattr(self, name) > 0:
-                raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be > 0")
+        for name in ("seed", "data_seed"):
+            if not 0 <= getattr(self, name) <= MAX_SEED:
+                raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be between 0 and {MAX_SEED}")
+        if not self.learning_rate > 0:
+            raise FlapinvError(f"{source}: learning_rate = {self.learning_rate} must be > 0")
         for name in ("regularization_factor", "patience_tolerance"):
             if getattr(self, name) < 0:
                 raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be >= 0")
+        for name in ("train_percent", "val_percent"):
+            if not 0 < getattr(self, name) < 1:
+                raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be between 0 and 1 (exclusive)")
+        if self.split_scheme != "published" and self.train_percent + self.val_percent >= 1:
+            raise FlapinvError(f"{source}: train_percent + val_percent = {self.train_percent + self.val_percent:g} "
+                               "leaves no test events; keep the sum below 1")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -108,10 +135,40 @@ def _type_ok(value: Any, annotation: Any) -> bool:
     return isinstance(value, annotation)
 
 
-def config_from_dict(raw: dict[str, Any], source: str = "config", preset: str | None = None) -> TrainConfig:
-    """Build and validate a :class:`TrainConfig`; unknown keys and wrong types are errors."""
+def _type_name(annotation: Any) -> str:
+    return "table" if typing.get_origin(annotation) is dict else getattr(annotation, "__name__", str(annotation))
+
+
+def _table(value: Any, where: str, source: str) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise FlapinvError(f"{source}: {where} = {value!r} must be a table ([{where}])")
+    return value
+
+
+def _check_keys(raw: dict[str, Any], where: str, source: str) -> None:
+    """Unknown keys and wrong types of the :class:`TrainConfig` fields in ``raw``."""
+    hints = typing.get_type_hints(TrainConfig)
+    for key, value in raw.items():
+        if key not in hints:
+            raise FlapinvError(f"{source}: unknown key '{where}{key}'; allowed keys: {', '.join(sorted(hints))}")
+        if not _type_ok(value, hints[key]):
+            raise FlapinvError(f"{source}: '{where}{key}' = {value!r} has type {type(value).__name__}, "
+                               f"expected {_type_name(hints[key])}")
+
+
+def config_from_dict(raw: dict[str, Any], source: str = "config", preset: str | None = None,
+                     required: tuple[str, ...] = ()) -> TrainConfig:
+    """Build and validate a :class:`TrainConfig`; unknown keys, wrong types, malformed
+    ``[presets]`` and missing ``required`` keys are errors."""
+    if not isinstance(raw, dict):
+        raise FlapinvError(f"{source}: a config must be a table of settings, not {type(raw).__name__}")
     raw = dict(raw)
-    presets = raw.pop("presets", {})
+    presets = _table(raw.pop("presets", {}), "presets", source)
+    for name, table in presets.items():
+        table = _table(table, f"presets.{name}", source)
+        _table(table.get("model_args", {}), f"presets.{name}.model_args", source)
+        _check_keys(table, f"presets.{name}.", source)
+    _check_keys(raw, "", source)
     if preset is not None:
         if preset not in presets:
             available = ", ".join(sorted(presets)) or "none"
@@ -120,15 +177,13 @@ def config_from_dict(raw: dict[str, Any], source: str = "config", preset: str | 
         model_over = overrides.pop("model_args", {})
         raw.update(overrides)
         raw["model_args"] = {**raw.get("model_args", {}), **model_over}
+    missing = [k for k in required if k not in raw]
+    if missing:
+        raise FlapinvError(f"{source}: missing {', '.join(missing)}; {_NEEDS} (see configs/*.toml)")
     hints = typing.get_type_hints(TrainConfig)
-    known = {f.name for f in dataclasses.fields(TrainConfig)}
     for key, value in raw.items():
-        if key not in known:
-            raise FlapinvError(f"{source}: unknown key '{key}'; allowed keys: {', '.join(sorted(known))}")
-        if not _type_ok(value, hints[key]):
-            raise FlapinvError(
-                f"{source}: '{key}' = {value!r} has type {type(value).__name__}, expected {getattr(hints[key], '__name__', hints[key])}"
-            )
+        if hints[key] is float and not -_FLOAT_MAX <= value <= _FLOAT_MAX:
+            raise FlapinvError(f"{source}: {key} = {value} must be a finite number")
     cfg = TrainConfig(**{k: (float(v) if hints[k] is float else v) for k, v in raw.items()})
     cfg.validate(source)
     return cfg
@@ -138,13 +193,22 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     """The raw tables of a TOML config; a missing or malformed file is a one-line error."""
     path = Path(path)
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise FlapinvError(f"{path}: config file not found") from None
+    except IsADirectoryError:
+        raise FlapinvError(f"{path}: is a folder; pass a TOML config file (configs/*.toml)") from None
+    except UnicodeDecodeError as exc:
+        raise FlapinvError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start}); save it as UTF-8") from None
+    except OSError as exc:
+        raise FlapinvError(f"{path}: cannot read the config ({exc.strerror}); check the path and permissions") from None
     except tomllib.TOMLDecodeError as exc:
         raise FlapinvError(f"{path}: not valid TOML ({exc}); fix the syntax") from None
+    if not raw:
+        raise FlapinvError(f"{path}: config file is empty; {_NEEDS} (see configs/*.toml)")
+    return raw
 
 
 def load_config(path: str | Path, preset: str | None = None) -> TrainConfig:
     """Read a TOML config (optionally applying ``[presets.<preset>]``)."""
-    return config_from_dict(read_toml(path), source=str(path), preset=preset)
+    return config_from_dict(read_toml(path), source=str(path), preset=preset, required=REQUIRED_KEYS)

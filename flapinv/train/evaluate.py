@@ -10,6 +10,7 @@ The *training-mean baseline* predicts each angle's mean over the training events
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,7 +21,7 @@ import torch
 from flapinv.data.dataset import KINEMATIC_CHANNELS, Dataset
 from flapinv.data.normalize import Normalizer
 from flapinv.data.plot import plot_event
-from flapinv.data.windowing import WindowedEvents
+from flapinv.data.windowing import WindowedEvents, min_event_length
 from flapinv.errors import FlapinvError
 from flapinv.models.registry import count_parameters
 from flapinv.train import run_dir as rd
@@ -53,30 +54,74 @@ def load_run(run: Path, ds: Dataset) -> LoadedRun:
     return LoadedRun(cfg, model, Normalizer.from_json(norms["features"]), Normalizer.from_json(norms["targets"]), data)
 
 
+@dataclass(frozen=True)
+class Instants:
+    """Target instants τ kept in an evaluation: ``past`` samples before τ and ``future`` from τ on.
+
+    A run with ``feature_win`` H and ``intersect`` I has a window for τ exactly when
+    τ ≥ I − 1 and τ + (H − I + 1) ≤ the event length.
+    """
+
+    past: int
+    future: int
+
+    @classmethod
+    def of(cls, cfg: TrainConfig) -> "Instants":
+        return cls(max(cfg.intersect - 1, 0), cfg.feature_win - cfg.intersect + 1)
+
+
+def common_instants(cfg: TrainConfig, stride: int, others: Sequence[Path]) -> Instants:
+    """The instants where this run and every run in ``others`` have a window, on one grid."""
+    mine = Instants.of(cfg)
+    past, future = mine.past, mine.future
+    for other in others:
+        path = Path(other) / rd.CONFIG
+        ocfg = config_from_dict(rd.read_json(path, "config"), source=str(path))
+        if (ocfg.intersect - cfg.intersect) % stride:
+            raise FlapinvError(f"--common-with {other}: its intersect {ocfg.intersect} and this run's "
+                               f"{cfg.intersect} put the target instants on different grids at stride {stride}; "
+                               "use a stride that divides their difference")
+        theirs = Instants.of(ocfg)
+        past, future = max(past, theirs.past), max(future, theirs.future)
+    return Instants(past, future)
+
+
 def predict_event(loaded: LoadedRun, ds: Dataset, index: int, stride: int,
-                  batch_size: int = 1024) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                  batch_size: int = 1024,
+                  instants: Instants | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Predicted and true angles (rad) for every window of event ``index``.
 
     Returns ``(times, predicted, true)``: ``times`` [N] sample index of the first target
-    step of each window, ``predicted``/``true`` [N, target_win, 3] in radians.
+    step of each window, ``predicted``/``true`` [N, target_win, 3] in radians. With
+    ``instants`` only the target instants it admits are kept (see :class:`Instants`).
     """
     cfg = loaded.cfg
     ev = ds.events[index]
     fnorm, tnorm = loaded.features_normalizer, loaded.targets_normalizer
     from flapinv.data.dataset import Event
 
+    if len(ev.forces) < min_event_length(cfg.feature_win, cfg.target_win, cfg.intersect):
+        empty = np.zeros((0, cfg.target_win, 3), np.float32)
+        return np.zeros(0, np.int64), empty, empty
     norm_ev = Event(fnorm.transform(ev.forces).astype(np.float32), ev.kinematics)
     windows = WindowedEvents([norm_ev], feature_win=cfg.feature_win, target_win=cfg.target_win,
                              intersect=cfg.intersect, stride=stride, reverse_input=cfg.reverse_input)
+    keep = np.arange(len(windows))
+    if instants is not None:
+        tau = windows.target_starts()
+        keep = keep[(tau >= instants.past) & (tau + instants.future <= len(ev.forces))]
     preds, trues = [], []
     with torch.inference_mode():
-        for start in range(0, len(windows), batch_size):
-            idx = np.arange(start, min(start + batch_size, len(windows)))
+        for start in range(0, len(keep), batch_size):
+            idx = keep[start:start + batch_size]
             x, y = windows.gather(idx)
             out = loaded.model(torch.from_numpy(x)).numpy()
             preds.append(tnorm.inverse_transform(out.reshape(-1, 3)).reshape(out.shape))
             trues.append(y)
-    times = windows.target_starts()
+    times = windows.target_starts(keep)
+    if not preds:
+        empty = np.zeros((0, cfg.target_win, 3), np.float32)
+        return times, empty, empty
     return times, np.concatenate(preds), np.concatenate(trues)
 
 
@@ -97,8 +142,13 @@ def measure_latency(model: torch.nn.Module, n_features: int, feature_win: int,
 
 
 def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None = None,
-                 latency_repeats: int = 100) -> dict[str, Any]:
-    """Per-event MAE of ``split`` with mean/median summaries, baseline, latency, params."""
+                 latency_repeats: int = 100, common_with: Sequence[Path] = ()) -> dict[str, Any]:
+    """Per-event MAE of ``split`` with mean/median summaries, baseline, latency, params.
+
+    ``common_with``: other run directories; only the target instants at which every one of
+    them (and this run) has a window are scored, so runs with different ``feature_win`` or
+    ``intersect`` are compared at the same instants of the same events.
+    """
     loaded = load_run(run, ds)
     if loaded.data["fingerprint"] != rd.dataset_fingerprint(ds):
         raise FlapinvError(f"{Path(run) / rd.DATA}: the run was trained on other data (fingerprint mismatch); "
@@ -106,11 +156,12 @@ def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None
     if split not in ("train", "val", "test"):
         raise FlapinvError(f"--split {split!r}: choose train, val or test")
     stride = stride or loaded.cfg.eval_stride
+    instants = common_instants(loaded.cfg, stride, common_with)
     indices = loaded.data["split"][split]
     train_mean = np.concatenate([ds.events[i].kinematics for i in loaded.data["split"]["train"]]).mean(axis=0)
     per_event = []
     for i in indices:
-        times, pred, true = predict_event(loaded, ds, i, stride)
+        times, pred, true = predict_event(loaded, ds, i, stride, instants=instants)
         if len(times) == 0:
             continue
         mae = np.abs(pred - true).mean(axis=(0, 1))
@@ -125,6 +176,8 @@ def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None
     per_angle = np.array([[e["mae_per_angle"][c] for c in KINEMATIC_CHANNELS] for e in per_event])
     return {
         "run_dir": str(run), "dataset": ds.name, "split": split, "stride": stride, "events": len(per_event),
+        "instants": {"past": instants.past, "future": instants.future,
+                     "common_with": [str(p) for p in common_with]},
         "mae_mean": float(maes.mean()), "mae_median": float(np.median(maes)),
         "mae_mean_deg": float(np.degrees(maes.mean())), "mae_median_deg": float(np.degrees(np.median(maes))),
         "mae_per_angle_mean": dict(zip(KINEMATIC_CHANNELS, map(float, per_angle.mean(axis=0)))),
@@ -157,7 +210,9 @@ def markdown_report(res: dict[str, Any]) -> str:
         f"- parameters: {res['n_parameters']:,}",
         f"- batch-1 latency: p50 {lat['p50_ms']:.3f} ms, p99 {lat['p99_ms']:.3f} ms "
         f"({lat['repeats']} runs after warm-up, {lat['threads']} threads)",
-        f"- window stride {res['stride']}",
+        f"- window stride {res['stride']}; target instants τ with {res['instants']['past']} samples before "
+        f"and {res['instants']['future']} from τ on"
+        + (f" (common with {', '.join(res['instants']['common_with'])})" if res['instants']['common_with'] else ""),
         "",
         "| event | windows | MAE [rad] | " + " | ".join(KINEMATIC_CHANNELS) + " |",
         "|---|---|---|" + "---|" * len(KINEMATIC_CHANNELS),

@@ -8,7 +8,8 @@ Layout::
       normalizers.json     feature and target normalizer statistics
       model.safetensors    best weights (lowest validation loss)
       metrics.jsonl        one JSON line per finished epoch
-      state/               resume state of the last finished epoch (weights, optimizer, RNG)
+      state/               resume state of the last finished epoch: trainer.json (counters) names
+                           state.<sha256>.safetensors (weights, optimizer, RNG) and its digest
       tb/                  TensorBoard scalars and hparams
       eval/                evaluation results (written by ``flapinv evaluate``)
 
@@ -19,15 +20,16 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load, load_file, save, save_file
 
-from flapinv.atomic import atomic_path, write_text_atomic
+from flapinv.atomic import atomic_path, write_bytes_atomic, write_text_atomic
 from flapinv.data.dataset import Dataset
 from flapinv.errors import FlapinvError
 
@@ -69,6 +71,40 @@ def load_tensors(path: Path, what: str = "weights") -> dict[str, torch.Tensor]:
         return load_file(str(path))
     except (SafetensorError, OSError, ValueError) as exc:
         raise FlapinvError(f"{path}: corrupt {what} ({str(exc).splitlines()[0]}); re-run training") from None
+
+
+def save_tensors_by_digest(folder: Path, stem: str, tensors: dict[str, torch.Tensor]) -> tuple[str, str]:
+    """Write ``tensors`` atomically to ``folder/<stem>.<sha256[:16]>.safetensors``; return (name, sha256).
+
+    Different content never overwrites a file of the same name, so a record that names the
+    previous file stays valid until it is itself replaced.
+    """
+    data = save({k: v.detach().cpu().contiguous() for k, v in tensors.items()})
+    digest = hashlib.sha256(data).hexdigest()
+    name = f"{stem}.{digest[:16]}.safetensors"
+    write_bytes_atomic(folder / name, data)
+    return name, digest
+
+
+def digest_name_pattern(stem: str) -> re.Pattern[str]:
+    """File names written by :func:`save_tensors_by_digest` for ``stem``."""
+    return re.compile(re.escape(stem) + r"\.[0-9a-f]{16}\.safetensors")
+
+
+def load_tensors_checked(path: Path, sha256: str, what: str, fix: str) -> dict[str, torch.Tensor]:
+    """Read safetensors whose bytes must hash to ``sha256``; any mismatch is a one-line error ending in ``fix``."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise FlapinvError(f"{path}: missing {what}; {fix}") from None
+    except OSError as exc:
+        raise FlapinvError(f"{path}: cannot read {what} ({exc.strerror}); {fix}") from None
+    if hashlib.sha256(data).hexdigest() != sha256:
+        raise FlapinvError(f"{path}: {what} does not match its sha256 record; {fix}")
+    try:
+        return load(data)
+    except (SafetensorError, ValueError) as exc:
+        raise FlapinvError(f"{path}: corrupt {what} ({str(exc).splitlines()[0]}); {fix}") from None
 
 
 def load_weights_into(model: torch.nn.Module, path: Path) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,6 +30,24 @@ from flapinv.train.config import TrainConfig
 from flapinv.train.prepare import Prepared, prepare
 
 BatchHook = Callable[[int, int], None]
+STATE_META = "trainer.json"
+STATE_STEM = "state"
+LEGACY_STATE = "state.safetensors"
+_STATE_TENSORS = rd.digest_name_pattern(STATE_STEM)
+_STATE_TEMP = re.compile(r"\.(state\.[0-9a-f]{16}\.safetensors|trainer\.json)\.[a-z0-9_]{8}\.tmp")  # killed writes
+_META_FIELDS: dict[str, Callable[[Any], bool]] = {
+    "epoch": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+    "best_epoch": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+    "counter": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
+    "finished": lambda v: isinstance(v, bool),
+    "best_val": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+    "ref_val": lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+    "param_groups": lambda v: isinstance(v, list) and all(isinstance(g, dict) for g in v),
+}
+
+
+class TrainingDiverged(FlapinvError):
+    """The training or validation loss became NaN or infinite."""
 
 
 @dataclass
@@ -89,7 +108,12 @@ def _epoch_generator(seed: int, epoch: int) -> torch.Generator:
 
 
 def _save_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, meta: dict[str, Any]) -> None:
-    """Resume state after a finished epoch: weights, optimizer tensors, RNG, counters."""
+    """Resume state after a finished epoch: weights, optimizer tensors, RNG, counters.
+
+    The tensors go to a new file named by their sha256; then ``trainer.json`` (written
+    atomically) names that file and its digest. That rename is the single commit point: a
+    crash anywhere before it leaves the previous pair intact. Files it no longer names go last.
+    """
     state_dir = run / rd.STATE
     opt_state = opt.state_dict()
     tensors = {f"model.{k}": v for k, v in model.state_dict().items()}
@@ -97,24 +121,54 @@ def _save_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, m
         for name, value in pstate.items():
             tensors[f"optim.{pid}.{name}"] = torch.as_tensor(value)
     tensors["rng.torch"] = torch.get_rng_state()
-    rd.save_tensors(state_dir / "state.safetensors", tensors)
-    meta = dict(meta, param_groups=opt_state["param_groups"])
-    rd.write_json(state_dir / "trainer.json", meta)
+    state_dir.mkdir(parents=True, exist_ok=True)
+    name, digest = rd.save_tensors_by_digest(state_dir, STATE_STEM, tensors)
+    meta = dict(meta, param_groups=opt_state["param_groups"], tensors=name, tensors_sha256=digest)
+    rd.write_json(state_dir / STATE_META, meta)
+    for path in state_dir.iterdir():
+        if path.name != name and (_STATE_TENSORS.fullmatch(path.name) or _STATE_TEMP.fullmatch(path.name)
+                                  or path.name == LEGACY_STATE):
+            path.unlink(missing_ok=True)
 
 
 def _load_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer) -> dict[str, Any]:
+    """Restore what :func:`_save_state` wrote; a damaged or mismatched pair is a one-line error."""
     state_dir = run / rd.STATE
-    meta = rd.read_json(state_dir / "trainer.json", "resume state")
-    tensors = rd.load_tensors(state_dir / "state.safetensors", "resume state")
-    model.load_state_dict({k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")})
+    meta_path = state_dir / STATE_META
+    fix = f"delete {state_dir} to restart this run from epoch 1, or train into a new --out"
+    meta = rd.read_json(meta_path, "resume state")
+    if not isinstance(meta, dict):
+        raise FlapinvError(f"{meta_path}: resume state must be a JSON object; {fix}")
+    for key, ok in _META_FIELDS.items():
+        if key not in meta or not ok(meta[key]):
+            raise FlapinvError(f"{meta_path}: resume state field '{key}' is missing or invalid; {fix}")
+    if "tensors" in meta:
+        name, digest = meta.pop("tensors"), meta.pop("tensors_sha256", None)
+        if not (isinstance(name, str) and _STATE_TENSORS.fullmatch(name)
+                and isinstance(digest, str) and re.fullmatch(r"[0-9a-f]{64}", digest)):
+            raise FlapinvError(f"{meta_path}: resume state names no valid tensors file; {fix}")
+        tensors = rd.load_tensors_checked(state_dir / name, digest, "resume state", fix)
+    else:
+        tensors = rd.load_tensors(state_dir / LEGACY_STATE, "resume state")
     opt_state: dict[str, Any] = {"state": {}, "param_groups": meta["param_groups"]}
-    for key, value in tensors.items():
-        if key.startswith("optim."):
-            _, pid, name = key.split(".", 2)
-            opt_state["state"].setdefault(int(pid), {})[name] = value
-    opt.load_state_dict(opt_state)
-    torch.set_rng_state(tensors["rng.torch"])
+    try:
+        model.load_state_dict({k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")})
+        for key, value in tensors.items():
+            if key.startswith("optim."):
+                _, pid, pname = key.split(".", 2)
+                opt_state["state"].setdefault(int(pid), {})[pname] = value
+        opt.load_state_dict(opt_state)
+        torch.set_rng_state(tensors["rng.torch"])
+    except (KeyError, ValueError, RuntimeError, TypeError) as exc:
+        raise FlapinvError(f"{state_dir}: resume state does not fit the configured model "
+                           f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); {fix}") from None
     return meta
+
+
+def _diverged(run: Path, epoch: int, where: str, value: float, cfg: TrainConfig, meta: dict[str, Any]) -> str:
+    kept = f"{run / rd.STATE} keeps epoch {meta['epoch']}" if meta["epoch"] else "no epoch finished"
+    return (f"{run}: training diverged in epoch {epoch}: {where} loss is {value}; lower learning_rate "
+            f"(now {cfg.learning_rate:g}) or regularization_factor and train into a new --out ({kept})")
 
 
 def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progress: bool = True,
@@ -125,6 +179,7 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
     simulate a crash mid-epoch).
     """
     run = Path(run)
+    cfg.validate()
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % 2**32)
     prep: Prepared = prepare(cfg, ds)
@@ -152,7 +207,7 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
     meta: dict[str, Any] = {"epoch": 0, "best_val": math.inf, "best_epoch": 0, "ref_val": math.inf,
                             "counter": 0, "finished": False}
     history: list[dict[str, Any]] = []
-    if resume and (run / rd.STATE / "trainer.json").exists():
+    if resume and (run / rd.STATE / STATE_META).exists():
         saved_cfg = rd.read_json(run / rd.CONFIG, "config")
         if saved_cfg != json.loads(json.dumps(cfg.to_dict())):
             raise FlapinvError(f"{run / rd.CONFIG}: --resume with a different config; use the same config or a new --out")
@@ -190,17 +245,23 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
                 x, y = train_w.gather(idx)
                 pred = model(torch.from_numpy(x))
                 loss = criterion(pred, torch.from_numpy(y)) + regularization(cfg, model)
+                batch_loss = float(loss.detach())
+                if not math.isfinite(batch_loss):
+                    bar.close()
+                    raise TrainingDiverged(_diverged(run, epoch, f"batch {b + 1}/{n_batches} training",
+                                                     batch_loss, cfg, meta))
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 if on_batch is not None:
                     on_batch(epoch, b)
                 opt.step()
-                batch_loss = float(loss.detach())
                 running += batch_loss * len(idx)
                 bar.set_postfix(loss=f"{batch_loss:.4f}")
             bar.close()
             train_loss = running / per_epoch
             val_loss = evaluate_loss(model, val_w, criterion, cfg.batch_size)
+            if not math.isfinite(val_loss):
+                raise TrainingDiverged(_diverged(run, epoch, "validation", val_loss, cfg, meta))
             seconds = time.perf_counter() - t0
             improved = val_loss < meta["best_val"]
             if improved:

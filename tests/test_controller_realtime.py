@@ -1,0 +1,133 @@
+"""The real-time hot path: the generated C allocator against the CasADi reference on every solve,
+batched force windows and the bound, cached onnxruntime model against plain runs."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flapinv.controller.allocation import Allocator, c_solver, daqp_solver
+from flapinv.controller.chain import build_chain
+from flapinv.controller.force_windows import ForceWindows
+from flapinv.controller.inverse import open_model
+
+FIXTURE_MODEL = Path(__file__).resolve().parents[1] / "hil_fixtures" / "hover" / "model.onnx"
+needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+
+
+class Compared:
+    """A solver factory whose solvers run the generated C solver and the CasADi reference on
+    every call and record the largest difference of x and the multipliers."""
+
+    def __init__(self) -> None:
+        self.solves = 0
+        self.worst = 0.0
+        self.status_mismatches = 0
+
+    def __call__(self, n_vars: int, n_rows: int):
+        fast, ref = c_solver(n_vars, n_rows), daqp_solver(n_vars, n_rows)
+
+        def solve(**kw):
+            a, b = fast(**kw), ref(**kw)
+            self.solves += 1
+            self.status_mismatches += a["success"] != b["success"]
+            for key in ("x", "lam_x", "lam_a"):
+                self.worst = max(self.worst, float(np.max(np.abs(a[key] - b[key]), initial=0.0)))
+            return a
+        return solve
+
+
+def _commands(weight: float, n: int, seed: int) -> list[np.ndarray]:
+    """Hover-like commands with saturating thrust and torque excursions mixed in."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n):
+        spread = 0.8 if k % 5 == 0 else 0.1
+        out.append(np.array([weight * (1.0 + spread * rng.standard_normal()),
+                             *(rng.standard_normal(3) * weight * 0.01 * (4.0 if k % 7 == 0 else 0.3))]))
+    return out
+
+
+@needs_gcc
+@pytest.mark.parametrize("vehicle", ["pair", "quad"])
+def test_generated_c_allocator_equals_the_casadi_reference_on_every_solve(vehicle: str) -> None:
+    chain = build_chain(vehicle, "lookup")
+    compared = Compared()
+    checked, reference = Allocator(chain.problem, compared), Allocator(chain.problem, daqp_solver)
+    levels = set()
+    for v in _commands(chain.vehicle.weight, 300, seed=1):
+        a, b = checked.solve(v), reference.solve(v)
+        levels.add(a.levels)
+        assert a.levels == b.levels and a.fallback == b.fallback and a.reason == b.reason
+        np.testing.assert_array_equal(a.u, b.u)
+    assert compared.solves >= 300 and compared.status_mismatches == 0 and compared.worst <= 1e-12
+    assert levels == {1, 3} or levels == {3}
+    assert checked.fallbacks == 0
+
+
+@needs_gcc
+@pytest.mark.parametrize("vehicle", ["pair", "quad"])
+def test_the_default_allocator_solves_in_c_and_matches_the_python_reference_on_every_solve(vehicle: str) -> None:
+    chain = build_chain(vehicle, "lookup")
+    fast, reference = Allocator(chain.problem), Allocator(chain.problem, daqp_solver)
+    assert fast.backend.startswith("generated C") and "checks in C" in fast.backend
+    assert chain.allocator.backend == fast.backend
+    levels = []
+    for v in _commands(chain.vehicle.weight, 400, seed=3):
+        a, b = fast.solve(v), reference.solve(v)
+        levels.append(a.levels)
+        assert (a.levels, a.fallback, a.reason) == (b.levels, b.fallback, b.reason)
+        # g is summed in another order in C; the level-2 QP (equality band 2.5e-7 wide) turns
+        # that last-bit difference into up to ~1e-10 of the answer, far below every check tolerance
+        np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(a.saturated, b.saturated)
+    assert 1 in levels or vehicle == "pair"
+    assert 3 in levels
+
+
+@needs_gcc
+def test_the_c_checks_catch_an_answer_outside_the_bounds() -> None:
+    chain = build_chain("pair", "lookup")
+    alloc = Allocator(chain.problem)
+    alloc._step._prob.tol_bound = -1.0  # every answer now "violates" the bounds by more than the tolerance
+    res = alloc.solve(np.array([chain.vehicle.weight, 0.0, 0.0, 0.0]))
+    assert res.fallback and res.reason == "bound violation" and alloc.fallback_reasons == {"bound violation": 1}
+
+
+def test_batched_force_windows_equal_the_single_windows_bit_for_bit() -> None:
+    chain = build_chain("pair", "lookup")
+    rng = np.random.default_rng(2)
+    lo, hi = chain.character.lift_range
+    for h in (28, 512):
+        fw = ForceWindows(chain.character, chain.windows.fs, h)
+        for k in range(40):
+            lifts = chain.character.lifts[rng.integers(0, len(chain.character.lifts), 2)] if k % 5 == 0 \
+                else rng.uniform(lo * 0.9, hi * 1.1, 2)
+            starts, t_beat = rng.uniform(0.0, 30.0, 2), float(rng.uniform(0.0, 30.0))
+            single = np.stack([fw.window(float(lift), float(s), t_beat) for lift in lifts for s in starts])
+            batch = fw.windows(lifts, starts, t_beat)
+            assert batch.dtype == np.float32 and batch.shape == single.shape
+            np.testing.assert_array_equal(batch, single)
+
+
+def test_bound_and_cached_onnx_runs_equal_plain_session_runs() -> None:
+    import onnxruntime as ort
+
+    model = open_model(FIXTURE_MODEL)
+    model.load()
+    plain = ort.InferenceSession(str(FIXTURE_MODEL), providers=["CPUExecutionProvider"])
+    name = plain.get_inputs()[0].name
+    rng = np.random.default_rng(4)
+    windows = (rng.standard_normal((4, model.info.feature_win, 4)) * 0.01 + 0.02).astype(np.float32)
+    x = windows[:, ::-1, :]
+    want = np.concatenate([plain.run(None, {name: np.ascontiguousarray(x[i:i + 1])})[0] for i in range(4)])
+    first = model.predict(windows)
+    again = model.predict(windows)
+    np.testing.assert_array_equal(first, want[:, 0, :].astype(np.float64))
+    np.testing.assert_array_equal(again, first)
+    assert model.cache.hits >= 4
+    again[0, 0] = 99.0  # callers own what they get back
+    np.testing.assert_array_equal(model.predict(windows), first)
