@@ -273,7 +273,9 @@ def load_library(n_vars: int) -> ctypes.PyDLL:
         step = Path(tmp) / "flapinv_alloc_step.c"
         step.write_text(STEP_C.replace("NVARS", str(n_vars)).replace("QP0", solver_name(n_vars, 0))
                         .replace("QP3", solver_name(n_vars, 3)).replace("STEP", step_name(n_vars)))
-        digest = hashlib.sha256(src.read_bytes() + step.read_bytes()).hexdigest()[:16]
+        # the library links (rpath) against this interpreter's CasADi/DAQP: key the cache on that too
+        digest = hashlib.sha256(src.read_bytes() + step.read_bytes() + str(Path(ca.__file__).parent).encode()
+                                ).hexdigest()[:16]
         lib = cache_dir() / f"flapinv_alloc_{digest}.so"
         if not lib.exists():
             lib.parent.mkdir(parents=True, exist_ok=True)

@@ -318,7 +318,8 @@ def run_sweep(config: Path, trials: int, storage: str | None = None, study_name:
         run = runs / f"trial-{trial.number if origin is None else origin:04d}"
         trial.set_user_attr("run_dir", str(run))
         trial.set_user_attr("seed", cfg.seed)
-        write_text_atomic(run.with_suffix(".toml"), toml_dumps(cfg.to_dict()))
+        if target is not None:  # the front's "reproduce this point" command trains from it
+            write_text_atomic(run.with_suffix(".toml"), toml_dumps(cfg.to_dict()))
         reported: set[int] = set()
 
         def report(check: bool) -> None:
