@@ -70,8 +70,11 @@ def resolve_taps(config: DecimationConfig, feature_win: int) -> int:
     d = config.factor
     if config.taps:
         taps = config.taps
-        if (feature_win - taps) % d or taps > feature_win:
-            lo = max(d, feature_win - ((feature_win - taps) // d) * d)
+        if taps > feature_win:
+            raise FlapinvError(f"model_args.decimation.taps = {taps} is longer than feature_win = {feature_win}; "
+                               "use fewer taps or 0 (auto)")
+        if (feature_win - taps) % d:
+            lo = feature_win - ((feature_win - taps) // d) * d
             raise FlapinvError(
                 f"model_args.decimation.taps = {taps} with feature_win = {feature_win} and factor {d}: "
                 f"feature_win - taps must be a non-negative multiple of {d}; use taps = {lo} or 0 (auto)")
