@@ -168,6 +168,14 @@ def _check_c(c_dir: Path, deployed: Any, test: WindowSet, ref: np.ndarray, rows:
                 c_s8 = kernel.infer("s8", x)
                 rows["c_int8"] = parity.parity_row(c_s8, ref, test)
                 rows["c_int8"]["vs_golden"] = parity.bit_identical(c_s8, golden)
+                # the fast kernel Cortex-M firmware runs, through its portable emulation of the DSP ops
+                fast_lib = c_harness.build_shared(c_dir, Path(build) / "libflapinv_fast.so",
+                                                  extra=(*c_harness.FAST_FLAGS, "-DFLAPINV_S8_FAST=1"))
+                fast = c_harness.CKernel(fast_lib, (deployed.model_win, deployed.n_features),
+                                         (deployed.target_win, deployed.config.dec_output_size))
+                c_fast = fast.infer("s8", x)
+                rows["c_int8_fast"] = parity.parity_row(c_fast, ref, test)
+                rows["c_int8_fast"]["vs_golden"] = parity.bit_identical(c_fast, golden)
     if info["arm_compiler"]:
         with tempfile.TemporaryDirectory(prefix="flapinv-arm-") as build:
             info["cortex_m4f_sections"] = c_harness.compile_arm(c_dir, Path(build))

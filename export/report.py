@@ -21,7 +21,8 @@ REPORT_MD = "report.md"
 SUMS = "SHA256SUMS"
 ROW_LABELS = {"pytorch_fp32": "PyTorch fp32 (training model)", "pytorch_deploy_form": "PyTorch deployment form",
               "onnx_fp32": "ONNX fp32 (onnxruntime)", "onnx_int8": "ONNX int8 QDQ (onnxruntime)",
-              "c_fp32": "C fp32", "golden_int8": "numpy golden int8", "c_int8": "C int8"}
+              "c_fp32": "C fp32", "golden_int8": "numpy golden int8", "c_int8": "C int8 (reference kernel)",
+              "c_int8_fast": "C int8 (fast kernel, host emulation of the DSP ops)"}
 C_INT8_FLOAT = ["input quantization (float32 multiply-add, round, clamp: 1 per input sample)",
                 "output dequantization (float32 multiply-add: 1 per output value)"]
 
@@ -52,6 +53,8 @@ def _checks(rows: dict[str, Any], tol: dict[str, float]) -> dict[str, Any]:
             out[f"{key}_median_mae_within_5pct"] = rel <= tol["int8_median_mae_rel"]
     if "c_int8" in rows:
         out["c_int8_bit_identical_to_golden"] = rows["c_int8"]["vs_golden"]["all_identical"]
+    if "c_int8_fast" in rows:
+        out["c_int8_fast_bit_identical_to_golden"] = rows["c_int8_fast"]["vs_golden"]["all_identical"]
     return out
 
 
@@ -123,9 +126,11 @@ def markdown(rep: dict[str, Any]) -> str:
             rel = f"{100 * r['median_mae_rel_to_fp32']:+.2f} %" if "median_mae_rel_to_fp32" in r else "–"
             lines.append(f"| {label} | {_fmt(r['max_abs_err'])} | {_fmt(r['mean_abs_err'])} | "
                          f"{r['test_median_mae']:.6f} | {rel} |")
-    if "c_int8" in p:
-        g = p["c_int8"]["vs_golden"]
-        lines += ["", f"C int8 vs numpy golden model: {g['identical_windows']}/{g['windows']} windows bit-identical."]
+    for key, what in (("c_int8", "C int8"), ("c_int8_fast", "C int8, fast kernel,")):
+        if key in p:
+            g = p[key]["vs_golden"]
+            lines += ["", f"{what} vs numpy golden model: {g['identical_windows']}/{g['windows']} windows "
+                          "bit-identical."]
     lines += ["", "## Checks", ""] + [f"- {k}: {'PASS' if v else 'FAIL'}" for k, v in rep["checks"].items()]
     mac = rep["macs"]
     lines += ["", "## Cost per inference", "", "| stage | MACs |", "|---|---|"]

@@ -52,11 +52,12 @@ def test_export_writes_every_artifact_and_passes_its_checks(exported: Path) -> N
         assert (exported / name).is_file(), name
     checks = rep["checks"]
     for key in ("deploy_form_within_1e-5_rad", "onnx_fp32_within_1e-5_rad", "c_fp32_within_1e-4_rad",
-                "c_int8_bit_identical_to_golden"):
+                "c_int8_bit_identical_to_golden", "c_int8_fast_bit_identical_to_golden"):
         assert checks[key], key
     p = rep["parity"]
-    assert set(p) >= {"pytorch_fp32", "onnx_fp32", "onnx_int8", "c_fp32", "c_int8", "golden_int8"}
-    assert p["c_int8"]["vs_golden"]["identical_windows"] == p["c_int8"]["windows"] == rep["dataset"]["test_windows"]
+    assert set(p) >= {"pytorch_fp32", "onnx_fp32", "onnx_int8", "c_fp32", "c_int8", "c_int8_fast", "golden_int8"}
+    for key in ("c_int8", "c_int8_fast"):
+        assert p[key]["vs_golden"]["identical_windows"] == p[key]["windows"] == rep["dataset"]["test_windows"]
     for key in ("onnx_int8", "c_int8"):
         assert abs(p[key]["median_mae_rel_to_fp32"]) < 0.25
     assert rep["macs"]["total"] > 0 and rep["ram_bytes"]["s8"] < rep["ram_bytes"]["f32"]

@@ -24,7 +24,7 @@ from flapinv.demo.pipeline import FIRMWARE_TARGET, FIXTURE, SCENARIOS, Paths
 from flapinv.demo.stages import ROOT
 from flapinv.errors import FlapinvError
 
-PARITY_ORDER = ("pytorch_fp32", "pytorch_deploy_form", "onnx_fp32", "c_fp32", "onnx_int8", "golden_int8", "c_int8")
+PARITY_ORDER = ("pytorch_fp32", "pytorch_deploy_form", "onnx_fp32", "c_fp32", "onnx_int8", "golden_int8", "c_int8", "c_int8_fast")
 
 
 def _rel(path: Path) -> str:
