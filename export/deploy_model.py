@@ -35,7 +35,7 @@ from torch.nn import functional as F
 from flapinv.data.normalize import Normalizer
 from flapinv.errors import FlapinvError
 from flapinv.models.asl import AdaptiveSpectrumLayer, PerBinLinear, safe_polar
-from flapinv.models.decimation import DecimatingFrontEnd, unwrap
+from flapinv.models.decimation import unwrap
 from flapinv.models.seq2seq import Seq2Seq
 
 Taps = dict[str, Tensor]
@@ -130,23 +130,6 @@ class PlainASL(nn.Module):
         return out
 
 
-class PlainFrontEnd(nn.Module):
-    """The decimating FIR as a depthwise strided Conv (ONNX ``Conv``); taps as in training."""
-
-    def __init__(self, frontend: DecimatingFrontEnd) -> None:
-        super().__init__()
-        self.factor = frontend.factor
-        self.taps = frontend.taps
-        self.fs_in = frontend.fs_in
-        self.register_buffer("fir", frontend.fir.clone())
-        self.register_buffer("kernel", frontend.fir.flip(0).expand(frontend.n_features, 1, frontend.taps).clone())
-        self.n_features = frontend.n_features
-
-    def forward(self, x: Tensor) -> Tensor:
-        """x [B, feature_win, F] → [B, model_win, F]."""
-        return F.conv1d(x.transpose(1, 2), self.kernel, stride=self.factor, groups=self.n_features).transpose(1, 2)
-
-
 class DeployedSeq2Seq(nn.Module):
     """Raw force window → radians with plain ops; see the module docstring for the contract."""
 
@@ -154,7 +137,8 @@ class DeployedSeq2Seq(nn.Module):
         super().__init__()
         check_deployable(model)
         frontend, model = unwrap(model)
-        self.frontend = PlainFrontEnd(frontend) if frontend is not None else None
+        # the training front end is already plain ops (a constant depthwise strided Conv)
+        self.frontend = copy.deepcopy(frontend) if frontend is not None else None
         for role, norm in (("features", features), ("targets", targets)):
             if norm.per_event or norm.shift is None or norm.scale is None:
                 raise FlapinvError(f"normalizers.json {role}: per-event normalization cannot be folded into "

@@ -159,9 +159,12 @@ def _check_c(c_dir: Path, deployed: Any, test: WindowSet, ref: np.ndarray, rows:
                             "arm_compiler": c_harness.have_compiler(c_harness.ARM_CC)}
     if info["host_compiler"]:
         with tempfile.TemporaryDirectory(prefix="flapinv-c-") as build:
-            lib = c_harness.build_shared(c_dir, Path(build) / "libflapinv.so", extra=c_harness.FAST_FLAGS)
-            kernel = c_harness.CKernel(lib, (deployed.model_win, deployed.n_features),
-                                       (deployed.target_win, deployed.config.dec_output_size))
+            def load(name: str, *flags: str) -> c_harness.CKernel:
+                lib = c_harness.build_shared(c_dir, Path(build) / name, extra=(*c_harness.FAST_FLAGS, *flags))
+                return c_harness.CKernel(lib, (deployed.model_win, deployed.n_features),
+                                         (deployed.target_win, deployed.config.dec_output_size))
+
+            kernel = load("libflapinv.so")
             x = model_windows(deployed, test.x, reverse_input)
             rows["c_fp32"] = parity.parity_row(kernel.infer("f32", x), ref, test)
             if golden is not None:
@@ -169,11 +172,7 @@ def _check_c(c_dir: Path, deployed: Any, test: WindowSet, ref: np.ndarray, rows:
                 rows["c_int8"] = parity.parity_row(c_s8, ref, test)
                 rows["c_int8"]["vs_golden"] = parity.bit_identical(c_s8, golden)
                 # the fast kernel Cortex-M firmware runs, through its portable emulation of the DSP ops
-                fast_lib = c_harness.build_shared(c_dir, Path(build) / "libflapinv_fast.so",
-                                                  extra=(*c_harness.FAST_FLAGS, "-DFLAPINV_S8_FAST=1"))
-                fast = c_harness.CKernel(fast_lib, (deployed.model_win, deployed.n_features),
-                                         (deployed.target_win, deployed.config.dec_output_size))
-                c_fast = fast.infer("s8", x)
+                c_fast = load("libflapinv_fast.so", "-DFLAPINV_S8_FAST=1").infer("s8", x)
                 rows["c_int8_fast"] = parity.parity_row(c_fast, ref, test)
                 rows["c_int8_fast"]["vs_golden"] = parity.bit_identical(c_fast, golden)
     if info["arm_compiler"]:

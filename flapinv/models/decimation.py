@@ -126,10 +126,11 @@ class DecimatingFrontEnd(nn.Module):
         self.fs_out = float(fs) / self.factor
         h = design_lowpass(self.taps, self.factor, config.cutoff, config.window)
         self.register_buffer("fir", torch.from_numpy(h), persistent=False)
+        # the depthwise conv weight, precomputed so the exported graph is one constant Conv
+        self.register_buffer("kernel", self.fir.flip(0).expand(n_features, 1, self.taps).clone(), persistent=False)
 
     def forward(self, x: Tensor) -> Tensor:
-        kernel = self.fir.flip(0).expand(self.n_features, 1, self.taps)
-        y = F.conv1d(x.transpose(1, 2), kernel, stride=self.factor, groups=self.n_features)
+        y = F.conv1d(x.transpose(1, 2), self.kernel, stride=self.factor, groups=self.n_features)
         return y.transpose(1, 2)
 
 

@@ -100,8 +100,8 @@ def predict_event(loaded: LoadedRun, ds: Dataset, index: int, stride: int,
     fnorm, tnorm = loaded.features_normalizer, loaded.targets_normalizer
     from flapinv.data.dataset import Event
 
+    empty = np.zeros((0, cfg.target_win, 3), np.float32)
     if len(ev.forces) < min_event_length(cfg.feature_win, cfg.target_win, cfg.intersect):
-        empty = np.zeros((0, cfg.target_win, 3), np.float32)
         return np.zeros(0, np.int64), empty, empty
     norm_ev = Event(fnorm.transform(ev.forces).astype(np.float32), ev.kinematics)
     windows = WindowedEvents([norm_ev], feature_win=cfg.feature_win, target_win=cfg.target_win,
@@ -120,7 +120,6 @@ def predict_event(loaded: LoadedRun, ds: Dataset, index: int, stride: int,
             trues.append(y)
     times = windows.target_starts(keep)
     if not preds:
-        empty = np.zeros((0, cfg.target_win, 3), np.float32)
         return times, empty, empty
     return times, np.concatenate(preds), np.concatenate(trues)
 
