@@ -73,13 +73,14 @@ class Chain:
 
 def make_policy(name: str, model: TorchInverse | OnnxInverse | None, windows: ForceWindows,
                 table: LookupTable, qs: QuasiSteadyInversion,
-                predictor: Callable[[Array], Array] | None = None) -> StrokePolicy:
+                predictor: Callable[[Array], Array] | None = None,
+                calibration: str = "templates") -> StrokePolicy:
     """The stroke policy ``name`` (the learned one needs ``model``; ``predictor`` replaces its
-    prediction function, e.g. by one that fails)."""
+    prediction function, e.g. by one that fails; ``calibration`` see :class:`LearnedInverse`)."""
     if name == "learned":
         if model is None:
             raise FlapinvError("the learned controller needs a model: pass --model RUN_DIR|EXPORT_DIR")
-        return LearnedInverse(model, windows, table, predictor=predictor)
+        return LearnedInverse(model, windows, table, predictor=predictor, calibration=calibration)
     if name == "qs-inversion":
         return qs
     if name == "lookup":
@@ -88,9 +89,10 @@ def make_policy(name: str, model: TorchInverse | OnnxInverse | None, windows: Fo
 
 
 def build_chain(vehicle: str, controller: str, model: TorchInverse | OnnxInverse | None = None,
-                predictor: Callable[[Array], Array] | None = None) -> Chain:
+                predictor: Callable[[Array], Array] | None = None, calibration: str = "templates") -> Chain:
     """The chain of the vehicle preset ``vehicle`` with the policy ``controller``; ``model`` (loaded)
-    must have the vehicle's force channels, units and rate, and sets the training envelope."""
+    must have the vehicle's force channels, units and rate, and sets the training envelope;
+    ``calibration`` of the learned policy ("templates" or "none")."""
     nominal = vehicle_by_name(vehicle)
     if model is not None:
         check_channels(model.info, FORCE_CHANNELS, FORCE_UNITS, FORCE_FS)
@@ -103,5 +105,5 @@ def build_chain(vehicle: str, controller: str, model: TorchInverse | OnnxInverse
     table = LookupTable(character)
     qs = QuasiSteadyInversion(nominal, table.bounds)
     windows = ForceWindows(character, FORCE_FS, model.info.feature_win if model is not None else 512)
-    policy = make_policy(controller, model, windows, table, qs, predictor)
+    policy = make_policy(controller, model, windows, table, qs, predictor, calibration)
     return Chain(nominal, character, problem, Allocator(problem), table, qs, windows, policy)

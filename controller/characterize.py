@@ -34,11 +34,17 @@ Array = np.ndarray
 @dataclass(frozen=True)
 class TrainingRanges:
     """Kinematic ranges of the training data (rad, Hz, –): stroke amplitude Φ (peak-to-peak),
-    flapping frequency and Berman–Wang K."""
+    flapping frequency, Berman–Wang K and stroke offset φ0 ((0, 0): never varied)."""
 
     stroke_amplitude: tuple[float, float]
     freq_hz: tuple[float, float]
     bw_k: tuple[float, float]
+    stroke_offset: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def has_offsets(self) -> bool:
+        """Whether the training data varied the stroke offset (so the model learned it)."""
+        return self.stroke_offset[1] > self.stroke_offset[0]
 
     @classmethod
     def from_provenance(cls, config: dict | None) -> "TrainingRanges":
@@ -49,6 +55,7 @@ class TrainingRanges:
             stroke_amplitude=tuple(c.get("stroke_amplitude", d.stroke_amplitude)),
             freq_hz=tuple(c.get("freq_hz", d.freq_hz)),
             bw_k=tuple(c.get("bw_k", d.bw_k)),
+            stroke_offset=tuple(c.get("stroke_offset", (0.0, 0.0))),
         )
 
 

@@ -15,6 +15,7 @@ import shlex
 from pathlib import Path
 
 from flapinv.atomic import write_text_atomic
+from flapinv.controller.commands import CALIBRATIONS
 from flapinv.errors import FlapinvError
 
 DEFAULT_OUT = Path("sim")
@@ -39,6 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--wing-spread", type=float, default=0.05, help="relative wing parameter spread (default 0.05)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    p.add_argument("--calibration", choices=CALIBRATIONS, default="templates",
+                   help="learned policy: calibrate the model's stroke amplitude on the steady templates "
+                        "(templates, default) or fly its raw answer (none)")
     p.set_defaults(func=cmd_simulate)
 
 
@@ -82,7 +86,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     results = []
     for scenario, controller in combos:
         opts = SimOptions(scenario=scenario, controller=controller, vehicle=args.vehicle, duration=args.duration,
-                          seed=args.seed, wing_spread=args.wing_spread)
+                          seed=args.seed, wing_spread=args.wing_spread, calibration=args.calibration)
         res = run(opts, model if controller == "learned" else None)
         out = args.out if len(combos) == 1 else args.out / f"{scenario}-{controller}"
         write_outputs(res, out, plots=not args.no_plots)
@@ -110,6 +114,8 @@ def _argv(args: argparse.Namespace) -> str:
     if args.model:
         parts.append(f"--model {shlex.quote(str(args.model))}")
         parts.append(f"--backend {args.backend}")
+        if args.calibration != "templates":
+            parts.append(f"--calibration {args.calibration}")
     parts += [f"--vehicle {args.vehicle}", f"--seed {args.seed}", f"--wing-spread {args.wing_spread:g}",
               f"--out {shlex.quote(str(args.out))}"]
     if args.duration is not None:

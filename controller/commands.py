@@ -15,6 +15,8 @@ from typing import Protocol
 import numpy as np
 
 Array = np.ndarray
+CALIBRATIONS: tuple[str, ...] = ("templates", "none")
+"""How the learned policy treats the model's amplitude: calibrated on the steady templates, or raw."""
 
 
 @dataclass

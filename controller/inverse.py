@@ -8,12 +8,21 @@ sensor units) to the angles K(t + I − 1) in radians; its force channels, units
 the vehicle's (F1–F4 in N at 5 kHz), checked before anything runs.
 
 Once per wingbeat (the control period: a stroke command is a per-wingbeat parameter set) the
-policy builds, for every wing, the force windows that start at phases 1/4 and 3/4 of the coming
-wingbeat (the stroke's extremes), runs all of them in one batch, and decodes
-the predicted stroke angles into the wing's motor command: Φ = φ̂(¼) − φ̂(¾), φ0 = (φ̂(¼) + φ̂(¾))/2,
-with the vehicle's K; the allocated stroke offset (a separate bias channel, see
-:func:`flapinv.controller.allocation.vehicle_problem`) is added to φ0. Φ is clipped to the
-training amplitude range and the model's φ0 to ±``max_offset`` (bounded; counted as clipped).
+policy builds, for every wing, the force windows whose predicted instants fall at the J = 8
+equally spaced phases k/8 of the coming wingbeat, runs all of them in one batch, and decodes the
+predicted stroke waveform over the whole wingbeat by least squares: the first Fourier harmonic
+of φ̂ over the J phases (phase-independent, so the servo's lag does not matter) gives the
+amplitude Φ̂ = 2|c1| / h1(K), with h1(K) the first-harmonic share of the Berman–Wang shape
+(1 for a sine), and the mean gives φ̂0; the vehicle's K is kept. Eight phases instead of the two
+stroke extremes average the model's (and the int8 model's quantization) noise down.
+By default Φ̂ goes through the monotone calibration
+made on the chain's steady templates when the chain is built (:mod:`flapinv.controller.calibration`;
+``calibration="none"`` flies the raw answer). The force windows are built from the zero-offset
+steady templates, so the model is asked for the amplitude only: the commanded stroke offset is the
+allocated one (a separate bias channel, see :func:`flapinv.controller.allocation.vehicle_problem`),
+and the model's φ̂0 — a bias of up to a degree, worth ~13 % of the pair's pitch authority per
+degree — is logged and reported (the calibration's ``decoded_offset_deg``), never flown. Φ is
+clipped to the training amplitude range (counted as clipped).
 A non-finite prediction for a wing is replaced by the lookup table's command for its target
 (bounded), counted and reported; the simulation continues.
 The predicted elevation and pitch at the same phases are kept to log against the plant's.
@@ -28,8 +37,9 @@ from typing import Callable
 import numpy as np
 
 from flapinv.controller.baselines import LookupTable
+from flapinv.controller.calibration import AmplitudeCalibration
 from flapinv.controller.characterize import TrainingRanges
-from flapinv.controller.commands import StrokeCommand
+from flapinv.controller.commands import CALIBRATIONS, StrokeCommand
 from flapinv.controller.force_windows import ForceWindows
 from flapinv.data.dataset import Dataset, Event
 from flapinv.data.normalize import Normalizer
@@ -318,6 +328,14 @@ class OnnxInverse:
         return out
 
 
+def first_harmonic_share(k: float, n: int = 4096) -> float:
+    """h1(K): first Fourier harmonic amplitude of the Berman–Wang stroke of unit half-amplitude
+    (1 for a sine, 8/π² for a triangle)."""
+    s = np.sin(2.0 * np.pi * (np.arange(n) + 0.5) / n)
+    shape = s if k < 1e-9 else np.arcsin(k * s) / np.arcsin(min(k, 1.0))
+    return float(2.0 * np.mean(shape * s))
+
+
 def open_model(path: Path, backend: str = "onnxruntime") -> TorchInverse | OnnxInverse:
     """A run directory (run with ``backend``), an export folder (its ``model_fp32.onnx``) or an
     ``.onnx`` file."""
@@ -350,39 +368,57 @@ class LearnedInverse:
 
     name = "learned"
 
-    PHASES = (0.25, 0.75)
-    """Wingbeat phases of the decoded predictions: the stroke's extremes."""
+    PHASES = tuple(k / 8 for k in range(8))
+    """Wingbeat phases of the decoded predictions: the whole wingbeat, equally spaced."""
 
     def __init__(self, model: TorchInverse | OnnxInverse, windows: ForceWindows, fallback: LookupTable,
-                 max_offset: float = 0.1, predictor: Callable[[Array], Array] | None = None) -> None:
+                 predictor: Callable[[Array], Array] | None = None, calibration: str = "templates") -> None:
+        if calibration not in CALIBRATIONS:
+            raise FlapinvError(f"calibration {calibration!r}: choose one of {', '.join(CALIBRATIONS)}")
         self.model = model
         self.windows = windows
         self.fallback = fallback
         self.phases = np.asarray(self.PHASES, dtype=np.float64)
-        self.max_offset = max_offset
+        self._harmonic = np.exp(-2j * np.pi * self.phases) * 2.0 / len(self.phases)
+        self._shape_gain = first_harmonic_share(windows.character.bw_k)
         self.bounds = fallback.bounds
+        self.calibration = self._calibrate() if calibration == "templates" else None
         self.predictor = predictor or model.predict
         self.calls = 0
         self.nan_fallbacks = 0
         self.clipped = 0
 
+    def _windows(self, lifts: Array, t_beat: float) -> Array:
+        """The batch of force windows [n·J, H, 4] whose predictions land on :attr:`phases`."""
+        lag = self.model.info.target_lag / self.windows.fs
+        starts = t_beat + self.phases / self.windows.character.flap_hz - lag
+        return self.windows.windows(lifts, starts, t_beat)
+
+    def _decode(self, pred: Array) -> tuple[Array, Array]:
+        """Stroke amplitude 2|c1|/h1(K) and offset (mean) of predictions [n, J, 3] at :attr:`phases`."""
+        phi = pred[:, :, 0]
+        return 2.0 * np.abs(phi @ self._harmonic) / self._shape_gain, phi.mean(axis=1)
+
+    def _calibrate(self) -> AmplitudeCalibration:
+        """Run the model on the steady template of every grid amplitude and fit the calibration."""
+        character = self.windows.character
+        lifts = character.lifts
+        pred = np.asarray(self.model.predict(self._windows(lifts, 0.0)), dtype=np.float64)
+        amp, offset = self._decode(pred.reshape(len(lifts), len(self.phases), 3))
+        return AmplitudeCalibration.fit(character.amplitudes, amp, offset)
+
     def command(self, lifts: Array, offsets: Array, t_beat: float) -> StrokeCommand:
         lifts = np.asarray(lifts, dtype=np.float64)
         n, j = len(lifts), len(self.phases)
-        f = self.windows.character.flap_hz
-        lag = self.model.info.target_lag / self.windows.fs
-        starts = t_beat + self.phases / f - lag
-        batch = self.windows.windows(lifts, starts, t_beat)
-        pred = np.asarray(self.predictor(batch), dtype=np.float64).reshape(n, j, 3)
+        pred = np.asarray(self.predictor(self._windows(lifts, t_beat)), dtype=np.float64).reshape(n, j, 3)
         self.calls += 1
         bad = ~np.isfinite(pred).all(axis=(1, 2))
-        phi_hi, phi_lo = pred[:, 0, 0], pred[:, 1, 0]
-        amp = phi_hi - phi_lo
-        offset = 0.5 * (phi_hi + phi_lo)
-        amp_c = np.clip(np.where(bad, 0.0, amp), *self.bounds)
-        off_c = np.clip(np.where(bad, 0.0, offset), -self.max_offset, self.max_offset)
-        clipped = ~bad & ((amp_c != amp) | (off_c != offset))
-        strokes = np.stack([amp_c, np.full(n, self.windows.character.bw_k), off_c + offsets], axis=1)
+        amp, _ = self._decode(np.where(bad[:, None, None], 0.0, pred))
+        if self.calibration is not None:
+            amp = self.calibration.amplitude(amp)
+        amp_c = np.clip(amp, *self.bounds)
+        clipped = ~bad & (amp_c != amp)
+        strokes = np.stack([amp_c, np.full(n, self.windows.character.bw_k), np.asarray(offsets, np.float64)], axis=1)
         if bad.any():
             table = self.fallback.command(lifts, offsets, t_beat).strokes
             strokes[bad] = table[bad]

@@ -71,7 +71,8 @@ def write_plots(result: "SimResult", out: Path) -> list[Path]:
         for w in range(n):
             line, = ax[j].plot(s["t"], np.degrees(s["wing_angles"][:, w, j]), lw=0.7, label=f"wing {w} plant")
             if "predicted" in b:
-                tp = b["t"][:, None] + np.asarray([0.25, 0.75])[None, :] / result.metrics["flap_hz"]
+                phases = np.asarray(result.metrics["policy"]["phases"])
+                tp = b["t"][:, None] + phases[None, :] / result.metrics["flap_hz"]
                 ax[j].plot(tp.ravel(), np.degrees(b["predicted"][:, w, :, j]).ravel(), ".", ms=3,
                            color=line.get_color(), label=f"wing {w} predicted")
         ax[j].set_ylabel(f"{name} [deg]")

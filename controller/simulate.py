@@ -82,7 +82,8 @@ class SimOptions:
     spread), ``wing_spread`` (relative, –), ``spinup_beats``, ``steps_per_beat`` (plant RK4
     steps), ``segments_per_beat`` (plant calls per wingbeat), ``record_every`` (plant steps per
     time-series sample), ``stand_trim`` (trim on the stand before release, see the module
-    docstring)."""
+    docstring), ``calibration`` of the learned policy ("templates" or "none", see
+    :mod:`flapinv.controller.calibration`)."""
 
     scenario: str = "hover"
     controller: str = "learned"
@@ -95,6 +96,7 @@ class SimOptions:
     segments_per_beat: int = 4
     record_every: int = 3
     stand_trim: bool = True
+    calibration: str = "templates"
 
 
 @dataclass
@@ -154,7 +156,7 @@ def run(opts: SimOptions, model: TorchInverse | OnnxInverse | None = None,
         raise FlapinvError(f"--duration {opts.duration!r}: must be a number of seconds in (0, 600]")
     nominal = vehicle_by_name(opts.vehicle)
     vehicle = nominal.with_wing_spread(opts.seed, opts.wing_spread)
-    chain = build_chain(opts.vehicle, opts.controller, model, predictor)
+    chain = build_chain(opts.vehicle, opts.controller, model, predictor, opts.calibration)
     character, problem, allocator, pol = chain.character, chain.problem, chain.allocator, chain.policy
     plant = Plant(vehicle, opts.steps_per_beat)
     period = 1.0 / vehicle.flap_hz
@@ -298,6 +300,13 @@ def _metrics(opts: SimOptions, scenario, vehicle, problem, allocator: Allocator,
         "time_ms_p50": float(np.percentile(pol_s, 50)),
         "time_ms_p99": float(np.percentile(pol_s, 99)),
     }
+    if hasattr(policy, "phases"):
+        pol["phases"] = [float(x) for x in policy.phases]
+    if model is not None:
+        pol["model_trained_on_offsets"] = model.info.ranges.has_offsets
+    calibration = getattr(policy, "calibration", None)
+    if calibration is not None:
+        pol["calibration"] = calibration.summary()
     if "predicted" in beats:
         mae = np.degrees(np.nanmean(np.abs(beats["predicted"] - beats["plant_at_phases"]), axis=(0, 1, 2)))
         pol["predicted_vs_plant_mae_deg"] = dict(zip(("stroke", "elevation", "pitch"), map(float, mae)))

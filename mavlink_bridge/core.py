@@ -335,11 +335,12 @@ class BridgeCore:
             self.stats.policy_fallbacks += int(np.sum(stroke.fallback))
         if stroke.clipped is not None:
             flags = flags | np.where(stroke.clipped, F_CLIPPED, 0)
+        phases = np.array([0.25, 0.75])
         if stroke.predicted is None:
             flags = flags | F_NO_PREDICTION
-            phases = np.array([0.25, 0.75])
         else:
-            phases = np.asarray(stroke.phases, dtype=np.float64)
+            pick = np.argmin(np.abs(np.asarray(stroke.phases)[None, :] - phases[:, None]), axis=1)
+            phases = np.asarray(stroke.phases, dtype=np.float64)[pick]
         t_us = self.boot_time_us(now_us)
         f = self.chain.vehicle.flap_hz
         controls = np.zeros(16)
@@ -349,8 +350,8 @@ class BridgeCore:
                 stroke_at = np.array([offset + 0.5 * amp, offset - 0.5 * amp])
                 elev = pitch = np.zeros(2)
             else:
-                stroke_at = stroke.predicted[w, :, 0]
-                elev, pitch = stroke.predicted[w, :, 1], stroke.predicted[w, :, 2]
+                stroke_at = stroke.predicted[w, pick, 0]
+                elev, pitch = stroke.predicted[w, pick, 1], stroke.predicted[w, pick, 2]
             self._send(self.mod.MAVLink_flapinv_wing_kinematics_message(
                 t_us, self.beat_start_us(k), setpoint_ms, self.seq & 0xFFFFFFFF, w, int(flags[w]), f, amp, shape,
                 offset, float(lifts[w]), phases.tolist(), np.asarray(stroke_at).tolist(),

@@ -33,6 +33,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help="score only the target instants at which these runs have a window too (compare runs "
                          "with different feature_win or intersect at the same instants); results go to "
                          "eval/<split>-common.*")
+    ev.add_argument("--round-trip", action="store_true",
+                    help="also play the predicted kinematics back through the simulator's physics and report the "
+                         "wingbeat-mean lift, force and moment errors (simulated bench-air data)")
     ev.set_defaults(func=cmd_evaluate)
 
 
@@ -53,7 +56,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     run = args.run_dir
     cfg = config_from_dict(rd.read_json(run / rd.CONFIG, "config"), source=str(run / rd.CONFIG))
     ds = open_dataset(args.data or cfg.dataset, seed=cfg.data_seed)
-    res = evaluate_run(run, ds, split=args.split, stride=args.stride, common_with=args.common_with)
+    res = evaluate_run(run, ds, split=args.split, stride=args.stride, common_with=args.common_with,
+                       round_trip=args.round_trip)
     out = run / "eval"
     name = args.split + ("-common" if args.common_with else "")
     rd.write_json(out / f"{name}.json", res)

@@ -2,8 +2,9 @@
 
 data → train (quick Seq2Seq+ASL on bench-air) → evaluate → export (``flapinv-export --int8``) →
 embedded (the embedded preset: train, evaluate, export — the model sized for a Cortex-M4F) →
-firmware (its int8 C on emulated Cortex-M4F, budget verdict) → controller (closed-loop hover and
-roll step with the quick model) → hil (lockstep replay of the step-roll fixture through the
+firmware (its int8 C on emulated Cortex-M4F, budget verdict) → controller (the same MCU model
+trained on the controller-grade bench-air-control data, evaluated with the force round trip,
+flown in closed-loop hover and roll step) → hil (lockstep replay of the step-roll fixture through the
 bridge, golden check) → report.
 """
 
@@ -16,6 +17,7 @@ from flapinv.demo.stages import ROOT, Command, Stage
 
 CONFIG = ROOT / "configs" / "bench-air-seq2seq-asl.toml"
 EMBEDDED_CONFIG = ROOT / "configs" / "bench-air-seq2seq-asl-embedded.toml"
+CONTROL_CONFIG = ROOT / "configs" / "bench-air-control-seq2seq-asl-embedded.toml"
 FIXTURE = ROOT / "hil_fixtures" / "step-roll"
 SCENARIOS = ("hover", "step-roll")
 FIRMWARE_TARGET = "cortex-m4"
@@ -42,6 +44,10 @@ class Paths:
     @property
     def embedded_export(self) -> Path:
         return self.out / "exports" / "bench-air-seq2seq-asl-embedded-quick"
+
+    @property
+    def control_run(self) -> Path:
+        return self.out / "runs" / "bench-air-control-seq2seq-asl-embedded-quick"
 
     @property
     def data(self) -> Path:
@@ -84,17 +90,21 @@ def stages(p: Paths, data: str | None = None) -> list[Stage]:
     from flapinv.demo.report import write_report
 
     data_cmds = [Command(("flapinv", "data", "build", "all", "--no-progress"))]
-    for ds in ("bench-air", "oil-bayiz"):
+    for ds in ("bench-air", "oil-bayiz", "bench-air-control"):
         data_cmds.append(Command(("flapinv", "data", "info", ds), stdout=p.data / f"{ds}.txt"))
         data_cmds.append(Command(("flapinv", "data", "plot", ds, "--event", "0", "-o", str(p.data / f"{ds}.png"))))
     train_cmd, eval_cmd, export_cmd = _train(CONFIG, p.run, p.export, data)
     data_inputs = (Path(data),) if data and Path(data).exists() else ()
-    sim = [Command(("flapinv", "simulate", "--scenario", ",".join(SCENARIOS), "--controller", "learned",
-                    "--model", str(p.run), "--out", str(p.sim)))]
+    sim = [Command(("flapinv", "train", str(CONTROL_CONFIG), "--preset", "quick", "--out", str(p.control_run)),
+                   resumable=True),
+           Command(("flapinv", "evaluate", str(p.control_run), "--round-trip")),
+           Command(("flapinv", "simulate", "--scenario", ",".join(SCENARIOS), "--controller", "all",
+                    "--model", str(p.control_run), "--out", str(p.sim)))]
     return [
         Stage("data", "simulate bench-air and oil-bayiz (cached by parameters), summaries and plots",
-              tuple(data_cmds), outputs=(p.data / "bench-air.txt", p.data / "bench-air.png",
-                                         p.data / "oil-bayiz.txt", p.data / "oil-bayiz.png")),
+              tuple(data_cmds), outputs=tuple(p.data / f"{ds}.{ext}" for ds in ("bench-air", "oil-bayiz",
+                                                                                   "bench-air-control")
+                                              for ext in ("txt", "png"))),
         Stage("train", "train Seq2Seq+ASL on bench-air, quick preset", (train_cmd,), inputs=(CONFIG, *data_inputs),
               outputs=(p.run / "model.safetensors",), clean=(p.run,)),
         Stage("evaluate", "per-event test MAE against the training-mean baseline", (eval_cmd,),
@@ -112,8 +122,10 @@ def stages(p: Paths, data: str | None = None) -> list[Stage]:
               (Command(("flapinv", "firmware", "run", str(p.embedded_export), "--target", FIRMWARE_TARGET,
                         "--events", "test", "--check-budget", "--json", str(p.firmware))),),
               outputs=(p.firmware,)),
-        Stage("controller", "closed-loop hover and roll step against the physics plant", tuple(sim),
-              outputs=tuple(p.sim / f"{s}-learned" / "metrics.json" for s in SCENARIOS)),
+        Stage("controller", "the MCU model trained on bench-air-control (force round trip), then closed-loop hover "
+              "and roll step against the physics plant, learned vs quasi-steady inversion vs lookup table", tuple(sim),
+              inputs=(CONTROL_CONFIG,),
+              outputs=(p.control_run / "eval" / "test.json", p.sim / "comparison.json"), clean=(p.control_run,)),
         Stage("hil", "lockstep replay of the step-roll fixture through the MAVLink bridge, golden check",
               (Command(("flapinv", "hil", "replay", str(FIXTURE), "--lockstep", "--summary", str(p.hil))),),
               inputs=(FIXTURE,), outputs=(p.hil,)),

@@ -20,7 +20,7 @@ from typing import Any
 
 from flapinv.atomic import atomic_path, write_text_atomic
 from flapinv.bench.tables import fmt
-from flapinv.demo.pipeline import FIRMWARE_TARGET, FIXTURE, SCENARIOS, Paths
+from flapinv.demo.pipeline import CONTROL_CONFIG, FIRMWARE_TARGET, FIXTURE, SCENARIOS, Paths
 from flapinv.demo.stages import ROOT
 from flapinv.errors import FlapinvError
 
@@ -101,7 +101,7 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
                            "the README for real recordings). Each figure and table gives the command that "
                            "reproduces it; `flapinv demo` reruns only stages whose inputs changed."))
     b.append(Block("heading", (2, "Datasets")))
-    for ds in ("bench-air", "oil-bayiz"):
+    for ds in ("bench-air", "oil-bayiz", "bench-air-control"):
         b.append(Block("code", (p.data / f"{ds}.txt").read_text().strip()))
         image(p.data / f"{ds}.png", f"dataset-{ds}.png", f"{ds}, event 0: forces and kinematics",
               f"flapinv data info {ds}; flapinv data plot {ds} --event 0 -o dataset-{ds}.png")
@@ -165,21 +165,37 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
     b.append(_command(f"flapinv firmware run {_rel(p.embedded_export)} --target {FIRMWARE_TARGET} --events test "
                       "--check-budget"))
 
-    b.append(Block("heading", (2, "Controller: closed loop against the physics plant")))
+    b.append(Block("heading", (2, "Controller: the MCU model on bench-air-control, closed loop against the physics plant")))
+    cev = _read(p.control_run / "eval" / "test.json")
+    trip = cev["round_trip"]
+    b.append(Block("text", f"The MCU preset trained on bench-air-control (controller-grade data: long steady "
+                           f"segments near the vehicle's 12 Hz and K 0.5, offsets, manoeuvres): test median MAE "
+                           f"{_f(cev['mae_median'])} rad; force round trip (predicted kinematics through the "
+                           f"physics, {trip['wingbeats']} wingbeats) lift error {trip['lift_error_mN']['mean']:.3f} mN, "
+                           f"force error {100 * trip['force_error_rel']['mean']:.0f} % of the wingbeat-mean force."))
+    b.append(_command(f"flapinv train configs/{CONTROL_CONFIG.name} --preset quick --out {_rel(p.control_run)}; "
+                      f"flapinv evaluate {_rel(p.control_run)} --round-trip"))
     rows = []
     for sc in SCENARIOS:
-        m = _read(p.sim / f"{sc}-learned" / "metrics.json")
-        rows.append([sc, _f(m["wrench"]["tracking_error"], ".3f"), _f(m["attitude"]["angle_rms_deg"], ".2f"),
-                     _f(m["attitude"]["angle_max_deg"], ".2f"), _f(m["settling_time_s"], ".2f"),
-                     str(m["allocation"]["fallbacks"]), str(m["policy"]["nan_fallbacks"]),
-                     _f(m["speed"]["x_real_time"], ".1f")])
-    b.append(Block("table", (["scenario", "wrench tracking error", "attitude RMS [deg]", "max [deg]", "settling [s]",
-                              "alloc fallbacks", "policy NaN fallbacks", "× real time"], rows)))
+        for ctl in ("learned", "qs-inversion", "lookup"):
+            m = _read(p.sim / f"{sc}-{ctl}" / "metrics.json")
+            rows.append([sc, ctl, _f(m["wrench"]["tracking_error"], ".3f"), _f(m["attitude"]["angle_rms_deg"], ".2f"),
+                         _f(m["attitude"]["angle_max_deg"], ".2f"), _f(m["settling_time_s"], ".2f"),
+                         str(m["allocation"]["fallbacks"]), str(m["policy"]["nan_fallbacks"]),
+                         _f(m["speed"]["x_real_time"], ".1f")])
+    b.append(Block("table", (["scenario", "controller", "wrench tracking error", "attitude RMS [deg]", "max [deg]",
+                              "settling [s]", "alloc fallbacks", "policy NaN fallbacks", "× real time"], rows)))
+    cal = _read(p.sim / f"{SCENARIOS[0]}-learned" / "metrics.json")["policy"].get("calibration")
+    if cal:
+        b.append(Block("text", f"The learned policy decodes the model's stroke over 8 phases of each wingbeat and "
+                               f"calibrates it on the steady templates: raw answer ≈ {cal['slope']:.2f}·Φ + "
+                               f"{cal['intercept_deg']:.1f}° (largest correction {cal['max_correction_deg']:.1f}°). "
+                               "benchmarks/results/controller/ has the comparison over three seeds, raw and int8."))
     for sc in SCENARIOS:
         for fig in ("attitude", "wrench"):
             image(p.sim / f"{sc}-learned" / f"{fig}.png", f"sim-{sc}-{fig}.png", f"{sc}: {fig}", None)
-    b.append(_command(f"flapinv simulate --scenario {','.join(SCENARIOS)} --controller learned "
-                      f"--model {_rel(p.run)} --out {_rel(p.sim)}"))
+    b.append(_command(f"flapinv simulate --scenario {','.join(SCENARIOS)} --controller all "
+                      f"--model {_rel(p.control_run)} --out {_rel(p.sim)}"))
 
     h = _read(p.hil)
     hb = h["bridge"]

@@ -11,6 +11,13 @@ force stream may lead the camera by 0–``max_lag`` samples.
 
 Parameters are drawn per event: (f, K, Φ, event length) on a Latin hypercube, the rest
 independently; everything follows from ``seed`` through separate random streams.
+
+A config may also give each event a manoeuvre schedule (``segments`` > 1 or a ``stroke_offset``
+range): after the fade-in the event holds a sequence of constant (Φ, φ0) segments, at least
+``min_segment_cycles`` wingbeats each, blended into one another by raised-cosine transitions of
+``transition_cycles`` wingbeats. :func:`control_config` is such a config: ``bench-air-control``,
+the training data of the controller (long steady segments around the vehicle's 12 Hz and K 0.5,
+stroke offsets, elevation bias, manoeuvres), while ``bench-air`` stays the paper-like dataset.
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ from flapinv.sim.aero import AeroParams, QuasiSteadyModel, theoretical_c_rot, wa
 from flapinv.sim.frames import body_accelerations, body_rates, wing_axes
 from flapinv.sim.geometry import MassProperties, Planform, wing_mass
 from flapinv.sim.hinge import GRAVITY, HingeParams, PassiveWing, wing_reaction
-from flapinv.sim.kinematics import ServoParams, stroke_command
+from flapinv.sim.kinematics import ServoParams, berman_wang_angle, start_ramp, stroke_command
 from flapinv.sim.loadcell import (
     AntiAlias,
     CellLayout,
@@ -46,6 +53,7 @@ Array = np.ndarray
 Range = tuple[float, float]
 
 NAME = "bench-air"
+CONTROL_NAME = "bench-air-control"
 FORCE_CHANNELS = ("F1", "F2", "F3", "F4")
 MAX_INTERNAL_DT = 2e-5
 _DEG = math.pi / 180.0
@@ -64,6 +72,10 @@ class BenchAirConfig:
     highest-/lowest-frequency events to exactly min_length/max_length; ``freq_hz`` flapping
     frequency; ``bw_k`` Berman–Wang K (–); ``stroke_amplitude`` peak-to-peak Φ (rad);
     ``ramp_cycles`` duration of the start-from-rest fade-in (wingbeats).
+    Manoeuvres: ``segments`` number of constant-command segments per event (drawn uniformly);
+    ``stroke_offset`` φ0 of each segment (rad); ``min_segment_cycles`` shortest segment and
+    ``transition_cycles`` blend between segments (wingbeats). The first segment's amplitude is the
+    event's Latin-hypercube Φ; later ones are drawn uniformly from ``stroke_amplitude``.
     Servo: ``servo_hz`` natural frequency (Hz); ``servo_zeta`` damping ratio; ``servo_max_accel``
     acceleration limit (rad/s²; motor torque over stroke inertia, estimate).
     Wing: ``planform``, ``span``, ``chord_max``, ``root_offset`` (m), ``pitch_axis`` (chords from
@@ -102,6 +114,10 @@ class BenchAirConfig:
     bw_k: Range = (0.01, 1.0)
     stroke_amplitude: Range = (math.pi / 6.0, math.pi / 3.0)
     ramp_cycles: float = 0.5
+    segments: tuple[int, int] = (1, 1)
+    stroke_offset: Range = (0.0, 0.0)
+    min_segment_cycles: float = 2.0
+    transition_cycles: float = 1.0
     servo_hz: Range = (50.0, 150.0)
     servo_zeta: Range = (0.6, 0.8)
     servo_max_accel: float = 3.0e4
@@ -153,6 +169,9 @@ class BenchAirConfig:
                 raise FlapinvError(
                     f"bench-air config: {f.name}={v!r} must be a range (lo, hi) with lo <= hi"
                 )
+        if self.segments[0] < 1 or self.min_segment_cycles <= 0 or self.transition_cycles <= 0:
+            raise FlapinvError("bench-air config: need segments >= 1 and positive min_segment_cycles, "
+                               "transition_cycles")
         if self.n_events < 1:
             raise FlapinvError("bench-air config: n_events must be at least 1")
         if not 0 < self.min_length <= self.max_length:
@@ -173,6 +192,11 @@ class BenchAirConfig:
             raise FlapinvError(
                 "bench-air config: antialias_hz must lie below the sensor chain's Nyquist rate"
             )
+
+    @property
+    def manoeuvres(self) -> bool:
+        """Whether events carry a manoeuvre schedule (more than one segment, or offsets)."""
+        return self.segments[1] > 1 or self.stroke_offset != (0.0, 0.0)
 
     @property
     def dt(self) -> float:
@@ -259,7 +283,52 @@ def draw_parameters(cfg: BenchAirConfig, seed: int) -> dict[str, Array]:
     p["crosstalk"] = draw_uniform(s, cfg.crosstalk, n * 12).reshape(n, 3, 4) * crosstalk_sign
     p["angle_noise"] = draw_uniform(s, cfg.angle_noise, n)
     p["lag"] = s.integers(0, cfg.max_lag + 1, n)
+    if cfg.manoeuvres:
+        p.update(draw_schedule(cfg, p, np.random.default_rng(seed).spawn(5)[4]))
     return p
+
+
+def draw_schedule(cfg: BenchAirConfig, p: dict[str, Array], rng: np.random.Generator) -> dict[str, Array]:
+    """Each event's manoeuvre schedule, padded to ``cfg.segments[1]`` segments: start times
+    ``segment_start_s`` [n, S] (s; the first at the end of the fade-in), ``segment_amplitude`` and
+    ``segment_offset`` [n, S] (rad). Unused segments repeat the last one (no change). Segments are
+    at least ``min_segment_cycles`` long where the event allows; a short event gets fewer."""
+    n, s_max = len(p["freq_hz"]), int(cfg.segments[1])
+    period = 1.0 / p["freq_hz"]
+    duration = p["length"] / cfg.fs
+    start0 = cfg.ramp_cycles * period
+    wanted = rng.integers(cfg.segments[0], s_max + 1, n)
+    room = np.floor((duration - start0) / (cfg.min_segment_cycles * period)).astype(np.int64)
+    count = np.clip(np.minimum(wanted, room), 1, s_max)
+    starts = np.empty((n, s_max))
+    amps = draw_uniform(rng, cfg.stroke_amplitude, n * s_max).reshape(n, s_max)
+    offsets = draw_uniform(rng, cfg.stroke_offset, n * s_max).reshape(n, s_max)
+    amps[:, 0] = p["stroke_amplitude"]
+    cuts = rng.dirichlet(np.ones(s_max), n)
+    for i in range(n):
+        c = int(count[i])
+        slack = duration[i] - start0[i] - c * cfg.min_segment_cycles * period[i]
+        lengths = cfg.min_segment_cycles * period[i] + slack * cuts[i, :c] / cuts[i, :c].sum()
+        starts[i, :c] = start0[i] + np.concatenate([[0.0], np.cumsum(lengths[:-1])])
+        starts[i, c:] = duration[i]
+        amps[i, c:] = amps[i, c - 1]
+        offsets[i, c:] = offsets[i, c - 1]
+    return {"segment_start_s": starts, "segment_amplitude": amps, "segment_offset": offsets,
+            "n_segments": count}
+
+
+def scheduled_command(t: Array, p: dict[str, Array], ramp: Array, transition_cycles: float) -> Array:
+    """Commanded stroke angle (rad) at times ``t`` [T, 1] of events with a manoeuvre schedule:
+    the fade-in times the Berman–Wang profile of the current amplitude, plus the current offset;
+    amplitude and offset move between segments along raised-cosine blends."""
+    blend = transition_cycles / p["freq_hz"]
+    amp = np.broadcast_to(p["segment_amplitude"][:, 0], np.broadcast_shapes(t.shape, p["freq_hz"].shape)).copy()
+    offset = np.broadcast_to(p["segment_offset"][:, 0], amp.shape).copy()
+    for j in range(1, p["segment_amplitude"].shape[1]):
+        w = start_ramp(t - p["segment_start_s"][:, j], blend)
+        amp += w * (p["segment_amplitude"][:, j] - p["segment_amplitude"][:, j - 1])
+        offset += w * (p["segment_offset"][:, j] - p["segment_offset"][:, j - 1])
+    return start_ramp(t, ramp) * (berman_wang_angle(t, p["freq_hz"], p["bw_k"], amp) + offset)
 
 
 @dataclass
@@ -321,6 +390,7 @@ def simulate(
     progress: bool = False,
     params: dict[str, Array] | None = None,
     record_truth: bool = False,
+    name: str = NAME,
 ) -> BenchAirResult:
     """Simulate all events of ``cfg``; ``params`` overrides :func:`draw_parameters`.
 
@@ -332,14 +402,14 @@ def simulate(
     if n != cfg.n_events:
         raise FlapinvError(f"bench-air: params hold {n} events but the config has n_events={cfg.n_events}")
     n_out = int(np.max(p["length"] + p["lag"]))
-    raw = _integrate(cfg, p, n_out, progress, record_truth)
+    raw = _integrate(cfg, p, n_out, progress, record_truth, name)
     noise_rng = np.random.default_rng(seed).spawn(4)[3]
     mass = wing_mass(_planform(cfg), cfg.membrane_areal_density, p["rod_mass"])
     return _finish(cfg, p, raw, mass, noise_rng, record_truth)
 
 
 def _integrate(
-    cfg: BenchAirConfig, p: dict[str, Array], n_out: int, progress: bool, record_truth: bool
+    cfg: BenchAirConfig, p: dict[str, Array], n_out: int, progress: bool, record_truth: bool, name: str = NAME
 ) -> dict[str, Array]:
     """RK4 integration of all events at once plus the noise-free sensor chain.
 
@@ -383,10 +453,13 @@ def _integrate(
     stride = cfg.substeps // cfg.sensor_substeps
     chunk = stride * max(1, cfg.chunk_steps // stride)
     starts = range(0, n_grid, chunk)
-    for n0 in tqdm(starts, desc=f"{NAME}: integrating", unit="chunk", disable=not progress, leave=False):
+    for n0 in tqdm(starts, desc=f"{name}: integrating", unit="chunk", disable=not progress, leave=False):
         m = min(chunk, n_grid - n0)
         t_half = (n0 + 0.5 * np.arange(2 * m + 1)) * dt
-        cmd = stroke_command(t_half[:, None], freq, k_bw, amp, ramp)
+        if "segment_start_s" in p:
+            cmd = scheduled_command(t_half[:, None], p, ramp, cfg.transition_cycles)
+        else:
+            cmd = stroke_command(t_half[:, None], freq, k_bw, amp, ramp)
         m_s = (m + stride - 1) // stride
         ys = np.empty((m_s, n_states, n))
         k1s = np.empty((m_s, n_states, n))
@@ -528,10 +601,28 @@ def config_dict(cfg: BenchAirConfig) -> dict[str, Any]:
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(cfg).items()}
 
 
-def build(cfg: BenchAirConfig | None = None, seed: int = 3407, progress: bool = False) -> Dataset:
-    """Build the bench-air :class:`Dataset` (forces F1–F4 in N at ``cfg.fs``, angles in rad)."""
+def control_config() -> BenchAirConfig:
+    """The ``bench-air-control`` rig: the controller's training data.
+
+    The pair/quad vehicles flap at 12 Hz with K 0.5 and command amplitudes of 30–60° and offsets
+    within ±10° (the allocation's bound); bench-air's events are 2–6 wingbeats from rest over
+    5–20 Hz and K 0.01–1, so few windows are steady flapping near the vehicle's point. Here every
+    event is 10–20 wingbeats at 10–14 Hz, K 0.3–0.7, in 2–4 manoeuvre segments of (Φ, φ0), with an
+    elevation rest bias of ±5°; the sensor chain (noise, drift, hum, cross-talk, lag) is
+    bench-air's. 120 events."""
+    deg = _DEG
+    return BenchAirConfig(
+        n_events=120, min_length=3500, max_length=10000, wingbeats=(10.0, 20.0), hit_length_bounds=False,
+        freq_hz=(10.0, 14.0), bw_k=(0.3, 0.7), segments=(2, 4), stroke_offset=(-10.0 * deg, 10.0 * deg),
+        theta0=(-5.0 * deg, 5.0 * deg),
+    )
+
+
+def build(cfg: BenchAirConfig | None = None, seed: int = 3407, progress: bool = False,
+          name: str = NAME) -> Dataset:
+    """Build the bench-air :class:`Dataset` ``name`` (forces F1–F4 in N at ``cfg.fs``, angles in rad)."""
     cfg = cfg or BenchAirConfig()
-    res = simulate(cfg, seed, progress)
+    res = simulate(cfg, seed, progress, name=name)
     p = res.params
     events = []
     for i in range(cfg.n_events):
@@ -555,7 +646,7 @@ def build(cfg: BenchAirConfig | None = None, seed: int = 3407, progress: bool = 
         "config": config_dict(cfg),
     }
     return Dataset(
-        name=NAME,
+        name=name,
         fs=float(cfg.fs),
         force_channels=list(FORCE_CHANNELS),
         force_units=["N"] * 4,

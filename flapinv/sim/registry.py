@@ -9,7 +9,7 @@ from flapinv.errors import FlapinvError
 from flapinv.sim import SIM_VERSION, bench_air, oil_bayiz
 from flapinv.sim import bayiz_kinematics as bk
 
-DATASET_NAMES: tuple[str, ...] = ("bench-air", "oil-bayiz")
+DATASET_NAMES: tuple[str, ...] = ("bench-air", "oil-bayiz", "bench-air-control")
 
 
 def _check(name: str) -> None:
@@ -25,6 +25,8 @@ def build_dataset(name: str, seed: int = 3407, progress: bool = False) -> Datase
     _check(name)
     if name == "bench-air":
         return bench_air.build(bench_air.BenchAirConfig(), seed=seed, progress=progress)
+    if name == bench_air.CONTROL_NAME:
+        return bench_air.build(bench_air.control_config(), seed=seed, progress=progress, name=name)
     return oil_bayiz.build(oil_bayiz.OilBayizConfig(), seed=seed, progress=progress)
 
 
@@ -32,12 +34,13 @@ def dataset_config(name: str) -> dict[str, Any]:
     """JSON-able description of everything besides the seed that determines dataset ``name``:
     the simulator version, the builder and its full default config (and the input file hash)."""
     _check(name)
-    if name == "bench-air":
+    if name in ("bench-air", bench_air.CONTROL_NAME):
+        cfg = bench_air.BenchAirConfig() if name == "bench-air" else bench_air.control_config()
         return {
             "name": name,
             "simulator_version": SIM_VERSION,
             "builder": "flapinv.sim.bench_air",
-            "config": bench_air.config_dict(bench_air.BenchAirConfig()),
+            "config": bench_air.config_dict(cfg),
         }
     return {
         "name": name,

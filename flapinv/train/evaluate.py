@@ -24,6 +24,7 @@ from flapinv.data.plot import plot_event
 from flapinv.data.windowing import WindowedEvents, min_event_length
 from flapinv.errors import FlapinvError
 from flapinv.models.registry import count_parameters
+from flapinv.train import round_trip as rt
 from flapinv.train import run_dir as rd
 from flapinv.train.config import TrainConfig, config_from_dict
 from flapinv.train.trainer import build_for_config
@@ -141,8 +142,12 @@ def measure_latency(model: torch.nn.Module, n_features: int, feature_win: int,
 
 
 def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None = None,
-                 latency_repeats: int = 100, common_with: Sequence[Path] = ()) -> dict[str, Any]:
+                 latency_repeats: int = 100, common_with: Sequence[Path] = (),
+                 round_trip: bool = False) -> dict[str, Any]:
     """Per-event MAE of ``split`` with mean/median summaries, baseline, latency, params.
+
+    ``round_trip``: also play the predicted kinematics back through the simulator's physics and
+    score the wingbeat-mean loads (:mod:`flapinv.train.round_trip`; simulated bench-air data only).
 
     ``common_with``: other run directories; only the target instants at which every one of
     them (and this run) has a window are scored, so runs with different ``feature_win`` or
@@ -158,7 +163,8 @@ def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None
     instants = common_instants(loaded.cfg, stride, common_with)
     indices = loaded.data["split"][split]
     train_mean = np.concatenate([ds.events[i].kinematics for i in loaded.data["split"]["train"]]).mean(axis=0)
-    per_event = []
+    rig = rt.dataset_rig(ds) if round_trip else None
+    per_event, trips = [], []
     for i in indices:
         times, pred, true = predict_event(loaded, ds, i, stride, instants=instants)
         if len(times) == 0:
@@ -168,12 +174,17 @@ def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None
         per_event.append({"event": int(i), "windows": int(len(times)), "mae": float(mae.mean()),
                           "mae_per_angle": dict(zip(KINEMATIC_CHANNELS, map(float, mae))),
                           "baseline_mae": float(base.mean())})
+        if rig is not None:
+            trip = rt.event_round_trip(times, pred, true, ds.fs, ds.events[i].params or {}, rig)
+            if trip is not None:
+                per_event[-1]["round_trip"] = trip
+                trips.append(trip)
     if not per_event:
         raise FlapinvError(f"split '{split}' has no event long enough for feature_win={loaded.cfg.feature_win}")
     maes = np.array([e["mae"] for e in per_event])
     base = np.array([e["baseline_mae"] for e in per_event])
     per_angle = np.array([[e["mae_per_angle"][c] for c in KINEMATIC_CHANNELS] for e in per_event])
-    return {
+    res = {
         "run_dir": str(run), "dataset": ds.name, "split": split, "stride": stride, "events": len(per_event),
         "instants": {"past": instants.past, "future": instants.future,
                      "common_with": [str(p) for p in common_with]},
@@ -188,6 +199,9 @@ def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None
                                           repeats=latency_repeats),
         "per_event": per_event,
     }
+    if rig is not None:
+        res["round_trip"] = rt.summarize(trips)
+    return res
 
 
 def markdown_report(res: dict[str, Any]) -> str:
@@ -209,6 +223,7 @@ def markdown_report(res: dict[str, Any]) -> str:
         f"- parameters: {res['n_parameters']:,}",
         f"- batch-1 latency: p50 {lat['p50_ms']:.3f} ms, p99 {lat['p99_ms']:.3f} ms "
         f"({lat['repeats']} runs after warm-up, {lat['threads']} threads)",
+        *_round_trip_lines(res),
         f"- window stride {res['stride']}; target instants τ with {res['instants']['past']} samples before "
         f"and {res['instants']['future']} from τ on"
         + (f" (common with {', '.join(res['instants']['common_with'])})" if res['instants']['common_with'] else ""),
@@ -220,6 +235,16 @@ def markdown_report(res: dict[str, Any]) -> str:
         lines.append(f"| {e['event']} | {e['windows']} | {e['mae']:.4f} | "
                      + " | ".join(f"{e['mae_per_angle'][c]:.4f}" for c in KINEMATIC_CHANNELS) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _round_trip_lines(res: dict[str, Any]) -> list[str]:
+    trip = res.get("round_trip")
+    if not trip:
+        return []
+    return [f"- round trip (predicted kinematics through the physics, {trip['wingbeats']} wingbeats of "
+            f"{trip['events']} events): wingbeat-mean lift error {trip['lift_error_mN']['mean']:.3f} mN mean / "
+            f"{trip['lift_error_mN']['median']:.3f} median, force error {100 * trip['force_error_rel']['mean']:.1f} %, "
+            f"moment error {100 * trip['moment_error_rel']['mean']:.1f} % (mean over events)"]
 
 
 def prediction_figure(run: Path, ds: Dataset, res: dict[str, Any], out: Path) -> Path:

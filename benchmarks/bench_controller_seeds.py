@@ -1,0 +1,176 @@
+"""The learned controller over training seeds against the quasi-steady inversion and the lookup table.
+
+For each seed the controller's model (default: the MCU preset on bench-air-control,
+``configs/bench-air-control-seq2seq-asl-embedded.toml``, quick preset) is trained, evaluated with
+the force round trip (``flapinv evaluate --round-trip``) and exported (``flapinv-export --int8``);
+then every (vehicle, scenario) is flown in closed loop by the learned policy — the PyTorch model
+(run through onnxruntime after an in-memory export checked against PyTorch) calibrated on the
+steady templates, the same model uncalibrated, and the exported int8 ONNX model calibrated — and
+once by each baseline (they do not depend on the seed). Prints and writes mean ± spread (sample
+standard deviation) over seeds with the done-criteria verdicts of each row, per-seed numbers, a
+JSON and a figure. Finished runs and exports are reused.
+
+    python benchmarks/bench_controller_seeds.py [--seeds 3407 1 2] [--out out/controller-seeds]
+        [--results benchmarks/results/controller/seeds]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "configs" / "bench-air-control-seq2seq-asl-embedded.toml"
+SCENARIOS = ("hover", "step-roll", "step-pitch", "gust")
+VEHICLES = ("pair", "quad")
+LEARNED = {"learned": ("run", "templates"), "learned, raw": ("run", "none"), "learned int8": ("int8", "templates")}
+
+
+def flapinv(*args: str, tool: str = "flapinv") -> None:
+    subprocess.run([str(Path(sys.executable).parent / tool), *args], check=True, stdout=subprocess.DEVNULL)
+
+
+def prepared(config: Path, seed: int, out: Path) -> tuple[Path, Path]:
+    """Run directory and int8 ONNX file of ``config`` trained with ``seed`` (made unless there)."""
+    run, export = out / f"{config.stem}-s{seed}", out / f"{config.stem}-s{seed}-export"
+    if not (run / "model.safetensors").exists():
+        seeded = out / f"{config.stem}-s{seed}.toml"
+        seeded.parent.mkdir(parents=True, exist_ok=True)
+        seeded.write_text(re.sub(r"^seed = .*$", f"seed = {seed}", config.read_text(), flags=re.M))
+        flapinv("train", str(seeded), "--preset", "quick", "--out", str(run), "--no-progress")
+    result = run / "eval" / "test.json"
+    if not result.exists() or "round_trip" not in json.loads(result.read_text()):
+        flapinv("evaluate", str(run), "--round-trip")
+    if not (export / "model_int8.onnx").exists():
+        flapinv("--int8", str(run), "-o", str(export), "--force", tool="flapinv-export")
+    return run, export / "model_int8.onnx"
+
+
+def fly(model, vehicle: str, scenario: str, controller: str, calibration: str = "templates") -> dict:
+    from flapinv.controller.simulate import SimOptions, run
+
+    m = run(SimOptions(scenario=scenario, controller=controller, vehicle=vehicle, seed=0, wing_spread=0.05,
+                       calibration=calibration), model if controller == "learned" else None).metrics
+    return {"wrench": m["wrench"]["tracking_error"], "attitude": m["attitude"]["angle_rms_deg"]}
+
+
+def spread(values: list[float]) -> tuple[float, float]:
+    return statistics.mean(values), (statistics.stdev(values) if len(values) > 1 else 0.0)
+
+
+def table(rows: dict, seeds: list[int]) -> list[str]:
+    lines = ["| vehicle | scenario | QS inversion | lookup table | " + " | ".join(LEARNED) +
+             " | learned ≤ QS and ≤ 1.5× table (both metrics) |", "|---|---|---|---|" + "---|" * (len(LEARNED) + 1)]
+    for key, r in rows.items():
+        vehicle, scenario = key.split("/")
+        cells = [f"{r[b]['wrench']:.3f} / {r[b]['attitude']:.2f}°" for b in ("qs-inversion", "lookup")]
+        verdicts = []
+        for name in LEARNED:
+            w, a = (spread([s[name][k] for s in r["seeds"]]) for k in ("wrench", "attitude"))
+            cells.append(f"{w[0]:.3f} ± {w[1]:.3f} / {a[0]:.2f} ± {a[1]:.2f}°")
+            ok = all(v[0] <= min(r["qs-inversion"][k], 1.5 * r["lookup"][k]) for v, k in ((w, "wrench"), (a, "attitude")))
+            verdicts.append(f"{name}: {'yes' if ok else 'no'}")
+        lines.append(f"| {vehicle} | {scenario} | " + " | ".join(cells) + " | " + ", ".join(verdicts) + " |")
+    lines.append("")
+    lines.append(f"Each cell: wrench tracking error / attitude RMS; learned columns mean ± sample standard deviation "
+                 f"over seeds {', '.join(map(str, seeds))}.")
+    return lines
+
+
+def figure(rows: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    keys = list(rows)
+    names = ["qs-inversion", "lookup", *LEARNED]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    for ax, metric, label in ((axes[0], "wrench", "wrench tracking error (–)"),
+                              (axes[1], "attitude", "attitude RMS (deg)")):
+        width = 0.8 / len(names)
+        for j, name in enumerate(names):
+            if name in LEARNED:
+                vals = [spread([s[name][metric] for s in rows[k]["seeds"]]) for k in keys]
+                mean, sd = [v[0] for v in vals], [v[1] for v in vals]
+            else:
+                mean, sd = [rows[k][name][metric] for k in keys], None
+            ax.bar(np.arange(len(keys)) + j * width, mean, width, yerr=sd, label=name, capsize=2)
+        ax.set_xticks(np.arange(len(keys)) + 0.4 - width / 2, keys, rotation=30, ha="right")
+        ax.set_ylabel(label)
+        ax.set_yscale("log" if metric == "wrench" else "linear")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", type=Path, default=CONFIG)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[3407, 1, 2])
+    ap.add_argument("--out", type=Path, default=Path("out/controller-seeds"))
+    ap.add_argument("--results", type=Path, default=None, help="also write seeds.md/json/png into this folder")
+    args = ap.parse_args()
+    import torch
+
+    from flapinv.controller.inverse import open_model
+
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    models, evals = {}, {}
+    for seed in args.seeds:
+        run, int8 = prepared(args.config, seed, args.out)
+        models[seed] = {"run": open_model(run), "int8": open_model(int8)}
+        for m in models[seed].values():
+            m.load()
+        ev = json.loads((run / "eval" / "test.json").read_text())
+        evals[seed] = {"mae_median": ev["mae_median"], "round_trip": ev.get("round_trip")}
+        print(f"seed {seed}: test median MAE {ev['mae_median']:.4f} rad", flush=True)
+    rows: dict = {}
+    for vehicle in VEHICLES:
+        for scenario in SCENARIOS:
+            r = {b: fly(None, vehicle, scenario, b) for b in ("qs-inversion", "lookup")}
+            r["seeds"] = []
+            for seed in args.seeds:
+                r["seeds"].append({name: fly(models[seed][kind], vehicle, scenario, "learned", cal)
+                                   for name, (kind, cal) in LEARNED.items()})
+            rows[f"{vehicle}/{scenario}"] = r
+            print(f"{vehicle}/{scenario}: " + ", ".join(
+                f"{n} {spread([s[n]['wrench'] for s in r['seeds']])[0]:.3f}" for n in LEARNED) +
+                f"; qs {r['qs-inversion']['wrench']:.3f}, table {r['lookup']['wrench']:.3f}", flush=True)
+    command = "python benchmarks/bench_controller_seeds.py --seeds " + " ".join(map(str, args.seeds))
+    hover = [s["learned"]["wrench"] for s in rows["pair/hover"]["seeds"]]
+    m, sd = spread(hover)
+    lines = [f"# Learned controller over {len(args.seeds)} training seeds (`{args.config.name}`, quick preset)", "",
+             f"Command: `{command}` ({time.perf_counter() - t0:.0f} s on this machine).", "",
+             *table(rows, args.seeds), "",
+             f"Pair hover wrench error of the calibrated learned policy: {m:.4f} ± {sd:.4f} "
+             f"(spread {100 * sd / m:.1f} % of the mean).", "",
+             "| seed | test median MAE [rad] | round-trip lift error [mN] (mean over events) | force error | moment error |",
+             "|---|---|---|---|---|"]
+    for seed, ev in evals.items():
+        rt = ev["round_trip"] or {}
+        lines.append(f"| {seed} | {ev['mae_median']:.4f} | {rt.get('lift_error_mN', {}).get('mean', float('nan')):.3f} | "
+                     f"{100 * rt.get('force_error_rel', {}).get('mean', float('nan')):.1f} % | "
+                     f"{100 * rt.get('moment_error_rel', {}).get('mean', float('nan')):.1f} % |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    for folder in filter(None, (args.out, args.results)):
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "seeds.md").write_text(text)
+        (folder / "seeds.json").write_text(json.dumps({"command": command, "rows": rows, "evaluations": evals},
+                                                      indent=2) + "\n")
+        figure(rows, folder / "seeds.png")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
