@@ -1,9 +1,12 @@
 """What one wing unit can do at the vehicle's flapping frequency: its steady wingbeat per amplitude.
 
 The allocation needs each wing's achievable envelope, the force-window generator needs waveform
-templates and the lookup-table baseline needs lift → amplitude. All three come from one sweep of
-the plant's physics for the *nominal* wing (the controller does not know the plant's perturbed
-wings): stroke amplitude Φ on a grid over the training data's amplitude range, at the vehicle's
+templates, the lookup-table baseline needs lift → amplitude and the learned policy's calibration
+needs templates of known amplitude. All come from one sweep of the plant's physics for the
+*nominal* wing (the controller does not know the plant's perturbed wings): stroke amplitude Φ on
+a grid of 17 amplitudes over the training data's amplitude range (1.9° apart over 30–60°; the
+table and the calibration interpolate linearly between them, and with 9 their interpolation
+errors of ~0.1° differed enough between wings to show in the pair's roll), at the vehicle's
 frequency f and Berman–Wang K (both must lie inside the training ranges), body held fixed,
 integrated from rest until periodic; the last wingbeat gives the mean unit wrench (force and
 moment about the hinge, unit axes), the mean and the phase-resolved waveform of the four ideal
@@ -121,7 +124,7 @@ def characterize(
     bw_k: float,
     ranges: TrainingRanges,
     rig: bench_air.BenchAirConfig | None = None,
-    n_grid: int = 9,
+    n_grid: int = 17,
     beats: int = 6,
     steps_per_beat: int = 240,
 ) -> WingCharacter:

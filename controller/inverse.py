@@ -331,9 +331,10 @@ class OnnxInverse:
 def first_harmonic_share(k: float, n: int = 4096) -> float:
     """h1(K): first Fourier harmonic amplitude of the Berman–Wang stroke of unit half-amplitude
     (1 for a sine, 8/π² for a triangle)."""
-    s = np.sin(2.0 * np.pi * (np.arange(n) + 0.5) / n)
-    shape = s if k < 1e-9 else np.arcsin(k * s) / np.arcsin(min(k, 1.0))
-    return float(2.0 * np.mean(shape * s))
+    from flapinv.sim.kinematics import berman_wang_angle
+
+    phase = (np.arange(n) + 0.5) / n
+    return float(2.0 * np.mean(berman_wang_angle(phase, 1.0, k, 2.0) * np.sin(2.0 * np.pi * phase)))
 
 
 def open_model(path: Path, backend: str = "onnxruntime") -> TorchInverse | OnnxInverse:

@@ -29,6 +29,7 @@ from flapinv.train.config import load_config
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 # (force channels, sampling rate) of the default datasets.
 DATASETS = {"bench-air": (4, 5000.0), "oil-bayiz": (5, 25.0)}
+CONFIG_DATASETS = {**DATASETS, "bench-air-control": (4, 5000.0)}
 MODELS = [*BASELINE_REGISTRY, "seq2seq"]
 H = 64
 
@@ -349,7 +350,7 @@ def test_every_dataset_has_every_model_config() -> None:
 def test_config_loads_and_builds(path: Path) -> None:
     for preset in (None, "quick"):
         cfg = load_config(path, preset=preset)
-        f, fs = DATASETS[cfg.dataset]
+        f, fs = CONFIG_DATASETS[cfg.dataset]
         model = build_model(cfg.model_name, cfg.model_args, f, cfg.feature_win, cfg.target_win, fs)
         assert count_parameters(model) > 0
         with torch.no_grad():

@@ -221,3 +221,27 @@ def test_budgeted_sweep_rejects_before_training_and_writes_the_measured_front(wo
         assert m["int8_test_mae_median"] > 0 and p["train_command"].startswith("flapinv train ")
     md = (workdir / "out" / "sweep" / "budget-front.md").read_text()
     assert "rejected before training" in md and (workdir / "out" / "sweep" / "budget-front.png").stat().st_size > 1000
+
+
+def test_benchmark_closed_loop_flies_vehicle_models_and_names_why_others_cannot(tmp_path: Path, capsys,
+                                                                                monkeypatch) -> None:
+    save_dataset(make_toy_dataset(n_events=12, seed=1, fs=5000.0), tmp_path / "toy5k.npz")
+    save_dataset(make_toy_dataset(), tmp_path / "toy1k.npz")
+    (tmp_path / "cfg").mkdir()
+    write_config(tmp_path / "cfg" / "toy-seq2seq-asl.toml", SEQ2SEQ)
+    for data, flies in (("toy5k.npz", True), ("toy1k.npz", False)):
+        code, err = in_process(capsys, monkeypatch, tmp_path, "benchmark", "--dataset", "toy", "--preset", "quick",
+                               "--data", data, "--configs", "cfg", "--models", "seq2seq-asl", "--results",
+                               f"res-{data}", "--out", f"out-{data}", "--latency-repeats", "2", "--closed-loop")
+        assert code == 0, err
+        res = json.loads((tmp_path / f"res-{data}" / "toy-quick.json").read_text())
+        rec = res["models"][0]
+        assert rec["round_trip"] is None  # the toy data carries no simulator physics
+        md = (tmp_path / f"res-{data}" / "toy-quick.md").read_text()
+        assert "pair hover: wrench error / attitude RMS" in md
+        if flies:
+            for name in ("hover", "step-roll"):
+                s = rec["closed_loop"]["scenarios"][name]
+                assert s["wrench_error"] > 0 and 0 < s["attitude_rms_deg"] < 90
+        else:
+            assert "5000 Hz" in rec["closed_loop"]["error"] and "cannot fly" in md

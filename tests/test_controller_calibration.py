@@ -106,3 +106,11 @@ def test_an_unknown_calibration_is_refused() -> None:
     model.predict = lambda w: np.full((len(w), 3), np.nan)
     with pytest.raises(FlapinvError, match="non-finite"):
         LearnedInverse(model, chain.windows, chain.table)
+
+
+@pytest.mark.parametrize("k, share", [(0.0, 1.0), (1.0, 8.0 / math.pi**2)])
+def test_the_first_harmonic_share_of_the_berman_wang_stroke(k: float, share: float) -> None:
+    from flapinv.controller.inverse import first_harmonic_share
+
+    assert first_harmonic_share(k) == pytest.approx(share, rel=1e-6)
+    assert first_harmonic_share(0.0) > first_harmonic_share(0.5) > first_harmonic_share(1.0)

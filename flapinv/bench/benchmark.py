@@ -4,7 +4,9 @@ Each model is trained from ``<configs>/<dataset>-<model>.toml`` (with ``--preset
 ``<out>/<model>``; a run whose trainer state says finished is reused, a partial one resumes.
 All models are evaluated in this process (so batch-1 latencies are comparable) and compared
 with the reference model (Seq2Seq+ASL) event by event: Wilcoxon signed-rank p-value and the
-share of test events where the reference has the lower MAE.
+share of test events where the reference has the lower MAE. With ``closed_loop`` each model is
+also scored by the force round trip (simulated bench-air data) and flown as the learned policy
+(:mod:`flapinv.bench.closed_loop`).
 """
 
 from __future__ import annotations
@@ -23,13 +25,15 @@ from typing import Any
 import torch
 
 from flapinv.atomic import write_text_atomic
+from flapinv.bench import closed_loop as cl
 from flapinv.bench import figures
 from flapinv.bench.runs import ensure_trained
 from flapinv.bench.stats import paired, share_won, wilcoxon_p
-from flapinv.bench.tables import benchmark_table, fmt
+from flapinv.bench.tables import benchmark_table, fmt, markdown_table
 from flapinv.data.dataset import Dataset
 from flapinv.data.sources import open_dataset
 from flapinv.errors import FlapinvError
+from flapinv.train import round_trip as rt
 from flapinv.train import run_dir as rd
 from flapinv.train.config import TrainConfig, load_config
 from flapinv.train.evaluate import evaluate_run
@@ -155,7 +159,7 @@ def _check_same_split(records: dict[str, dict[str, Any]]) -> None:
 def run_benchmark(dataset: str, preset: str | None, models: Sequence[str], out: Path, results: Path,
                   config_dir: Path = Path("configs"), data: str | None = None,
                   scaling: Sequence[float] = (), latency_repeats: int = 100,
-                  log: Log = print, command: str | None = None) -> dict[str, Any]:
+                  log: Log = print, command: str | None = None, closed_loop: bool = False) -> dict[str, Any]:
     """Train (or reuse) and evaluate ``models`` on ``dataset``; write Markdown, JSON and figures."""
     if not models:
         raise FlapinvError("benchmark: no models given")
@@ -175,9 +179,14 @@ def run_benchmark(dataset: str, preset: str | None, models: Sequence[str], out: 
         action = ensure_trained(cfg, ds, run)
         train_s = time.perf_counter() - t0
         data_records[name] = rd.read_json(run / rd.DATA, "data record")
-        res = evaluate_run(run, ds, "test", latency_repeats=latency_repeats)
+        trip = closed_loop and rt.simulated(ds)
+        res = evaluate_run(run, ds, "test", latency_repeats=latency_repeats, round_trip=trip)
         val = evaluate_run(run, ds, "val", latency_repeats=1) if name in SCALING_MODELS else None
         records.append(summarize(name, res, val, action, train_s, run))
+        if closed_loop:
+            records[-1]["round_trip"] = res.get("round_trip")
+            records[-1]["closed_loop"] = cl.fly(run)
+            log(f"{name}: closed loop " + ", ".join(f"{h} {c}" for h, c in zip(cl.HEADER, cl.cells(records[-1]))))
         log(f"{name}: {action} ({train_s:.0f} s), test MAE mean {res['mae_mean']:.4f} median "
             f"{res['mae_median']:.4f} rad, {res['n_parameters']:,} parameters")
     _check_same_split(data_records)
@@ -235,6 +244,14 @@ def markdown_report(report: dict[str, Any]) -> str:
     if report.get("command"):
         lines += ["```", report["command"], "```", ""]
     lines += [benchmark_table(report["models"], report["reference"]), ""]
+    if any("closed_loop" in m for m in report["models"]):
+        lines += [markdown_table(["model", *cl.HEADER], [[m["model"], *cl.cells(m)] for m in report["models"]]), ""]
+        lines += [f"- Closed loop: each model as the learned policy (calibrated on the steady templates), "
+                  f"{cl.VEHICLE} vehicle, seed 0, 5 % wing spread; round trip: wingbeat-mean lift error of the "
+                  "predicted kinematics played back through the physics (`flapinv evaluate --round-trip`)."]
+        lines += [f"- {m['model']} cannot fly: {m['closed_loop']['error']}" for m in report["models"]
+                  if "error" in (m.get("closed_loop") or {})]
+        lines += [""]
     base = report["models"][0]["baseline_train_mean"]
     lines += [
         f"- Training-mean baseline (predicts each angle's training mean): mean MAE {base['mae_mean']:.4f}, "

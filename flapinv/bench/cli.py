@@ -34,6 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     bm.add_argument("--scaling", type=float, nargs="*", default=[], metavar="FACTOR",
                     help="extra width factors of seq2seq-asl and transformer for the scaling figure (e.g. 0.5 2)")
     bm.add_argument("--latency-repeats", type=int, default=100)
+    bm.add_argument("--closed-loop", action="store_true",
+                    help="also score each model by the force round trip and fly it as the learned policy "
+                         "(pair hover and step-roll): extra table columns")
     bm.set_defaults(func=cmd_benchmark)
 
     ab = sub.add_parser("ablate", help="the paper's ASL ablations of the seq2seq-asl config: one table")
@@ -72,7 +75,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         out = args.out / f"{dataset}-{args.preset}"
         report = run_benchmark(dataset, args.preset, args.models, out, args.results, config_dir=args.configs,
                                data=args.data, scaling=args.scaling, latency_repeats=args.latency_repeats,
-                               command=command_line())
+                               command=command_line(), closed_loop=args.closed_loop)
         print(f"wrote {args.results / (dataset + '-' + args.preset)}.md/.json and figures "
               f"({len(report['models'])} models, {report['test_events']} test events)")
     return 0

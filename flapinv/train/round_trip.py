@@ -66,6 +66,12 @@ def summarize(per_event: list[dict[str, float]]) -> dict[str, Any]:
     return out
 
 
+def simulated(ds: Dataset) -> bool:
+    """Whether ``ds`` carries the bench-air simulator config the replay needs."""
+    config = (ds.provenance or {}).get("config")
+    return isinstance(config, dict) and "membrane_areal_density" in config
+
+
 def dataset_rig(ds: Dataset) -> Any:
     """The rig config the dataset was simulated with (raises for recordings)."""
     return rig_config((ds.provenance or {}).get("config"))
