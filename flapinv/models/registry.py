@@ -54,7 +54,7 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
         if isinstance(value, tp):
             return value
         if isinstance(value, dict):
-            return config_from_dict(tp, value, where)
+            return model_config_from_dict(tp, value, where)
     elif tp is bool:
         if isinstance(value, bool):
             return value
@@ -72,7 +72,7 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     raise FlapinvError(f"{where}: expected {_type_name(tp)}, got {type(value).__name__} {value!r}")
 
 
-def config_from_dict(config_cls: type, args: dict[str, Any], where: str = "model_args") -> Any:
+def model_config_from_dict(config_cls: type, args: dict[str, Any], where: str = "model_args") -> Any:
     """Build dataclass ``config_cls`` from ``args``, rejecting unknown keys and wrong types.
 
     Nested dataclass fields accept dicts. Errors are one-line ``FlapinvError``s naming the
@@ -107,8 +107,8 @@ def build_model(
         raise FlapinvError(f"model: unknown model {name!r}; available: {', '.join(sorted(MODEL_REGISTRY))}")
     config_cls, model_cls = MODEL_REGISTRY[name]
     args = dict(model_args or {})
-    decimation = config_from_dict(DecimationConfig, args.pop("decimation", {}), where="model_args.decimation")
-    config = config_from_dict(config_cls, args, where="model_args")
+    decimation = model_config_from_dict(DecimationConfig, args.pop("decimation", {}), where="model_args.decimation")
+    config = model_config_from_dict(config_cls, args, where="model_args")
     if not decimation.enabled:
         return model_cls(config, n_features, feature_win, target_win, fs)
     if target_win != 1:

@@ -49,9 +49,9 @@ class Seq2SeqConfig:
 
     def __post_init__(self) -> None:
         if isinstance(self.asl, dict):
-            from flapinv.models.registry import config_from_dict
+            from flapinv.models.registry import model_config_from_dict
 
-            self.asl = config_from_dict(ASLConfig, self.asl, where="model_args.asl")
+            self.asl = model_config_from_dict(ASLConfig, self.asl, where="model_args.asl")
         for name in (
             "enc_embedding_size",
             "enc_hidden_size",
