@@ -16,6 +16,7 @@ import torch
 
 from flapinv.data.dataset import Dataset
 from flapinv.data.normalize import Normalizer
+from flapinv.digest import sha256_file
 from flapinv.errors import FlapinvError
 from flapinv.models.registry import MODEL_REGISTRY, build_model
 from flapinv.train import run_dir as rd
@@ -85,15 +86,6 @@ def open_source_dataset(src: ExportSource, data: str | None) -> Dataset:
         raise FlapinvError(f"{src.run_dir / rd.DATA}: the run was trained on other data (fingerprint mismatch); "
                            "pass the dataset it was trained on with --data")
     return ds
-
-
-def sha256_file(path: Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def run_dir_digest(run_dir: Path) -> dict[str, Any]:

@@ -15,7 +15,6 @@ One folder per fixture (format documented in ``hil_fixtures/README.md``):
 from __future__ import annotations
 
 import gzip
-import hashlib
 import io
 import json
 import math
@@ -27,6 +26,7 @@ from typing import Any
 from flapinv.mavlink_bridge import dialect
 
 from flapinv.atomic import atomic_path, write_text_atomic
+from flapinv.digest import sha256_file
 from flapinv.errors import FlapinvError
 
 EPOCH_US = 1_767_225_600_000_000  # 2026-01-01T00:00:00Z: tlog time of autopilot boot in fixtures
@@ -75,10 +75,6 @@ def read_golden(path: Path) -> list[dict[str, Any]]:
         raise FlapinvError(f"{path}: not a golden output file ({exc}); regenerate the fixture") from None
 
 
-def sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 @dataclass
 class Fixture:
     """A fixture folder and its ``meta`` (``fixture.json``)."""
@@ -99,7 +95,7 @@ class Fixture:
         return self.root / self.meta["model"]
 
     def check_model(self) -> None:
-        if sha256(self.model) != self.meta["model_sha256"]:
+        if sha256_file(self.model) != self.meta["model_sha256"]:
             raise FlapinvError(f"{self.model}: sha256 differs from {self.root / META}; regenerate the fixture")
 
 

@@ -26,7 +26,6 @@ from flapinv.mavlink_bridge.fixture import (
     META,
     SESSION,
     decode_packets,
-    sha256,
     write_golden,
     write_meta,
 )
@@ -35,6 +34,7 @@ from flapinv.mavlink_bridge.session import record
 from flapinv.mavlink_bridge.tlog import TlogWriter
 from tqdm import tqdm
 
+from flapinv.digest import sha256_file
 from flapinv.errors import FlapinvError
 
 MODEL_FILE = "model.onnx"
@@ -126,7 +126,7 @@ def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: B
             "bridge": {k: v for k, v in dataclasses.asdict(bridge_cfg).items() if k != "lockstep"},
             "end_us": max(t & ~3 for t in sim.tick_times()),
             "model": MODEL_FILE,
-            "model_sha256": sha256(tmp / MODEL_FILE),
+            "model_sha256": sha256_file(tmp / MODEL_FILE),
             "tolerance": {"abs": FLOAT_ABS_TOL, "rel": FLOAT_REL_TOL},
             "ignore_fields": [],
             "outputs": len(outputs),

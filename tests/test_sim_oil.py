@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from flapinv.digest import sha256_file
 from flapinv.errors import DataFormatError
 from flapinv.sim import bayiz_kinematics as bk
 from flapinv.sim.oil_bayiz import OilBayizConfig, build, draw_rig_parameters, simulate_loads
@@ -18,7 +19,7 @@ from flapinv.sim.oil_bayiz import OilBayizConfig, build, draw_rig_parameters, si
 def test_bundled_file_loads_with_its_hash() -> None:
     kin = bk.load_bayiz_kinematics()
     assert kin.shape == (548, 470, 3) and kin.dtype == np.float32 and kin.flags.c_contiguous
-    assert bk.file_sha256(bk.ASSET_PATH) == bk.SHA256
+    assert sha256_file(bk.ASSET_PATH) == bk.SHA256
     assert np.abs(kin).max() < 2.0  # radians
 
 
@@ -27,7 +28,7 @@ def test_hash_mismatch_names_the_file_and_both_hashes(tmp_path: Path) -> None:
     data[len(data) // 2] ^= 0xFF
     bad = tmp_path / "kin.pt"
     bad.write_bytes(bytes(data))
-    actual = bk.file_sha256(bad)
+    actual = sha256_file(bad)
     with pytest.raises(DataFormatError) as err:
         bk.load_bayiz_kinematics(bad)
     msg = str(err.value)

@@ -21,7 +21,6 @@ is ever unpickled. Every defect raises a one-line :class:`DataFormatError` namin
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import os
 from pathlib import Path
 from typing import Any
@@ -30,6 +29,7 @@ import numpy as np
 
 from flapinv.data.dataset import Dataset, Event
 from flapinv.data.npz_format import load_npz
+from flapinv.digest import sha256_file
 from flapinv.errors import DataFormatError, FlapinvError
 
 AIR_FORCE_CHANNELS: list[str] = ["F1", "F2", "F3", "F4"]
@@ -45,16 +45,6 @@ MAT_FORCES_KEY = "ds_y_raw"
 # Bayiz & Cheng 2021: trajectories 1–512 for training, 513–548 for testing
 BAYIZ_N_EVENTS = 548
 BAYIZ_N_TRAIN = 512
-_HASH_CHUNK = 1 << 20
-
-
-def sha256_file(path: str | os.PathLike) -> str:
-    """Hex sha256 of a file's bytes (recorded in provenance)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(_HASH_CHUNK), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _source_entry(path: Path) -> dict[str, Any]:

@@ -34,11 +34,6 @@ N_TRAIN = 512
 _FIX = "reinstall flapinv or restore flapinv/assets/bayiz2021_kinematics.pt from the repository"
 
 
-def file_sha256(path: str | Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def load_bayiz_kinematics(
     path: str | Path | None = None, expected_sha256: str | None = SHA256
 ) -> np.ndarray:

@@ -25,6 +25,7 @@ from scipy.interpolate import CubicSpline
 from tqdm import tqdm
 
 from flapinv.data.dataset import Dataset, Event
+from flapinv.digest import sha256_file
 from flapinv.errors import FlapinvError
 from flapinv.sim import SIM_VERSION
 from flapinv.sim import bayiz_kinematics as bk
@@ -250,7 +251,7 @@ def build(cfg: OilBayizConfig | None = None, seed: int = 3407, progress: bool = 
         sha = bk.SHA256
     else:
         kin = bk.load_bayiz_kinematics(cfg.kinematics_path, expected_sha256=None)
-        sha = bk.file_sha256(cfg.kinematics_path)
+        sha = sha256_file(cfg.kinematics_path)
     if cfg.n_trajectories is not None:
         kin = kin[: cfg.n_trajectories]
     n = kin.shape[0]
