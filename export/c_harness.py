@@ -18,11 +18,13 @@ import numpy as np
 
 from flapinv.errors import FlapinvError
 
+# The one set of C flags for the exported kernel, used here and by flapinv.firmware_sim.build.
 WARN_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
-HOST_FLAGS = (*WARN_FLAGS, "-O2", "-ffp-contract=off")
-ARM_FLAGS = (*WARN_FLAGS, "-O2", "-ffp-contract=off", "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard",
-             "-mfpu=fpv4-sp-d16")
+KERNEL_FLAGS = (*WARN_FLAGS, "-O2", "-ffp-contract=off")  # no FMA contraction: bit-exact float steps
+HOST_FLAGS = KERNEL_FLAGS
+ARM_FLAGS = (*KERNEL_FLAGS, "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16")
 ARM_CC = "arm-none-eabi-gcc"
+ARM_SIZE = "arm-none-eabi-size"
 FAST_FLAGS = ("-O3", "-march=native")
 
 
@@ -30,11 +32,13 @@ def have_compiler(cc: str = "gcc") -> bool:
     return shutil.which(cc) is not None
 
 
-def _run(cmd: list[str], what: str) -> None:
+def run_tool(cmd: list[str], what: str) -> subprocess.CompletedProcess:
+    """Run a compiler or binutils command; a non-zero exit is a one-line :class:`FlapinvError`."""
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         first = (proc.stderr or proc.stdout).strip().splitlines()
         raise FlapinvError(f"{what} failed: {first[0] if first else 'exit ' + str(proc.returncode)}")
+    return proc
 
 
 def sources(c_dir: Path) -> list[str]:
@@ -43,7 +47,7 @@ def sources(c_dir: Path) -> list[str]:
 
 def build_shared(c_dir: Path, lib: Path, cc: str = "gcc", extra: tuple[str, ...] = ()) -> Path:
     """Compile every ``.c`` of ``c_dir`` into a shared library for ctypes."""
-    _run([cc, *HOST_FLAGS, *extra, "-fPIC", "-shared", "-I", str(c_dir), *sources(c_dir), "-o", str(lib), "-lm"],
+    run_tool([cc, *HOST_FLAGS, *extra, "-fPIC", "-shared", "-I", str(c_dir), *sources(c_dir), "-o", str(lib), "-lm"],
          f"host C build of {c_dir}")
     return lib
 
@@ -52,7 +56,7 @@ def build_harness(c_dir: Path, exe: Path, cc: str = "gcc", extra: tuple[str, ...
     """Compile the kernel with the file-based test harness into an executable."""
     harness = resources.files("flapinv.export") / "c_src" / "harness" / "harness_main.c"
     with resources.as_file(harness) as main:
-        _run([cc, *HOST_FLAGS, *extra, "-I", str(c_dir), *sources(c_dir), str(main), "-o", str(exe), "-lm"],
+        run_tool([cc, *HOST_FLAGS, *extra, "-I", str(c_dir), *sources(c_dir), str(main), "-o", str(exe), "-lm"],
              f"C harness build of {c_dir}")
     return exe
 
@@ -113,10 +117,10 @@ def compile_arm(c_dir: Path, obj_dir: Path) -> dict[str, int]:
     objs = []
     for src in sources(c_dir):
         obj = obj_dir / (Path(src).stem + ".o")
-        _run([ARM_CC, *ARM_FLAGS, "-I", str(c_dir), "-c", src, "-o", str(obj)], f"Cortex-M4F build of {src}")
+        run_tool([ARM_CC, *ARM_FLAGS, "-I", str(c_dir), "-c", src, "-o", str(obj)], f"Cortex-M4F build of {src}")
         objs.append(obj)
     sizes = {"text": 0, "rodata": 0, "data": 0, "bss": 0}
-    size_tool = shutil.which("arm-none-eabi-size")
+    size_tool = shutil.which(ARM_SIZE)
     if size_tool is None:
         return sizes
     for obj in objs:

@@ -18,14 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from flapinv.errors import FlapinvError
+from flapinv.export.c_harness import ARM_CC, ARM_SIZE, KERNEL_FLAGS, run_tool
 
 TARGETS: tuple[str, ...] = ("host", "cortex-m4", "cortex-m7")
 PATHS: tuple[str, ...] = ("int8", "fp32")
-ARM_CC = "arm-none-eabi-gcc"
-ARM_SIZE = "arm-none-eabi-size"
 QEMU = "qemu-system-arm"
-WARN_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic")
-COMMON_FLAGS = (*WARN_FLAGS, "-O2", "-ffp-contract=off", "-ffunction-sections", "-fdata-sections")
+COMMON_FLAGS = (*KERNEL_FLAGS, "-ffunction-sections", "-fdata-sections")
 STACK_RESERVE = 8192
 REQUIRED_C = ("flapinv.h", "flapinv_model.h", "flapinv_f32.c", "flapinv_ring.c", "flapinv_weights_f32.c")
 INT8_C = ("flapinv_s8.c", "flapinv_weights_s8.c")
@@ -95,14 +93,6 @@ def have_qemu() -> bool:
     return shutil.which(QEMU) is not None
 
 
-def _run(cmd: list[str], what: str) -> subprocess.CompletedProcess:
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        lines = (proc.stderr or proc.stdout).strip().splitlines()
-        raise FlapinvError(f"{what} failed: {lines[0] if lines else 'exit ' + str(proc.returncode)}")
-    return proc
-
-
 def resolve_s8_kernel(c_dir: Path, target: str, s8_kernel: str = "auto") -> str:
     """The int8 kernel an image gets: ``fast`` (flapinv_s8_fast.c) or ``ref`` (flapinv_s8.c).
 
@@ -149,7 +139,7 @@ def build_firmware(export_dir: Path, target: str, out_dir: Path, path_kind: str 
         if cc is None:
             raise FlapinvError("--target host: no C compiler (gcc) found; install gcc")
         exe = out / "firmware-host"
-        _run([cc, *COMMON_FLAGS, *_defines(path_kind, rate, budget, True, kind), *includes, *kernel,
+        run_tool([cc, *COMMON_FLAGS, *_defines(path_kind, rate, budget, True, kind), *includes, *kernel,
               str(fw / "src" / "fw_main.c"), str(fw / "src" / "hal_host.c"), "-o", str(exe), "-lm"],
              f"host firmware build of {export_dir}")
         return FirmwareImage(exe, target, path_kind, Path(export_dir), rate, budget, s8_kernel=kind)
@@ -166,7 +156,7 @@ def build_firmware(export_dir: Path, target: str, out_dir: Path, path_kind: str 
     objs = []
     for src in sources:
         obj = out / (Path(src).stem + ".o")
-        _run([ARM_CC, *COMMON_FLAGS, *budget["cflags"], "-fstack-usage", "-fcallgraph-info=su",
+        run_tool([ARM_CC, *COMMON_FLAGS, *budget["cflags"], "-fstack-usage", "-fcallgraph-info=su",
               *_defines(path_kind, rate, budget, False, kind), *includes, "-c", src, "-o", str(obj)],
              f"{target} build of {Path(src).name}")
         objs.append(str(obj))
@@ -179,7 +169,7 @@ def build_firmware(export_dir: Path, target: str, out_dir: Path, path_kind: str 
         if "overflowed" not in proc.stderr:
             first = proc.stderr.strip().splitlines()
             raise FlapinvError(f"{target} link of {export_dir} failed: {first[0] if first else 'unknown error'}")
-        _run([*link, "-T", str(fw / "targets" / "measure.ld"), "-o", str(elf)], f"{target} measuring link")
+        run_tool([*link, "-T", str(fw / "targets" / "measure.ld"), "-o", str(elf)], f"{target} measuring link")
     img = FirmwareImage(elf, target, path_kind, Path(export_dir), rate, budget, fits_machine=fits_machine,
                         s8_kernel=kind)
     img.sizes = elf_sizes(elf)
@@ -192,7 +182,7 @@ def elf_sizes(elf: Path) -> dict[str, int]:
 
     flash = vectors + code + constants + the .data image; RAM = .data + .bss + the reserved stack.
     """
-    proc = _run([ARM_SIZE, "-A", str(elf)], f"{ARM_SIZE} of {elf.name}")
+    proc = run_tool([ARM_SIZE, "-A", str(elf)], f"{ARM_SIZE} of {elf.name}")
     sec: dict[str, int] = {}
     for line in proc.stdout.splitlines():
         parts = line.split()
