@@ -149,9 +149,9 @@ def test_object_array_is_refused_without_unpickling(tmp_path: Path) -> None:
     ("change", "match"),
     [
         ({"forces": np.zeros((81, 4), np.float64)}, "'forces' is float64"),
-        ({"forces": np.zeros((81, 5), np.float32)}, "expected float32 [ΣT, 4]"),
-        ({"kinematics": np.zeros((81, 2), np.float32)}, "'kinematics'"),
-        ({"kinematics": np.zeros((80, 3), np.float32)}, "81 force rows but 80"),
+        ({"forces": np.zeros((81, 5), np.float32)}, "forces have shape (81, 5), expected [ΣT, 4]"),
+        ({"kinematics": np.zeros((81, 2), np.float32)}, "kinematics have shape (81, 2), expected [ΣT, 3]"),
+        ({"kinematics": np.zeros((80, 3), np.float32)}, "81 force samples but 80"),
         ({"offsets": np.array([0, 20, 47, 81], np.int32)}, "'offsets' is int32"),
         ({"offsets": np.array([0, 47, 20, 81], np.int64)}, "increase strictly"),
         ({"offsets": np.array([1, 20, 47, 81], np.int64)}, "start at 0"),

@@ -20,6 +20,34 @@ KINEMATIC_SYMBOLS: tuple[str, str, str] = ("φ", "θ", "ψ")
 KINEMATIC_UNITS: tuple[str, str, str] = ("rad", "rad", "rad")
 
 
+def check_event_shapes(forces: np.ndarray, kinematics: np.ndarray, n_channels: int, where: str, *,
+                       kin_where: str | None = None, what: str = "", rows: str = "T", force_note: str = "",
+                       kin_note: str = "(stroke, elevation, pitch)", hint: str = "") -> None:
+    """Forces [rows, n_channels] and kinematics [rows, 3] of one common, non-zero length.
+
+    Otherwise a one-line :class:`DataFormatError` naming ``where`` (``kin_where`` for the
+    kinematics, when they come from another file), ``what`` (e.g. ``"event 3"``) and the layout
+    expected; ``hint`` (how to fix it) is appended.
+    """
+    kin_where = kin_where or where
+    subject = f"{what} " if what else ""
+    tail = f"; {hint}" if hint else ""
+    if forces.ndim != 2 or forces.shape[1] != n_channels:
+        note = f" {force_note}" if force_note else ""
+        raise DataFormatError(f"{where}: {subject}forces have shape {tuple(forces.shape)}, "
+                              f"expected [{rows}, {n_channels}]{note}{tail}")
+    if kinematics.ndim != 2 or kinematics.shape[1] != 3:
+        note = f" {kin_note}" if kin_note else ""
+        raise DataFormatError(f"{kin_where}: {subject}kinematics have shape {tuple(kinematics.shape)}, "
+                              f"expected [{rows}, 3]{note}{tail}")
+    if forces.shape[0] != kinematics.shape[0]:
+        other = f" in {kin_where}" if kin_where != where else ""
+        raise DataFormatError(f"{where}: {subject}has {forces.shape[0]} force samples but {kinematics.shape[0]} "
+                              f"kinematic samples{other}; both streams must have the same length{tail}")
+    if forces.shape[0] == 0:
+        raise DataFormatError(f"{where}: {subject or 'data '}is empty{tail or '; drop it'}")
+
+
 @dataclass
 class Event:
     """One recording: ``forces`` [T, M_F] and ``kinematics`` [T, 3] (φ, θ, ψ in rad), float32.
@@ -103,22 +131,7 @@ class Dataset:
         m = len(self.force_channels)
         for i, ev in enumerate(self.events):
             f, k = ev.forces, ev.kinematics
-            if f.ndim != 2 or f.shape[1] != m:
-                raise DataFormatError(
-                    f"{where}: event {i} forces have shape {tuple(f.shape)}, expected [T, {m}]"
-                )
-            if k.ndim != 2 or k.shape[1] != 3:
-                raise DataFormatError(
-                    f"{where}: event {i} kinematics have shape {tuple(k.shape)}, expected [T, 3] "
-                    "(stroke, elevation, pitch)"
-                )
-            if f.shape[0] != k.shape[0]:
-                raise DataFormatError(
-                    f"{where}: event {i} has {f.shape[0]} force samples but {k.shape[0]} "
-                    "kinematic samples; both streams must have the same length"
-                )
-            if f.shape[0] == 0:
-                raise DataFormatError(f"{where}: event {i} is empty")
+            check_event_shapes(f, k, m, where, what=f"event {i}")
             if not np.isfinite(f).all():
                 raise DataFormatError(f"{where}: event {i} forces contain NaN or Inf; clean or drop them")
             if not np.isfinite(k).all():

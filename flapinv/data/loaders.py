@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from flapinv.data.dataset import Dataset, Event
+from flapinv.data.dataset import Dataset, Event, check_event_shapes
 from flapinv.data.npz_format import load_npz
 from flapinv.digest import sha256_file
 from flapinv.errors import DataFormatError, FlapinvError
@@ -170,22 +170,8 @@ def _check_list_pair(
         )
     fo, ko = [], []
     for i, (f, k) in enumerate(zip(forces, kin)):
-        if f.shape[1] != len(AIR_FORCE_CHANNELS):
-            raise DataFormatError(
-                f"{fpath}: item {i} has shape {tuple(f.shape)}; expected [T_i, 4] "
-                "(load cells F1..F4 in N)"
-            )
-        if k.shape[1] != 3:
-            raise DataFormatError(
-                f"{kpath}: item {i} has shape {tuple(k.shape)}; expected [T_i, 3] (θ, φ, ψ in rad)"
-            )
-        if f.shape[0] != k.shape[0]:
-            raise DataFormatError(
-                f"{fpath}: event {i} has {f.shape[0]} force samples but {kpath.name} has "
-                f"{k.shape[0]}; each force/kinematics pair must have the same length"
-            )
-        if f.shape[0] == 0:
-            raise DataFormatError(f"{fpath}: event {i} is empty; drop it")
+        check_event_shapes(f, k, len(AIR_FORCE_CHANNELS), str(fpath), kin_where=str(kpath), what=f"event {i}",
+                           rows="T_i", force_note="(load cells F1..F4 in N)", kin_note="(θ, φ, ψ in rad)")
         fo.append(_as_float32(str(fpath), f"event {i}", f))
         ko.append(_as_float32(str(kpath), f"event {i}", k)[:, CLEAN_TO_CANONICAL])
     return fo, ko

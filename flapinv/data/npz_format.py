@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from flapinv.atomic import atomic_path
-from flapinv.data.dataset import Dataset, Event
+from flapinv.data.dataset import Dataset, Event, check_event_shapes
 from flapinv.errors import DataFormatError
 
 FORMAT_NAME = "flapinv.dataset"
@@ -202,20 +202,11 @@ def load_npz(path: str | os.PathLike) -> Dataset:
     meta = _parse_metadata(where, arrays["metadata"])
     forces, kinematics, offsets = arrays["forces"], arrays["kinematics"], arrays["offsets"]
     m = len(meta["force_channels"])
-    if forces.dtype != np.float32 or forces.ndim != 2 or forces.shape[1] != m:
-        raise DataFormatError(
-            f"{where}: 'forces' is {forces.dtype} {tuple(forces.shape)}, expected float32 "
-            f"[ΣT, {m}] for channels {meta['force_channels']}; {_FIX}"
-        )
-    if kinematics.dtype != np.float32 or kinematics.ndim != 2 or kinematics.shape[1] != 3:
-        raise DataFormatError(
-            f"{where}: 'kinematics' is {kinematics.dtype} {tuple(kinematics.shape)}, expected "
-            f"float32 [ΣT, 3]; {_FIX}"
-        )
-    if forces.shape[0] != kinematics.shape[0]:
-        raise DataFormatError(
-            f"{where}: {forces.shape[0]} force rows but {kinematics.shape[0]} kinematic rows; {_FIX}"
-        )
+    for key, array in (("forces", forces), ("kinematics", kinematics)):
+        if array.dtype != np.float32:
+            raise DataFormatError(f"{where}: '{key}' is {array.dtype}, expected float32; {_FIX}")
+    check_event_shapes(forces, kinematics, m, where, rows="ΣT", force_note=f"for channels {meta['force_channels']}",
+                       kin_note="", hint=_FIX)
     if offsets.dtype != np.int64 or offsets.ndim != 1 or offsets.shape[0] < 2:
         raise DataFormatError(
             f"{where}: 'offsets' is {offsets.dtype} {tuple(offsets.shape)}, expected int64 [N+1] "
