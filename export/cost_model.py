@@ -71,6 +71,15 @@ class ModelDims:
     def TMAX(self) -> int:
         return max(self.H, 2 * self.NF, self.E, self.HE, self.D, self.DE, self.O)
 
+    def sizes(self) -> dict[str, int]:
+        """The layer sizes by their kernel names (``H``, ``F``, … ``NF``, ``P``)."""
+        return {k: getattr(self, k) for k in ("H", "F", "T", "E", "HE", "D", "DE", "O", "NF", "P")}
+
+    def layer_flags(self) -> dict[str, bool]:
+        """Which optional ASL parts the kernel runs: ``asl``, ``gate``, ``skip``, per-bin weights/bias."""
+        return {"asl": self.asl, "gate": self.gate, "skip": self.skip, "per_bin_weights": self.per_bin_w,
+                "per_bin_bias": self.per_bin_b}
+
     @classmethod
     def from_deployed(cls, model: Any, frontend_macs: int | None = None) -> "ModelDims":
         """Dimensions of a :class:`~flapinv.export.deploy_model.DeployedSeq2Seq`.
@@ -93,9 +102,8 @@ class ModelDims:
 
     @classmethod
     def from_int_model(cls, im: Any, frontend_macs: int = 0) -> "ModelDims":
-        d, f = im.dims, im.flags
-        return cls(H=d["H"], F=d["F"], T=d["T"], E=d["E"], HE=d["HE"], D=d["D"], DE=d["DE"], O=d["O"],
-                   NF=d["NF"], P=d["P"], asl=bool(f["asl"]), gate=bool(f["gate"]), skip=bool(f["skip"]),
+        f = im.flags
+        return cls(**im.dims, asl=bool(f["asl"]), gate=bool(f["gate"]), skip=bool(f["skip"]),
                    per_bin_w=bool(f["per_bin_weights"]), per_bin_b=bool(f["per_bin_bias"]),
                    frontend_macs=frontend_macs)
 

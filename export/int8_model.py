@@ -29,6 +29,7 @@ import numpy as np
 
 from flapinv.errors import FlapinvError
 from flapinv.export import calibrate as cal
+from flapinv.export.cost_model import ModelDims
 from flapinv.export.deploy_model import DeployedSeq2Seq, dft_bases
 
 Q12 = 2.0 ** -12
@@ -222,16 +223,13 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
                            "overflows the int8 softmax sum; "
                            "use a shorter window")
     c = model.config
-    n_in, hid_e, hid_d = model.n_features, c.enc_hidden_size, c.dec_hidden_size
-    dims = {"H": model.model_win, "F": n_in, "T": model.target_win, "E": c.enc_embedding_size,
-            "HE": hid_e, "D": hid_d, "DE": c.dec_embedding_size, "O": c.dec_output_size,
-            "NF": 0, "P": 0}
+    hid_e, hid_d = c.enc_hidden_size, c.dec_hidden_size
+    shape = ModelDims.from_deployed(model)
+    dims, flags = shape.sizes(), shape.layer_flags()
     act: dict[str, tuple[float, int]] = {"x": _act(taps, "input_norm", method)}
     fc: dict[str, QFC] = {}
     scales: dict[str, QScale] = {}
     proj: dict[str, np.ndarray] = {}
-    flags = {"asl": model.asl is not None, "gate": False, "skip": False, "per_bin_weights": False,
-             "per_bin_bias": False}
     sx, zx = act["x"]
     inv = 1.0 / sx
     in_mul = (model.in_scale.double().numpy() * inv).astype(np.float32)
@@ -240,10 +238,6 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
     if model.asl is not None:
         asl = model.asl
         nf, hid_p = asl.n_bins, asl.hidden_size
-        dims.update(NF=nf, P=hid_p)
-        flags.update(gate=asl.config.gate, skip=asl.config.skip,
-                     per_bin_weights=asl.config.per_freq_layer,
-                     per_bin_bias=asl.config.per_freq_layer or asl.config.use_freqs)
         s_spec = cal.int16_scale(taps["asl_spectrum"])
         act["spec"] = (s_spec, 0)
         fwd, inv_basis = dft_bases(model.model_win, nf)
