@@ -42,18 +42,13 @@ from flapinv.controller.plant import (
 from flapinv.controller.scenarios import scenario_by_name
 from flapinv.controller.simulate import release_state, wingbeat_mean_state
 from flapinv.mavlink_bridge import dialect
-from flapinv.mavlink_bridge.core import F_FAILSAFE, WRENCH_HOLD, reset_parser
+from flapinv.mavlink_bridge.core import F_FAILSAFE, HIL_MODE, MAV, WRENCH_HOLD, reset_parser
 from flapinv.mavlink_bridge.frames import flip_quaternion, flip_vector
 
 from flapinv.errors import FlapinvError
 
 Array = np.ndarray
 MODES = ("attitude", "wrench")
-MAV_TYPE_FLAPPING_WING = 16
-MAV_AUTOPILOT_GENERIC = 0
-MAV_MODE_FLAG_HIL_ENABLED = 32
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-MAV_STATE_STANDBY, MAV_STATE_ACTIVE = 3, 4
 
 
 @dataclass(frozen=True)
@@ -74,9 +69,9 @@ class AutopilotConfig:
     wing_spread: float = 0.0
     steps_per_beat: int = 250
     system: int = 1
-    component: int = 1
+    component: int = MAV.MAV_COMP_ID_AUTOPILOT1
     bridge_system: int = 1
-    bridge_component: int = 191
+    bridge_component: int = MAV.MAV_COMP_ID_ONBOARD_COMPUTER
 
 
 class AutopilotSim:
@@ -195,8 +190,8 @@ class AutopilotSim:
             self.next_1hz_us += 1_000_000
             held = now_us * 1e-6 < self.spin_s
             self._send(self.mav.heartbeat_encode(
-                MAV_TYPE_FLAPPING_WING, MAV_AUTOPILOT_GENERIC, MAV_MODE_FLAG_HIL_ENABLED | MAV_MODE_FLAG_SAFETY_ARMED,
-                0, MAV_STATE_STANDBY if held else MAV_STATE_ACTIVE))
+                MAV.MAV_TYPE_FLAPPING_WING, MAV.MAV_AUTOPILOT_GENERIC, HIL_MODE,
+                0, MAV.MAV_STATE_STANDBY if held else MAV.MAV_STATE_ACTIVE))
             self._send(self.mav.system_time_encode(0, ms))
             self._send(self.mav.timesync_encode(0, now_us * 1000))
         if not self.recent:

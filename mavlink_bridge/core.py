@@ -56,14 +56,19 @@ from flapinv.mavlink_bridge import checks, dialect
 from flapinv.errors import FlapinvError
 
 Array = np.ndarray
-WAITING, ACTIVE, FAILSAFE = 0, 1, 2
+# Enum values from the generated dialect (flapinv.xml and the common.xml it includes), short names.
+MAV = dialect.load()
+WAITING, ACTIVE, FAILSAFE = (MAV.FLAPINV_BRIDGE_STATE_WAITING, MAV.FLAPINV_BRIDGE_STATE_ACTIVE,
+                             MAV.FLAPINV_BRIDGE_STATE_FAILSAFE)
 STATE_NAMES = {WAITING: "waiting", ACTIVE: "active", FAILSAFE: "failsafe"}
-MAV_TYPE_ONBOARD_CONTROLLER = 18
-MAV_AUTOPILOT_INVALID = 8
-MAV_COMP_ID_ONBOARD_COMPUTER = 191
-HIL_MODE = 32 | 128  # MAV_MODE_FLAG_HIL_ENABLED | MAV_MODE_FLAG_SAFETY_ARMED
-F_POLICY_FALLBACK, F_CLIPPED, F_FAILSAFE, F_ALLOC_FALLBACK, F_SATURATED, F_NO_PREDICTION = 1, 2, 4, 8, 16, 32
-WRENCH_HOLD = 1
+HIL_MODE = MAV.MAV_MODE_FLAG_HIL_ENABLED | MAV.MAV_MODE_FLAG_SAFETY_ARMED
+F_POLICY_FALLBACK = MAV.FLAPINV_WING_FLAGS_POLICY_FALLBACK
+F_CLIPPED = MAV.FLAPINV_WING_FLAGS_CLIPPED
+F_FAILSAFE = MAV.FLAPINV_WING_FLAGS_FAILSAFE
+F_ALLOC_FALLBACK = MAV.FLAPINV_WING_FLAGS_ALLOCATION_FALLBACK
+F_SATURATED = MAV.FLAPINV_WING_FLAGS_SATURATED
+F_NO_PREDICTION = MAV.FLAPINV_WING_FLAGS_NO_PREDICTION
+WRENCH_HOLD = MAV.FLAPINV_WRENCH_FLAGS_HOLD
 
 
 @dataclass(frozen=True)
@@ -76,9 +81,9 @@ class BridgeConfig:
     Checked on construction: one-line error naming the field."""
 
     system: int = 1
-    component: int = MAV_COMP_ID_ONBOARD_COMPUTER
+    component: int = MAV.MAV_COMP_ID_ONBOARD_COMPUTER
     autopilot_system: int = 1
-    autopilot_component: int = 1
+    autopilot_component: int = MAV.MAV_COMP_ID_AUTOPILOT1
     heartbeat_timeout_s: float = 2.0
     setpoint_timeout_s: float = 0.25
     state_timeout_s: float = 0.1
@@ -395,8 +400,9 @@ class BridgeCore:
                 self._failsafe_command(k, now_us)
         if now_us >= self.next_heartbeat_us:
             self.next_heartbeat_us = now_us + 1_000_000
-            self._send(self.mav.heartbeat_encode(MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0,
-                                                 4 if self.state != FAILSAFE else 5))
+            self._send(self.mav.heartbeat_encode(MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                 MAV.MAV_STATE_CRITICAL if self.state == FAILSAFE
+                                                 else MAV.MAV_STATE_ACTIVE))
         if now_us >= self.next_status_us:
             self.next_status_us = now_us + int(1e6 / self.config.status_hz)
             self._send(self.status_message(now_us))
