@@ -1,8 +1,12 @@
-"""Shared fixtures: a small learnable dataset for training and CLI tests."""
+"""Shared fixtures and helpers: a small learnable dataset, the embedded preset trained and exported
+once per session, and the ``flapinv`` command run in a subprocess."""
 
 from __future__ import annotations
 
 import copy
+import os
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -34,6 +38,23 @@ def make_toy_dataset(n_events: int = 16, seed: int = 0, fs: float = 1000.0,
         events.append(Event(forces, kin, {"f": f, "amp": amp}))
     return Dataset(name="toy", fs=fs, force_channels=["F1", "F2", "F3", "F4"], force_units=["N"] * 4,
                    events=events, provenance={"source": "tests/conftest.py synthetic"})
+
+
+def flapinv(*args: str, env_extra: dict | None = None, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """Run ``python -m flapinv ARGS`` in a subprocess (text output captured, 10 min limit)."""
+    env = dict(os.environ, **(env_extra or {}))
+    return subprocess.run([sys.executable, "-m", "flapinv", *args], capture_output=True, text=True,
+                          env=env, cwd=cwd, timeout=600)
+
+
+def assert_one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> None:
+    """Exit code 2 and exactly one ``flapinv: error: …`` line on stderr holding every needle."""
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("flapinv: error: "), proc.stderr
+    assert "Traceback" not in proc.stderr
+    for needle in needles:
+        assert needle in lines[0], lines[0]
 
 
 @pytest.fixture(scope="session")

@@ -3,16 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from flapinv.data.npz_format import save_dataset
 
-from conftest import make_toy_dataset
+from conftest import assert_one_line_error, flapinv, make_toy_dataset
 
 TOY_CONFIG = """
 dataset = "toy"
@@ -30,21 +27,6 @@ dec_hidden_size = 16
 [model_args.asl]
 freq_threshold = 100.0
 """
-
-
-def flapinv(*args: str, env_extra: dict | None = None, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    env = dict(os.environ, **(env_extra or {}))
-    return subprocess.run([sys.executable, "-m", "flapinv", *args], capture_output=True, text=True,
-                          env=env, cwd=cwd, timeout=600)
-
-
-def assert_one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> None:
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("flapinv: error: "), proc.stderr
-    assert "Traceback" not in proc.stderr
-    for needle in needles:
-        assert needle in lines[0], lines[0]
 
 
 @pytest.fixture(scope="module")

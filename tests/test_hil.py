@@ -28,7 +28,7 @@ from flapinv.mavlink_bridge.replay import (
     replay,
 )
 
-from test_cli import assert_one_line_error, flapinv
+from conftest import assert_one_line_error, flapinv
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "hil_fixtures"
