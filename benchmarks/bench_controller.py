@@ -28,6 +28,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import torch
+
 from flapinv.controller.allocation import Allocator, vehicle_problem
 from flapinv.controller.chain import CONTROLLERS
 from flapinv.controller.characterize import TrainingRanges, vehicle_character

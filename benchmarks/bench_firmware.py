@@ -80,7 +80,7 @@ def main() -> None:
             if onnx.is_file():
                 sess = onnx_export.make_session(onnx)
                 name_in = onnx_export.INPUT_NAME
-                p50, p99 = _latency_us(lambda w, s=sess: s.run(None, {name_in: w[None]}), w32, args.repeats)
+                p50, p99 = _latency_us(lambda w, s=sess, n=name_in: s.run(None, {n: w[None]}), w32, args.repeats)
                 print(f"{'onnxruntime ' + path:22s} {p50:>9.1f} {p99:>9.1f}")
 
 

@@ -25,6 +25,7 @@ import sys
 from pathlib import Path
 
 import torch
+
 from flapinv.mavlink_bridge.replay import ReplayOptions, replay
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,7 +41,7 @@ def main() -> None:
     torch.set_num_threads(1)
     print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, one thread")
     print(f"# reproduce: python benchmarks/bench_hil.py {' '.join(shlex.quote(a) for a in sys.argv[1:])}")
-    print("\n| fixture | simulated s | lockstep × real time (median of %d) | golden |" % args.repeats)
+    print(f"\n| fixture | simulated s | lockstep × real time (median of {args.repeats}) | golden |")
     print("|---|---|---|---|")
     for fx in sorted(p for p in (ROOT / "hil_fixtures").iterdir() if (p / "fixture.json").exists()):
         runs = [replay(fx, ReplayOptions(lockstep=True)) for _ in range(args.repeats)]

@@ -35,6 +35,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+
 from flapinv.mavlink_bridge.fixture import open_fixture
 from flapinv.mavlink_bridge.replay import ReplayOptions, replay
 
@@ -94,7 +95,8 @@ def main() -> None:
     ap.add_argument("--model", type=Path, action="append", default=None,
                     help="run directory, export folder or .onnx (repeatable; default: the fixture's model)")
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of fixture replayed per model")
-    ap.add_argument("--floor-duration", type=float, default=None, help="seconds of the floor probe (default --duration)")
+    ap.add_argument("--floor-duration", type=float, default=None,
+                    help="seconds of the floor probe (default --duration)")
     ap.add_argument("--load", type=int, default=0, help="CPU-bound processes running during the measurements")
     ap.add_argument("--profile", action="store_true", help="per-stage timings from the bridge process")
     ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")

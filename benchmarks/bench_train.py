@@ -52,7 +52,8 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
-    print(f"{'dataset':<10} {'H':>4} {'params':>9} {'batch':>5} {'train win/s':>12} {'b1 p50 ms':>10} {'b1 p99 ms':>10}")
+    print(f"{'dataset':<10} {'H':>4} {'params':>9} {'batch':>5} {'train win/s':>12} "
+          f"{'b1 p50 ms':>10} {'b1 p99 ms':>10}")
     for name, cfg_path, f, fs in CASES:
         cfg = load_config(ROOT / cfg_path)
         model = build_model(cfg.model_name, cfg.model_args, f, cfg.feature_win, cfg.target_win, fs)
@@ -61,7 +62,8 @@ def main() -> int:
         lat = measure_latency(model, f, cfg.feature_win, repeats=args.repeats)
         print(f"{name:<10} {cfg.feature_win:>4} {count_parameters(model):>9,} {cfg.batch_size:>5} "
               f"{rate:>12.1f} {lat['p50_ms']:>10.3f} {lat['p99_ms']:>10.3f}")
-    print(f"reproduce: python {Path(sys.argv[0]).as_posix()} --batches {args.batches} --repeats {args.repeats} --threads {args.threads}")
+    print(f"reproduce: python {Path(sys.argv[0]).as_posix()} --batches {args.batches} --repeats {args.repeats} "
+          f"--threads {args.threads}")
     return 0
 
 

@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
+from flapinv.errors import FlapinvError
 from flapinv.export.cost_model import ModelDims
 from flapinv.export.deploy_model import DeployedSeq2Seq
 from flapinv.export.int8_model import IntModel, c_unsupported, padded_rows
-from flapinv.errors import FlapinvError
 
 KERNEL_FILES = ("README.md", "flapinv.h", "flapinv_f32.c", "flapinv_ring.c")
 KERNEL_S8 = "flapinv_s8.c"
@@ -77,8 +77,9 @@ def f32_arrays(model: DeployedSeq2Seq) -> list[CArray]:
 
     p = "flapinv_f32_"
     fir = model.frontend.fir if model.frontend is not None else np.ones(1, np.float32)
-    out = [CArray("flapinv_fir", _f32(fir)), CArray(p + "in_scale", _f32(model.in_scale)), CArray(p + "in_shift", _f32(model.in_shift)),
-           CArray(p + "out_scale", _f32(model.out_scale)), CArray(p + "out_shift", _f32(model.out_shift))]
+    out = [CArray("flapinv_fir", _f32(fir)), CArray(p + "in_scale", _f32(model.in_scale)),
+           CArray(p + "in_shift", _f32(model.in_shift)), CArray(p + "out_scale", _f32(model.out_scale)),
+           CArray(p + "out_shift", _f32(model.out_shift))]
     asl = model.asl
     if asl is not None:
         nf, hid = asl.n_bins, asl.hidden_size

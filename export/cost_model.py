@@ -53,7 +53,7 @@ class ModelDims:
     HE: int
     D: int
     DE: int
-    O: int = 3
+    O: int = 3  # noqa: E741 -- the kernel's FLAPINV_O (outputs), like every field here
     NF: int = 0
     P: int = 0
     asl: bool = False
@@ -81,7 +81,7 @@ class ModelDims:
                 "per_bin_bias": self.per_bin_b}
 
     @classmethod
-    def from_deployed(cls, model: Any, frontend_macs: int | None = None) -> "ModelDims":
+    def from_deployed(cls, model: Any, frontend_macs: int | None = None) -> ModelDims:
         """Dimensions of a :class:`~flapinv.export.deploy_model.DeployedSeq2Seq`.
 
         ``frontend_macs`` defaults to the batch FIR of a decimating front end if the model has one."""
@@ -101,14 +101,14 @@ class ModelDims:
                    frontend_macs=int(frontend_macs))
 
     @classmethod
-    def from_int_model(cls, im: Any, frontend_macs: int = 0) -> "ModelDims":
+    def from_int_model(cls, im: Any, frontend_macs: int = 0) -> ModelDims:
         f = im.flags
         return cls(**im.dims, asl=bool(f["asl"]), gate=bool(f["gate"]), skip=bool(f["skip"]),
                    per_bin_w=bool(f["per_bin_weights"]), per_bin_b=bool(f["per_bin_bias"]),
                    frontend_macs=frontend_macs)
 
     @classmethod
-    def from_header(cls, path: Path) -> "ModelDims":
+    def from_header(cls, path: Path) -> ModelDims:
         """Dimensions from an export's ``c/flapinv_model.h`` (``#define FLAPINV_*``)."""
         v = {m.group(1): int(m.group(2)) for m in
              re.finditer(r"^#define FLAPINV_(\w+) \(?(-?\d+)\)?\s*$", Path(path).read_text(), re.M)}
@@ -119,7 +119,7 @@ class ModelDims:
                    per_bin_w=bool(v["PROJ_PER_BIN_W"]), per_bin_b=bool(v["PROJ_PER_BIN_B"]), frontend_macs=fe)
 
     @classmethod
-    def from_config(cls, cfg: Any, n_features: int, fs: float, frontend_macs: int | None = None) -> "ModelDims":
+    def from_config(cls, cfg: Any, n_features: int, fs: float, frontend_macs: int | None = None) -> ModelDims:
         """Dimensions of a training config (``TrainConfig`` or its dict) for a dataset of
         ``n_features`` channels at ``fs`` Hz, without training: the model is built untrained
         and its deployment form read (Seq2Seq only)."""

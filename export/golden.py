@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from flapinv.export.int8_model import LUT_SHIFT, RQ_LIMIT, IntModel, QFC, QScale
+from flapinv.export.int8_model import LUT_SHIFT, QFC, RQ_LIMIT, IntModel, QScale
 
 I64 = np.int64
 

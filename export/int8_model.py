@@ -128,7 +128,7 @@ class QScale:
     shift: int
 
     @classmethod
-    def of(cls, real: float) -> "QScale":
+    def of(cls, real: float) -> QScale:
         return cls(*quantize_multiplier(real))
 
 

@@ -12,8 +12,8 @@ from typing import Any
 
 from flapinv import __version__
 from flapinv.data.dataset import Dataset
-from flapinv.export.int8_model import IntModel
 from flapinv.digest import sha256_file
+from flapinv.export.int8_model import IntModel
 from flapinv.export.source import ExportSource
 from flapinv.export.windows import WindowSet
 

@@ -7,9 +7,9 @@ import json
 import sys
 from pathlib import Path
 
+from flapinv.atomic import write_text_atomic
 from flapinv.errors import FlapinvError
 from flapinv.firmware_sim.build import PATHS, S8_KERNELS, TARGETS, build_firmware
-from flapinv.atomic import write_text_atomic
 from flapinv.firmware_sim.report import BudgetItem, check_budget, firmware_report, format_report, memory_items
 
 

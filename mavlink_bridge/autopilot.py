@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+
 from flapinv.controller.attitude import AttitudeController, euler_to_quat
 from flapinv.controller.chain import build_chain
 from flapinv.controller.plant import (
@@ -41,11 +42,10 @@ from flapinv.controller.plant import (
 )
 from flapinv.controller.scenarios import scenario_by_name
 from flapinv.controller.simulate import release_state, wingbeat_mean_state
+from flapinv.errors import FlapinvError
 from flapinv.mavlink_bridge import dialect
 from flapinv.mavlink_bridge.core import F_FAILSAFE, HIL_MODE, MAV, WRENCH_HOLD, reset_parser
 from flapinv.mavlink_bridge.frames import flip_quaternion, flip_vector
-
-from flapinv.errors import FlapinvError
 
 Array = np.ndarray
 MODES = ("attitude", "wrench")
@@ -56,8 +56,9 @@ class AutopilotConfig:
     """``scenario`` and setpoint ``mode`` (attitude, wrench), ``vehicle`` preset, ``duration`` after
     the release (s; None = the scenario's), ``setpoint_hz``, ``spinup_beats`` on the stand,
     ``seed``/``wing_spread`` of the plant (default the nominal vehicle: the HIL session has no
-    stand trim, and an untrimmed 5 % wing spread rolls the vehicle over with the learned policy), ``steps_per_beat`` (plant RK4 steps; a tick must be a
-    whole number of them), own ids and the bridge's."""
+    stand trim, and an untrimmed 5 % wing spread rolls the vehicle over with the learned policy),
+    ``steps_per_beat`` (plant RK4 steps; a tick must be a whole number of them), own ids and the
+    bridge's."""
 
     scenario: str = "hover"
     mode: str = "attitude"

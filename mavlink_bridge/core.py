@@ -7,8 +7,8 @@ fixture recorder with simulated time), so a lockstep run is deterministic.
 
 From the autopilot (system/component ids in :class:`BridgeConfig`; anything else is ignored and
 counted): HEARTBEAT, SYSTEM_TIME (maps the core clock to autopilot boot time, min filter over
-the link delay), TIMESYNC requests (answered: tc1 = core time ns, ts1 mirrored), the state estimate ATTITUDE_QUATERNION +
-LOCAL_POSITION_NED (NED/FRD, converted to the controller's NWU/FLU by
+the link delay), TIMESYNC requests (answered: tc1 = core time ns, ts1 mirrored), the state
+estimate ATTITUDE_QUATERNION + LOCAL_POSITION_NED (NED/FRD, converted to the controller's NWU/FLU by
 :mod:`~flapinv.mavlink_bridge.frames`) and setpoints:
 
 - SET_ATTITUDE_TARGET (targets = the bridge): attitude quaternion, body rates and normalised
@@ -48,12 +48,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from flapinv.controller.attitude import AttitudeController
 from flapinv.controller.chain import Chain
 from flapinv.controller.commands import StrokeCommand
-from flapinv.mavlink_bridge import checks, dialect
-
 from flapinv.errors import FlapinvError
+from flapinv.mavlink_bridge import checks, dialect
 
 Array = np.ndarray
 # Enum values from the generated dialect (flapinv.xml and the common.xml it includes), short names.

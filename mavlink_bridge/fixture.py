@@ -23,11 +23,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from flapinv.mavlink_bridge import dialect
-
 from flapinv.atomic import atomic_path, write_text_atomic
 from flapinv.digest import sha256_file
 from flapinv.errors import FlapinvError
+from flapinv.mavlink_bridge import dialect
 
 EPOCH_US = 1_767_225_600_000_000  # 2026-01-01T00:00:00Z: tlog time of autopilot boot in fixtures
 FORMAT = "flapinv-hil-fixture/1"

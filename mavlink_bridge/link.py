@@ -20,9 +20,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from flapinv.mavlink_bridge import dialect
-
 from flapinv.errors import FlapinvError
+from flapinv.mavlink_bridge import dialect
 
 QUEUE_SIZE = 1024
 SCHEMES = ("udpin", "udpout", "udp", "tcp", "tcpin")

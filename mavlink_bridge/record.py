@@ -17,6 +17,10 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from tqdm import tqdm
+
+from flapinv.digest import sha256_file
+from flapinv.errors import FlapinvError
 from flapinv.mavlink_bridge.autopilot import AutopilotConfig, AutopilotSim
 from flapinv.mavlink_bridge.core import BridgeConfig
 from flapinv.mavlink_bridge.fixture import (
@@ -32,10 +36,6 @@ from flapinv.mavlink_bridge.fixture import (
 from flapinv.mavlink_bridge.replay import build_bridge
 from flapinv.mavlink_bridge.session import record
 from flapinv.mavlink_bridge.tlog import TlogWriter
-from tqdm import tqdm
-
-from flapinv.digest import sha256_file
-from flapinv.errors import FlapinvError
 
 MODEL_FILE = "model.onnx"
 

@@ -35,9 +35,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from flapinv.controller.chain import build_chain
 from flapinv.controller.inverse import open_model
 from flapinv.controller.vehicle import vehicle_by_name
+from flapinv.errors import FlapinvError
 from flapinv.mavlink_bridge import dialect, inject
 from flapinv.mavlink_bridge.core import (
     F_FAILSAFE,
@@ -55,8 +57,6 @@ from flapinv.mavlink_bridge.fixture import (
 )
 from flapinv.mavlink_bridge.session import replay_lockstep
 from flapinv.mavlink_bridge.tlog import read_tlog
-
-from flapinv.errors import FlapinvError
 
 KINEMATICS = "FLAPINV_WING_KINEMATICS"
 SETPOINT_IDS = (82, 60501)  # SET_ATTITUDE_TARGET, FLAPINV_WRENCH_SETPOINT

@@ -11,9 +11,9 @@ import pytest
 
 from flapinv.bench.cli import main
 from flapinv.data.npz_format import save_dataset
+from flapinv.data.sources import open_dataset
 from flapinv.train.config import load_config
 from flapinv.train.trainer import train
-from flapinv.data.sources import open_dataset
 
 from conftest import make_toy_dataset
 
@@ -54,7 +54,8 @@ def bench(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           cwd=cwd, timeout=300)
 
 
-def in_process(capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch, cwd: Path, *args: str) -> tuple[int, str]:
+def in_process(capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch, cwd: Path,
+               *args: str) -> tuple[int, str]:
     """Run the commands in this process (no interpreter start-up); returns (exit code, stderr)."""
     monkeypatch.chdir(cwd)
     capsys.readouterr()
@@ -117,7 +118,8 @@ def test_benchmark_end_to_end_and_resumes(workdir: Path, capsys, monkeypatch) ->
     assert [m["epoch_seconds"] for m in res2["models"]] == [m["epoch_seconds"] for m in res["models"]]
     assert all(m["epoch_seconds"] > 0 for m in res2["models"])
 
-    assert_one_line_error(in_process(capsys, monkeypatch, workdir, *args[:-7], "--models", "nosuchmodel"), "nosuchmodel")
+    unknown = in_process(capsys, monkeypatch, workdir, *args[:-7], "--models", "nosuchmodel")
+    assert_one_line_error(unknown, "nosuchmodel")
 
 
 def test_ablate_subset_writes_one_table(workdir: Path, capsys, monkeypatch) -> None:

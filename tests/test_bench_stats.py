@@ -33,7 +33,8 @@ def test_benchmark_comparison_pairs_events_by_id() -> None:
     rng = np.random.default_rng(2)
     ref, other = rng.uniform(0.01, 0.1, 9), rng.uniform(0.01, 0.1, 9)
     models = [{"model": "seq2seq-asl", "per_event": [{"event": i, "mae": float(v)} for i, v in enumerate(ref)]},
-              {"model": "linear", "per_event": [{"event": i, "mae": float(v)} for i, v in reversed(list(enumerate(other)))]}]
+              {"model": "linear",
+               "per_event": [{"event": i, "mae": float(v)} for i, v in reversed(list(enumerate(other)))]}]
     compare_to_reference(models, "seq2seq-asl")
     vs = models[1]["vs_reference"]
     assert vs["wilcoxon_p"] == pytest.approx(float(stats.wilcoxon(ref, other).pvalue))

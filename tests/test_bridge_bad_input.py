@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+
 from flapinv.cli.main import main
 from flapinv.errors import FlapinvError
 from flapinv.mavlink_bridge import checks, dialect

@@ -6,6 +6,7 @@ import dataclasses
 import math
 import shutil
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -28,8 +29,6 @@ from flapinv.controller.vehicle import (
 )
 from flapinv.sim import bench_air
 from flapinv.sim.aero import theoretical_c_rot
-
-import casadi as ca
 
 
 def test_symbolic_loads_equal_the_numpy_quasi_steady_model() -> None:

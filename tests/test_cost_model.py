@@ -8,8 +8,8 @@ outside the fitting set (different windows, widths, with and without the ASL, de
 from __future__ import annotations
 
 import subprocess
-from dataclasses import replace
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np

@@ -40,7 +40,8 @@ def test_stages_are_cached_and_rerun_when_inputs_change(tmp_path: Path) -> None:
     assert sum("cached" in ln for ln in lines) == 3
     lines.clear()
     run.run("second")
-    assert [("cached" in ln) for ln in lines if "[" in ln and ("cached" in ln or "running" in ln)] == [True, False, False]
+    stages = [ln for ln in lines if "[" in ln and ("cached" in ln or "running" in ln)]
+    assert [("cached" in ln) for ln in stages] == [True, False, False]
     lines.clear()
     inp.write_text("x = 2")  # an input changes: that stage and everything after it rerun
     run.run()

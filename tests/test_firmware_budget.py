@@ -21,6 +21,7 @@ from flapinv.firmware_sim.build import build_firmware, have_arm_toolchain, have_
 from flapinv.firmware_sim.cli import main as fw_main
 from flapinv.firmware_sim.report import BudgetError, check_budget, latency_item, memory_items, recorded_windows
 from flapinv.firmware_sim.run import run_firmware
+
 from conftest import embedded_shape_config, train_and_export
 
 pytestmark = [

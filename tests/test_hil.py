@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import onnx
 import pytest
+
 from flapinv.mavlink_bridge import dialect
 from flapinv.mavlink_bridge.autopilot import AutopilotConfig
 from flapinv.mavlink_bridge.core import BridgeConfig
@@ -169,7 +170,7 @@ def test_fuzzed_frames_are_all_counted_and_control_continues() -> None:
         assert core.stats.datagrams + link.endpoint.queue_drops == n
         assert link.endpoint.queue_drops == 0 and core.stats.bad_frames > n // 4
         before = core.stats.commands
-        for ms in range(100, 200, 20):
+        for _ in range(5):
             for pkt in valid[:2]:
                 sock.sendto(pkt, ("127.0.0.1", port))
             time.sleep(0.02)

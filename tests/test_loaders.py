@@ -106,7 +106,8 @@ def test_loaded_dataset_round_trips_through_npz(tmp_path: Path) -> None:
     [
         (lambda f, k: (f, k[:2]), ["3 force events but kinematics_clean.pt has 2"]),
         (lambda f, k: (f, [k[0][:-1]] + k[1:]), ["event 0 has 12 force samples but", "11"]),
-        (lambda f, k: ([f[0][:, :3]] + f[1:], k), ["forces_clean.pt", "event 0 forces have shape (12, 3)", "expected [T_i, 4]"]),
+        (lambda f, k: ([f[0][:, :3]] + f[1:], k),
+         ["forces_clean.pt", "event 0 forces have shape (12, 3)", "expected [T_i, 4]"]),
         (lambda f, k: (f, [k[0][:, :2]] + k[1:]), ["kinematics_clean.pt", "expected [T_i, 3]"]),
         (lambda f, k: ([f[0].clone().fill_(float("nan"))] + f[1:], k), ["event 0", "NaN or Inf"]),
         (lambda f, k: (f, [k[0], k[1].clone().fill_(float("inf")), k[2]]), ["event 1", "NaN or Inf"]),

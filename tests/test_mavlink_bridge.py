@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from flapinv.controller.attitude import euler_to_quat
 from flapinv.controller.plant import quaternion_to_euler
 from flapinv.mavlink_bridge import dialect, inject

@@ -89,7 +89,7 @@ def test_equivalent_to_official_flip_then_window_for_t1(intersect: int) -> None:
     assert len(w) == len(ox)
     # our window at t of an event of length L is the official window w = L - H - t
     start = 0
-    for e, (L, s) in enumerate(zip(lengths, w.event_window_slices())):
+    for L, s in zip(lengths, w.event_window_slices()):
         x, y = w.gather(np.arange(s.start, s.stop))
         official_order = [start + (L - H - int(t)) for t in w.index[s, 1]]
         np.testing.assert_array_equal(x, ox[official_order])

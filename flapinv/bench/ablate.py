@@ -22,8 +22,7 @@ from flapinv.bench.stats import paired, share_won, wilcoxon_p
 from flapinv.bench.tables import fmt, markdown_table, percent, ranked_column
 from flapinv.errors import FlapinvError
 from flapinv.models.asl import retained_bins
-from flapinv.models.registry import MODEL_REGISTRY
-from flapinv.models.registry import model_config_from_dict
+from flapinv.models.registry import MODEL_REGISTRY, model_config_from_dict
 from flapinv.train import run_dir as rd
 from flapinv.train.config import TrainConfig
 from flapinv.train.evaluate import evaluate_run

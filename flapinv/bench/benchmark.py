@@ -202,7 +202,8 @@ def run_benchmark(dataset: str, preset: str | None, models: Sequence[str], out: 
                 f"val MAE {val['mae_mean']:.4f} rad")
 
     results = Path(results)
-    box = figures.box_plot(records, results / f"{tag}-box.png", f"{dataset} ({preset or 'default'}): per-event test MAE")
+    box = figures.box_plot(records, results / f"{tag}-box.png",
+                           f"{dataset} ({preset or 'default'}): per-event test MAE")
     scaling_png = (figures.scaling_figure(points, results / f"{tag}-scaling.png",
                                           f"{dataset} ({preset or 'default'}): scaling")
                    if points else None)

@@ -49,7 +49,9 @@ class OverBudget(Exception):
 
 
 def default_space(model_name: str) -> Space:
-    """The paper's search space for ``model_name``: ``{param: ["int", lo, hi, step] | ["float", lo, hi] | ["cat", choices]}``."""
+    """The paper's search space for ``model_name``.
+
+    ``{param: ["int", lo, hi, step] | ["float", lo, hi] | ["cat", choices]}``."""
     space: Space = {
         "batch_size": ["cat", [64, 128, 256, 512]],
         "feature_win": ["int", 128, 512, 64],
@@ -275,7 +277,8 @@ def run_sweep(config: Path, trials: int, storage: str | None = None, study_name:
     if data is not None:
         base.dataset = data
     if base.model_name not in MODEL_REGISTRY:
-        raise FlapinvError(f"{config}: unknown model {base.model_name!r}; available: {', '.join(sorted(MODEL_REGISTRY))}")
+        raise FlapinvError(f"{config}: unknown model {base.model_name!r}; "
+                           f"available: {', '.join(sorted(MODEL_REGISTRY))}")
     space = resolve_space(base.model_name, overrides, str(config))
     name = study_name or config.stem + (f"-{preset}" if preset else "")
     out = Path(out)
@@ -366,7 +369,8 @@ def run_sweep(config: Path, trials: int, storage: str | None = None, study_name:
         frozen = study.get_trials(deepcopy=False)
         invalid = [t for t in frozen if t.state == TrialState.FAIL and "error" in t.user_attrs]
         if len(invalid) >= max(MAX_INVALID, trials):
-            raise FlapinvError(f"sweep: {len(invalid)} trials had invalid configs (last: {invalid[-1].user_attrs['error']}); "
+            raise FlapinvError(f"sweep: {len(invalid)} trials had invalid configs "
+                               f"(last: {invalid[-1].user_attrs['error']}); "
                                "narrow the space in the config's [sweep] table")
         states = [t.state for t in frozen]
         done = sum(_counted(t) for t in frozen)

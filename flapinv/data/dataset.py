@@ -112,7 +112,7 @@ class Dataset:
             "provenance": self.provenance,
         }
 
-    def subset(self, indices: list[int] | np.ndarray) -> "Dataset":
+    def subset(self, indices: list[int] | np.ndarray) -> Dataset:
         """A dataset holding the events at ``indices`` (same metadata)."""
         return dataclasses.replace(self, events=[self.events[int(i)] for i in indices])
 

@@ -91,7 +91,7 @@ class Normalizer:
                     f"array of shape {tuple(a.shape)}"
                 )
 
-    def fit(self, events: Arrays) -> "Normalizer":
+    def fit(self, events: Arrays) -> Normalizer:
         """Fit on training events (list of [T_i, C] or one [..., C] array); returns self."""
         arrays, _ = self._as_list(events)
         if not arrays:
@@ -163,7 +163,7 @@ class Normalizer:
         }
 
     @classmethod
-    def from_json(cls, data: dict[str, Any] | str, source: str = "normalizer JSON") -> "Normalizer":
+    def from_json(cls, data: dict[str, Any] | str, source: str = "normalizer JSON") -> Normalizer:
         """Rebuild from :meth:`to_json` output (dict or JSON text); validates keys and shapes."""
         if isinstance(data, str):
             try:
@@ -210,7 +210,7 @@ class Normalizer:
         return Path(path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "Normalizer":
+    def load(cls, path: str | os.PathLike) -> Normalizer:
         """Read a normalizer saved by :meth:`save`; one-line errors name the file."""
         p = Path(path)
         try:

@@ -160,7 +160,7 @@ class WindowedEvents:
         forces: Sequence[np.ndarray],
         kinematics: Sequence[np.ndarray],
         **window_args: Any,
-    ) -> "WindowedEvents":
+    ) -> WindowedEvents:
         """Windows over per-event arrays ``forces[e]`` [L_e, M] and ``kinematics[e]`` [L_e, 3]."""
         if len(forces) != len(kinematics):
             raise FlapinvError(
@@ -175,7 +175,7 @@ class WindowedEvents:
         dataset: Dataset,
         indices: Sequence[int] | None = None,
         **window_args: Any,
-    ) -> "WindowedEvents":
+    ) -> WindowedEvents:
         """Windows over ``dataset`` (or its events at ``indices``, in that order)."""
         events = dataset.events if indices is None else [dataset.events[int(i)] for i in indices]
         return cls(events, **window_args)

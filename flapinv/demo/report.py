@@ -24,7 +24,8 @@ from flapinv.demo.pipeline import FIRMWARE_TARGET, FIXTURE, SCENARIOS, Paths
 from flapinv.demo.stages import ROOT
 from flapinv.errors import FlapinvError
 
-PARITY_ORDER = ("pytorch_fp32", "pytorch_deploy_form", "onnx_fp32", "c_fp32", "onnx_int8", "golden_int8", "c_int8", "c_int8_fast")
+PARITY_ORDER = ("pytorch_fp32", "pytorch_deploy_form", "onnx_fp32", "c_fp32", "onnx_int8", "golden_int8", "c_int8",
+                "c_int8_fast")
 
 
 def _rel(path: Path) -> str:
@@ -144,7 +145,8 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
                  "bit-identical" if par[k].get("vs_golden", {}).get("all_identical") else ""]
                 for k in sorted(par, key=lambda k: PARITY_ORDER.index(k) if k in PARITY_ORDER else 99)]
         b.append(Block("text", f"**{name}** ({path.name}): {er['macs']['total']:,} MACs per window; int8 constants "
-                               f"{er['weights_bytes']['int8']['total']:,} B vs fp32 {er['weights_bytes']['fp32_c_arrays']:,} B; "
+                               f"{er['weights_bytes']['int8']['total']:,} B vs fp32 "
+                               f"{er['weights_bytes']['fp32_c_arrays']:,} B; "
                                f"checks: {'all pass' if all(er['checks'].values()) else er['checks']}."))
         b.append(Block("table", (["path", "max abs err vs PyTorch [rad]", "test median MAE [rad]", "C int8 vs golden"],
                                  rows)))

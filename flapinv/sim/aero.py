@@ -192,7 +192,7 @@ class QuasiSteadyModel:
         self.am_xx = np.pi * rho * ((0.5 - x0) ** 2 / 4.0 + 1.0 / 128.0) * g.int_c4
         self.wagner_rate_per_speed = 2.0 * g.radius_2 / g.mean_chord
 
-    def for_events(self, n: int) -> "QuasiSteadyModel":
+    def for_events(self, n: int) -> QuasiSteadyModel:
         """A copy whose constants are contiguous float arrays of shape (n,) (one per event).
 
         Why: inside the air-rig ODE the arrays are small and the cost is per operation; array ×

@@ -179,7 +179,7 @@ class BenchAirConfig:
         """Internal integration step (s)."""
         return 1.0 / (self.fs * self.substeps)
 
-    def without_sensor_errors(self) -> "BenchAirConfig":
+    def without_sensor_errors(self) -> BenchAirConfig:
         """The same rig with ideal sensors: no noise, hum, drift, gain/tare error, cross-talk,
         angle noise or lag, rigid plate and no anti-alias filter (for checks and ablations)."""
         return dataclasses.replace(

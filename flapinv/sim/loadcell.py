@@ -26,14 +26,14 @@ class CellLayout:
     positions: tuple[tuple[float, float], ...]
 
     @classmethod
-    def square(cls, half_side: float = 0.03) -> "CellLayout":
+    def square(cls, half_side: float = 0.03) -> CellLayout:
         """Cells at the corners of a 2·half_side square, ordered as in the rig's torque formula
         τ_x = (r/2)[(F1+F2) − (F3+F4)], τ_y = (r/2)[(F2+F3) − (F1+F4)] (r = 2·half_side)."""
         s = half_side
         return cls(((-s, s), (s, s), (s, -s), (-s, -s)))
 
     @classmethod
-    def cross(cls, arm: float = 0.03 * np.sqrt(2.0)) -> "CellLayout":
+    def cross(cls, arm: float = 0.03 * np.sqrt(2.0)) -> CellLayout:
         """Cells on a "+" at (a, 0), (0, a), (−a, 0), (0, −a)."""
         a = arm
         return cls(((a, 0.0), (0.0, a), (-a, 0.0), (0.0, -a)))

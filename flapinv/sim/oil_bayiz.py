@@ -98,7 +98,7 @@ class OilBayizConfig:
         """The rectangular wing."""
         return Planform("rectangle", self.span, self.chord, self.root_offset, self.pitch_axis)
 
-    def without_noise(self) -> "OilBayizConfig":
+    def without_noise(self) -> OilBayizConfig:
         """The same rig with a noiseless sensor."""
         return dataclasses.replace(self, noise_force=0.0, noise_moment=0.0, bias_force=0.0, bias_moment=0.0)
 

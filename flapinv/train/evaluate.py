@@ -66,7 +66,7 @@ class Instants:
     future: int
 
     @classmethod
-    def of(cls, cfg: TrainConfig) -> "Instants":
+    def of(cls, cfg: TrainConfig) -> Instants:
         return cls(max(cfg.intersect - 1, 0), cfg.feature_win - cfg.intersect + 1)
 
 
@@ -203,7 +203,8 @@ def markdown_report(res: dict[str, Any]) -> str:
         + " | ".join(f"{res['mae_per_angle_mean'][c]:.4f}" for c in KINEMATIC_CHANNELS) + " |",
         f"| training-mean baseline | {res['baseline_train_mean']['mae_mean']:.4f} | "
         f"{res['baseline_train_mean']['mae_median']:.4f} | "
-        f"{np.degrees(res['baseline_train_mean']['mae_mean']):.2f} | " + " | ".join("–" for _ in KINEMATIC_CHANNELS) + " |",
+        f"{np.degrees(res['baseline_train_mean']['mae_mean']):.2f} | "
+        + " | ".join("–" for _ in KINEMATIC_CHANNELS) + " |",
         "",
         f"- baseline / model mean MAE: {res['improvement_over_baseline']:.2f}×",
         f"- parameters: {res['n_parameters']:,}",

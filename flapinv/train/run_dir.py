@@ -51,7 +51,8 @@ def read_json(path: Path, what: str) -> Any:
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise FlapinvError(f"{path}: missing {what}; is this a complete run directory (flapinv train ... --out)?") from None
+        raise FlapinvError(f"{path}: missing {what}; is this a complete run directory "
+                           "(flapinv train ... --out)?") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise FlapinvError(f"{path}: corrupt {what} ({exc}); re-run training") from None
 

@@ -210,10 +210,12 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
     if resume and (run / rd.STATE / STATE_META).exists():
         saved_cfg = rd.read_json(run / rd.CONFIG, "config")
         if saved_cfg != json.loads(json.dumps(cfg.to_dict())):
-            raise FlapinvError(f"{run / rd.CONFIG}: --resume with a different config; use the same config or a new --out")
+            raise FlapinvError(f"{run / rd.CONFIG}: --resume with a different config; "
+                               "use the same config or a new --out")
         saved_data = rd.read_json(run / rd.DATA, "data record")
         if saved_data["fingerprint"] != fingerprint:
-            raise FlapinvError(f"{run / rd.DATA}: --resume on different data (fingerprint mismatch); use the original dataset")
+            raise FlapinvError(f"{run / rd.DATA}: --resume on different data (fingerprint mismatch); "
+                               "use the original dataset")
         meta = _load_state(run, model, opt)
         history = rd.read_metrics(run)[: meta["epoch"]]
     else:

@@ -44,11 +44,11 @@ from torch import Tensor, nn
 
 from flapinv.errors import FlapinvError
 from flapinv.models.baselines.layers import (
-    WindowModel,
     AttentionLayer,
     DecompDecoderLayer,
     DecompEncoderLayer,
     DecompTransformer,
+    WindowModel,
     check_activation,
     check_dropout,
     check_label_len,

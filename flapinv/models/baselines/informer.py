@@ -33,12 +33,12 @@ from torch.nn import functional as F
 
 from flapinv.errors import FlapinvError
 from flapinv.models.baselines.layers import (
-    WindowModel,
     AttentionLayer,
     DataEmbedding,
     DecoderLayer,
     EncoderLayer,
     FullAttention,
+    WindowModel,
     check_activation,
     check_dropout,
     check_positive,

@@ -21,12 +21,12 @@ from dataclasses import dataclass
 from torch import Tensor, nn
 
 from flapinv.models.baselines.layers import (
-    WindowModel,
     AttentionLayer,
     DataEmbedding,
     DecoderLayer,
     EncoderLayer,
     FullAttention,
+    WindowModel,
     check_activation,
     check_dropout,
     check_positive,

@@ -1,0 +1,22 @@
+"""Static checks over the project: ``ruff check`` (rules in pyproject.toml) finds nothing."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tool(name: str) -> list[str]:
+    assert importlib.util.find_spec(name) is not None, \
+        f"{name} is not installed; it is a test dependency: bash scripts/setup.sh --test"
+    return [sys.executable, "-m", name]
+
+
+def test_ruff_check_finds_nothing() -> None:
+    proc = subprocess.run([*_tool("ruff"), "check", "--no-cache", "--output-format", "concise", "."],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, f"ruff check found problems:\n{proc.stdout}{proc.stderr}"
