@@ -1,4 +1,4 @@
-"""Static checks over the project: ``ruff check`` (rules in pyproject.toml) finds nothing."""
+"""Static checks over the project: ``ruff check`` and ``mypy`` (both configured in pyproject.toml) find nothing."""
 
 from __future__ import annotations
 
@@ -6,6 +6,8 @@ import importlib.util
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -20,3 +22,9 @@ def test_ruff_check_finds_nothing() -> None:
     proc = subprocess.run([*_tool("ruff"), "check", "--no-cache", "--output-format", "concise", "."],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, f"ruff check found problems:\n{proc.stdout}{proc.stderr}"
+
+
+@pytest.mark.slow  # about 25 s without a warm .mypy_cache (it reads numpy's and torch's types)
+def test_mypy_finds_nothing_in_the_checked_modules() -> None:
+    proc = subprocess.run([*_tool("mypy")], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, f"mypy found problems:\n{proc.stdout}{proc.stderr}"

@@ -217,7 +217,7 @@ def _check_stacked(
     return f32, k32
 
 
-def _published_split(n: int) -> dict[str, dict[str, list[int]]]:
+def _published_split(n: int) -> dict[str, dict[str, Any]]:
     """Bayiz & Cheng's own split, recorded when the dataset has their 548 trajectories."""
     if n != BAYIZ_N_EVENTS:
         return {}

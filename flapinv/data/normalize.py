@@ -97,11 +97,12 @@ class Normalizer:
         if not arrays:
             raise FlapinvError("cannot fit a normalizer on zero events")
         widths = {a.shape[-1] if a.ndim >= 1 else None for a in arrays}
-        if len(widths) != 1 or None in widths:
+        width = next(iter(widths)) if len(widths) == 1 else None
+        if width is None:
             raise FlapinvError(
                 f"events to fit have inconsistent channel counts {sorted(map(str, widths))}"
             )
-        self.n_channels = int(widths.pop())
+        self.n_channels = int(width)
         if self.per_event:
             self.shift = self.scale = None
             return self
@@ -115,6 +116,12 @@ class Normalizer:
     def _require_fitted(self) -> None:
         if not self.fitted:
             raise FlapinvError(f"{self.kind} normalizer is not fitted; call fit() on training events")
+
+    def _global_stats(self) -> tuple[np.ndarray, np.ndarray]:
+        """The fitted (shift, scale) of a global normalizer."""
+        if self.shift is None or self.scale is None:
+            raise FlapinvError(f"{self.kind} normalizer has no global statistics; fit it with global_normalizer=True")
+        return self.shift, self.scale
 
     def transform(self, events: Arrays) -> Any:
         """Normalize; returns a list for a list input, an array for an array input (float32)."""
@@ -131,7 +138,8 @@ class Normalizer:
                 shift, scale = _stats(self.kind, a.astype(np.float64))
                 out.append(((a - shift) / scale).astype(np.float32))
         else:
-            out = [((a.astype(np.float64) - self.shift) / self.scale).astype(np.float32) for a in arrays]
+            shift, scale = self._global_stats()
+            out = [((a.astype(np.float64) - shift) / scale).astype(np.float32) for a in arrays]
         return out[0] if single else out
 
     def inverse_transform(self, events: Arrays) -> Any:
@@ -144,7 +152,8 @@ class Normalizer:
             )
         arrays, single = self._as_list(events)
         self._check_channels(arrays)
-        out = [(a.astype(np.float64) * self.scale + self.shift).astype(np.float32) for a in arrays]
+        shift, scale = self._global_stats()
+        out = [(a.astype(np.float64) * scale + shift).astype(np.float32) for a in arrays]
         return out[0] if single else out
 
     def fit_transform(self, events: Arrays) -> Any:

@@ -102,7 +102,7 @@ def save_dataset(ds: Dataset, path: str | os.PathLike) -> Path:
     kinematics = np.ascontiguousarray(kinematics.reshape(-1, 3))
     offsets = np.zeros(len(ds.events) + 1, dtype=np.int64)
     np.cumsum(ds.lengths, out=offsets[1:])
-    members = {
+    members: dict[str, np.ndarray] = {
         "forces": forces,
         "kinematics": kinematics,
         "offsets": offsets,

@@ -145,8 +145,8 @@ class WindowedEvents:
             )
         self._window_offsets = np.zeros(self.n_events + 1, dtype=np.int64)
         np.cumsum(counts, out=self._window_offsets[1:])
-        events = np.repeat(np.arange(self.n_events, dtype=np.int64), counts)
-        self.index = np.stack([events, np.concatenate(starts)], axis=1)
+        event_ids = np.repeat(np.arange(self.n_events, dtype=np.int64), counts)
+        self.index = np.stack([event_ids, np.concatenate(starts)], axis=1)
         self.index.setflags(write=False)
         if self.reverse_input:
             self._x_steps = np.arange(self.feature_win - 1, -1, -1, dtype=np.int64)
