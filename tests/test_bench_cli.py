@@ -91,6 +91,7 @@ def workdir(tmp_path: Path) -> Path:
     return tmp_path
 
 
+@pytest.mark.slow
 def test_benchmark_end_to_end_and_resumes(workdir: Path, capsys, monkeypatch) -> None:
     args = ["benchmark", "--dataset", "toy", "--preset", "quick", "--data", "toy.npz", "--configs", "cfg",
             "--models", "seq2seq-asl", "linear", "--results", "res", "--latency-repeats", "5"]
@@ -122,6 +123,7 @@ def test_benchmark_end_to_end_and_resumes(workdir: Path, capsys, monkeypatch) ->
     assert_one_line_error(unknown, "nosuchmodel")
 
 
+@pytest.mark.slow
 def test_ablate_subset_writes_one_table(workdir: Path, capsys, monkeypatch) -> None:
     proc = bench("ablate", "--dataset", "toy", "--data", "toy.npz", "--configs", "cfg", "--results", "res",
                  "--variants", "gate-off", "phase-sincos", cwd=workdir)
@@ -135,6 +137,7 @@ def test_ablate_subset_writes_one_table(workdir: Path, capsys, monkeypatch) -> N
                                      "--configs", "cfg", "--variants", "bogus"), "bogus")
 
 
+@pytest.mark.slow
 def test_two_sweep_workers_share_the_default_storage(workdir: Path, capsys, monkeypatch) -> None:
     import optuna
 
@@ -195,6 +198,7 @@ decimate = [1, 4]
 """
 
 
+@pytest.mark.slow
 def test_budgeted_sweep_rejects_before_training_and_writes_the_measured_front(workdir: Path, capsys,
                                                                               monkeypatch) -> None:
     from flapinv.bench.front import dominated

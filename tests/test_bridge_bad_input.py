@@ -267,6 +267,7 @@ def answered(ap: Autopilot, sp_ms: int, n_wings: int = 2) -> bool:
     return ap.wait(lambda: ap.answers()[sp_ms] >= n_wings)
 
 
+@pytest.mark.slow
 def test_bad_content_of_every_field_is_rejected_counted_and_good_setpoints_answered(udp_bridge) -> None:
     core, link, ap = udp_bridge
     ap.send_good("SYSTEM_TIME", ap.ms())
@@ -325,6 +326,7 @@ def bad_phase(ap: Autopilot, seconds: float, send: Callable[[int, int], None]) -
     return used
 
 
+@pytest.mark.slow
 def test_failsafe_is_entered_on_bad_setpoints_or_bad_state_and_left_on_good_ones(udp_bridge) -> None:
     core, link, ap = udp_bridge
     ap.send_good("SYSTEM_TIME", ap.ms())
@@ -367,6 +369,7 @@ def test_failsafe_is_entered_on_bad_setpoints_or_bad_state_and_left_on_good_ones
     assert not link.endpoint.errors
 
 
+@pytest.mark.slow
 def test_cli_bridge_survives_a_zero_quaternion_and_shows_the_counter(tmp_path: Path) -> None:
     """The issue's reproduction: rc 2 after one ATTITUDE_QUATERNION q = 0 and a setpoint."""
     port = free_port()

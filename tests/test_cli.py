@@ -11,6 +11,8 @@ from flapinv.data.npz_format import save_dataset
 
 from conftest import assert_one_line_error, flapinv, make_toy_dataset
 
+pytestmark = pytest.mark.slow  # every test starts the flapinv command in a subprocess, most also train
+
 TOY_CONFIG = """
 dataset = "toy"
 feature_win = 32

@@ -70,6 +70,7 @@ def _one_event_config() -> tuple[bench_air.BenchAirConfig, dict[str, np.ndarray]
     return cfg, p, wing
 
 
+@pytest.mark.slow
 def test_plant_rollout_reproduces_the_bench_air_integrator() -> None:
     cfg, p, wing = _one_event_config()
     res = bench_air.simulate(cfg, 0, params=p, record_truth=True)

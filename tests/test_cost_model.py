@@ -91,6 +91,7 @@ def test_constant_bytes_equal_the_int_model_and_the_compiled_weights(checks, tmp
             assert _section_bytes(root / "c" / "flapinv_weights_s8.c", ".rodata", tmp_path) == cb["total"], name
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not have_arm_toolchain(), reason="arm-none-eabi-gcc not installed")
 def test_kernel_ram_equals_the_compiled_buffers(checks, tmp_path: Path) -> None:
     for name, (root, _, im, _) in checks.items():
@@ -131,6 +132,7 @@ def test_every_path_and_target_has_fitted_coefficients() -> None:
             assert cost_model.FIT_ERROR[(path, target)] <= PREDICTION_TOLERANCE
 
 
+@pytest.mark.slow
 @needs_qemu
 @pytest.mark.parametrize("target", cost_model.TARGETS)
 def test_predicted_instructions_are_within_tolerance_of_qemu(checks, target: str, tmp_path: Path) -> None:

@@ -136,6 +136,7 @@ def dec_export(tmp_path_factory) -> DecimatedExport:
     return DecimatedExport(tmp_path_factory.mktemp("decimated"))
 
 
+@pytest.mark.slow
 def test_deploy_form_and_onnx_match_the_training_model(dec_export: DecimatedExport) -> None:
     d = dec_export
     ref = reference_predict(d.model, d.fnorm, d.tnorm, d.windows)
@@ -154,6 +155,7 @@ def test_c_paths_on_decimated_windows(dec_export: DecimatedExport) -> None:
     assert np.array_equal(d.kernel.infer("s8", d.model_x).view(np.uint32), g.view(np.uint32))
 
 
+@pytest.mark.slow
 @needs_gcc
 @pytest.mark.parametrize("reverse_input", [True, False])
 def test_c_streaming_front_end_equals_batch_and_numpy_bit_for_bit(tmp_path: Path, reverse_input: bool) -> None:
@@ -169,6 +171,7 @@ def test_c_streaming_front_end_equals_batch_and_numpy_bit_for_bit(tmp_path: Path
     assert np.array_equal(ring.view(np.uint32), d.kernel.infer("f32", d.model_x[:8]).view(np.uint32))
 
 
+@pytest.mark.slow
 def test_decimating_run_trains_and_evaluates_at_instants_common_with_other_runs(toy_dataset, tmp_path: Path) -> None:
     from flapinv.train import run_dir as rd
     from flapinv.train.config import config_from_dict

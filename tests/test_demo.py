@@ -15,6 +15,8 @@ from flapinv.demo.report import Block, to_html, to_markdown
 from flapinv.demo.stages import Command, Runner, Stage
 from flapinv.errors import FlapinvError
 
+pytestmark = pytest.mark.slow  # stages run in subprocesses; one renders the report in Chromium
+
 
 def _writer(path: Path, text: str) -> Command:
     return Command((sys.executable, "-c", f"import pathlib; pathlib.Path({str(path)!r}).write_text({text!r})"))

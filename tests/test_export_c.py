@@ -53,12 +53,14 @@ def built(request, tmp_path_factory) -> Built:
     return Built(VARIANTS[request.param], tmp_path_factory.mktemp(request.param))
 
 
+@pytest.mark.slow
 @needs_gcc
 def test_c_fp32_matches_pytorch_within_1e_4(built: Built) -> None:
     ref = reference_predict(built.model, built.fnorm, built.tnorm, built.windows)
     assert np.abs(built.kernel.infer("f32", built.windows) - ref).max() <= 1e-4
 
 
+@pytest.mark.slow
 @needs_gcc
 def test_c_int8_is_bit_identical_to_golden(built: Built) -> None:
     g = golden.run_int8(built.im, built.windows)
@@ -66,6 +68,7 @@ def test_c_int8_is_bit_identical_to_golden(built: Built) -> None:
     assert np.array_equal(c.view(np.uint32), g.view(np.uint32))
 
 
+@pytest.mark.slow
 @needs_gcc
 def test_int8_tracks_fp32(built: Built) -> None:
     ref = reference_predict(built.model, built.fnorm, built.tnorm, built.windows)
@@ -74,6 +77,7 @@ def test_int8_tracks_fp32(built: Built) -> None:
     assert err.mean() < 0.1 * spread
 
 
+@pytest.mark.slow
 @needs_gcc
 def test_golden_saturates_instead_of_wrapping_on_extreme_input(built: Built) -> None:
     wild = built.windows[:4].copy()
@@ -85,12 +89,14 @@ def test_golden_saturates_instead_of_wrapping_on_extreme_input(built: Built) -> 
     assert np.array_equal(built.kernel.infer("s8", wild).view(np.uint32), g.view(np.uint32))
 
 
+@pytest.mark.slow
 def test_emitted_c_is_deterministic(built: Built, tmp_path: Path) -> None:
     c_emitter.emit_c(tmp_path / "again", built.deployed, {"reverse_input": True}, built.im)
     for p in sorted(built.c_dir.iterdir()):
         assert (tmp_path / "again" / p.name).read_bytes() == p.read_bytes(), p.name
 
 
+@pytest.mark.slow
 @needs_gcc
 def test_sanitized_harness_runs_all_paths_and_the_ring_buffer(tmp_path: Path) -> None:
     b = Built(VARIANTS["paper"], tmp_path, seed=3)
@@ -105,6 +111,7 @@ def test_sanitized_harness_runs_all_paths_and_the_ring_buffer(tmp_path: Path) ->
     assert np.array_equal(ring, b.kernel.infer("f32", x))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not c_harness.have_compiler(c_harness.ARM_CC), reason="arm-none-eabi-gcc not installed")
 def test_cortex_m4f_build_is_warning_free(built: Built, tmp_path: Path) -> None:
     sizes = c_harness.compile_arm(built.c_dir, tmp_path / "obj")
@@ -161,6 +168,7 @@ def test_unsupported_c_options_are_rejected(tmp_path: Path) -> None:
 
 
 
+@pytest.mark.slow
 @needs_gcc
 @pytest.mark.parametrize("method", ["percentile", "entropy"])
 def test_other_calibration_methods_stay_bit_exact(method: str, tmp_path: Path) -> None:
@@ -170,6 +178,7 @@ def test_other_calibration_methods_stay_bit_exact(method: str, tmp_path: Path) -
     assert np.array_equal(b.kernel.infer("s8", b.windows).view(np.uint32), g.view(np.uint32))
 
 
+@pytest.mark.slow
 @needs_gcc
 def test_ring_buffer_in_forward_order(tmp_path: Path) -> None:
     b = Built(VARIANTS["no_asl"], tmp_path, seed=8, reverse_input=False)

@@ -72,6 +72,7 @@ def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
     return a.shape == b.shape and bool(np.array_equal(a.view(np.uint32), b.view(np.uint32)))
 
 
+@pytest.mark.slow
 @needs_gcc
 @pytest.mark.parametrize("kernel", KERNELS)
 def test_host_kernels_are_bit_identical_to_golden(export: Export, kernel: str, tmp_path: Path) -> None:
@@ -81,6 +82,7 @@ def test_host_kernels_are_bit_identical_to_golden(export: Export, kernel: str, t
     assert _same_bits(k.infer("s8", export.windows), export.golden)
 
 
+@pytest.mark.slow
 @needs_gcc
 def test_fast_path_is_clean_under_sanitizers(tmp_path: Path) -> None:
     e = Export("per_bin_freqs_nyquist_t3", tmp_path / "e", n_windows=3)
@@ -120,6 +122,7 @@ def test_auto_kernel_is_fast_on_dsp_cores_only(tmp_path: Path) -> None:
     assert resolve_s8_kernel(c, "host", "fast") == "fast" and resolve_s8_kernel(c, "cortex-m4", "ref") == "ref"
 
 
+@pytest.mark.slow
 @needs_qemu
 @pytest.mark.parametrize("target", ARM_TARGETS)
 def test_firmware_kernels_are_bit_identical_to_golden(export: Export, target: str, tmp_path: Path) -> None:
@@ -133,6 +136,7 @@ def test_firmware_kernels_are_bit_identical_to_golden(export: Export, target: st
     assert counts["fast"] < counts["ref"] / 2
 
 
+@pytest.mark.slow
 @needs_qemu
 def test_fast_path_needs_at_most_3_instructions_per_mac_at_hidden_32(tmp_path: Path) -> None:
     e = Export(H32, tmp_path / "e", n_windows=2)
@@ -194,6 +198,7 @@ def _rq_cases() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return (np.array(acc[:n], np.int64), np.array(mult[:n], np.int64), np.array(shift[:n], np.int64))
 
 
+@pytest.mark.slow
 @needs_qemu
 @pytest.mark.parametrize("target", ARM_TARGETS)
 def test_assembly_requantization_is_exact_for_every_shift(target: str, tmp_path: Path) -> None:

@@ -18,6 +18,8 @@ from flapinv.export.cli import main
 from flapinv.train.config import config_from_dict
 from flapinv.train.trainer import train
 
+pytestmark = pytest.mark.slow  # every test but one needs the module's trained run
+
 SMALL_MODEL = {"enc_embedding_size": 6, "enc_hidden_size": 12, "dec_embedding_size": 6, "dec_hidden_size": 12,
                "asl": {"freq_threshold": 100.0}}
 

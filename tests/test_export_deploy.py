@@ -97,6 +97,7 @@ def onnx_model() -> tuple[onnx.ModelProto, torch.nn.Module, Normalizer, Normaliz
     return proto, model, fnorm, tnorm
 
 
+@pytest.mark.slow
 def test_onnx_fp32_is_valid_opset17plus_with_metadata(onnx_model) -> None:
     proto, *_ = onnx_model
     onnx.checker.check_model(proto, full_check=True)
@@ -113,6 +114,7 @@ def test_onnx_fp32_is_valid_opset17plus_with_metadata(onnx_model) -> None:
     assert all(vi.type.tensor_type.HasField("shape") for vi in proto.graph.value_info)
 
 
+@pytest.mark.slow
 def test_onnxruntime_matches_pytorch_within_1e_5(onnx_model) -> None:
     proto, model, fnorm, tnorm = onnx_model
     rng = np.random.default_rng(6)
@@ -122,12 +124,14 @@ def test_onnxruntime_matches_pytorch_within_1e_5(onnx_model) -> None:
     assert np.abs(out - reference_predict(model, fnorm, tnorm, windows)).max() <= 1e-5
 
 
+@pytest.mark.slow
 def test_onnx_export_is_byte_identical(onnx_model) -> None:
     proto, model, fnorm, tnorm = onnx_model
     again = onnx_export.export_fp32(deploy(model, fnorm, tnorm), {"flapinv.output_units": "rad", "b": "c"})
     assert again.SerializeToString(deterministic=True) == proto.SerializeToString(deterministic=True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["minmax", "percentile", "entropy"])
 def test_onnx_int8_quantizes_matmuls_and_reports_float_ops(onnx_model, method: str) -> None:
     from flapinv.export import quantize

@@ -28,6 +28,7 @@ pytestmark = [
     pytest.mark.skipif(not have_arm_toolchain(), reason="arm-none-eabi-gcc/arm-none-eabi-size not installed "
                        "(Debian gcc-arm-none-eabi, libnewlib-arm-none-eabi)"),
     pytest.mark.skipif(not have_qemu(), reason="qemu-system-arm not installed (Debian qemu-system-arm)"),
+    pytest.mark.slow,  # trains and exports, builds firmware and runs it in QEMU
 ]
 OVERSIZED_MODEL = {"enc_embedding_size": 16, "enc_hidden_size": 64, "dec_embedding_size": 16, "dec_hidden_size": 64}
 

@@ -18,6 +18,8 @@ from flapinv.firmware_sim.cli import main as fw_main
 from flapinv.firmware_sim.report import firmware_report
 from flapinv.firmware_sim.run import run_firmware
 
+pytestmark = pytest.mark.slow  # every test needs the session's trained and exported embedded model
+
 ARM_TARGETS = ("cortex-m4", "cortex-m7")
 
 needs_arm = pytest.mark.skipif(not have_arm_toolchain(), reason="arm-none-eabi-gcc/arm-none-eabi-size not installed "

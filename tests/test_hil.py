@@ -75,6 +75,7 @@ def short_fixture(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_recording_is_byte_identical_and_lockstep_replay_bit_identical(short_fixture: Path, tmp_path: Path) -> None:
     again = tmp_path / "step"
     record_fixture(again, MODEL, AutopilotConfig(scenario="step-roll", duration=1.0), progress=False)
@@ -86,6 +87,7 @@ def test_recording_is_byte_identical_and_lockstep_replay_bit_identical(short_fix
     assert a["bridge"] == b["bridge"]
 
 
+@pytest.mark.slow
 def test_a_changed_model_fails_the_replay_with_a_readable_diff(short_fixture: Path, tmp_path: Path) -> None:
     model = onnx.load(str(MODEL))
     init = max(model.graph.initializer, key=lambda t: np.prod(t.dims))
@@ -99,6 +101,7 @@ def test_a_changed_model_fails_the_replay_with_a_readable_diff(short_fixture: Pa
     assert "REGRESSION" in proc.stdout and "FLAPINV_WING_KINEMATICS" in proc.stdout and "golden" in proc.stdout
 
 
+@pytest.mark.slow
 def test_faults_are_counted_and_survived(short_fixture: Path) -> None:
     corrupt = replay(short_fixture, ReplayOptions(lockstep=True, inject="corrupt=0.2", seed=1))
     assert corrupt["bridge"]["bad_frames"] == corrupt["injected"]["corrupt"] > 0
@@ -111,6 +114,7 @@ def test_faults_are_counted_and_survived(short_fixture: Path) -> None:
     assert s["bridge"]["commands"] > 0.5 * s["bridge"]["setpoints"] > 0
 
 
+@pytest.mark.slow
 def test_heartbeat_loss_triggers_failsafe_within_timeout_and_recovers() -> None:
     timeout_s = open_fixture(FIXTURES / "hover").meta["bridge"]["heartbeat_timeout_s"]
     s = replay(FIXTURES / "hover", ReplayOptions(lockstep=True, inject="heartbeat-loss=10.5:4", duration_s=20))
@@ -125,12 +129,14 @@ def test_heartbeat_loss_triggers_failsafe_within_timeout_and_recovers() -> None:
     assert lossy["bridge"]["failsafe_times_us"][0] / 1e6 == pytest.approx(4.98 + 0.25, abs=0.011)
 
 
+@pytest.mark.slow
 def test_realtime_replay_over_udp_loses_no_command() -> None:
     s = replay(FIXTURES / "hover", ReplayOptions(lockstep=False, rate=1.0, duration_s=6.0))
     assert s["missing_commands"] == 0 and s["golden"]["differences"] == [] and s["ok"]
     assert s["latency_ms"]["n"] == s["bridge"]["setpoints"] > 250
 
 
+@pytest.mark.slow
 def test_fuzzed_frames_are_all_counted_and_control_continues() -> None:
     mod = dialect.load()
     core = build_bridge(MODEL, "pair", BridgeConfig())
@@ -184,6 +190,7 @@ def test_fuzzed_frames_are_all_counted_and_control_continues() -> None:
         link.close()
 
 
+@pytest.mark.slow
 def test_mavproxy_routes_autopilot_and_bridge_and_its_tlog_reads_back(tmp_path: Path) -> None:
     from pymavlink import mavutil
 
@@ -224,6 +231,7 @@ def test_mavproxy_routes_autopilot_and_bridge_and_its_tlog_reads_back(tmp_path: 
     assert own.recv_match(type="FLAPINV_WING_KINEMATICS") is not None
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("args,needle", [
     (["hil", "replay", "nowhere"], "not a HIL fixture"),
     (["hil", "replay", str(FIXTURES / "gust"), "--inject", "drop=7"], "--inject: 'drop=7'"),

@@ -14,6 +14,7 @@ from flapinv.mavlink_bridge.replay import ReplayOptions, replay
 FIXTURES = Path(__file__).resolve().parents[1] / "hil_fixtures"
 
 
+@pytest.mark.slow
 def test_realtime_replay_runs_the_bridge_in_its_own_pinned_process() -> None:
     s = replay(FIXTURES / "step-roll", ReplayOptions(lockstep=False, rate=1.0, duration_s=3.0, profile=True))
     assert s["ok"] and s["golden"]["differences"] == [] and s["missing_commands"] == 0
@@ -28,6 +29,7 @@ def test_realtime_replay_runs_the_bridge_in_its_own_pinned_process() -> None:
     assert child["gc"]["collections"] >= 0 and child["process_cpu_s"] > 0
 
 
+@pytest.mark.slow
 def test_a_bridge_process_that_cannot_start_is_a_one_line_error(monkeypatch) -> None:
     def start(spec, timeout_s=300.0):
         spec = dict(spec, vehicle="no-such-vehicle")

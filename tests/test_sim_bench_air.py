@@ -19,6 +19,7 @@ def small():
     return build(SMALL, seed=7)
 
 
+@pytest.mark.slow
 def test_small_build_structure(small) -> None:
     ds = small
     assert ds.name == "bench-air" and ds.fs == 5000.0 and len(ds) == 4
@@ -39,6 +40,7 @@ def test_small_build_structure(small) -> None:
     assert 0.2 < np.abs(k[:, 0]).max() <= np.pi / 6 + 0.05 and np.abs(k[:, 2]).max() > 0.1
 
 
+@pytest.mark.slow
 def test_other_seed_gives_other_data(small) -> None:
     # (Same seed → identical arrays is checked on the full datasets in test_sim_datasets.py.)
     other = build(SMALL, seed=8)
@@ -78,6 +80,7 @@ def test_invalid_config_is_rejected() -> None:
         BenchAirConfig(bw_k=(0.0, 1.5))
 
 
+@pytest.mark.slow
 def test_wagner_lag_lowers_the_circulatory_force() -> None:
     # Jones' Φ(s) ≤ 1: lagged circulation can only reduce the force build-up after reversals.
     from flapinv.sim.bench_air import simulate

@@ -22,6 +22,7 @@ def oil():
     return build_dataset("oil-bayiz", seed=3407)
 
 
+@pytest.mark.slow
 def test_bench_air_full(bench_air) -> None:
     ds = bench_air
     assert len(ds) == 153 and ds.fs == 5000.0
@@ -32,6 +33,7 @@ def test_bench_air_full(bench_air) -> None:
     json.dumps(ds.metadata())
 
 
+@pytest.mark.slow
 def test_oil_bayiz_full(oil) -> None:
     ds = oil
     assert len(ds) == 548 and ds.fs == 25.0 and ds.n_force_channels == 5
@@ -42,6 +44,7 @@ def test_oil_bayiz_full(oil) -> None:
     json.dumps(ds.metadata())
 
 
+@pytest.mark.slow
 def test_same_seed_gives_identical_arrays(bench_air, oil) -> None:
     for ds in (bench_air, oil):
         again = build_dataset(ds.name, seed=3407)
@@ -51,6 +54,7 @@ def test_same_seed_gives_identical_arrays(bench_air, oil) -> None:
             assert a.params == b.params
 
 
+@pytest.mark.slow
 def test_another_seed_gives_different_data(oil) -> None:
     other = build_dataset("oil-bayiz", seed=3408)
     assert all(np.array_equal(a.kinematics, b.kinematics) for a, b in zip(oil.events, other.events))

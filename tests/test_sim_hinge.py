@@ -37,6 +37,7 @@ def integrate(wing: PassiveWing, q: np.ndarray, qd: np.ndarray, phi_d: float, dt
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_jacobi_integral_is_conserved_without_fluid_and_damping() -> None:
     # With φ̇ = Ω constant and nothing dissipative, L = T − V has no explicit time dependence
     # (the rig is axisymmetric about the stroke axis), so h = T2 − T0 + V is conserved.
@@ -70,6 +71,7 @@ def test_jacobi_integral_is_conserved_without_fluid_and_damping() -> None:
     assert np.all(np.ptp(t2, axis=0) > 0.1 * scale)  # the motion is far from trivial
 
 
+@pytest.mark.slow
 def test_pitch_natural_frequency_includes_added_inertia_and_gravity() -> None:
     # Small pitch oscillation about the leading edge in still air: ω² = (k_ψ + g·S_y)/(I_yy + I_add),
     # half-ellipse c = 2c_max√(r̂(1−r̂)): I_yy = σ/3·∫c³, S_y = σ/2·∫c², I_add = 9πρ/128·∫c⁴.

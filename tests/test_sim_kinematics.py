@@ -95,6 +95,7 @@ def test_servo_acceleration_limit_is_respected() -> None:
     assert np.abs(acc).max() <= 500.0 * (1 + 1e-9)
 
 
+@pytest.mark.slow
 def test_bench_air_stroke_follows_the_servo_prediction() -> None:
     # Noise-free rig, sine command: after the ramp the measured φ is the servo's steady response.
     cfg = BenchAirConfig(

@@ -95,6 +95,7 @@ def ideal_run():
     return cfg, simulate(cfg, 21, params=p, record_truth=True)
 
 
+@pytest.mark.slow
 def test_tared_cell_sum_equals_the_vertical_load(ideal_run) -> None:
     # ΣR = m z̈_cg − F_fluid,z (docs/physics.md §3.2), with m z_cg = mx sinθ − my cosθ cosψ.
     cfg, res = ideal_run
@@ -113,6 +114,7 @@ def test_tared_cell_sum_equals_the_vertical_load(ideal_run) -> None:
         assert np.allclose(res.cells[:length, i], res.truth["cells_clean"][:length, i])
 
 
+@pytest.mark.slow
 def test_mirrored_stroke_mirrors_moments_and_keeps_vertical_force(ideal_run) -> None:
     _, res = ideal_run
     length = int(res.params["length"][0])
@@ -129,6 +131,7 @@ def test_mirrored_stroke_mirrors_moments_and_keeps_vertical_force(ideal_run) -> 
     assert np.allclose(c[:, 2], c[:, 0][:, [3, 2, 1, 0]], atol=1e-9 * np.abs(c[:, 0]).max())
 
 
+@pytest.mark.slow
 def test_no_stroke_gives_no_reading() -> None:
     cfg = BenchAirConfig(n_events=1, min_length=550, max_length=550, stroke_amplitude=(0.0, 0.0))
     cfg = cfg.without_sensor_errors()

@@ -31,6 +31,7 @@ class Crash(RuntimeError):
     pass
 
 
+@pytest.mark.slow
 def test_train_writes_run_dir_and_beats_training_mean(toy_dataset, tmp_path: Path) -> None:
     run = tmp_path / "run"
     res = train(small_config(), toy_dataset, run, progress=False)
@@ -47,6 +48,7 @@ def test_train_writes_run_dir_and_beats_training_mean(toy_dataset, tmp_path: Pat
     assert out["n_parameters"] > 0 and out["latency_batch1"]["p50_ms"] > 0
 
 
+@pytest.mark.slow
 def test_killed_run_resumes_to_identical_weights(toy_dataset, tmp_path: Path) -> None:
     cfg = small_config(n_epochs=4)
     train(cfg, toy_dataset, tmp_path / "straight", progress=False)
@@ -68,6 +70,7 @@ def test_killed_run_resumes_to_identical_weights(toy_dataset, tmp_path: Path) ->
     assert (tmp_path / "straight" / "metrics.jsonl").read_text().count("\n") == 4
 
 
+@pytest.mark.slow
 def test_early_stopping_counts_epochs_without_real_improvement(toy_dataset, tmp_path: Path) -> None:
     res = train(small_config(n_epochs=20, patience=2, patience_tolerance=10.0), toy_dataset,
                 tmp_path / "r", progress=False)
@@ -75,6 +78,7 @@ def test_early_stopping_counts_epochs_without_real_improvement(toy_dataset, tmp_
     assert res.stopped_early and res.epochs_run == 3
 
 
+@pytest.mark.slow
 def test_same_seed_same_weights_other_seed_differs(toy_dataset, tmp_path: Path) -> None:
     cfg = small_config(n_epochs=1)
     train(cfg, toy_dataset, tmp_path / "a", progress=False)

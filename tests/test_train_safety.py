@@ -178,6 +178,7 @@ def poison(monkeypatch):
     return make
 
 
+@pytest.mark.slow
 def test_nan_training_loss_stops_with_one_line_error_and_resumable_run_dir(toy_dataset, tmp_path: Path,
                                                                            poison) -> None:
     cfg = small(n_epochs=3)
@@ -214,6 +215,7 @@ def test_overflowing_regularizer_stops_at_the_first_batch(toy_dataset, tmp_path:
 
 # --- item 5: the resume state is one atomic unit -----------------------------------------------------------
 
+@pytest.mark.slow
 def test_crash_between_state_tensors_and_trainer_json_resumes_exactly(toy_dataset, tmp_path: Path,
                                                                       monkeypatch) -> None:
     cfg = small(n_epochs=4)
@@ -338,6 +340,7 @@ def test_atomic_dir_failure_keeps_the_old_folder(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x"] and (out / "old.txt").read_text() == "old"
 
 
+@pytest.mark.slow
 def test_export_removes_temp_folders_left_by_killed_exports(toy_dataset, tmp_path: Path) -> None:
     data = tmp_path / "toy.npz"
     save_dataset(toy_dataset, data)
