@@ -26,7 +26,7 @@ def test_realtime_replay_runs_the_bridge_in_its_own_pinned_process() -> None:
     assert child["inference"] == "onnxruntime"
     assert {"mav-loop", "mav-reader"} <= {k.split("#")[0] for k in child["thread_cpu_s"]}
     assert child["stages_us"]["control"]["n"] == s["bridge"]["commands"]
-    assert child["gc"]["collections"] >= 0 and child["process_cpu_s"] > 0
+    assert set(child["gc"]) == {"collections", "max_ms", "total_ms"} and child["process_cpu_s"] > 0
 
 
 @pytest.mark.slow
