@@ -11,14 +11,15 @@ folder or an existing fixture is replaced, never a user's file or other folder.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
+from flapinv.atomic import atomic_dir
 from flapinv.digest import sha256_file
 from flapinv.errors import FlapinvError
 from flapinv.mavlink_bridge.autopilot import AutopilotConfig, AutopilotSim
@@ -59,31 +60,6 @@ def check_out(out: Path) -> None:
         raise FlapinvError(f"--out {out}: {parent} is a file, not a folder; choose another path")
 
 
-def _make_tmp(out: Path) -> Path:
-    """The temporary folder the fixture is built in (next to ``out``); one-line error if it
-    cannot be created."""
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    except OSError as exc:
-        raise FlapinvError(f"--out {out}: cannot create the fixture folder ({exc.strerror}); "
-                           "choose a writable folder") from None
-    tmp.chmod(0o755)
-    return tmp
-
-
-def _move_into_place(tmp: Path, out: Path) -> None:
-    """Rename the finished fixture ``tmp`` onto ``out``; an old fixture there is set aside under a
-    name unique to this recording (never another file) and removed afterwards."""
-    if not out.exists():
-        tmp.rename(out)
-        return
-    old = tmp.with_name(tmp.name + ".old")
-    out.rename(old)
-    tmp.rename(out)
-    shutil.rmtree(old)
-
-
 def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: BridgeConfig | None = None,
                    command: str = "", progress: bool = True) -> dict[str, Any]:
     """Record one fixture into ``out`` (checked by :func:`check_out`, replaced atomically); returns
@@ -100,8 +76,12 @@ def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: B
                                      system=autopilot.bridge_system, component=autopilot.bridge_component,
                                      setpoint_hz=autopilot.setpoint_hz)
     sim = AutopilotSim(autopilot)
-    tmp = _make_tmp(out)
-    try:
+    with contextlib.ExitStack() as stack:
+        try:
+            tmp = stack.enter_context(atomic_dir(out))  # built aside, swapped onto ``out`` when complete
+        except OSError as exc:
+            raise FlapinvError(f"--out {out}: cannot create the fixture folder ({exc.strerror}); "
+                               "choose a writable folder") from None
         shutil.copy(model, tmp / MODEL_FILE)
         core = build_bridge(tmp / MODEL_FILE, autopilot.vehicle, bridge_cfg)
         tlog = TlogWriter(tmp / SESSION)
@@ -136,10 +116,6 @@ def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: B
             "command": command,
         }
         write_meta(tmp, meta)
-        _move_into_place(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return meta
 
 
