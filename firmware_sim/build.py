@@ -228,7 +228,8 @@ def worst_case_stack(obj_dir: Path, root: str = "reset_c") -> dict[str, Any]:
             return 0, ()
         if fn not in frames:
             unaccounted.add(fn)
-        best, best_path = 0, ()
+        best = 0
+        best_path: tuple[str, ...] = ()
         for callee in calls.get(fn, ()):
             d, p = depth(callee, path + (fn,))
             if d > best:

@@ -50,7 +50,7 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
     elif tp is type(None):
         if value is None:
             return None
-    elif dataclasses.is_dataclass(tp):
+    elif isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value
         if isinstance(value, dict):

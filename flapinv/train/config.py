@@ -184,7 +184,8 @@ def config_from_dict(raw: dict[str, Any], source: str = "config", preset: str | 
     for key, value in raw.items():
         if hints[key] is float and not -_FLOAT_MAX <= value <= _FLOAT_MAX:
             raise FlapinvError(f"{source}: {key} = {value} must be a finite number")
-    cfg = TrainConfig(**{k: (float(v) if hints[k] is float else v) for k, v in raw.items()})
+    fields: dict[str, Any] = {k: (float(v) if hints[k] is float else v) for k, v in raw.items()}
+    cfg = TrainConfig(**fields)
     cfg.validate(source)
     return cfg
 
