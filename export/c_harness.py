@@ -47,8 +47,8 @@ def sources(c_dir: Path) -> list[str]:
 
 def build_shared(c_dir: Path, lib: Path, cc: str = "gcc", extra: tuple[str, ...] = ()) -> Path:
     """Compile every ``.c`` of ``c_dir`` into a shared library for ctypes."""
-    run_tool([cc, *HOST_FLAGS, *extra, "-fPIC", "-shared", "-I", str(c_dir), *sources(c_dir), "-o", str(lib), "-lm"],
-         f"host C build of {c_dir}")
+    run_tool([cc, *HOST_FLAGS, *extra, "-fPIC", "-shared", "-I", str(c_dir), *sources(c_dir), "-o", str(lib),
+              "-lm"], f"host C build of {c_dir}")
     return lib
 
 
@@ -57,7 +57,7 @@ def build_harness(c_dir: Path, exe: Path, cc: str = "gcc", extra: tuple[str, ...
     harness = resources.files("flapinv.export") / "c_src" / "harness" / "harness_main.c"
     with resources.as_file(harness) as main:
         run_tool([cc, *HOST_FLAGS, *extra, "-I", str(c_dir), *sources(c_dir), str(main), "-o", str(exe), "-lm"],
-             f"C harness build of {c_dir}")
+                 f"C harness build of {c_dir}")
     return exe
 
 

@@ -140,8 +140,8 @@ def build_firmware(export_dir: Path, target: str, out_dir: Path, path_kind: str 
             raise FlapinvError("--target host: no C compiler (gcc) found; install gcc")
         exe = out / "firmware-host"
         run_tool([cc, *COMMON_FLAGS, *_defines(path_kind, rate, budget, True, kind), *includes, *kernel,
-              str(fw / "src" / "fw_main.c"), str(fw / "src" / "hal_host.c"), "-o", str(exe), "-lm"],
-             f"host firmware build of {export_dir}")
+                  str(fw / "src" / "fw_main.c"), str(fw / "src" / "hal_host.c"), "-o", str(exe), "-lm"],
+                 f"host firmware build of {export_dir}")
         return FirmwareImage(exe, target, path_kind, Path(export_dir), rate, budget, s8_kernel=kind)
     if not have_arm_toolchain():
         raise FlapinvError(f"--target {target}: {ARM_CC} not found; install gcc-arm-none-eabi and "
@@ -157,8 +157,8 @@ def build_firmware(export_dir: Path, target: str, out_dir: Path, path_kind: str 
     for src in sources:
         obj = out / (Path(src).stem + ".o")
         run_tool([ARM_CC, *COMMON_FLAGS, *budget["cflags"], "-fstack-usage", "-fcallgraph-info=su",
-              *_defines(path_kind, rate, budget, False, kind), *includes, "-c", src, "-o", str(obj)],
-             f"{target} build of {Path(src).name}")
+                  *_defines(path_kind, rate, budget, False, kind), *includes, "-c", src, "-o", str(obj)],
+                 f"{target} build of {Path(src).name}")
         objs.append(str(obj))
     link = [ARM_CC, *budget["cflags"], "-nostartfiles", "-nostdlib", "-Wl,--gc-sections",
             f"-Wl,--defsym=FW_STACK_SIZE={STACK_RESERVE}", "-L", str(fw / "targets"), *objs, "-lm", "-lc", "-lgcc"]
