@@ -74,7 +74,8 @@ class QFC:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return tuple(self.w.shape)  # type: ignore[return-value]
+        rows, cols = self.w.shape
+        return rows, cols
 
     @property
     def w_t64(self) -> np.ndarray:

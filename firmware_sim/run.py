@@ -84,7 +84,8 @@ def run_firmware(image: FirmwareImage, windows: np.ndarray, timeout_s: float = 1
         if proc.returncode != 0:
             why = EXIT_MEANING.get(proc.returncode, (proc.stderr.strip().splitlines() or ["no message"])[0])
             raise FlapinvError(f"{image.target} firmware {image.path.name} exited {proc.returncode}: {why}")
-        raw = np.fromfile(work / "fw_summary.bin", dtype=np.uint64) if (work / "fw_summary.bin").exists() else []
+        summary_bin = work / "fw_summary.bin"
+        raw = np.fromfile(summary_bin, dtype=np.uint64) if summary_bin.exists() else np.zeros(0, np.uint64)
         if len(raw) != len(FW_SUMMARY_FIELDS) or int(raw[0]) != FW_MAGIC:
             raise FlapinvError(f"{image.target} firmware {image.path.name} ended without a valid summary")
         summary = {k: int(v) for k, v in zip(FW_SUMMARY_FIELDS, raw)}

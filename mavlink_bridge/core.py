@@ -288,11 +288,12 @@ class BridgeCore:
         q_ref, rates_ref, thrust = checks.attitude_setpoint(msg)
         self.clock.stamp("SET_ATTITUDE_TARGET", msg.time_boot_ms, now_us)
         fresh = self.config.state_timeout_s * 1e6
-        if any(s is None or now_us - s[0] > fresh for s in (self.attitude_state, self.position_state)):
+        att, posn = self.attitude_state, self.position_state
+        if att is None or posn is None or now_us - att[0] > fresh or now_us - posn[0] > fresh:
             self.stats.stale_setpoints += 1
             return
-        _, q, rates = self.attitude_state
-        _, pos, vel = self.position_state
+        _, q, rates = att
+        _, pos, vel = posn
         wrench = self.attitude.command(q, rates, vel, pos, q_ref, rates_ref, float(pos[2]),
                                        saturated=self.last_saturated)
         weight = self.chain.vehicle.weight

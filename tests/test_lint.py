@@ -24,7 +24,7 @@ def test_ruff_check_finds_nothing() -> None:
     assert proc.returncode == 0, f"ruff check found problems:\n{proc.stdout}{proc.stderr}"
 
 
-@pytest.mark.slow  # about 25 s without a warm .mypy_cache (it reads numpy's and torch's types)
+@pytest.mark.slow  # about 40 s without a warm .mypy_cache (it reads numpy's and torch's types)
 def test_mypy_finds_nothing_in_the_checked_modules() -> None:
     proc = subprocess.run([*_tool("mypy")], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, f"mypy found problems:\n{proc.stdout}{proc.stderr}"

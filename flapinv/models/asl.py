@@ -135,6 +135,8 @@ class AdaptiveSpectrumLayer(nn.Module):
         fs: the dataset's real sampling rate in Hz (sets which bins f_max keeps).
     """
 
+    bin_frequencies: Tensor  # buffer: the kept bins' frequencies in Hz
+
     def __init__(
         self, config: ASLConfig, n_features: int, history_size: int, hidden_size: int, fs: float
     ) -> None:

@@ -114,6 +114,9 @@ def gain_db(h: np.ndarray, freqs_hz: np.ndarray, fs: float) -> np.ndarray:
 class DecimatingFrontEnd(nn.Module):
     """[B, feature_win, F] → [B, model_win, F]: depthwise FIR, stride ``factor``, valid part only."""
 
+    fir: Tensor  # buffers: the low-pass taps and the depthwise conv weight made from them
+    kernel: Tensor
+
     def __init__(self, config: DecimationConfig, n_features: int, feature_win: int, fs: float) -> None:
         super().__init__()
         self.config = config

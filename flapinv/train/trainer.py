@@ -76,7 +76,7 @@ def regularization(cfg: TrainConfig, model: torch.nn.Module) -> torch.Tensor:
     if cfg.regularizer == "none" or cfg.regularization_factor == 0.0:
         return torch.zeros(())
     params = [p for p in model.parameters() if p.requires_grad]
-    total = sum(p.pow(2).sum() for p in params)
+    total = sum((p.pow(2).sum() for p in params), torch.zeros(()))
     return cfg.regularization_factor * total / sum(p.numel() for p in params)
 
 
