@@ -15,6 +15,8 @@ from flapinv.demo.report import Block, to_html, to_markdown
 from flapinv.demo.stages import Command, Runner, Stage
 from flapinv.errors import FlapinvError
 
+pytestmark = pytest.mark.slow  # stages run in subprocesses; one renders the report in Chromium
+
 
 def _writer(path: Path, text: str) -> Command:
     return Command((sys.executable, "-c", f"import pathlib; pathlib.Path({str(path)!r}).write_text({text!r})"))
@@ -40,7 +42,8 @@ def test_stages_are_cached_and_rerun_when_inputs_change(tmp_path: Path) -> None:
     assert sum("cached" in ln for ln in lines) == 3
     lines.clear()
     run.run("second")
-    assert [("cached" in ln) for ln in lines if "[" in ln and ("cached" in ln or "running" in ln)] == [True, False, False]
+    stages = [ln for ln in lines if "[" in ln and ("cached" in ln or "running" in ln)]
+    assert [("cached" in ln) for ln in stages] == [True, False, False]
     lines.clear()
     inp.write_text("x = 2")  # an input changes: that stage and everything after it rerun
     run.run()

@@ -21,12 +21,14 @@ from flapinv.firmware_sim.build import build_firmware, have_arm_toolchain, have_
 from flapinv.firmware_sim.cli import main as fw_main
 from flapinv.firmware_sim.report import BudgetError, check_budget, latency_item, memory_items, recorded_windows
 from flapinv.firmware_sim.run import run_firmware
+
 from conftest import embedded_shape_config, train_and_export
 
 pytestmark = [
     pytest.mark.skipif(not have_arm_toolchain(), reason="arm-none-eabi-gcc/arm-none-eabi-size not installed "
                        "(Debian gcc-arm-none-eabi, libnewlib-arm-none-eabi)"),
     pytest.mark.skipif(not have_qemu(), reason="qemu-system-arm not installed (Debian qemu-system-arm)"),
+    pytest.mark.slow,  # trains and exports, builds firmware and runs it in QEMU
 ]
 OVERSIZED_MODEL = {"enc_embedding_size": 16, "enc_hidden_size": 64, "dec_embedding_size": 16, "dec_hidden_size": 64}
 

@@ -21,15 +21,15 @@ is ever unpickled. Every defect raises a one-line :class:`DataFormatError` namin
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from flapinv.data.dataset import Dataset, Event
+from flapinv.data.dataset import Dataset, Event, check_event_shapes
 from flapinv.data.npz_format import load_npz
+from flapinv.digest import sha256_file
 from flapinv.errors import DataFormatError, FlapinvError
 
 AIR_FORCE_CHANNELS: list[str] = ["F1", "F2", "F3", "F4"]
@@ -45,16 +45,6 @@ MAT_FORCES_KEY = "ds_y_raw"
 # Bayiz & Cheng 2021: trajectories 1–512 for training, 513–548 for testing
 BAYIZ_N_EVENTS = 548
 BAYIZ_N_TRAIN = 512
-_HASH_CHUNK = 1 << 20
-
-
-def sha256_file(path: str | os.PathLike) -> str:
-    """Hex sha256 of a file's bytes (recorded in provenance)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(_HASH_CHUNK), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _source_entry(path: Path) -> dict[str, Any]:
@@ -180,22 +170,8 @@ def _check_list_pair(
         )
     fo, ko = [], []
     for i, (f, k) in enumerate(zip(forces, kin)):
-        if f.shape[1] != len(AIR_FORCE_CHANNELS):
-            raise DataFormatError(
-                f"{fpath}: item {i} has shape {tuple(f.shape)}; expected [T_i, 4] "
-                "(load cells F1..F4 in N)"
-            )
-        if k.shape[1] != 3:
-            raise DataFormatError(
-                f"{kpath}: item {i} has shape {tuple(k.shape)}; expected [T_i, 3] (θ, φ, ψ in rad)"
-            )
-        if f.shape[0] != k.shape[0]:
-            raise DataFormatError(
-                f"{fpath}: event {i} has {f.shape[0]} force samples but {kpath.name} has "
-                f"{k.shape[0]}; each force/kinematics pair must have the same length"
-            )
-        if f.shape[0] == 0:
-            raise DataFormatError(f"{fpath}: event {i} is empty; drop it")
+        check_event_shapes(f, k, len(AIR_FORCE_CHANNELS), str(fpath), kin_where=str(kpath), what=f"event {i}",
+                           rows="T_i", force_note="(load cells F1..F4 in N)", kin_note="(θ, φ, ψ in rad)")
         fo.append(_as_float32(str(fpath), f"event {i}", f))
         ko.append(_as_float32(str(kpath), f"event {i}", k)[:, CLEAN_TO_CANONICAL])
     return fo, ko
@@ -241,7 +217,7 @@ def _check_stacked(
     return f32, k32
 
 
-def _published_split(n: int) -> dict[str, dict[str, list[int]]]:
+def _published_split(n: int) -> dict[str, dict[str, Any]]:
     """Bayiz & Cheng's own split, recorded when the dataset has their 548 trajectories."""
     if n != BAYIZ_N_EVENTS:
         return {}

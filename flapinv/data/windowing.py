@@ -145,8 +145,8 @@ class WindowedEvents:
             )
         self._window_offsets = np.zeros(self.n_events + 1, dtype=np.int64)
         np.cumsum(counts, out=self._window_offsets[1:])
-        events = np.repeat(np.arange(self.n_events, dtype=np.int64), counts)
-        self.index = np.stack([events, np.concatenate(starts)], axis=1)
+        event_ids = np.repeat(np.arange(self.n_events, dtype=np.int64), counts)
+        self.index = np.stack([event_ids, np.concatenate(starts)], axis=1)
         self.index.setflags(write=False)
         if self.reverse_input:
             self._x_steps = np.arange(self.feature_win - 1, -1, -1, dtype=np.int64)
@@ -160,7 +160,7 @@ class WindowedEvents:
         forces: Sequence[np.ndarray],
         kinematics: Sequence[np.ndarray],
         **window_args: Any,
-    ) -> "WindowedEvents":
+    ) -> WindowedEvents:
         """Windows over per-event arrays ``forces[e]`` [L_e, M] and ``kinematics[e]`` [L_e, 3]."""
         if len(forces) != len(kinematics):
             raise FlapinvError(
@@ -175,7 +175,7 @@ class WindowedEvents:
         dataset: Dataset,
         indices: Sequence[int] | None = None,
         **window_args: Any,
-    ) -> "WindowedEvents":
+    ) -> WindowedEvents:
         """Windows over ``dataset`` (or its events at ``indices``, in that order)."""
         events = dataset.events if indices is None else [dataset.events[int(i)] for i in indices]
         return cls(events, **window_args)

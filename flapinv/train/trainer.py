@@ -76,7 +76,7 @@ def regularization(cfg: TrainConfig, model: torch.nn.Module) -> torch.Tensor:
     if cfg.regularizer == "none" or cfg.regularization_factor == 0.0:
         return torch.zeros(())
     params = [p for p in model.parameters() if p.requires_grad]
-    total = sum(p.pow(2).sum() for p in params)
+    total = sum((p.pow(2).sum() for p in params), torch.zeros(()))
     return cfg.regularization_factor * total / sum(p.numel() for p in params)
 
 
@@ -210,10 +210,12 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
     if resume and (run / rd.STATE / STATE_META).exists():
         saved_cfg = rd.read_json(run / rd.CONFIG, "config")
         if saved_cfg != json.loads(json.dumps(cfg.to_dict())):
-            raise FlapinvError(f"{run / rd.CONFIG}: --resume with a different config; use the same config or a new --out")
+            raise FlapinvError(f"{run / rd.CONFIG}: --resume with a different config; "
+                               "use the same config or a new --out")
         saved_data = rd.read_json(run / rd.DATA, "data record")
         if saved_data["fingerprint"] != fingerprint:
-            raise FlapinvError(f"{run / rd.DATA}: --resume on different data (fingerprint mismatch); use the original dataset")
+            raise FlapinvError(f"{run / rd.DATA}: --resume on different data (fingerprint mismatch); "
+                               "use the original dataset")
         meta = _load_state(run, model, opt)
         history = rd.read_metrics(run)[: meta["epoch"]]
     else:
