@@ -74,7 +74,8 @@ def table(rows: dict, seeds: list[int]) -> list[str]:
         for name in LEARNED:
             w, a = (spread([s[name][k] for s in r["seeds"]]) for k in ("wrench", "attitude"))
             cells.append(f"{w[0]:.3f} ± {w[1]:.3f} / {a[0]:.2f} ± {a[1]:.2f}°")
-            ok = all(v[0] <= min(r["qs-inversion"][k], 1.5 * r["lookup"][k]) for v, k in ((w, "wrench"), (a, "attitude")))
+            ok = all(v[0] <= min(r["qs-inversion"][k], 1.5 * r["lookup"][k])
+                     for v, k in ((w, "wrench"), (a, "attitude")))
             verdicts.append(f"{name}: {'yes' if ok else 'no'}")
         lines.append(f"| {vehicle} | {scenario} | " + " | ".join(cells) + " | " + ", ".join(verdicts) + " |")
     lines.append("")
@@ -154,11 +155,13 @@ def main() -> int:
              *table(rows, args.seeds), "",
              f"Pair hover wrench error of the calibrated learned policy: {m:.4f} ± {sd:.4f} "
              f"(spread {100 * sd / m:.1f} % of the mean).", "",
-             "| seed | test median MAE [rad] | round-trip lift error [mN] (mean over events) | force error | moment error |",
+             "| seed | test median MAE [rad] | round-trip lift error [mN] (mean over events) | force error "
+             "| moment error |",
              "|---|---|---|---|---|"]
     for seed, ev in evals.items():
         rt = ev["round_trip"] or {}
-        lines.append(f"| {seed} | {ev['mae_median']:.4f} | {rt.get('lift_error_mN', {}).get('mean', float('nan')):.3f} | "
+        lift = rt.get("lift_error_mN", {}).get("mean", float("nan"))
+        lines.append(f"| {seed} | {ev['mae_median']:.4f} | {lift:.3f} | "
                      f"{100 * rt.get('force_error_rel', {}).get('mean', float('nan')):.1f} % | "
                      f"{100 * rt.get('moment_error_rel', {}).get('mean', float('nan')):.1f} % |")
     text = "\n".join(lines) + "\n"

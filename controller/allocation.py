@@ -409,7 +409,7 @@ class Allocator:
         }
 
 
-def vehicle_problem(vehicle: "VehicleParams", character: "WingCharacter", max_offset: float = math.radians(10.0),
+def vehicle_problem(vehicle: VehicleParams, character: WingCharacter, max_offset: float = math.radians(10.0),
                     change_penalty: float = 1e-3, preference_penalty: float = 1e-4) -> AllocationProblem:
     """The vehicle's allocation problem over u = (lift L_1…L_N in N, stroke offset φ0_1…φ0_N in rad).
 

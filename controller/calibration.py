@@ -42,7 +42,7 @@ class AmplitudeCalibration:
     fitted: Array
 
     @classmethod
-    def fit(cls, truth: Array, predicted: Array, offsets: Array) -> "AmplitudeCalibration":
+    def fit(cls, truth: Array, predicted: Array, offsets: Array) -> AmplitudeCalibration:
         """Isotonic fit of ``predicted`` on ``truth``; raises :class:`FlapinvError` when the answer
         is not finite or does not vary with the amplitude (then it cannot be inverted)."""
         truth, predicted, offsets = (np.asarray(a, dtype=np.float64) for a in (truth, predicted, offsets))

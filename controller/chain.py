@@ -11,6 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
 from flapinv.controller.allocation import (
     AllocationProblem,
     AllocationResult,
@@ -39,7 +40,6 @@ from flapinv.controller.vehicle import (
     VehicleParams,
     vehicle_by_name,
 )
-
 from flapinv.errors import FlapinvError
 
 Array = np.ndarray

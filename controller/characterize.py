@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flapinv.errors import FlapinvError
-from flapinv.sim import bench_air
 from flapinv.controller.plant import Plant, make_context, stroke_input
 from flapinv.controller.vehicle import Mount, VehicleParams, WingUnitParams, unit_axes
+from flapinv.errors import FlapinvError
+from flapinv.sim import bench_air
 
 Array = np.ndarray
 
@@ -50,7 +50,7 @@ class TrainingRanges:
         return self.stroke_offset[1] > self.stroke_offset[0]
 
     @classmethod
-    def from_provenance(cls, config: dict | None) -> "TrainingRanges":
+    def from_provenance(cls, config: dict | None) -> TrainingRanges:
         """From a bench-air provenance config (``data.json`` of a run); defaults when absent."""
         d = bench_air.BenchAirConfig()
         c = config or {}

@@ -16,7 +16,7 @@ import hashlib
 import os
 import subprocess
 import tempfile
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import casadi as ca
@@ -112,7 +112,8 @@ def solver_name(n_vars: int, n_rows: int) -> str:
 
 def cache_dir() -> Path:
     """Where compiled allocators are kept (``$FLAPINV_CACHE``, else ``$XDG_CACHE_HOME/flapinv``)."""
-    root = os.environ.get("FLAPINV_CACHE") or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "flapinv"
+    xdg = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    root = os.environ.get("FLAPINV_CACHE") or xdg / "flapinv"
     return Path(root) / "alloc"
 
 
@@ -257,7 +258,7 @@ def step_name(n_vars: int) -> str:
     return f"flapinv_alloc_step_{n_vars}v"
 
 
-@lru_cache(maxsize=None)
+@cache
 def load_library(n_vars: int) -> ctypes.PyDLL:
     """The generated checked QPs of the allocator's levels (:func:`checked_qp_function`, 0 and 3
     constraint rows) and the whole checked solve (:data:`STEP_C`) compiled into a shared library
@@ -348,7 +349,7 @@ class CQPSolver:
 
     def __call__(self, h: Array, g: Array, lbx: Array, ubx: Array, a: Array | None = None, lba: Array | None = None,
                  uba: Array | None = None, **_warm: Array) -> dict[str, Array]:
-        m, r = self.n_vars, self.n_rows
+        r = self.n_rows
         bh, bg, ba, bl, bu, bx, by = self._in
         bh[:] = np.asarray(h, dtype=np.float64).ravel(order="F")
         bg[:], bx[:], by[:] = g, lbx, ubx

@@ -30,9 +30,9 @@ The predicted elevation and pitch at the same phases are kept to log against the
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 

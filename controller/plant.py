@@ -47,12 +47,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from flapinv.controller.vehicle import VehicleParams, WingModel, build_wing_model
 from flapinv.data.cache import cache_dir
 from flapinv.sim.aero import BodyLoads, QuasiSteadyModel
 from flapinv.sim.frames import body_accelerations, body_rates, wing_axes
 from flapinv.sim.hinge import GRAVITY, wing_reaction
 from flapinv.sim.loadcell import plate_load
-from flapinv.controller.vehicle import VehicleParams, WingModel, build_wing_model
 
 Array = np.ndarray
 

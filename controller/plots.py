@@ -23,7 +23,7 @@ def _figure(rows: int, cols: int = 1, height: float = 2.0):
     return plt, fig, axes[:, 0] if cols == 1 else axes
 
 
-def _title(result: "SimResult") -> str:
+def _title(result: SimResult) -> str:
     m = result.metrics
     return f"{m['scenario']} · {m['controller']} · {m['vehicle']} · seed {m['seed']}"
 
@@ -42,7 +42,7 @@ def _finish(plt, fig, ax, title: str, path: Path, legend_size: int = 8, legend_c
     return path
 
 
-def write_plots(result: "SimResult", out: Path) -> list[Path]:
+def write_plots(result: SimResult, out: Path) -> list[Path]:
     """Write ``attitude.png``, ``wrench.png`` and ``wing_angles.png`` into ``out``."""
     out = Path(out)
     s, b = result.series, result.beats

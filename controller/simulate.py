@@ -48,6 +48,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from flapinv.atomic import write_text_atomic
 from flapinv.controller.allocation import Allocator
 from flapinv.controller.attitude import AttitudeController, euler_to_quat
 from flapinv.controller.chain import build_chain
@@ -66,8 +68,6 @@ from flapinv.controller.vehicle import (
     body_wrench_command_axes,
     vehicle_by_name,
 )
-
-from flapinv.atomic import write_text_atomic
 from flapinv.errors import FlapinvError
 
 Array = np.ndarray

@@ -92,7 +92,7 @@ class WingUnitParams:
     servo_zeta: float = _mid(bench_air.BenchAirConfig.servo_zeta)
     servo_max_accel: float = bench_air.BenchAirConfig.servo_max_accel
 
-    def perturbed(self, rng: np.random.Generator, spread: float) -> "WingUnitParams":
+    def perturbed(self, rng: np.random.Generator, spread: float) -> WingUnitParams:
         """A manufacturing-spread copy: every physical parameter scaled by 1 + U(−spread, spread)
         (rest angles shifted by U(−spread, spread)·5°). Why: the plant's wings should not be
         exactly the nominal wing the templates and baselines were built for."""
@@ -184,7 +184,7 @@ class Mount:
         """+1 for a proper unit, −1 for a mirrored one (moments flip with the mirror)."""
         return float(np.sign(np.linalg.det(self.matrix)))
 
-    def mirrored(self, label: str, normal: int) -> "Mount":
+    def mirrored(self, label: str, normal: int) -> Mount:
         """The mirror image of this unit across the body plane whose normal is axis ``normal``
         (1 = y: left ↔ right; 0 = x: front ↔ rear)."""
         s = np.ones(3)
@@ -247,7 +247,7 @@ class VehicleParams:
     def cell_layout(self) -> CellLayout:
         return CellLayout.square(self.rig.cell_half_side)
 
-    def with_wing_spread(self, seed: int, spread: float) -> "VehicleParams":
+    def with_wing_spread(self, seed: int, spread: float) -> VehicleParams:
         """The same vehicle with each wing perturbed by :meth:`WingUnitParams.perturbed`
         (independent stream per wing from ``seed``)."""
         rngs = np.random.default_rng(seed).spawn(self.n_wings)

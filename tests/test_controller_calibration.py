@@ -24,7 +24,8 @@ def test_calibration_inverts_a_compressed_answer_exactly_at_the_templates() -> N
     np.testing.assert_allclose(cal.amplitude(raw), AMPS, atol=1e-12)
     mid = 0.5 * (raw[3] + raw[4])
     assert cal.amplitude(mid) == pytest.approx(0.5 * (AMPS[3] + AMPS[4]), abs=1e-12)
-    assert cal.amplitude(raw[0] - 0.1) == pytest.approx(AMPS[0]) and cal.amplitude(raw[-1] + 0.1) == pytest.approx(AMPS[-1])
+    assert cal.amplitude(raw[0] - 0.1) == pytest.approx(AMPS[0])
+    assert cal.amplitude(raw[-1] + 0.1) == pytest.approx(AMPS[-1])
     s = cal.summary()
     assert s["slope"] == pytest.approx(0.46, abs=1e-9) and s["intercept_deg"] == pytest.approx(19.0, abs=1e-7)
     assert s["noise_gain"] == pytest.approx(1 / 0.46, rel=1e-9) and s["raw_increasing"]
@@ -52,8 +53,9 @@ def test_an_answer_that_cannot_be_inverted_is_a_clear_error(raw: np.ndarray, mat
 class _Model:
     """A stand-in with the model interface whose answer is known: for each wing of a batch, the
     Berman–Wang stroke (the vehicle's K) at the decoding phases of a steady wing of amplitude
-    0.5·Φ + 0.3 rad (a compressing model), lagging by a tenth of a wingbeat, plus an offset bias. It does not read the windows: the lifts behind each
-    call are queued by the test (the calibration's call first: the template lifts)."""
+    0.5·Φ + 0.3 rad (a compressing model), lagging by a tenth of a wingbeat, plus an offset bias.
+    It does not read the windows: the lifts behind each call are queued by the test (the
+    calibration's call first: the template lifts)."""
 
     def __init__(self, chain, offsets: tuple[float, float]) -> None:
         from flapinv.controller.inverse import ModelInfo

@@ -12,9 +12,9 @@ from flapinv.cli import data_cmd, train_cmd
 from flapinv.cli.argtypes import OneLineParser
 from flapinv.controller import cli as controller_cli
 from flapinv.demo import cli as demo_cli
+from flapinv.errors import FlapinvError
 from flapinv.firmware_sim import cli as firmware_cli
 from flapinv.mavlink_bridge import cli as bridge_cli
-from flapinv.errors import FlapinvError
 
 
 def build_parser() -> argparse.ArgumentParser:

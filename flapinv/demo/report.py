@@ -167,13 +167,15 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
     b.append(_command(f"flapinv firmware run {_rel(p.embedded_export)} --target {FIRMWARE_TARGET} --events test "
                       "--check-budget"))
 
-    b.append(Block("heading", (2, "Controller: the MCU model on bench-air-control, closed loop against the physics plant")))
+    b.append(Block("heading", (2, "Controller: the MCU model on bench-air-control, closed loop against the "
+                                  "physics plant")))
     cev = _read(p.control_run / "eval" / "test.json")
     trip = cev["round_trip"]
     b.append(Block("text", f"The MCU preset trained on bench-air-control (controller-grade data: long steady "
                            f"segments near the vehicle's 12 Hz and K 0.5, offsets, manoeuvres): test median MAE "
                            f"{_f(cev['mae_median'])} rad; force round trip (predicted kinematics through the "
-                           f"physics, {trip['wingbeats']} wingbeats) lift error {trip['lift_error_mN']['mean']:.3f} mN, "
+                           f"physics, {trip['wingbeats']} wingbeats) lift error "
+                           f"{trip['lift_error_mN']['mean']:.3f} mN, "
                            f"force error {100 * trip['force_error_rel']['mean']:.0f} % of the wingbeat-mean force."))
     b.append(_command(f"flapinv train configs/{CONTROL_CONFIG.name} --preset quick --out {_rel(p.control_run)}; "
                       f"flapinv evaluate {_rel(p.control_run)} --round-trip"))

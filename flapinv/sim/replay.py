@@ -53,7 +53,7 @@ def rig_config(config: dict[str, Any] | None) -> BenchAirConfig:
         raise FlapinvError("round trip: the dataset has no bench-air simulator config in its provenance; "
                            "the force replay needs a simulated bench-air dataset")
     names = {f.name for f in dataclasses.fields(BenchAirConfig)}
-    kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in config.items() if k in names}
+    kwargs: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in config.items() if k in names}
     return BenchAirConfig(**kwargs)
 
 
