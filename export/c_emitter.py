@@ -8,7 +8,9 @@ Output folder ``c/``:
   to whole 32-bit words (``int8_model.padded_rows``);
 - ``flapinv_model.h``: dimensions, flags, zero points and per-tensor multipliers as
   macros, ``extern`` declarations of every array, the input/output contract in a comment;
-- ``flapinv_weights_f32.c`` (``flapinv_weights_s8.c``): ``const`` arrays (flash on an MCU).
+- ``flapinv_weights_f32.c`` (``flapinv_weights_s8.c``): ``const`` arrays (flash on an MCU),
+  the first also the calibrated input range ``flapinv_in_lo``/``flapinv_in_hi`` that
+  ``flapinv_check_window`` tests every window against (:func:`input_range`).
 
 Text is generated deterministically (fixed order, shortest round-trip float literals).
 """
@@ -68,6 +70,27 @@ def _declaration(arr: CArray) -> str:
 
 def _f32(t: Any) -> np.ndarray:
     return np.ascontiguousarray(t.detach().numpy() if hasattr(t, "detach") else t, dtype=np.float32)
+
+
+FLT_MAX = float(np.finfo(np.float32).max)
+
+
+def input_range(forces: np.ndarray | None, n_channels: int) -> tuple[np.ndarray, np.ndarray]:
+    """The calibrated input range per channel: the range of ``forces`` [N, F] (training samples,
+    sensor units) widened by its span on each side (by the magnitude, or 1, for a constant
+    channel); without ``forces`` every finite float32 (only NaN/Inf are refused)."""
+    if forces is None or not len(forces):
+        return np.full(n_channels, -FLT_MAX, np.float32), np.full(n_channels, FLT_MAX, np.float32)
+    lo, hi = np.min(forces, axis=0).astype(np.float64), np.max(forces, axis=0).astype(np.float64)
+    span = hi - lo
+    margin = np.where(span > 0, span, np.maximum(np.abs(hi), 1.0))
+    return (np.clip(lo - margin, -FLT_MAX, FLT_MAX).astype(np.float32),
+            np.clip(hi + margin, -FLT_MAX, FLT_MAX).astype(np.float32))
+
+
+def range_arrays(in_range: tuple[np.ndarray, np.ndarray]) -> list[CArray]:
+    """The two arrays ``flapinv_check_window`` reads."""
+    return [CArray("flapinv_in_lo", _f32(in_range[0])), CArray("flapinv_in_hi", _f32(in_range[1]))]
 
 
 def f32_arrays(model: DeployedSeq2Seq) -> list[CArray]:
@@ -182,13 +205,15 @@ def weights_source(arrays: list[CArray], what: str) -> str:
     return head + "\n".join(_definition(a) for a in arrays)
 
 
-def emit_c(out_dir: Path, model: DeployedSeq2Seq, info: dict[str, Any], im: IntModel | None) -> list[Path]:
-    """Write the C artifacts into ``out_dir`` (created); returns the written paths."""
+def emit_c(out_dir: Path, model: DeployedSeq2Seq, info: dict[str, Any], im: IntModel | None,
+           in_range: tuple[np.ndarray, np.ndarray] | None = None) -> list[Path]:
+    """Write the C artifacts into ``out_dir`` (created); returns the written paths. ``in_range``:
+    the calibrated input range (:func:`input_range`; default: any finite value)."""
     bad = c_unsupported(model)
     if bad:
         raise FlapinvError(f"C export: {', '.join(bad)} is not supported by the C kernel; retrain without it")
     out_dir.mkdir(parents=True, exist_ok=True)
-    f32 = f32_arrays(model)
+    f32 = range_arrays(in_range or input_range(None, model.n_features)) + f32_arrays(model)
     s8 = s8_arrays(im) if im is not None else []
     written = []
     src = resources.files("flapinv.export") / "c_src"

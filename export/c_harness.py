@@ -86,15 +86,24 @@ class CKernel:
                 fn.restype = ctypes.c_int
                 self._fns[mode] = fn
         self._out = np.zeros(out_shape, dtype=np.float32)
+        self.last_status = 0
 
     def has(self, mode: str) -> bool:
         return mode in self._fns
 
     def infer_one(self, mode: str, window: np.ndarray) -> np.ndarray:
-        """One window [H, F] float32 (C-contiguous) → [T, O]."""
+        """One window [H, F] float32 (C-contiguous) → [T, O]; the kernel's status is kept in
+        ``last_status`` (nonzero: the previous output is returned again, as the kernel holds it)."""
         ptr = ctypes.POINTER(ctypes.c_float)
-        self._fns[mode](window.ctypes.data_as(ptr), self._out.ctypes.data_as(ptr))
+        self.last_status = int(self._fns[mode](window.ctypes.data_as(ptr), self._out.ctypes.data_as(ptr)))
         return self._out.copy()
+
+    def status(self, window: np.ndarray) -> int:
+        """``flapinv_check_window`` of one window [H, F]: 0 ok, 1 not finite, 2 outside the calibrated range."""
+        ptr = ctypes.POINTER(ctypes.c_float)
+        fn = self.lib.flapinv_check_window
+        fn.argtypes, fn.restype = [ptr], ctypes.c_int
+        return int(fn(np.ascontiguousarray(window, dtype=np.float32).ctypes.data_as(ptr)))
 
     def infer(self, mode: str, windows: np.ndarray) -> np.ndarray:
         """Windows [N, H, F] → [N, T, O]."""

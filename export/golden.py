@@ -190,3 +190,27 @@ def _run_chunk(im: IntModel, windows: np.ndarray) -> np.ndarray:
     q = np.stack(outs, axis=1).astype(np.float32)
     v = (q * im.out_mul.astype(np.float32)).astype(np.float32)
     return (v + im.out_add.astype(np.float32)).astype(np.float32)
+
+
+def window_status(windows: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """``flapinv_check_window`` of each window [N, H, F]: 0 ok, 1 a value not finite, 2 a value
+    outside [lo[c], hi[c]] of its channel (1 takes precedence)."""
+    w = np.asarray(windows, dtype=np.float32)
+    flat = w.reshape(len(w), -1, w.shape[-1])
+    nonfinite = ~np.isfinite(flat).all(axis=(1, 2))
+    with np.errstate(invalid="ignore"):
+        outside = ((flat < lo) | (flat > hi)).any(axis=(1, 2))
+    return np.where(nonfinite, 1, np.where(outside, 2, 0)).astype(np.int32)
+
+
+def held_outputs(outputs: np.ndarray, status: np.ndarray) -> np.ndarray:
+    """What the C API leaves in ``out`` over a stream of windows: a refused window (status != 0)
+    repeats the last accepted output (zeros before the first)."""
+    held = np.array(outputs, copy=True)
+    last = np.zeros_like(held[0]) if len(held) else None
+    for i, s in enumerate(status):
+        if s:
+            held[i] = last
+        else:
+            last = held[i]
+    return held

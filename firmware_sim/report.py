@@ -178,6 +178,7 @@ def firmware_report(export_dir: Path, target: str, path_kind: str = "int8", even
         out["timing"].update(_per_mac(img, out["timing"]["instructions_per_inference_max"]))
     out["deadline"] = {"misses": run.summary["misses"], "skipped_ticks": run.summary["skipped_ticks"],
                        "period_cycles": run.summary["period_cycles"], "worst_cycles": run.summary["worst_cycles"]}
+    out["bad_input"] = {"nonfinite": run.summary["bad_nonfinite"], "out_of_range": run.summary["bad_range"]}
     if target != "host":
         out["memory"] = dict(img.sizes, **{"flash_budget": img.budget["flash_bytes"],
                                            "ram_budget": img.budget["ram_bytes"]})
@@ -246,6 +247,10 @@ def format_report(rep: dict[str, Any]) -> str:
     d = rep["deadline"]
     lines.append(f"  deadline misses: {d['misses']} ({d['skipped_ticks']} ticks skipped), "
                  f"period {d['period_cycles']:,} cycles, worst tick {d['worst_cycles']:,} cycles")
+    bad = rep.get("bad_input", {})
+    if any(bad.values()):
+        lines.append(f"  bad input windows (refused, last output held): {bad['nonfinite']} not finite, "
+                     f"{bad['out_of_range']} outside the calibrated range")
     if "memory" in rep:
         m, s = rep["memory"], rep["stack"]
         lines.append(f"  flash {m['flash']:,} B of {m['flash_budget']:,} (code {m['text']:,}, "

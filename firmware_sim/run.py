@@ -21,7 +21,8 @@ from flapinv.firmware_sim.build import QEMU, FirmwareImage, have_qemu
 
 FW_MAGIC = 0x464C4150
 FW_SUMMARY_FIELDS: tuple[str, ...] = ("magic", "ticks_count", "ticks_empty", "ticks_cal1", "ticks_cal2", "misses",
-                                      "skipped_ticks", "worst_cycles", "period_cycles", "stack_high_water")
+                                      "skipped_ticks", "worst_cycles", "period_cycles", "stack_high_water",
+                                      "bad_nonfinite", "bad_range")
 CAL_N1, CAL_N2 = 1000, 101000  # spin-loop iterations of fw_main.c (2 instructions each)
 ICOUNT_SHIFT = 8  # 256 ns of virtual time per instruction: many SysTick ticks per instruction
 EXIT_MEANING = {2: "could not open its files (semihosting)", 3: "faulted (HardFault/MemManage/BusFault/UsageFault)",

@@ -44,7 +44,8 @@ class Built:
                         + 0.5 * rng.normal(size=(64, H, F))).astype(np.float32)
         self.im = build_int_model(self.deployed, capture_taps(self.deployed, self.windows[:32]), method)
         self.c_dir = root / "c"
-        c_emitter.emit_c(self.c_dir, self.deployed, {"reverse_input": reverse_input}, self.im)
+        self.in_range = c_emitter.input_range(self.windows.reshape(-1, F), F)
+        c_emitter.emit_c(self.c_dir, self.deployed, {"reverse_input": reverse_input}, self.im, self.in_range)
         self.kernel = c_harness.CKernel(c_harness.build_shared(self.c_dir, root / "lib.so"), (H, F), (T, 3))
 
 
@@ -82,11 +83,61 @@ def test_golden_saturates_instead_of_wrapping_on_extreme_input(built: Built) -> 
     wild[2] = -np.inf
     g = golden.run_int8(built.im, wild)
     assert np.isfinite(g).all()
-    assert np.array_equal(built.kernel.infer("s8", wild).view(np.uint32), g.view(np.uint32))
+    assert np.array_equal(built.kernel.infer("s8", wild[3:]).view(np.uint32), g[3:].view(np.uint32))
+
+
+def _bad_windows(b: Built) -> dict[str, tuple[np.ndarray, int]]:
+    """Windows the kernel must refuse, with the status it must return (1 not finite, 2 out of range)."""
+    lo, hi = b.in_range
+    cases: dict[str, tuple[np.ndarray, int]] = {}
+    for name, value, status in (("nan", np.nan, 1), ("+inf", np.inf, 1), ("-inf", -np.inf, 1),
+                                ("huge", 1e4 * float(hi.max()), 2), ("-huge", -3e38, 2)):
+        for where in ("first", "last"):
+            w = b.windows[0].copy()
+            w[0 if where == "first" else -1, F - 1] = value
+            cases[f"{name}@{where}"] = (w, status)
+    over = b.windows[0].copy()
+    over[H // 2, 0] = np.nextafter(hi[0], np.float32(np.inf))
+    cases["just above hi"] = (over, 2)
+    mixed = b.windows[0].copy()
+    mixed[1, 0], mixed[2, 1] = 1e30, np.nan
+    cases["huge and nan"] = (mixed, 1)
+    return cases
+
+
+@needs_gcc
+@pytest.mark.parametrize("mode", ["f32", "s8", "s8-fast"])
+def test_bad_windows_return_a_status_and_hold_the_last_output(built: Built, tmp_path: Path, mode: str) -> None:
+    kernel = built.kernel
+    if mode == "s8-fast":
+        lib = c_harness.build_shared(built.c_dir, tmp_path / "fast.so", extra=("-DFLAPINV_S8_FAST=1",))
+        kernel = c_harness.CKernel(lib, (H, F), (T, 3))
+    path = mode.split("-")[0]
+    edge = built.windows[1].copy()
+    edge[0], edge[1] = built.in_range[0], built.in_range[1]  # the calibrated bounds themselves are accepted
+    assert kernel.status(edge) == 0
+    good = kernel.infer_one(path, built.windows[0])
+    assert kernel.last_status == 0
+    for name, (w, status) in _bad_windows(built).items():
+        assert kernel.status(w) == status, name
+        out = kernel.infer_one(path, w)
+        assert kernel.last_status == status, name
+        assert np.array_equal(out.view(np.uint32), good.view(np.uint32)), f"{name}: output not held"
+    again = kernel.infer(path, built.windows[:8])
+    assert kernel.last_status == 0
+    want = golden.run_int8(built.im, built.windows[:8]) if path == "s8" else built.kernel.infer("f32", built.windows[:8])
+    assert np.array_equal(again.view(np.uint32), want.view(np.uint32))
+
+
+def test_input_range_widens_the_training_range_by_its_span() -> None:
+    lo, hi = c_emitter.input_range(np.array([[0.0, 5.0, -2.0], [1.0, 5.0, 2.0]]), 3)
+    assert lo.tolist() == [-1.0, 0.0, -6.0] and hi.tolist() == [2.0, 10.0, 6.0]
+    lo, hi = c_emitter.input_range(None, 2)
+    assert np.isfinite(lo).all() and np.isfinite(hi).all() and (hi == -lo).all() and hi[0] > 3e38
 
 
 def test_emitted_c_is_deterministic(built: Built, tmp_path: Path) -> None:
-    c_emitter.emit_c(tmp_path / "again", built.deployed, {"reverse_input": True}, built.im)
+    c_emitter.emit_c(tmp_path / "again", built.deployed, {"reverse_input": True}, built.im, built.in_range)
     for p in sorted(built.c_dir.iterdir()):
         assert (tmp_path / "again" / p.name).read_bytes() == p.read_bytes(), p.name
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from flapinv.errors import FlapinvError
-from flapinv.export import c_harness, cost_model, golden
+from flapinv.export import c_emitter, c_harness, cost_model, golden
 from flapinv.export.int8_model import RQ_LIMIT, quantize_multiplier
 from flapinv.firmware_sim import build as fw_build
 from flapinv.firmware_sim.build import build_firmware, have_arm_toolchain, have_qemu, resolve_s8_kernel
@@ -58,7 +58,11 @@ class Export:
         wild[2] = -np.inf
         wild[3] *= -1e6
         self.windows = np.concatenate([w, wild]).astype(np.float32)
-        self.golden = golden.run_int8(self.im, self.windows)
+        # the C API refuses the non-finite windows and holds its last output (any finite value is
+        # accepted here: an untrained export has no calibrated range, so the huge ones saturate)
+        status = golden.window_status(self.windows, *c_emitter.input_range(None, self.windows.shape[-1]))
+        assert status.tolist()[-4:] == [0, 1, 1, 0]
+        self.golden = golden.held_outputs(golden.run_int8(self.im, self.windows), status)
         self.dims = cost_model.ModelDims.from_int_model(self.im)
         self.out_shape = (t_out, 3)
 

@@ -122,3 +122,45 @@ def test_fp32_only_export_asked_for_int8_is_a_one_line_error(exported: Path, tmp
     (fp32_only / "c" / "flapinv_s8.c").unlink()
     assert fw_main(["firmware", "build", str(fp32_only), "--target", "host", "--path", "int8"]) == 2
     assert "--int8" in capsys.readouterr().err
+
+
+def _bad_input_stream(export_dir: Path) -> tuple[np.ndarray, list[int]]:
+    """Good windows with NaN, +-Inf and huge (outside the calibrated range) ones between them;
+    for each window the index of the window whose output it must carry (itself or the last good one)."""
+    import json
+
+    rows, f = _window_shape(export_dir)
+    hi = max(json.loads((export_dir / "report.json").read_text())["c"]["input_range"]["hi"])
+    rng = np.random.default_rng(0)
+    windows = rng.normal(0.0, 0.1, (9, rows, f)).astype(np.float32)
+    windows[1, 3, 0] = np.nan
+    windows[2, -1, f - 1] = np.inf
+    windows[4, 0, 1] = -np.inf
+    windows[5, rows // 2, 0] = 1e4 * hi
+    windows[6] = -3e38
+    carry = [0, 0, 0, 3, 3, 3, 3, 7, 8]
+    return windows, carry
+
+
+def _check_bad_input_run(run, carry: list[int]) -> None:
+    assert run.summary["ticks_count"] == len(carry)
+    assert run.summary["bad_nonfinite"] == 3 and run.summary["bad_range"] == 2
+    for i, j in enumerate(carry):
+        assert np.array_equal(run.outputs[i].view(np.uint32), run.outputs[j].view(np.uint32)), i
+    assert np.isfinite(run.outputs).all()
+
+
+@pytest.mark.parametrize("path_kind", ["int8", "fp32"])
+def test_host_firmware_counts_bad_windows_and_holds_the_last_output(exported: Path, tmp_path: Path,
+                                                                     path_kind: str) -> None:
+    windows, carry = _bad_input_stream(exported)
+    img = build_firmware(exported, "host", tmp_path, path_kind)
+    _check_bad_input_run(run_firmware(img, windows, timeout_s=60), carry)
+
+
+@needs_arm
+@needs_qemu
+def test_cortex_m4_firmware_counts_bad_windows_and_holds_the_last_output(exported: Path, tmp_path: Path) -> None:
+    windows, carry = _bad_input_stream(exported)
+    img = build_firmware(exported, "cortex-m4", tmp_path, "int8")
+    _check_bad_input_run(run_firmware(img, windows, timeout_s=120), carry)

@@ -19,6 +19,14 @@
  * Output: FLAPINV_T steps x FLAPINV_O angles (stroke, elevation, pitch) in radians,
  * out[j * FLAPINV_O + k]; step 0 is the kinematics at the oldest window sample (intersect 1).
  *
+ * Status: both inference functions first check the window (flapinv_check_window) and return
+ * FLAPINV_OK (0) after writing `out`, or a nonzero FLAPINV_ERR_* code WITHOUT touching `out`, so
+ * a caller that keeps using `out` holds its last good output. FLAPINV_ERR_NONFINITE: a value is
+ * NaN or +-Inf. FLAPINV_ERR_RANGE: a finite value lies outside the calibrated input range
+ * [flapinv_in_lo[c], flapinv_in_hi[c]] of its channel (the training data's range, widened by
+ * its span on each side; written by the exporter into flapinv_weights_f32.c), where the model
+ * extrapolates and its output is meaningless.
+ *
  * Memory: static buffers only (no malloc); the functions are not reentrant.
  * fp32 path: flapinv_infer_f32. Integer path: flapinv_infer_s8 (int8 weights and activations,
  * int16 gates and states; float only to quantize the input and dequantize the output).
@@ -34,11 +42,19 @@
 extern "C" {
 #endif
 
-/* Runs the fp32 reference path. Returns 0. */
+/* Status codes of the inference functions and flapinv_check_window. */
+#define FLAPINV_OK 0
+#define FLAPINV_ERR_NONFINITE 1 /* a window value is NaN or +-Inf; out not written */
+#define FLAPINV_ERR_RANGE 2     /* a window value is outside the calibrated range; out not written */
+
+/* Checks a model window: FLAPINV_OK, FLAPINV_ERR_NONFINITE (takes precedence) or FLAPINV_ERR_RANGE. */
+int flapinv_check_window(const float *window);
+
+/* Runs the fp32 reference path; returns flapinv_check_window's status (out written only on FLAPINV_OK). */
 int flapinv_infer_f32(const float *window, float *out);
 
 #if FLAPINV_HAS_INT8
-/* Runs the integer-only int8 path. Returns 0. */
+/* Runs the integer-only int8 path; returns flapinv_check_window's status (out written only on FLAPINV_OK). */
 int flapinv_infer_s8(const float *window, float *out);
 #endif
 

@@ -156,6 +156,10 @@ static void attend(void)
 int flapinv_infer_f32(const float *window, float *out)
 {
     int t, c, j, step;
+    int status = flapinv_check_window(window);
+    if (status != FLAPINV_OK) {
+        return status;
+    }
     for (t = 0; t < H; ++t) {
         for (c = 0; c < F; ++c) {
             xn[t * F + c] = window[t * F + c] * flapinv_f32_in_scale[c] + flapinv_f32_in_shift[c];
@@ -215,5 +219,5 @@ int flapinv_infer_f32(const float *window, float *out)
             out[step * FLAPINV_O + j] = y_buf[j] * flapinv_f32_out_scale[j] + flapinv_f32_out_shift[j];
         }
     }
-    return 0;
+    return FLAPINV_OK;
 }

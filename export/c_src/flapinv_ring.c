@@ -9,9 +9,36 @@
  * applied to a whole raw window; both sum the products oldest sample first, so a window
  * streamed sample by sample equals the batch result bit for bit.
  */
+#include <stdint.h>
 #include <string.h>
 
 #include "flapinv.h"
+
+/* 1 if v is NaN or +-Inf (all exponent bits set), tested on the bits so that no floating-point
+ * flag (-ffast-math, -ffinite-math-only) can optimize the test away. */
+static int not_finite(float v)
+{
+    uint32_t bits;
+    memcpy(&bits, &v, sizeof(bits));
+    return (bits & 0x7F800000u) == 0x7F800000u;
+}
+
+int flapinv_check_window(const float *window)
+{
+    int t, c, status = FLAPINV_OK;
+    for (t = 0; t < FLAPINV_H; ++t) {
+        for (c = 0; c < FLAPINV_F; ++c) {
+            float v = window[t * FLAPINV_F + c];
+            if (not_finite(v)) {
+                return FLAPINV_ERR_NONFINITE;
+            }
+            if (v < flapinv_in_lo[c] || v > flapinv_in_hi[c]) {
+                status = FLAPINV_ERR_RANGE;
+            }
+        }
+    }
+    return status;
+}
 
 static float ring[FLAPINV_H * FLAPINV_F]; /* model-rate samples, oldest at ring_next once full */
 static int ring_next;

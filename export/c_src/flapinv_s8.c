@@ -260,6 +260,10 @@ static int infer_reference(const float *window, float *out)
 
 int flapinv_infer_s8(const float *window, float *out)
 {
+    int status = flapinv_check_window(window);
+    if (status != FLAPINV_OK) {
+        return status;
+    }
 #if FLAPINV_S8_FAST
     return flapinv_infer_s8_fast(window, out);
 #else

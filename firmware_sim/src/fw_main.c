@@ -16,6 +16,9 @@
  * Outputs: fw_out.bin (FLAPINV_T x FLAPINV_O float32 per tick), fw_ticks.bin (uint64 ticks per
  * inference), fw_frontend_ticks.bin (uint64 ticks to stream one window's raw samples),
  * fw_summary.bin (uint64 fields, order in FW_SUMMARY_FIELDS of firmware_sim/run.py).
+ * Bad input: a window the kernel refuses (FLAPINV_ERR_NONFINITE: NaN/Inf; FLAPINV_ERR_RANGE:
+ * outside the calibrated range) is not fatal: it is counted (summary fields bad_nonfinite,
+ * bad_range) and the tick outputs the last good kinematics again (zeros before the first).
  * Build flags: FW_INT8 (1: integer path, 0: fp32 path), FW_CONTROL_HZ, FW_CLOCK_HZ,
  * FW_CPI_MILLI (cycles per 1000 instructions), FW_HOST (1: ticks are host nanoseconds).
  */
@@ -94,7 +97,8 @@ static void sensor_deliver(const float *w)
     }
 }
 
-/* One control tick: latest window -> inference -> kinematics. Returns 0 on success. */
+/* One control tick: latest window -> inference -> kinematics. Returns FLAPINV_OK, a kernel
+ * status (kinematics then still hold the last good output) or -1 if the ring had no window. */
 static int control_tick(void)
 {
     if (flapinv_ring_window(window) != 0) {
@@ -109,8 +113,8 @@ static int control_tick(void)
 
 int main(void)
 {
-    uint64_t summary[10];
-    uint64_t n = 0, misses = 0, skipped = 0, worst = 0;
+    uint64_t summary[12];
+    uint64_t n = 0, misses = 0, skipped = 0, worst = 0, bad_nonfinite = 0, bad_range = 0;
     int fd_in, fd_out, fd_ticks, fd_fe, fd_sum, rc = 0;
 
     hal_init();
@@ -131,10 +135,15 @@ int main(void)
         t0 = hal_ticks();
         rc = control_tick();
         ticks = hal_ticks() - t0;
-        if (rc != 0) {
+        if (rc == FLAPINV_ERR_NONFINITE) {
+            bad_nonfinite++;
+        } else if (rc == FLAPINV_ERR_RANGE) {
+            bad_range++;
+        } else if (rc != FLAPINV_OK) {
             rc = 4;
             break;
         }
+        rc = 0;
         cycles = cycles_of(ticks);
         if (cycles > worst) {
             worst = cycles;
@@ -160,6 +169,8 @@ int main(void)
     summary[7] = worst;
     summary[8] = PERIOD_CYCLES;
     summary[9] = hal_stack_high_water();
+    summary[10] = bad_nonfinite;
+    summary[11] = bad_range;
     if (hal_write(fd_sum, summary, sizeof(summary)) != 0 && rc == 0) {
         rc = 5;
     }

@@ -5,7 +5,8 @@
  * OUT.bin: N * FLAPINV_T * FLAPINV_O float32.
  * f32 and s8 apply the batch front end (flapinv_frontend_window) and infer. "ring" streams
  * each window's raw samples through the ring (oldest first), checks that the streamed model
- * window equals the batch front end's bit for bit, and runs f32 on it.
+ * window equals the batch front end's bit for bit, and runs f32 on it. A window the kernel
+ * refuses (NaN/Inf, outside the calibrated range) writes the last good output again.
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -71,6 +72,9 @@ int main(int argc, char **argv)
             } else {
                 rc = 2;
             }
+        }
+        if (rc == FLAPINV_ERR_NONFINITE || rc == FLAPINV_ERR_RANGE) {
+            rc = 0; /* refused window: result still holds the last good output, as in the firmware */
         }
         if (rc == 0 && fwrite(result, sizeof(float), OUTN, out) != OUTN) {
             rc = 4;
