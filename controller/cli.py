@@ -15,6 +15,7 @@ import shlex
 from pathlib import Path
 
 from flapinv.atomic import write_text_atomic
+from flapinv.cli.argtypes import finite_float, non_negative_int, output_dir, positive_int
 from flapinv.errors import FlapinvError
 
 DEFAULT_OUT = Path("sim")
@@ -33,12 +34,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--backend", default="onnxruntime",
                    help="for a run directory: onnxruntime (in-memory export, checked) or torch")
     p.add_argument("--vehicle", default="pair", help="pair (default) or quad")
-    p.add_argument("--duration", type=float, default=None, help="seconds (default: the scenario's)")
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
-    p.add_argument("--seed", type=int, default=0, help="draws the plant's wing spread (default 0)")
-    p.add_argument("--wing-spread", type=float, default=0.05, help="relative wing parameter spread (default 0.05)")
+    p.add_argument("--duration", type=finite_float(0.0, 600.0, low_open=True, unit="s"), default=None, help="seconds (default: the scenario's)")
+    p.add_argument("--out", type=output_dir, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="draws the plant's wing spread (default 0)")
+    p.add_argument("--wing-spread", type=finite_float(0.0, 0.5), default=0.05, help="relative wing parameter spread (default 0.05)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
-    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch intra-op threads (default 1)")
     p.set_defaults(func=cmd_simulate)
 
 
@@ -64,15 +65,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     controllers = _names(args.controller or ("learned" if args.model else "lookup"), CONTROLLERS, "controller")
     if args.vehicle not in VEHICLES:
         raise FlapinvError(f"unknown vehicle {args.vehicle!r}; choose one of {', '.join(VEHICLES)}")
-    if args.duration is not None and not (args.duration == args.duration and 0 < args.duration <= 600):
-        raise FlapinvError(f"--duration {args.duration}: must be a number of seconds in (0, 600]")
-    if not 0.0 <= args.wing_spread < 0.5:
-        raise FlapinvError(f"--wing-spread {args.wing_spread}: must lie in [0, 0.5)")
+    if args.wing_spread >= 0.5:
+        raise FlapinvError(f"--wing-spread {args.wing_spread}: must lie in [0, 0.5); give a smaller spread")
     if "learned" in controllers and args.model is None:
         raise FlapinvError("the learned controller needs a model: pass --model RUN_DIR|EXPORT_DIR")
     import torch
 
-    torch.set_num_threads(max(1, int(args.threads)))
+    torch.set_num_threads(args.threads)
     model = None
     if args.model is not None:
         model = open_model(args.model, args.backend)

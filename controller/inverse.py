@@ -21,6 +21,7 @@ The predicted elevation and pitch at the same phases are kept to log against the
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -255,25 +256,37 @@ class OnnxInverse:
         from flapinv.export.onnx_export import INPUT_NAME, OUTPUT_NAME
 
         path = Path(path)
-        meta = {p.key: p.value for p in onnx.load(str(path), load_external_data=False).metadata_props}
+        fix = "give a model.onnx written by flapinv-export (or export the run again)"
+        try:
+            model = onnx.load(str(path), load_external_data=False)
+        except Exception as exc:  # protobuf DecodeError, OSError, …: the bytes are not an ONNX model
+            raise FlapinvError(f"{path}: not a readable ONNX model ({type(exc).__name__}); {fix}") from None
+        meta = {p.key: p.value for p in model.metadata_props}
         if "flapinv.input_channels" not in meta or "flapinv.fs_hz" not in meta:
             raise FlapinvError(f"{path}: not a flapinv-export ONNX model (metadata missing); "
                                "export it with flapinv-export")
         channels = [c.strip() for c in meta["flapinv.input_channels"].split(",")]
         names = tuple(c.split(" [")[0] for c in channels)
         units = tuple(c.split("[")[1].rstrip("]") if "[" in c else "" for c in channels)
-        model = onnx.load(str(path), load_external_data=False)
-        dims = [d.dim_value for d in model.graph.input[0].type.tensor_type.shape.dim]
-        lag = 0
-        out_doc = meta.get("flapinv.output", "")
-        if "K(t + " in out_doc:
-            lag = int(out_doc.split("K(t + ")[1].split(" ")[0]) - 1
+        inputs = [i for i in model.graph.input if i.name == INPUT_NAME]
+        dims = [d.dim_value for d in inputs[0].type.tensor_type.shape.dim] if inputs else []
+        if len(dims) != 3 or dims[1] < 1 or dims[2] != len(names):
+            raise FlapinvError(f"{path}: input '{INPUT_NAME}' must be [1, window, {len(names)}] as its metadata "
+                               f"says, not {dims}; {fix}")
+        try:
+            fs = float(meta["flapinv.fs_hz"])
+            out_doc = meta.get("flapinv.output", "")
+            lag = int(out_doc.split("K(t + ")[1].split(" ")[0]) - 1 if "K(t + " in out_doc else 0
+        except ValueError:
+            fs = math.nan
+        if not (math.isfinite(fs) and fs > 0):
+            raise FlapinvError(f"{path}: metadata flapinv.fs_hz / flapinv.output is not a valid number; {fix}")
         self.info = ModelInfo(
             kind="onnx",
             source=str(path),
             force_channels=names,
             force_units=units,
-            fs=float(meta["flapinv.fs_hz"]),
+            fs=fs,
             feature_win=int(dims[1]),
             target_lag=lag,
             dataset=meta.get("flapinv.dataset", ""),
@@ -291,10 +304,15 @@ class OnnxInverse:
         then skips the per-call name lookup and output allocation, ~70 µs of ~160 µs)."""
         import onnxruntime as ort
 
-        self._session = ort.InferenceSession(str(self._path), sess_options=session_options(),
-                                             providers=["CPUExecutionProvider"])
+        try:
+            self._session = ort.InferenceSession(str(self._path), sess_options=session_options(),
+                                                 providers=["CPUExecutionProvider"])
+            shape_out = tuple(int(d) for d in self._session.get_outputs()[0].shape)
+        except Exception as exc:  # onnxruntime's own errors: an invalid graph or a symbolic output shape
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
+            raise FlapinvError(f"{self._path}: onnxruntime cannot run this model ({first}); give a model.onnx "
+                               "written by flapinv-export") from None
         shape_in = (1, self.info.feature_win, len(self.info.force_channels))
-        shape_out = tuple(int(d) for d in self._session.get_outputs()[0].shape)
         self._x = np.zeros(shape_in, dtype=np.float32)
         self._y = np.zeros(shape_out, dtype=np.float32)
         self._binding = self._session.io_binding()
@@ -331,7 +349,7 @@ def open_model(path: Path, backend: str = "onnxruntime") -> TorchInverse | OnnxI
     if path.is_dir() and (path / "model_fp32.onnx").exists():
         return OnnxInverse(path / "model_fp32.onnx")
     raise FlapinvError(f"{path}: neither a run directory (config.json + {rd.WEIGHTS}) nor an export folder "
-                       "(model_fp32.onnx) nor an .onnx file")
+                       "(model_fp32.onnx) nor an .onnx file; give the --out of flapinv train or flapinv-export")
 
 
 def check_channels(info: ModelInfo, channels: tuple[str, ...], units: tuple[str, ...], fs: float) -> None:

@@ -8,22 +8,23 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from flapinv import __version__
+from flapinv.cli.argtypes import OneLineParser, output_dir, positive_int
 from flapinv.errors import FlapinvError
 from flapinv.export.pipeline import DEFAULT_CALIBRATION, DEFAULT_METHOD, ExportOptions, export_run
 from flapinv.export.quantize import CALIBRATION_METHODS
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="flapinv-export",
         description="Export a trained run directory to ONNX fp32 (and int8 with --int8), C arrays and a portable "
                     "C99 kernel, with a parity report (report.md, report.json) and sha256 manifest.")
     p.add_argument("--version", action="version", version=f"flapinv-export {__version__}")
     p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="run directory written by 'flapinv train'")
-    p.add_argument("-o", "--out", type=Path, required=True, metavar="OUT_DIR", help="output folder (must not exist)")
+    p.add_argument("-o", "--out", type=output_dir, required=True, metavar="OUT_DIR", help="output folder (must not exist)")
     p.add_argument("--int8", action="store_true", help="also export ONNX int8 (QDQ) and the C int8 path")
     p.add_argument("--force", action="store_true", help="replace OUT_DIR if it exists")
-    p.add_argument("--calibration", type=int, default=None, metavar="N",
+    p.add_argument("--calibration", type=positive_int, default=None, metavar="N",
                    help=f"training windows for int8 calibration (default {DEFAULT_CALIBRATION}; needs --int8)")
     p.add_argument("--calibration-method", default=None, choices=CALIBRATION_METHODS,
                    help=f"activation range method (default {DEFAULT_METHOD}; needs --int8)")

@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from flapinv.errors import FlapinvError
+
 PATHS = ("ref", "fast")
 TARGETS = ("cortex-m4", "cortex-m7")
 LUT_BYTES = 2 * 513 * 2 + 257 * 4  # sigmoid and tanh (int16, 513 entries), exp (int32, 257)
@@ -40,6 +42,10 @@ LUT_BYTES = 2 * 513 * 2 + 257 * 4  # sigmoid and tanh (int16, 513 entries), exp 
 def row_bytes(n_in: int) -> int:
     """Bytes of one int8 weight row as emitted (zero-padded to a 32-bit word)."""
     return (n_in + 3) & ~3
+
+
+HEADER_KEYS = ("H", "F", "T", "E", "HE", "D", "DE", "O", "NF", "P", "HAS_ASL", "ASL_GATE", "ASL_SKIP",
+               "PROJ_PER_BIN_W", "PROJ_PER_BIN_B")
 
 
 @dataclass(frozen=True)
@@ -101,9 +107,16 @@ class ModelDims:
 
     @classmethod
     def from_header(cls, path: Path) -> "ModelDims":
-        """Dimensions from an export's ``c/flapinv_model.h`` (``#define FLAPINV_*``)."""
+        """Dimensions from an export's ``c/flapinv_model.h`` (``#define FLAPINV_*``); a header that is
+        not UTF-8 or lacks a dimension is a one-line error."""
+        from flapinv import schema
+
+        fix = "re-export the run with flapinv-export"
         v = {m.group(1): int(m.group(2)) for m in
-             re.finditer(r"^#define FLAPINV_(\w+) \(?(-?\d+)\)?\s*$", Path(path).read_text(), re.M)}
+             re.finditer(r"^#define FLAPINV_(\w+) \(?(-?\d+)\)?\s*$", schema.read_text(path, "model header", fix), re.M)}
+        missing = [k for k in HEADER_KEYS if k not in v]
+        if missing:
+            raise FlapinvError(f"{path}: model header defines no FLAPINV_{missing[0]}; {fix}")
         h, f = v["H"], v["F"]
         fe = fir_macs(h, v.get("TAPS", 1), f) if v.get("DECIMATE", 1) > 1 else 0
         return cls(H=h, F=f, T=v["T"], E=v["E"], HE=v["HE"], D=v["D"], DE=v["DE"], O=v["O"], NF=v["NF"],

@@ -60,7 +60,8 @@ class ExportOptions:
 def _check_out_dir(out: Path, run: Path, force: bool) -> None:
     out_r, run_r = out.resolve(), run.resolve()
     if out_r == run_r or out_r in run_r.parents:
-        raise FlapinvError(f"-o {out}: the output folder must not contain the run directory {run}")
+        raise FlapinvError(f"-o {out}: the output folder must not contain the run directory {run}; "
+                           "choose a folder outside it")
     if out.exists() and not force:
         raise FlapinvError(f"-o {out}: already exists; pass --force to replace it")
 

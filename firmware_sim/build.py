@@ -8,6 +8,7 @@ relinked with oversized regions only to measure it, and the budget check then na
 
 from __future__ import annotations
 
+import math
 import re
 import shutil
 import subprocess
@@ -60,9 +61,9 @@ def load_budgets(path: Path | None = None) -> dict[str, Any]:
     """``budgets.toml``: control defaults and per-target clock, memory and CPI assumption."""
     src = path or package_dir() / "budgets.toml"
     try:
-        return tomllib.loads(Path(src).read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise FlapinvError(f"{src}: cannot read the firmware budgets ({exc})") from None
+        return tomllib.loads(Path(src).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise FlapinvError(f"{src}: cannot read the firmware budgets ({exc}); fix or restore the file") from None
 
 
 def target_budget(target: str, budgets: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -84,6 +85,9 @@ def check_export(export_dir: Path, path_kind: str) -> Path:
         hint = ("re-export with 'flapinv-export --int8'" if set(missing) <= set(INT8_C)
                 else "give an OUT_DIR written by 'flapinv-export'")
         raise FlapinvError(f"{export_dir}: no C artifacts for the {path_kind} path (missing c/{missing[0]}); {hint}")
+    from flapinv.export.cost_model import ModelDims
+
+    ModelDims.from_header(c_dir / "flapinv_model.h")  # a damaged header is refused before anything is built
     return c_dir
 
 
@@ -137,10 +141,22 @@ def build_firmware(export_dir: Path, target: str, out_dir: Path, path_kind: str 
     c_dir = check_export(export_dir, path_kind)
     kind = resolve_s8_kernel(c_dir, target, s8_kernel)
     rate = float(control_hz if control_hz is not None else budget["control"]["rate_hz"])
-    if rate <= 0:
-        raise FlapinvError(f"--control-hz {rate:g}: the control rate must be positive")
+    if not (math.isfinite(rate) and 1.0 <= rate <= 1e6):
+        raise FlapinvError(f"--control-hz {rate:g}: the control rate must be a finite number in [1, 1e6] Hz")
     out = Path(out_dir)
+    created = [d for d in (out, *out.parents) if not d.exists()]
     out.mkdir(parents=True, exist_ok=True)
+    try:
+        return _build_into(out, export_dir, target, path_kind, budget, c_dir, kind, rate)
+    except BaseException:
+        for d in created:  # a failed build leaves no folder it made
+            shutil.rmtree(d, ignore_errors=True)
+        raise
+
+
+def _build_into(out: Path, export_dir: Path, target: str, path_kind: str, budget: dict[str, Any], c_dir: Path,
+                kind: str, rate: float) -> FirmwareImage:
+    """The compile and link steps of :func:`build_firmware` into the existing folder ``out``."""
     fw = package_dir()
     kernel = sorted(str(p) for p in c_dir.glob("*.c"))
     includes = ["-I", str(c_dir), "-I", str(fw / "src")]

@@ -3,7 +3,6 @@ the target clock, flash/RAM/stack, deadline misses, and the verdict against ``bu
 
 from __future__ import annotations
 
-import json
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -11,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from flapinv import schema
 from flapinv.errors import FlapinvError
 from flapinv.firmware_sim.build import FirmwareImage, build_firmware
 from flapinv.firmware_sim.run import FirmwareRun, run_firmware
@@ -69,6 +69,11 @@ def check_budget(target: str, items: list[BudgetItem]) -> None:
         raise BudgetError("; ".join(bad))
 
 
+# The fields of an export's report.json that firmware runs read (flapinv.schema spec language).
+REPORT_SPEC = {"source_run": {"path": str}, "dataset": {"test_windows_sha256?": str},
+               "options?": {"calibration?": int, "calibration_method?": str}}
+
+
 def recorded_windows(export_dir: Path, events: str | int) -> tuple[np.ndarray, Any, Any, dict[str, Any]]:
     """Recorded test windows of the export's source run (all with ``test``, the first N with a number).
 
@@ -79,12 +84,9 @@ def recorded_windows(export_dir: Path, events: str | int) -> tuple[np.ndarray, A
     from flapinv.export.windows import split_windows
 
     rep_path = Path(export_dir) / "report.json"
-    try:
-        rep = json.loads(rep_path.read_text())
-        run_dir = Path(rep["source_run"]["path"])
-    except (OSError, ValueError, KeyError) as exc:
-        raise FlapinvError(f"{rep_path}: cannot read the export report ({exc}); give an OUT_DIR of flapinv-export") \
-            from None
+    rep = schema.read_json(rep_path, "export report", "give an OUT_DIR of flapinv-export (or re-export the run)",
+                           REPORT_SPEC)
+    run_dir = Path(rep["source_run"]["path"])
     src = load_source(run_dir)
     ds = open_source_dataset(src, None)
     ws = split_windows(src.cfg, ds, src.data["split"]["test"], src.cfg.eval_stride)

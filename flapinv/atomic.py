@@ -10,6 +10,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from flapinv.errors import FlapinvError
+
 try:
     import fcntl
 except ImportError:  # no flock: stale folders are never removed
@@ -137,3 +139,25 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if lock is not None:
             os.close(lock)
+
+
+def check_output_path(path: str | os.PathLike, kind: str, what: str) -> Path:
+    """Refuse, before any work starts, an output ``path`` that cannot be written as a ``kind``
+    (``"file"`` or ``"dir"``): a file where a folder is wanted or the reverse, a file in the way
+    of a folder to create, or a read-only location. ``what`` names the option in the message."""
+    p = Path(path)
+    name = f"{what} {p}" if what else str(p)
+    if kind == "dir" and p.exists() and not p.is_dir():
+        raise FlapinvError(f"{name}: is a file, not a folder; give a folder path or move the file away")
+    if kind == "file" and p.is_dir():
+        raise FlapinvError(f"{name}: is a folder, not a file; give a file path")
+    probe = p
+    while not (probe.exists() or probe.is_symlink()) and probe != probe.parent:
+        probe = probe.parent
+    if probe != p and not probe.is_dir():
+        raise FlapinvError(f"{name}: {probe} is a file, so no folder can be made there; choose another path")
+    targets = [p.parent if probe == p else probe] + ([p] if probe == p and kind == "dir" else [])
+    for t in targets:
+        if not os.access(t if str(t) else ".", os.W_OK | os.X_OK):
+            raise FlapinvError(f"{name}: {t} is read-only; choose a writable location")
+    return p

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from flapinv.atomic import write_text_atomic
-from flapinv.cli.argtypes import finite_float, from_flapinv_error, non_negative_int
+from flapinv.cli.argtypes import finite_float, from_flapinv_error, non_negative_int, output_file
 
 DEFAULT_AUTOPILOT = "udpout:127.0.0.1:14550"
 DEFAULT_BRIDGE = "udpin:127.0.0.1:14550"
@@ -72,8 +72,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     ap.add_argument("--bridge", default=DEFAULT_BRIDGE, type=mavlink_url,
                     help=f"pymavlink URL (default {DEFAULT_BRIDGE}: listen)")
     _autopilot_args(ap)
-    ap.add_argument("--tlog", type=Path, default=None, help="write the session (both directions) as a tlog")
-    ap.add_argument("--summary", type=Path, default=None, help="write the summary JSON here")
+    ap.add_argument("--tlog", type=output_file, default=None, help="write the session (both directions) as a tlog")
+    ap.add_argument("--summary", type=output_file, default=None, help="write the summary JSON here")
     ap.set_defaults(func=cmd_autopilot)
 
     hil = sub.add_parser("hil", help="HIL fixtures: record a lockstep session, replay it through the bridge")
@@ -96,7 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     rep.add_argument("--types", default=None, help="comma list of message types to deliver (default all)")
     rep.add_argument("--model", type=Path, default=None, help="replay with this model instead of the fixture's")
     rep.add_argument("--seed", type=non_negative_int, default=0, help="seed of the fault injection")
-    rep.add_argument("--summary", type=Path, default=None, help="write the summary JSON here")
+    rep.add_argument("--summary", type=output_file, default=None, help="write the summary JSON here")
     rep.set_defaults(func=cmd_replay)
 
 

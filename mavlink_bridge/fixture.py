@@ -19,6 +19,7 @@ import hashlib
 import io
 import json
 import math
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +28,7 @@ from typing import Any
 from flapinv.mavlink_bridge import dialect
 
 from flapinv.atomic import atomic_path, write_text_atomic
+from flapinv import schema
 from flapinv.errors import FlapinvError
 
 EPOCH_US = 1_767_225_600_000_000  # 2026-01-01T00:00:00Z: tlog time of autopilot boot in fixtures
@@ -69,10 +71,12 @@ def write_golden(path: Path, outputs: list[dict[str, Any]]) -> None:
 
 
 def read_golden(path: Path) -> list[dict[str, Any]]:
+    """The golden outputs of a fixture (gzip JSON ``{"outputs": [object, …]}``); one line if damaged."""
     try:
-        return json.loads(gzip.decompress(Path(path).read_bytes()))["outputs"]
-    except (OSError, EOFError, ValueError, KeyError) as exc:
+        data = json.loads(gzip.decompress(Path(path).read_bytes()))
+    except (OSError, EOFError, ValueError, zlib.error) as exc:
         raise FlapinvError(f"{path}: not a golden output file ({exc}); regenerate the fixture") from None
+    return schema.check(data, {"outputs": [dict]}, str(path), FIX)["outputs"]
 
 
 def sha256(path: Path) -> str:
@@ -103,6 +107,13 @@ class Fixture:
             raise FlapinvError(f"{self.model}: sha256 differs from {self.root / META}; regenerate the fixture")
 
 
+FIX = "regenerate the fixture (hil_fixtures/regenerate.sh)"
+# The fields of fixture.json that replays read (flapinv.schema spec language).
+META_SPEC = {"format": str, "model?": str, "model_sha256": str, "end_us": int, "mode?": str,
+             "autopilot": {"system": int, "component": int, "vehicle": str}, "bridge": dict,
+             "tolerance": {"abs": float, "rel": float}, "ignore_fields?": [str]}
+
+
 def open_fixture(path: Path) -> Fixture:
     """A fixture folder (or its ``fixture.json``); one-line error naming what is missing."""
     root = Path(path)
@@ -111,10 +122,7 @@ def open_fixture(path: Path) -> Fixture:
     meta_path = root / META
     if not meta_path.is_file():
         raise FlapinvError(f"{root}: not a HIL fixture (no {META}); see hil_fixtures/README.md")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except ValueError as exc:
-        raise FlapinvError(f"{meta_path}: invalid JSON ({exc})") from None
+    meta = schema.read_json(meta_path, "fixture description", FIX, META_SPEC)
     if meta.get("format") != FORMAT:
         raise FlapinvError(f"{meta_path}: format {meta.get('format')!r}, expected {FORMAT!r}")
     for name in (SESSION, GOLDEN, meta.get("model", "model.onnx")):

@@ -17,6 +17,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from flapinv.atomic import check_output_path
+from flapinv.controller.inverse import open_model
 from flapinv.mavlink_bridge.autopilot import AutopilotConfig, AutopilotSim
 from flapinv.mavlink_bridge.core import BridgeConfig
 from flapinv.mavlink_bridge.fixture import (
@@ -42,7 +44,7 @@ MODEL_FILE = "model.onnx"
 
 def check_out(out: Path) -> None:
     """Refuse an ``--out`` that is not a new path, an empty folder or a fixture folder (a file, a
-    link, a folder of something else, a path below a file), before anything is touched."""
+    link, a folder of something else, a path below a file, a read-only place), before anything is touched."""
     out = Path(out)
     if out.is_symlink():
         raise FlapinvError(f"--out {out}: is a symbolic link; give the fixture folder itself")
@@ -52,11 +54,7 @@ def check_out(out: Path) -> None:
     if out.is_dir() and any(out.iterdir()) and not (out / META).is_file():
         raise FlapinvError(f"--out {out}: folder exists and is not a HIL fixture (no {META}); choose a new "
                            "folder or an existing fixture to replace")
-    parent = out.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise FlapinvError(f"--out {out}: {parent} is a file, not a folder; choose another path")
+    check_output_path(out, "dir", "--out")
 
 
 def _make_tmp(out: Path) -> Path:
@@ -95,6 +93,7 @@ def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: B
         model = model / "model_fp32.onnx"
     if model.suffix != ".onnx" or not model.is_file():
         raise FlapinvError(f"{model}: a fixture needs an ONNX model file or export folder (flapinv-export)")
+    open_model(model).load()  # a corrupt or foreign model: refused naming the user's file, nothing made yet
     bridge_cfg = dataclasses.replace(bridge or BridgeConfig(), lockstep=True,
                                      autopilot_system=autopilot.system, autopilot_component=autopilot.component,
                                      system=autopilot.bridge_system, component=autopilot.bridge_component,

@@ -10,6 +10,7 @@ from pathlib import Path
 from flapinv.bench.ablate import run_ablations, variants
 from flapinv.bench.benchmark import DATASETS, MODELS, command_line, run_benchmark
 from flapinv.bench.sweep import run_sweep
+from flapinv.cli.argtypes import OneLineParser, output_dir, output_file, positive_float, positive_int
 from flapinv.errors import FlapinvError
 
 
@@ -19,6 +20,14 @@ def _datasets(name: str, data: str | None) -> list[str]:
     return list(DATASETS) if name == "all" else [name]
 
 
+def storage_url(text: str) -> str:
+    """``--storage``: an SQLAlchemy URL (``scheme://…``, taken as is) or an SQLite file whose
+    place must be writable (checked before the study is opened)."""
+    if "://" not in text:
+        output_file(text)
+    return text
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``benchmark``, ``ablate`` and ``sweep``."""
     bm = sub.add_parser("benchmark", help="train and compare every model on one split: table, JSON, figures")
@@ -26,14 +35,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     bm.add_argument("--preset", default="quick", help="config preset (quick or paper; paper = the configs as written)")
     bm.add_argument("--models", nargs="+", default=list(MODELS), metavar="MODEL",
                     help=f"models to compare (default: {' '.join(MODELS)})")
-    bm.add_argument("--out", type=Path, default=Path("out/benchmark"),
+    bm.add_argument("--out", type=output_dir, default=Path("out/benchmark"),
                     help="root of the run directories <out>/<dataset>-<preset>/<model> (default out/benchmark)")
-    bm.add_argument("--results", type=Path, default=Path("benchmarks/results"), help="where tables and figures go")
+    bm.add_argument("--results", type=output_dir, default=Path("benchmarks/results"), help="where tables and figures go")
     bm.add_argument("--configs", type=Path, default=Path("configs"), help="folder of <dataset>-<model>.toml configs")
     bm.add_argument("--data", default=None, help="dataset file to use instead of the configs' dataset")
-    bm.add_argument("--scaling", type=float, nargs="*", default=[], metavar="FACTOR",
+    bm.add_argument("--scaling", type=positive_float, nargs="*", default=[], metavar="FACTOR",
                     help="extra width factors of seq2seq-asl and transformer for the scaling figure (e.g. 0.5 2)")
-    bm.add_argument("--latency-repeats", type=int, default=100)
+    bm.add_argument("--latency-repeats", type=positive_int, default=100)
     bm.set_defaults(func=cmd_benchmark)
 
     ab = sub.add_parser("ablate", help="the paper's ASL ablations of the seq2seq-asl config: one table")
@@ -41,24 +50,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     ab.add_argument("--preset", default="quick")
     ab.add_argument("--variants", nargs="+", default=None, metavar="NAME",
                     help=f"subset of: {' '.join(v[0] for v in variants())}")
-    ab.add_argument("--out", type=Path, default=Path("out/ablate"),
+    ab.add_argument("--out", type=output_dir, default=Path("out/ablate"),
                     help="root of the run directories <out>/<dataset>-<preset>/<variant> (default out/ablate)")
-    ab.add_argument("--results", type=Path, default=Path("benchmarks/results"))
+    ab.add_argument("--results", type=output_dir, default=Path("benchmarks/results"))
     ab.add_argument("--configs", type=Path, default=Path("configs"))
     ab.add_argument("--data", default=None, help="dataset file to use instead of the config's dataset")
     ab.set_defaults(func=cmd_ablate)
 
     sw = sub.add_parser("sweep", help="Optuna hyperparameter search; many workers may share one study")
     sw.add_argument("config", type=Path, help="base TOML config; an optional [sweep] table narrows the space")
-    sw.add_argument("--trials", type=int, required=True, help="total trials of the study (over all workers and runs)")
-    sw.add_argument("--storage", default=None, help="SQLAlchemy URL or SQLite file (default out/sweep/optuna.db)")
+    sw.add_argument("--trials", type=positive_int, required=True, help="total trials of the study (over all workers and runs)")
+    sw.add_argument("--storage", type=storage_url, default=None, help="SQLAlchemy URL or SQLite file (default out/sweep/optuna.db)")
     sw.add_argument("--study", default=None, help="study name (default: config name[-preset])")
     sw.add_argument("--preset", default=None)
     sw.add_argument("--data", default=None, help="dataset file or name (overrides the config)")
-    sw.add_argument("--out", type=Path, default=Path("out/sweep"), help="trial run directories and the best config")
+    sw.add_argument("--out", type=output_dir, default=Path("out/sweep"), help="trial run directories and the best config")
     sw.add_argument("--target", default=None, choices=["cortex-m4", "cortex-m7"],
                     help="firmware target of firmware_sim/budgets.toml: cost every config before training it")
-    sw.add_argument("--latency-ms", type=float, default=None,
+    sw.add_argument("--latency-ms", type=positive_float, default=None,
                     help="with --target: reject configs whose predicted int8 inference is slower; write the "
                          "accuracy-latency front (<out>/<study>-front.md/.json/.png)")
     sw.add_argument("--common-with", type=Path, nargs="+", default=[], metavar="RUN_DIR",
@@ -102,8 +111,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from flapinv.cli.main import run_cli
 
-    parser = argparse.ArgumentParser(prog="flapinv")
-    parser.add_argument("--threads", type=int, default=1)
+    parser = OneLineParser(prog="flapinv")
+    parser.add_argument("--threads", type=positive_int, default=1)
     register(parser.add_subparsers(dest="command", required=True, metavar="COMMAND"))
     args = parser.parse_args(argv)
     torch.set_num_threads(max(1, args.threads))

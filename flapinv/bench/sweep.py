@@ -169,15 +169,22 @@ def _sqlite_path(url: str) -> Path | None:
 
 @contextlib.contextmanager
 def _creation_lock(url: str) -> Iterator[None]:
-    """Serialize schema/study creation of a local SQLite file among processes."""
+    """Serialize schema/study creation of a local SQLite file among processes (``FILE.lock``, removed
+    again when the attempt fails and neither it nor the database existed before)."""
     path = _sqlite_path(url)
     if path is None:
         yield
         return
-    with open(str(path) + ".lock", "a") as fh:
+    lock = Path(str(path) + ".lock")
+    new = not lock.exists() and not path.exists()
+    with open(lock, "a") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX)
         try:
             yield
+        except BaseException:
+            if new:  # nothing was there before this failed attempt: leave nothing behind
+                lock.unlink(missing_ok=True)
+            raise
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
 

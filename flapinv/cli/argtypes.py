@@ -12,8 +12,10 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import NoReturn
 
+from flapinv.atomic import check_output_path
 from flapinv.errors import FlapinvError
 
 
@@ -90,3 +92,21 @@ def from_flapinv_error(check: Callable[[str], object], strip: str = "") -> Calla
     parse.__name__ = getattr(check, "__name__", "value")
     return parse
 
+
+
+def output_path(kind: str) -> Callable[[str], Path]:
+    """A ``type=`` for an output file (``kind="file"``) or folder (``"dir"``): refused while the
+    command line is parsed, before any work, when :func:`~flapinv.atomic.check_output_path` would."""
+
+    def parse(text: str) -> Path:
+        try:
+            return check_output_path(text, kind, "")
+        except FlapinvError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    parse.__name__ = "path"
+    return parse
+
+
+output_file = output_path("file")
+output_dir = output_path("dir")

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from flapinv.atomic import atomic_path
+from flapinv.cli.argtypes import non_negative_int, output_dir, output_file
 from flapinv.data.npz_format import load_npz
 from flapinv.data.plot import plot_event
 from flapinv.data.sources import DEFAULT_SEED, ensure_built, open_dataset
@@ -22,8 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     build = dsub.add_parser("build", help="simulate a default dataset (cached)")
     build.add_argument("name", choices=[*DATASET_NAMES, "all"])
-    build.add_argument("--out", type=Path, default=None, help="also write DIR/<name>.npz")
-    build.add_argument("--seed", type=int, default=DEFAULT_SEED)
+    build.add_argument("--out", type=output_dir, default=None, help="also write DIR/<name>.npz")
+    build.add_argument("--seed", type=non_negative_int, default=DEFAULT_SEED)
     build.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     build.set_defaults(func=cmd_build)
 
@@ -33,8 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     plot = dsub.add_parser("plot", help="plot one event: forces above, angles below")
     plot.add_argument("path", help="a dataset file/folder, or bench-air / oil-bayiz")
-    plot.add_argument("--event", type=int, default=0)
-    plot.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
+    plot.add_argument("--event", type=non_negative_int, default=0)
+    plot.add_argument("-o", "--output", type=output_file, required=True, help="PNG to write")
     plot.set_defaults(func=cmd_plot)
 
 

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from flapinv import __version__
 from flapinv.bench import cli as bench_cli
 from flapinv.cli import data_cmd, train_cmd
-from flapinv.cli.argtypes import OneLineParser
+from flapinv.cli.argtypes import OneLineParser, positive_int
 from flapinv.controller import cli as controller_cli
 from flapinv.demo import cli as demo_cli
 from flapinv.firmware_sim import cli as firmware_cli
@@ -26,7 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"flapinv {__version__}")
     parser.add_argument(
-        "--threads", type=int, default=1,
+        "--threads", type=positive_int, default=1,
         help="torch intra-op threads (default 1: the small recurrent models gain little from more, "
              "and several processes sharing cores slow down sharply when each spins several threads)",
     )
@@ -53,9 +53,6 @@ def run_cli(handler_args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Console-script entry point."""
     args = build_parser().parse_args(argv)
-    if args.threads < 1:
-        print("flapinv: error: --threads must be at least 1", file=sys.stderr)
-        return 2
     import torch
 
     torch.set_num_threads(args.threads)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from flapinv.atomic import write_text_atomic
+from flapinv.atomic import check_output_path, write_text_atomic
+from flapinv.cli.argtypes import output_dir, positive_int
 from flapinv.data.sources import open_dataset
 from flapinv.train import run_dir as rd
 from flapinv.train.config import config_from_dict, load_config
@@ -19,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("config", type=Path)
     tr.add_argument("--preset", default=None, help="apply [presets.<name>] of the config (e.g. quick)")
     tr.add_argument("--data", default=None, help="dataset file/folder or default name (overrides config)")
-    tr.add_argument("--out", type=Path, default=None, help="run directory (default runs/<config>[-<preset>])")
+    tr.add_argument("--out", type=output_dir, default=None, help="run directory (default runs/<config>[-<preset>])")
     tr.add_argument("--resume", action="store_true", help="continue a killed run from its last epoch")
     tr.add_argument("--no-progress", action="store_true")
     tr.set_defaults(func=cmd_train)
@@ -28,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("run_dir", type=Path)
     ev.add_argument("--split", default="test", choices=["train", "val", "test"])
     ev.add_argument("--data", default=None, help="dataset (default: the one the run was trained on)")
-    ev.add_argument("--stride", type=int, default=None, help="window stride (default: config eval_stride)")
+    ev.add_argument("--stride", type=positive_int, default=None, help="window stride (default: config eval_stride)")
     ev.add_argument("--common-with", type=Path, nargs="+", default=[], metavar="RUN_DIR",
                     help="score only the target instants at which these runs have a window too (compare runs "
                          "with different feature_win or intersect at the same instants); results go to "
@@ -40,7 +41,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, preset=args.preset)
     if args.data is not None:
         cfg.dataset = args.data
-    out = args.out or Path("runs") / (args.config.stem + (f"-{args.preset}" if args.preset else ""))
+    out = args.out or check_output_path(Path("runs") / (args.config.stem + (f"-{args.preset}" if args.preset else "")),
+                                        "dir", "--out (default)")
     ds = open_dataset(cfg.dataset, seed=cfg.data_seed, progress=not args.no_progress)
     res = train(cfg, ds, out, resume=args.resume, progress=not args.no_progress)
     print(f"trained {cfg.model_name} ({res.n_parameters:,} parameters) on {ds.name}: {res.epochs_run} epochs, "
@@ -51,6 +53,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     run = args.run_dir
+    check_output_path(run / "eval", "dir", "evaluate: results folder")
     cfg = config_from_dict(rd.read_json(run / rd.CONFIG, "config"), source=str(run / rd.CONFIG))
     ds = open_dataset(args.data or cfg.dataset, seed=cfg.data_seed)
     res = evaluate_run(run, ds, split=args.split, stride=args.stride, common_with=args.common_with)

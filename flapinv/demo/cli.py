@@ -7,11 +7,13 @@ import os
 import time
 from pathlib import Path
 
+from flapinv.cli.argtypes import output_dir
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``demo`` subcommand."""
     p = sub.add_parser("demo", help="the whole toolchain end to end (cached stages) and one report")
-    p.add_argument("--out", type=Path, default=Path(os.environ.get("FLAPINV_OUT", "out")),
+    p.add_argument("--out", type=output_dir, default=Path(os.environ.get("FLAPINV_OUT", "out")),
                    help="output folder (default $FLAPINV_OUT or out)")
     p.add_argument("--from", dest="start", default=None, metavar="STAGE", help="rerun from this stage on")
     p.add_argument("--data", default=None, metavar="PATH",

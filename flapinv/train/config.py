@@ -81,9 +81,9 @@ class TrainConfig:
             value = getattr(self, f.name)
             if not _type_ok(value, hints[f.name]):
                 raise FlapinvError(f"{source}: {f.name} = {value!r} has type {type(value).__name__}, "
-                                   f"expected {_type_name(hints[f.name])}")
+                                   f"expected {_type_name(hints[f.name])}; fix the value")
             if isinstance(value, float) and not math.isfinite(value):
-                raise FlapinvError(f"{source}: {f.name} = {value} must be a finite number")
+                raise FlapinvError(f"{source}: {f.name} = {value} must be a finite number; fix the value")
         choices = {
             "criterion_name": CRITERIA,
             "optimizer_name": OPTIMIZERS,
@@ -153,7 +153,7 @@ def _check_keys(raw: dict[str, Any], where: str, source: str) -> None:
             raise FlapinvError(f"{source}: unknown key '{where}{key}'; allowed keys: {', '.join(sorted(hints))}")
         if not _type_ok(value, hints[key]):
             raise FlapinvError(f"{source}: '{where}{key}' = {value!r} has type {type(value).__name__}, "
-                               f"expected {_type_name(hints[key])}")
+                               f"expected {_type_name(hints[key])}; fix the value")
 
 
 def config_from_dict(raw: dict[str, Any], source: str = "config", preset: str | None = None,
@@ -195,7 +195,7 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise FlapinvError(f"{path}: config file not found") from None
+        raise FlapinvError(f"{path}: config file not found; check the path (configs/*.toml are examples)") from None
     except IsADirectoryError:
         raise FlapinvError(f"{path}: is a folder; pass a TOML config file (configs/*.toml)") from None
     except UnicodeDecodeError as exc:

@@ -29,6 +29,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load, load_file, save, save_file
 
+from flapinv import schema
 from flapinv.atomic import atomic_path, write_bytes_atomic, write_text_atomic
 from flapinv.data.dataset import Dataset
 from flapinv.errors import FlapinvError
@@ -46,14 +47,29 @@ def write_json(path: Path, obj: Any) -> None:
     write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
+_SPLIT = {"train": [int], "val?": [int], "test": [int]}
+# The fields every reader of a run directory relies on, by file name (flapinv.schema spec language).
+SPECS: dict[str, Any] = {
+    CONFIG: dict,
+    DATA: {"name": str, "fs": float, "force_channels": [str], "force_units": [str], "split": _SPLIT,
+           "fingerprint": str, "kinematic_channels?": [str]},
+    NORMALIZERS: {"features": dict, "targets": dict},
+}
+METRICS_ROW = {"epoch": int, "train_loss?": (float, type(None)), "val_loss?": (float, type(None)),
+               "seconds?": float}
+
+
 def read_json(path: Path, what: str) -> Any:
-    """Read JSON, turning a missing or corrupt file into a one-line error."""
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FlapinvError(f"{path}: missing {what}; is this a complete run directory (flapinv train ... --out)?") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise FlapinvError(f"{path}: corrupt {what} ({exc}); re-run training") from None
+    """Read a run directory's JSON file and check the fields readers use (:data:`SPECS`); a
+    missing, corrupt, non-UTF-8, wrong-typed or incomplete file is a one-line error."""
+    path = Path(path)
+    if path.name == DATA or path.name == NORMALIZERS or path.name == CONFIG:
+        fix = "re-run training to rewrite the run directory (flapinv train ... --out)"
+    else:
+        fix = "re-run training"
+    if not path.exists() and not path.is_symlink():
+        raise FlapinvError(f"{path}: missing {what}; is this a complete run directory (flapinv train ... --out)?")
+    return schema.read_json(path, what, fix, SPECS.get(path.name))
 
 
 def save_tensors(path: Path, tensors: dict[str, torch.Tensor], metadata: dict[str, str] | None = None) -> None:
@@ -142,7 +158,8 @@ def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
     path = run_dir / METRICS
     if not path.exists():
         return []
-    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
+    return schema.read_json_lines(path, "epoch metrics", "re-run training (or delete the run directory)",
+                                  METRICS_ROW)
 
 
 def write_metrics(run_dir: Path, rows: list[dict[str, Any]]) -> None:

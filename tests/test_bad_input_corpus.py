@@ -1,0 +1,530 @@
+"""A generated bad-input corpus over every CLI verb: exit 2, one line naming the file/field and the fix.
+
+Every case runs one verb of ``flapinv`` or ``flapinv-export`` in process (``main(argv)``, the
+console scripts' own entry points) on inputs generated in a temporary world (nothing checked
+in but the code), with the process's file descriptors 1 and 2 redirected so that output of
+native code (onnxruntime, compilers) is counted too. Each case must:
+
+- exit with code 2 (argparse and :class:`~flapinv.errors.FlapinvError` alike);
+- print exactly one line on stderr, ``PROG: error: …``, containing the case's needles (the
+  file, field or option) and a fix (``;`` before it, or argparse's ``(see … --help)``);
+- raise no other exception (no traceback);
+- leave every file of the world as it was: no new, changed or removed file or folder
+  (temporary folders and lock files included).
+
+Classes (the corpus size by class is printed by :func:`test_corpus_size_by_class` and asserted
+against :data:`MIN_BY_CLASS`): ``output-collision`` (an output that is a file where a folder is
+wanted, a folder where a file is, or lies below a file), ``output-readonly`` (below a read-only
+folder: ``chattr +i`` as root, mode 0555 otherwise), ``json`` (wrong-typed, incomplete,
+non-UTF-8 or malformed JSON in run directories, export reports and HIL fixtures), ``onnx``
+(corrupt, empty, truncated or foreign ``.onnx`` passed to ``--model``), ``number`` (NaN, ±Inf, 0,
+negative or non-numeric values of every numeric option), ``encoding`` (non-UTF-8 TOML configs
+and C headers), ``missing`` (inputs that do not exist or are the wrong kind of path).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import traceback
+from collections import Counter
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+from conftest import make_toy_dataset
+
+HOVER = Path(__file__).resolve().parents[1] / "hil_fixtures" / "hover"
+TOY_CONFIG = """
+dataset = "toy"
+feature_win = 32
+stride = 4
+eval_stride = 8
+batch_size = 32
+n_epochs = 1
+learning_rate = 0.01
+[model_args]
+enc_embedding_size = 4
+enc_hidden_size = 8
+dec_embedding_size = 4
+dec_hidden_size = 8
+[model_args.asl]
+freq_threshold = 100.0
+"""
+MIN_BY_CLASS = {"output-collision": 20, "output-readonly": 15, "json": 25, "onnx": 12, "number": 60,
+                "encoding": 5, "missing": 8}
+
+
+@dataclass
+class Case:
+    """One bad invocation: its class, the entry point, argv and what the error line must name."""
+
+    cls: str
+    prog: str  # "flapinv" or "flapinv-export"
+    argv: list[str]
+    needles: tuple[str, ...] = ()
+    setup: Callable[[], None] | None = field(default=None, repr=False)
+
+    @property
+    def name(self) -> str:
+        return f"{self.cls}: {self.prog} {' '.join(self.argv)}"
+
+
+@dataclass
+class Result:
+    rc: int | None
+    stderr: str
+    stdout: str
+    exception: str | None
+
+
+@contextlib.contextmanager
+def _captured() -> Iterator[tuple[io.TextIOBase, io.TextIOBase]]:
+    """fd 1 and 2 (and sys.stdout/sys.stderr) into temporary files for the duration."""
+    with tempfile.TemporaryFile("w+", encoding="utf-8", errors="replace") as out, \
+            tempfile.TemporaryFile("w+", encoding="utf-8", errors="replace") as err:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = os.dup(1), os.dup(2)
+        old = sys.stdout, sys.stderr
+        os.dup2(out.fileno(), 1)
+        os.dup2(err.fileno(), 2)
+        sys.stdout, sys.stderr = out, err
+        try:
+            yield out, err
+        finally:
+            out.flush()
+            err.flush()
+            sys.stdout, sys.stderr = old
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+
+
+def run_case(case: Case, cwd: Path) -> Result:
+    """``main(argv)`` of the case's program in ``cwd``, capturing exit code, output and any exception."""
+    from flapinv.cli.main import main as flapinv_main
+    from flapinv.export.cli import main as export_main
+
+    entry = flapinv_main if case.prog == "flapinv" else export_main
+    here = os.getcwd()
+    rc: int | None = None
+    exc_text = None
+    with _captured() as (out, err):
+        os.chdir(cwd)
+        try:
+            rc = entry(case.argv)
+        except SystemExit as exc:
+            rc = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        except BaseException:  # noqa: BLE001 - a traceback is the failure this corpus looks for
+            exc_text = traceback.format_exc()
+        finally:
+            os.chdir(here)
+        out.seek(0)
+        err.seek(0)
+        stdout, stderr = out.read(), err.read()
+    return Result(rc, stderr, stdout, exc_text)
+
+
+def snapshot(root: Path) -> dict[str, tuple]:
+    """Every path below ``root`` with its kind, size and modification time."""
+    snap = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for name in dirnames + filenames:
+            p = Path(dirpath) / name
+            st = p.lstat()
+            snap[str(p.relative_to(root))] = (st.st_mode, st.st_size, st.st_mtime_ns)
+    return snap
+
+
+def _make_readonly(path: Path) -> str | None:
+    """Make ``path`` a folder nobody can write (chattr +i as root); the undo command, or None."""
+    path.mkdir()
+    if os.geteuid() == 0:
+        if shutil.which("chattr") and subprocess.run(["chattr", "+i", str(path)], capture_output=True).returncode == 0:
+            return "chattr"
+        return None
+    path.chmod(0o555)
+    return "chmod"
+
+
+def _undo_readonly(path: Path, how: str | None) -> None:
+    if how == "chattr":
+        subprocess.run(["chattr", "-i", str(path)], check=False)
+    elif how == "chmod":
+        path.chmod(0o755)
+
+
+def _tiny_onnx(path: Path) -> None:
+    """A valid ONNX model without flapinv's metadata (Identity on [1, 32, 4])."""
+    import onnx
+    from onnx import TensorProto, helper
+
+    x = helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 32, 4])
+    y = helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 32, 4])
+    graph = helper.make_graph([helper.make_node("Identity", ["x"], ["y"])], "foreign", [x], [y])
+    onnx.save(helper.make_model(graph), str(path))
+
+
+def _onnx_with_metadata(path: Path, src: Path, **changes: str) -> None:
+    """``src`` (a flapinv ONNX export) with some metadata values replaced."""
+    import onnx
+
+    model = onnx.load(str(src))
+    for p in model.metadata_props:
+        if p.key in changes:
+            p.value = changes[p.key]
+    onnx.save(model, str(path))
+
+
+class World:
+    """The generated inputs: data, configs, a trained run, an export's C, a fixture and bad files."""
+
+    def __init__(self, root: Path) -> None:
+        import json
+
+        from flapinv.data.npz_format import save_dataset
+        from flapinv.export.cost_model import build_untrained_export
+        from flapinv.train.config import load_config
+        from flapinv.train.trainer import train
+
+        self.root = root
+        self.cwd = root / "cwd"
+        self.cwd.mkdir()
+        w = root
+        (w / "afile").write_text("not a folder\n")
+        (w / "adir").mkdir()
+        self.npz = w / "toy.npz"
+        toy = make_toy_dataset()
+        save_dataset(toy, self.npz)
+        self.cfg = w / "toy.toml"
+        self.cfg.write_text(TOY_CONFIG.replace('"toy"', json.dumps(str(self.npz))))
+        self.latin1 = w / "latin1.toml"
+        self.latin1.write_bytes(TOY_CONFIG.replace("dataset", "# caf\xe9 config\ndataset").encode("latin-1"))
+        self.configs_latin1 = w / "configs-latin1"
+        self.configs_latin1.mkdir()
+        for model in ("seq2seq-asl", "lstm"):
+            (self.configs_latin1 / f"toy-{model}.toml").write_bytes(self.latin1.read_bytes())
+        self.run = w / "run"
+        train(load_config(self.cfg), toy, self.run, progress=False)
+        self.export = w / "export"
+        build_untrained_export(self.export, {"enc_embedding_size": 4, "enc_hidden_size": 8,
+                                             "dec_embedding_size": 4, "dec_hidden_size": 8,
+                                             "asl": {"freq_threshold": 100.0}}, 32, n_windows=2)
+        (self.export / "report.json").write_text(json.dumps({"source_run": {"path": str(self.run)},
+                                                             "dataset": {}}))
+        self.onnx = {}
+        good_onnx = HOVER / "model.onnx"
+        for name, data in (("random", os.urandom(4096)), ("empty", b""),
+                           ("truncated", good_onnx.read_bytes()[:5000]), ("text", b"ir_version: 8\n")):
+            self.onnx[name] = w / "onnx" / f"{name}.onnx"
+            self.onnx[name].parent.mkdir(exist_ok=True)
+            self.onnx[name].write_bytes(data)
+        self.onnx["foreign"] = w / "onnx" / "foreign.onnx"
+        _tiny_onnx(self.onnx["foreign"])
+        self.onnx["bad-fs"] = w / "onnx" / "bad-fs.onnx"
+        _onnx_with_metadata(self.onnx["bad-fs"], good_onnx, **{"flapinv.fs_hz": "fast"})
+        self.ro = w / "readonly"
+        self.ro_how = _make_readonly(self.ro)
+        self.bad_runs = self._bad_runs()
+        self.bad_reports = self._bad_exports()
+        self.bad_fixtures = self._bad_fixtures()
+        self.latin1_header = self._latin1_header()
+
+    def _variant(self, base: Path, name: str, edit: Callable[[Path], None]) -> Path:
+        out = self.root / "variants" / name
+        shutil.copytree(base, out)
+        edit(out)
+        return out
+
+    def _bad_runs(self) -> dict[str, Path]:
+        import json
+
+        def set_json(file: str, fn: Callable[[dict], object]) -> Callable[[Path], None]:
+            def edit(run: Path) -> None:
+                obj = json.loads((run / file).read_text())
+                fn(obj)
+                (run / file).write_text(json.dumps(obj))
+            return edit
+
+        def raw(file: str, data: bytes) -> Callable[[Path], None]:
+            return lambda run: (run / file).write_bytes(data)
+
+        variants = {
+            "config-list": (raw("config.json", b"[1, 2]"), "config.json"),
+            "config-lr-string": (set_json("config.json", lambda o: o.update(learning_rate="fast")), "learning_rate"),
+            "config-truncated": (raw("config.json", b'{"feature_win": 3'), "config.json"),
+            "config-latin1": (raw("config.json", '{"dataset": "caf\xe9"}'.encode("latin-1")), "UTF-8"),
+            "data-fs-string": (set_json("data.json", lambda o: o.update(fs="fast")), "'fs'"),
+            "data-no-split": (set_json("data.json", lambda o: o.pop("split")), "'split'"),
+            "data-split-test-dict": (set_json("data.json", lambda o: o["split"].update(test={"a": 1})), "split.test"),
+            "data-channels-number": (set_json("data.json", lambda o: o.update(force_channels=4)), "force_channels"),
+            "data-fs-nan": (raw("data.json", b'{"fs": NaN}'), "data.json"),
+            "norms-list": (set_json("normalizers.json", lambda o: o.update(features=[1])), "features"),
+            "norms-missing": (set_json("normalizers.json", lambda o: o.pop("targets")), "targets"),
+            "norms-empty": (raw("normalizers.json", b""), "normalizers.json"),
+        }
+        out = {}
+        for name, (edit, needle) in variants.items():
+            out[name] = (self._variant(self.run, f"run-{name}", edit), needle)
+        return out
+
+    def _bad_exports(self) -> dict[str, tuple[Path, str]]:
+        import json
+
+        def rep(obj: object) -> Callable[[Path], None]:
+            return lambda e: (e / "report.json").write_text(json.dumps(obj))
+
+        variants = {
+            "report-list": (rep([1]), "report.json"),
+            "report-no-source": (rep({"dataset": {}}), "source_run"),
+            "report-path-number": (rep({"source_run": {"path": 7}, "dataset": {}}), "source_run.path"),
+            "report-calibration-string": (rep({"source_run": {"path": "x"}, "dataset": {},
+                                               "options": {"calibration": "many"}}), "options.calibration"),
+            "report-garbage": (lambda e: (e / "report.json").write_bytes(b"\xff\xfe{"), "report.json"),
+            "report-missing": (lambda e: (e / "report.json").unlink(), "report.json"),
+        }
+        return {name: (self._variant(self.export, f"export-{name}", edit), needle)
+                for name, (edit, needle) in variants.items()}
+
+    def _bad_fixtures(self) -> dict[str, tuple[Path, str]]:
+        import json
+
+        meta = json.loads((HOVER / "fixture.json").read_text())
+        out = {}
+        variants = {
+            "meta-list": ([meta], "fixture.json"),
+            "meta-no-end": ({k: v for k, v in meta.items() if k != "end_us"}, "end_us"),
+            "meta-end-string": (dict(meta, end_us="soon"), "end_us"),
+            "meta-tolerance-string": (dict(meta, tolerance="tight"), "tolerance"),
+            "meta-autopilot-system": (dict(meta, autopilot=dict(meta["autopilot"], system=None)), "autopilot.system"),
+            "meta-latin1": (None, "UTF-8"),
+        }
+        for name, (obj, needle) in variants.items():
+            root = self.root / "variants" / f"fixture-{name}"
+            root.mkdir(parents=True)
+            for f in ("session.tlog", "golden.json.gz", "model.onnx"):
+                os.symlink(HOVER / f, root / f)
+            data = '{"format": "caf\xe9"}'.encode("latin-1") if obj is None else json.dumps(obj).encode()
+            (root / "fixture.json").write_bytes(data)
+            out[name] = (root, needle)
+        return out
+
+    def _latin1_header(self) -> Path:
+        def edit(e: Path) -> None:
+            h = e / "c" / "flapinv_model.h"
+            h.write_bytes(h.read_bytes().replace(b"/* Generated", "/* G\xe9n\xe9r\xe9".encode("latin-1"), 1))
+        return self._variant(self.export, "export-latin1-header", edit)
+
+
+def build_cases(w: World) -> list[Case]:
+    """Every case of the corpus."""
+    S = str
+    run, export, npz, cfg = S(w.run), S(w.export), S(w.npz), S(w.cfg)
+    f, d, ro = w.root / "afile", w.root / "adir", w.ro
+    below = S(f / "sub")
+    cases: list[Case] = []
+
+    def add(cls: str, argv: list[str], *needles: str, prog: str = "flapinv") -> None:
+        cases.append(Case(cls, prog, argv, needles))
+
+    # --- output paths: a file where a folder goes, a folder where a file goes, below a file; read-only
+    dir_outputs = [
+        (["data", "build", "bench-air", "--out"], []),
+        (["train", cfg, "--out"], []),
+        (["benchmark", "--dataset", "bench-air", "--out"], []),
+        (["benchmark", "--dataset", "bench-air", "--results"], []),
+        (["ablate", "--dataset", "bench-air", "--out"], []),
+        (["ablate", "--dataset", "bench-air", "--results"], []),
+        (["sweep", cfg, "--trials", "1", "--out"], []),
+        (["firmware", "build", export, "--target", "host", "-o"], []),
+        (["simulate", "--out"], []),
+        (["hil", "record", "--model", S(HOVER / "model.onnx"), "--out"], []),
+        (["demo", "--out"], []),
+    ]
+    file_outputs = [
+        (["data", "plot", npz, "-o"], []),
+        (["sweep", cfg, "--trials", "1", "--storage"], []),
+        (["firmware", "run", export, "--target", "host", "--json"], []),
+        (["autopilot-sim", "--tlog"], []),
+        (["autopilot-sim", "--summary"], []),
+        (["hil", "replay", S(HOVER), "--summary"], []),
+    ]
+    for argv, _ in dir_outputs:
+        add("output-collision", [*argv, S(f)], S(f), "is a file")
+        add("output-collision", [*argv, below], below)
+        add("output-readonly", [*argv, S(ro / "out")], "read-only")
+    for argv, _ in file_outputs:
+        add("output-collision", [*argv, S(d)], S(d), "is a folder")
+        add("output-collision", [*argv, S(f / "x.json")], S(f))
+        add("output-readonly", [*argv, S(ro / "x.json")], "read-only")
+    add("output-collision", [run, "-o", S(f)], S(f), prog="flapinv-export")
+    add("output-collision", [run, "-o", below], below, prog="flapinv-export")
+    add("output-readonly", [run, "-o", S(ro / "e")], "read-only", prog="flapinv-export")
+    add("output-collision", [run, "-o", run], "must not contain", prog="flapinv-export")
+
+    # --- JSON: run directories through every verb that reads one
+    for name, (bad, needle) in w.bad_runs.items():
+        add("json", ["evaluate", S(bad), "--data", npz], needle)
+        add("json", [S(bad), "-o", S(w.root / "never")], needle, prog="flapinv-export")
+        if name.startswith(("config", "data")):
+            add("json", ["simulate", "--model", S(bad), "--out", S(w.root / "never"), "--duration", "0.1"], needle)
+    for name, (bad, needle) in w.bad_reports.items():
+        add("json", ["firmware", "run", S(bad), "--target", "host", "--events", "2"], needle)
+    for name, (bad, needle) in w.bad_fixtures.items():
+        add("json", ["hil", "replay", S(bad), "--lockstep"], needle)
+
+    # --- corrupt ONNX files given to --model
+    for name, path in w.onnx.items():
+        p = S(path)
+        add("onnx", ["simulate", "--model", p, "--out", S(w.root / "never"), "--duration", "0.1"], p)
+        add("onnx", ["bridge", "--model", p, "--duration", "0.1"], p)
+        if name in ("random", "truncated", "foreign"):
+            add("onnx", ["hil", "record", "--model", p, "--out", S(w.root / "never")], p)
+            add("onnx", ["hil", "replay", S(HOVER), "--model", p, "--lockstep"], p)
+
+    # --- numeric options: NaN, ±Inf, 0, negative, words
+    bad_positive = ("nan", "inf", "-inf", "0", "-1", "many")
+    bad_non_negative = ("nan", "inf", "-1", "x")
+    numeric = [
+        (["--threads", "{}", "data", "info", npz], ("nan", "0", "-1", "1.5")),
+        (["evaluate", run, "--stride", "{}"], ("0", "-2", "nan")),
+        (["data", "plot", npz, "--event", "{}", "-o", S(w.root / "never.png")], ("-1", "nan", "1e3x")),
+        (["data", "build", "bench-air", "--seed", "{}"], ("-1", "nan")),
+        (["benchmark", "--dataset", "bench-air", "--scaling", "{}"], ("nan", "inf", "0", "-2")),
+        (["benchmark", "--dataset", "bench-air", "--latency-repeats", "{}"], ("0", "-5", "nan")),
+        (["sweep", cfg, "--trials", "{}"], ("0", "-1", "nan", "inf")),
+        (["sweep", cfg, "--trials", "1", "--target", "cortex-m4", "--latency-ms", "{}"], bad_positive),
+        (["firmware", "build", export, "--target", "host", "--control-hz", "{}"], (*bad_positive, "0.4")),
+        (["firmware", "run", export, "--target", "host", "--control-hz", "{}"], ("nan", "inf", "0")),
+        (["firmware", "run", export, "--target", "host", "--timeout", "{}"], ("nan", "inf", "0", "-1")),
+        (["firmware", "run", export, "--target", "host", "--events", "{}"], ("0", "-3", "nan")),
+        (["simulate", "--duration", "{}"], bad_positive),
+        (["simulate", "--wing-spread", "{}"], ("nan", "inf", "-0.1", "0.5", "2")),
+        (["simulate", "--seed", "{}"], ("-1", "nan")),
+        (["simulate", "--threads", "{}"], ("0", "nan")),
+        (["bridge", "--duration", "{}"], bad_positive),
+        (["bridge", "--heartbeat-timeout", "{}"], ("nan", "inf", "0", "-1")),
+        (["bridge", "--setpoint-timeout", "{}"], ("nan", "-1")),
+        (["bridge", "--setpoint-rate", "{}"], ("nan", "inf", "0", "-50", "1e9")),
+        (["autopilot-sim", "--rate", "{}"], ("nan", "0", "-1")),
+        (["autopilot-sim", "--duration", "{}"], ("nan", "inf", "0", "601")),
+        (["autopilot-sim", "--wing-spread", "{}"], ("nan", "-1")),
+        (["autopilot-sim", "--seed", "{}"], bad_non_negative),
+        (["hil", "replay", S(HOVER), "--seek", "{}"], ("nan", "inf", "-1")),
+        (["hil", "replay", S(HOVER), "--rate", "{}"], ("nan", "0", "-1", "fast")),
+        (["hil", "replay", S(HOVER), "--duration", "{}"], ("nan", "0")),
+        (["hil", "replay", S(HOVER), "--seed", "{}"], ("-1", "nan")),
+        (["hil", "record", "--model", S(HOVER / "model.onnx"), "--out", S(w.root / "never"), "--rate", "{}"],
+         ("nan", "0")),
+    ]
+    for template, values in numeric:
+        for v in values:
+            argv = []
+            for a in template:
+                if a == "{}" and v.startswith("-"):
+                    argv[-1] += f"={v}"  # '--opt -1' would read -1 as an option
+                else:
+                    argv.append(a.replace("{}", v))
+            add("number", argv, v)
+    for v in ("0", "-1", "nan"):
+        add("number", ["--int8", f"--calibration={v}", run, "-o", S(w.root / "never")], v, prog="flapinv-export")
+
+    # --- encodings: non-UTF-8 TOML configs and C headers
+    add("encoding", ["train", S(w.latin1), "--out", S(w.root / "never")], S(w.latin1), "UTF-8")
+    add("encoding", ["sweep", S(w.latin1), "--trials", "1", "--out", S(w.root / "never")], S(w.latin1), "UTF-8")
+    add("encoding", ["benchmark", "--dataset", "toy", "--models", "lstm", "--configs", S(w.configs_latin1),
+                     "--out", S(w.root / "never"), "--results", S(w.root / "never-results")], "UTF-8")
+    hdr = w.latin1_header
+    add("encoding", ["firmware", "build", S(hdr), "--target", "host", "-o", S(w.root / "never")], "flapinv_model.h",
+        "UTF-8")
+    add("encoding", ["firmware", "run", S(hdr), "--target", "host", "--events", "1"], "flapinv_model.h", "UTF-8")
+
+    # --- missing inputs and the wrong kind of path
+    missing = S(w.root / "no-such")
+    add("missing", ["evaluate", missing], missing)
+    add("missing", [missing, "-o", S(w.root / "never")], missing, prog="flapinv-export")
+    add("missing", ["train", missing], missing)
+    add("missing", ["train", S(d)], S(d))
+    add("missing", ["firmware", "build", missing, "--target", "host", "-o", S(w.root / "never")], missing)
+    add("missing", ["simulate", "--model", missing, "--out", S(w.root / "never")], missing)
+    add("missing", ["bridge", "--model", missing, "--duration", "0.1"], missing)
+    add("missing", ["hil", "replay", missing], missing)
+    add("missing", ["data", "info", missing], missing)
+    add("missing", ["sweep", missing, "--trials", "1", "--out", S(w.root / "never")], missing)
+    return cases
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory) -> Iterator[World]:
+    w = World(tmp_path_factory.mktemp("corpus"))
+    yield w
+    _undo_readonly(w.ro, w.ro_how)
+
+
+def _failures(w: World, cases: list[Case]) -> tuple[list[str], Counter]:
+    """Run every case; one message per broken promise, and the cases run per class."""
+    problems, ran = [], Counter()
+    for case in cases:
+        if case.cls == "output-readonly" and w.ro_how is None:
+            continue
+        before = snapshot(w.root)
+        res = run_case(case, w.cwd)
+        after = snapshot(w.root)
+        ran[case.cls] += 1
+        lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+        why = []
+        if res.exception:
+            why.append("traceback: " + res.exception.strip().splitlines()[-1])
+        if res.rc != 2:
+            why.append(f"exit {res.rc}")
+        if len(lines) != 1:
+            why.append(f"{len(lines)} stderr lines")
+        elif not lines[0].startswith(f"{case.prog}: error: "):
+            why.append("no 'PROG: error:' prefix")
+        else:
+            line = lines[0]
+            missing = [n for n in case.needles if n not in line]
+            if missing:
+                why.append(f"line lacks {missing}")
+            if ";" not in line and "(see " not in line:
+                why.append("no fix after ';'")
+        if before != after:
+            changed = sorted(set(before) ^ set(after) | {k for k in before if k in after and before[k] != after[k]})
+            why.append(f"files changed: {changed[:4]}")
+            _restore(w, before, after)
+        if why:
+            problems.append(f"{case.name}\n    {'; '.join(why)}\n    stderr: {res.stderr.strip()[:400]}")
+    return problems, ran
+
+
+def _restore(w: World, before: dict, after: dict) -> None:
+    """Remove what a failed case created, so the next cases start from the same world."""
+    for rel in sorted(set(after) - set(before), key=len, reverse=True):
+        p = w.root / rel
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+
+
+def test_corpus_size_by_class(world: World) -> None:
+    counts = Counter(c.cls for c in build_cases(world))
+    print("\nbad-input corpus by class: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+          + f"; total {sum(counts.values())}")
+    for cls, least in MIN_BY_CLASS.items():
+        assert counts[cls] >= least, (cls, counts[cls])
+
+
+def test_every_bad_input_is_one_line_exit_2_and_touches_nothing(world: World) -> None:
+    problems, ran = _failures(world, build_cases(world))
+    print("\nran by class: " + ", ".join(f"{k} {v}" for k, v in sorted(ran.items())))
+    assert not problems, f"{len(problems)} of {sum(ran.values())} cases failed:\n" + "\n".join(problems)
