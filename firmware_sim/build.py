@@ -100,10 +100,14 @@ def have_qemu() -> bool:
 
 
 def _run(cmd: list[str], what: str) -> subprocess.CompletedProcess:
+    """Run a compiler step; a failure is one line with the compiler's first error and the fix."""
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         lines = (proc.stderr or proc.stdout).strip().splitlines()
-        raise FlapinvError(f"{what} failed: {lines[0] if lines else 'exit ' + str(proc.returncode)}")
+        errors = [ln for ln in lines if "error" in ln] or lines
+        first = errors[0].strip() if errors else f"exit {proc.returncode}"
+        raise FlapinvError(f"{what} failed: {first}; the export's C does not build as written by flapinv-export "
+                           "(re-export the run)")
     return proc
 
 

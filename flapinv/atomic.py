@@ -79,31 +79,45 @@ def temp_dir_pattern(path: str | os.PathLike) -> re.Pattern[str]:
     return re.compile(re.escape(f".{Path(path).name}.") + r"[a-z0-9_]{8}\.tmp")
 
 
-def remove_stale_temp_dirs(path: str | os.PathLike) -> list[Path]:
-    """Remove temporary folders that killed :func:`atomic_dir` runs left next to ``path``.
+def old_dir_pattern(path: str | os.PathLike) -> re.Pattern[str]:
+    """Names :func:`atomic_dir` gives the previous ``path`` while swapping: ``.NAME.XXXXXXXX.old``."""
+    return re.compile(re.escape(f".{Path(path).name}.") + r"[a-z0-9_]{8}\.old")
 
-    Only folders (not links or files) named exactly as :func:`temp_dir_pattern` are touched,
-    and only when no live process holds their lock. Returns the removed folders.
+
+def remove_stale_temp_dirs(path: str | os.PathLike) -> list[Path]:
+    """Clean up after :func:`atomic_dir` runs that were killed next to ``path``.
+
+    Only folders (not links or files) named exactly as :func:`temp_dir_pattern` or
+    :func:`old_dir_pattern` are touched, and only when no live process holds their lock.
+    A stale temporary folder is removed. A stale set-aside previous version is removed when
+    ``path`` exists (the swap had finished) and renamed back onto ``path`` when it does not
+    (the run was killed between the two renames), so no version is ever lost. Returns the
+    removed (or restored) folders.
     """
     target = Path(path)
-    pattern = temp_dir_pattern(target)
-    removed = []
+    tmp_pattern, old_pattern = temp_dir_pattern(target), old_dir_pattern(target)
+    done = []
     try:
-        entries = [e for e in os.scandir(target.parent) if pattern.fullmatch(e.name)]
+        entries = [e for e in os.scandir(target.parent) if tmp_pattern.fullmatch(e.name) or old_pattern.fullmatch(e.name)]
     except OSError:
         return []
-    for entry in entries:
+    for entry in sorted(entries, key=lambda e: e.name):
         if not entry.is_dir(follow_symlinks=False):
             continue
         fd = _lock_dir(Path(entry.path))
         if fd is None:
             continue
         try:
-            shutil.rmtree(entry.path, ignore_errors=True)
+            if old_pattern.fullmatch(entry.name) and not (target.exists() or target.is_symlink()):
+                os.rename(entry.path, target)
+            else:
+                shutil.rmtree(entry.path, ignore_errors=True)
+        except OSError:
+            continue
         finally:
             os.close(fd)
-        removed.append(Path(entry.path))
-    return removed
+        done.append(Path(entry.path))
+    return done
 
 
 @contextlib.contextmanager
@@ -112,7 +126,8 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
 
     An existing ``path`` is replaced (the caller decides whether that is allowed). On any
     exception the temporary folder is removed and ``path`` is left untouched. The folder is
-    flock-ed while in use; stale ones of killed earlier runs are removed first.
+    flock-ed while in use; what killed earlier runs left is cleaned up first
+    (:func:`remove_stale_temp_dirs`).
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -125,12 +140,17 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
         if target.exists() or target.is_symlink():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
             old.rmdir()
-            target.rename(old)
-            tmp.rename(target)
-            if old.is_dir() and not old.is_symlink():
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                old.unlink()
+            held = _lock_dir(target) if target.is_dir() and not target.is_symlink() else None
+            try:  # locked while set aside, so a concurrent clean-up neither removes nor restores it
+                target.rename(old)
+                tmp.rename(target)
+                if old.is_dir() and not old.is_symlink():
+                    shutil.rmtree(old, ignore_errors=True)
+                else:
+                    old.unlink()
+            finally:
+                if held is not None:
+                    os.close(held)
         else:
             tmp.rename(target)
     except BaseException:
@@ -161,3 +181,30 @@ def check_output_path(path: str | os.PathLike, kind: str, what: str) -> Path:
         if not os.access(t if str(t) else ".", os.W_OK | os.X_OK):
             raise FlapinvError(f"{name}: {t} is read-only; choose a writable location")
     return p
+
+
+ATOMIC_FILE_TEMP = re.compile(r"\..+\.[a-z0-9_]{8}(\.[A-Za-z0-9]+)?\.tmp")
+STALE_AFTER_S = 600.0
+
+
+def remove_stale_temp_files(folder: str | os.PathLike, older_than_s: float = STALE_AFTER_S) -> list[Path]:
+    """Remove the temporary files killed :func:`atomic_path` writes left in ``folder``
+    (``.NAME.XXXXXXXX[.ext].tmp``, regular files only) that are older than ``older_than_s``
+    (a live write's file is fresh). Returns the removed files."""
+    import time
+
+    removed = []
+    now = time.time()
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return []
+    for entry in entries:
+        try:
+            if (ATOMIC_FILE_TEMP.fullmatch(entry.name) and entry.is_file(follow_symlinks=False)
+                    and now - entry.stat(follow_symlinks=False).st_mtime > older_than_s):
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+        except OSError:
+            continue
+    return removed

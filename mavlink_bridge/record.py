@@ -3,7 +3,7 @@
 The simulated autopilot (plant in the loop) and a bridge with the given model run on one
 simulated clock (:func:`~flapinv.mavlink_bridge.session.record`); the fixture folder gets the
 session tlog, the golden outputs, a copy of the model and ``fixture.json``
-(:mod:`~flapinv.mavlink_bridge.fixture`). Built in a temporary folder and renamed into place, so
+(:mod:`~flapinv.mavlink_bridge.fixture`). Built with :func:`~flapinv.atomic.atomic_dir` (renamed into place), so
 a failed recording leaves the old fixture untouched. Same inputs → byte-identical files. The
 output is checked before anything is written (:func:`check_out`): only a new path, an empty
 folder or an existing fixture is replaced, never a user's file or other folder.
@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import dataclasses
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
-from flapinv.atomic import check_output_path
+from flapinv.atomic import atomic_dir, check_output_path
 from flapinv.controller.inverse import open_model
 from flapinv.mavlink_bridge.autopilot import AutopilotConfig, AutopilotSim
 from flapinv.mavlink_bridge.core import BridgeConfig
@@ -57,31 +56,6 @@ def check_out(out: Path) -> None:
     check_output_path(out, "dir", "--out")
 
 
-def _make_tmp(out: Path) -> Path:
-    """The temporary folder the fixture is built in (next to ``out``); one-line error if it
-    cannot be created."""
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    except OSError as exc:
-        raise FlapinvError(f"--out {out}: cannot create the fixture folder ({exc.strerror}); "
-                           "choose a writable folder") from None
-    tmp.chmod(0o755)
-    return tmp
-
-
-def _move_into_place(tmp: Path, out: Path) -> None:
-    """Rename the finished fixture ``tmp`` onto ``out``; an old fixture there is set aside under a
-    name unique to this recording (never another file) and removed afterwards."""
-    if not out.exists():
-        tmp.rename(out)
-        return
-    old = tmp.with_name(tmp.name + ".old")
-    out.rename(old)
-    tmp.rename(out)
-    shutil.rmtree(old)
-
-
 def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: BridgeConfig | None = None,
                    command: str = "", progress: bool = True) -> dict[str, Any]:
     """Record one fixture into ``out`` (checked by :func:`check_out`, replaced atomically); returns
@@ -99,8 +73,7 @@ def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: B
                                      system=autopilot.bridge_system, component=autopilot.bridge_component,
                                      setpoint_hz=autopilot.setpoint_hz)
     sim = AutopilotSim(autopilot)
-    tmp = _make_tmp(out)
-    try:
+    with atomic_dir(out) as tmp:
         shutil.copy(model, tmp / MODEL_FILE)
         core = build_bridge(tmp / MODEL_FILE, autopilot.vehicle, bridge_cfg)
         tlog = TlogWriter(tmp / SESSION)
@@ -135,10 +108,6 @@ def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: B
             "command": command,
         }
         write_meta(tmp, meta)
-        _move_into_place(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return meta
 
 

@@ -238,6 +238,10 @@ class World:
         self.bad_reports = self._bad_exports()
         self.bad_fixtures = self._bad_fixtures()
         self.latin1_header = self._latin1_header()
+        self.not_a_db = w / "notes.db"
+        self.not_a_db.write_text("these are notes, not an SQLite database\n")
+        self.broken_c = self._variant(self.export, "export-broken-c", lambda e: (e / "c" / "flapinv_ring.c").write_text(
+            (e / "c" / "flapinv_ring.c").read_text() + "\nint broken(void) { return }\n"))
 
     def _variant(self, base: Path, name: str, edit: Callable[[Path], None]) -> Path:
         out = self.root / "variants" / name
@@ -448,6 +452,13 @@ def build_cases(w: World) -> list[Case]:
         "UTF-8")
     add("encoding", ["firmware", "run", S(hdr), "--target", "host", "--events", "1"], "flapinv_model.h", "UTF-8")
 
+    # --- work that fails after it started must leave nothing: a storage that is no database (no
+    # FILE.lock left), C that does not compile (no empty build folder)
+    add("output-collision", ["sweep", cfg, "--trials", "1", "--storage", S(w.not_a_db), "--out", S(w.root / "never")],
+        S(w.not_a_db))
+    add("output-collision", ["firmware", "build", S(w.broken_c), "--target", "host", "-o", S(w.root / "never" / "fw")],
+        "failed")
+
     # --- missing inputs and the wrong kind of path
     missing = S(w.root / "no-such")
     add("missing", ["evaluate", missing], missing)
@@ -528,3 +539,37 @@ def test_every_bad_input_is_one_line_exit_2_and_touches_nothing(world: World) ->
     problems, ran = _failures(world, build_cases(world))
     print("\nran by class: " + ", ".join(f"{k} {v}" for k, v in sorted(ran.items())))
     assert not problems, f"{len(problems)} of {sum(ran.values())} cases failed:\n" + "\n".join(problems)
+
+
+def test_killed_swaps_and_writes_are_cleaned_up_on_the_next_run(tmp_path: Path) -> None:
+    """A ``.NAME.XXXXXXXX.old`` left by a swap killed after its first rename is restored (the
+    target was gone) or removed (the target exists); stale atomic-write temp files in a run
+    directory are removed by the next training, fresh ones (a live writer's) kept."""
+    import time
+
+    from flapinv.atomic import atomic_dir, remove_stale_temp_dirs, remove_stale_temp_files
+
+    out = tmp_path / "export"
+    old = tmp_path / ".export.abcd1234.old"
+    old.mkdir()
+    (old / "report.json").write_text("previous")
+    assert remove_stale_temp_dirs(out) == [old]
+    assert (out / "report.json").read_text() == "previous" and not old.exists()
+    old.mkdir()
+    (old / "report.json").write_text("older")
+    with atomic_dir(out) as tmp:
+        (tmp / "report.json").write_text("new")
+    assert (out / "report.json").read_text() == "new" and sorted(p.name for p in tmp_path.iterdir()) == ["export"]
+
+    run = tmp_path / "run"
+    (run / "state").mkdir(parents=True)
+    stale = [run / ".metrics.jsonl.k2j4h5g6.tmp", run / "state" / ".state.abcdefgh.safetensors.tmp"]
+    fresh = run / ".config.json.zzzzzzzz.tmp"
+    keep = [run / "notes.tmp", run / ".config.json.tmp"]
+    for path in [*stale, fresh, *keep]:
+        path.write_text("partial")
+    for path in [*stale, *keep]:
+        os.utime(path, (time.time() - 3600, time.time() - 3600))
+    removed = remove_stale_temp_files(run) + remove_stale_temp_files(run / "state")
+    assert sorted(removed) == sorted(stale)
+    assert fresh.exists() and all(p.exists() for p in keep)

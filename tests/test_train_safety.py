@@ -307,8 +307,8 @@ def test_atomic_dir_removes_only_its_own_unlocked_stale_folders(tmp_path: Path) 
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     (elsewhere / "keep.txt").write_text("keep")
-    keep_dirs = [".x.short.tmp", ".x.abcdefghi.tmp", ".y.abcdefgh.tmp", "x.abcdefgh.tmp", ".x.abcdefgh.old",
-                 ".x.abcdefgh.tmp.d", ".xx.abcdefgh.tmp"]
+    keep_dirs = [".x.short.tmp", ".x.abcdefghi.tmp", ".y.abcdefgh.tmp", "x.abcdefgh.tmp", ".x.abcdefghi.old",
+                 ".x.abcdefgh.tmp.d", ".xx.abcdefgh.tmp", ".y.abcdefgh.old"]
     for name in keep_dirs:
         (tmp_path / name).mkdir()
         (tmp_path / name / "f").write_text("keep")

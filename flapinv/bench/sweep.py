@@ -170,13 +170,13 @@ def _sqlite_path(url: str) -> Path | None:
 @contextlib.contextmanager
 def _creation_lock(url: str) -> Iterator[None]:
     """Serialize schema/study creation of a local SQLite file among processes (``FILE.lock``, removed
-    again when the attempt fails and neither it nor the database existed before)."""
+    again when the attempt that created it fails)."""
     path = _sqlite_path(url)
     if path is None:
         yield
         return
     lock = Path(str(path) + ".lock")
-    new = not lock.exists() and not path.exists()
+    new = not lock.exists()
     with open(lock, "a") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX)
         try:

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from flapinv.atomic import remove_stale_temp_files
 from flapinv.data.dataset import Dataset
 from flapinv.data.windowing import WindowedEvents
 from flapinv.errors import FlapinvError
@@ -207,6 +208,8 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
     meta: dict[str, Any] = {"epoch": 0, "best_val": math.inf, "best_epoch": 0, "ref_val": math.inf,
                             "counter": 0, "finished": False}
     history: list[dict[str, Any]] = []
+    for folder in (run, run / rd.STATE, run / "eval"):  # what writes killed mid-way left behind
+        remove_stale_temp_files(folder)
     if resume and (run / rd.STATE / STATE_META).exists():
         saved_cfg = rd.read_json(run / rd.CONFIG, "config")
         if saved_cfg != json.loads(json.dumps(cfg.to_dict())):
