@@ -235,6 +235,7 @@ class World:
         self.ro = w / "readonly"
         self.ro_how = _make_readonly(self.ro)
         self.bad_runs = self._bad_runs()
+        self.bad_resumes = self._resume_runs()
         self.bad_reports = self._bad_exports()
         self.bad_fixtures = self._bad_fixtures()
         self.latin1_header = self._latin1_header()
@@ -280,6 +281,36 @@ class World:
         for name, (edit, needle) in variants.items():
             out[name] = (self._variant(self.run, f"run-{name}", edit), needle)
         return out
+
+    def _resume_runs(self) -> dict[str, tuple[Path, str]]:
+        """Run directories whose resume state or metrics are damaged (for ``train --resume``)."""
+        import json
+
+        def meta(fn: Callable[[dict], None]) -> Callable[[Path], None]:
+            def edit(run: Path) -> None:
+                obj = json.loads((run / "state" / "trainer.json").read_text())
+                obj["finished"] = False
+                fn(obj)
+                (run / "state" / "trainer.json").write_text(json.dumps(obj))
+            return edit
+
+        def metrics(data: bytes) -> Callable[[Path], None]:
+            def edit(run: Path) -> None:
+                meta(lambda o: None)(run)
+                (run / "metrics.jsonl").write_bytes(data)
+            return edit
+
+        variants = {
+            "state-list": (lambda r: (r / "state" / "trainer.json").write_text("[1]"), "trainer.json"),
+            "state-epoch-string": (meta(lambda o: o.update(epoch="one")), "epoch"),
+            "state-no-tensors": (meta(lambda o: o.update(tensors="../../etc/passwd")), "tensors"),
+            "state-truncated": (lambda r: (r / "state" / "trainer.json").write_bytes(b'{"epoch": 1, '), "trainer.json"),
+            "metrics-garbage": (metrics(b'{"epoch": 1}\n{not json\n'), "line 2"),
+            "metrics-epoch-string": (metrics(b'{"epoch": "one"}\n'), "epoch"),
+            "metrics-latin1": (metrics('{"epoch": 1, "note": "caf\xe9"}\n'.encode("latin-1")), "UTF-8"),
+        }
+        return {name: (self._variant(self.run, f"resume-{name}", edit), needle)
+                for name, (edit, needle) in variants.items()}
 
     def _bad_exports(self) -> dict[str, tuple[Path, str]]:
         import json
@@ -381,6 +412,8 @@ def build_cases(w: World) -> list[Case]:
         add("json", [S(bad), "-o", S(w.root / "never")], needle, prog="flapinv-export")
         if name.startswith(("config", "data")):
             add("json", ["simulate", "--model", S(bad), "--out", S(w.root / "never"), "--duration", "0.1"], needle)
+    for name, (bad, needle) in w.bad_resumes.items():
+        add("json", ["train", cfg, "--data", npz, "--out", S(bad), "--resume", "--no-progress"], needle)
     for name, (bad, needle) in w.bad_reports.items():
         add("json", ["firmware", "run", S(bad), "--target", "host", "--events", "2"], needle)
     for name, (bad, needle) in w.bad_fixtures.items():

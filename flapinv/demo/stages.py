@@ -140,7 +140,7 @@ class Runner:
             state = json.loads(path.read_text())
         except ValueError:
             return None
-        if state.get("key") != key or not all(p.exists() for p in stage.outputs):
+        if not isinstance(state, dict) or state.get("key") != key or not all(p.exists() for p in stage.outputs):
             return None
         return state
 
