@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(default: learned with --model, else lookup)")
     p.add_argument("--model", type=Path, default=None,
                    help="run directory (flapinv train) or export folder / .onnx (flapinv-export)")
-    p.add_argument("--backend", default="onnxruntime",
+    p.add_argument("--backend", default="onnxruntime", choices=["onnxruntime", "torch"],
                    help="for a run directory: onnxruntime (in-memory export, checked) or torch")
     p.add_argument("--vehicle", default="pair", help="pair (default) or quad")
     p.add_argument("--duration", type=finite_float(0.0, 600.0, low_open=True, unit="s"), default=None, help="seconds (default: the scenario's)")

@@ -113,8 +113,8 @@ def _type_ids(types: tuple[str, ...]) -> set[int]:
     for name in types:
         mid = getattr(mod, f"MAVLINK_MSG_ID_{name.upper()}", None)
         if mid is None:
-            raise FlapinvError(f"--types {name!r}: not a message of the flapinv dialect (e.g. HEARTBEAT, "
-                               "SET_ATTITUDE_TARGET, FLAPINV_WRENCH_SETPOINT)")
+            raise FlapinvError(f"--types {name!r}: not a message of the flapinv dialect; give message names such "
+                               "as HEARTBEAT, SET_ATTITUDE_TARGET, FLAPINV_WRENCH_SETPOINT")
         ids.add(mid)
     return ids
 

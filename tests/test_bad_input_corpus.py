@@ -19,7 +19,10 @@ folder: ``chattr +i`` as root, mode 0555 otherwise), ``json`` (wrong-typed, inco
 non-UTF-8 or malformed JSON in run directories, export reports and HIL fixtures), ``onnx``
 (corrupt, empty, truncated or foreign ``.onnx`` passed to ``--model``), ``number`` (NaN, ±Inf, 0,
 negative or non-numeric values of every numeric option), ``encoding`` (non-UTF-8 TOML configs
-and C headers), ``missing`` (inputs that do not exist or are the wrong kind of path).
+and C headers), ``missing`` (inputs that do not exist or are the wrong kind of path), ``choice``
+(names outside an option's choices: scenarios, modes, vehicles, targets, models, presets, …).
+``output-collision`` also holds work that fails after it started (a storage that is no
+database, C that does not compile), which must leave no lock file or empty folder behind.
 """
 
 from __future__ import annotations
@@ -59,7 +62,7 @@ dec_hidden_size = 8
 freq_threshold = 100.0
 """
 MIN_BY_CLASS = {"output-collision": 20, "output-readonly": 15, "json": 25, "onnx": 12, "number": 60,
-                "encoding": 5, "missing": 8}
+                "encoding": 5, "missing": 8, "choice": 15}
 
 
 @dataclass
@@ -491,6 +494,35 @@ def build_cases(w: World) -> list[Case]:
         S(w.not_a_db))
     add("output-collision", ["firmware", "build", S(w.broken_c), "--target", "host", "-o", S(w.root / "never" / "fw")],
         "failed")
+
+    # --- names that are not among the choices (beyond the issue's list)
+    never = S(w.root / "never")
+    for argv, bad in (
+        (["simulate", "--scenario", "loop", "--out", never], "loop"),
+        (["simulate", "--controller", "pid", "--out", never], "pid"),
+        (["simulate", "--vehicle", "hexa", "--out", never], "hexa"),
+        (["simulate", "--model", run, "--backend", "tensorrt", "--out", never], "tensorrt"),
+        (["autopilot-sim", "--scenario", "loop"], "loop"),
+        (["autopilot-sim", "--mode", "rate"], "rate"),
+        (["autopilot-sim", "--vehicle", "hexa"], "hexa"),
+        (["bridge", "--vehicle", "hexa", "--duration", "0.1"], "hexa"),
+        (["firmware", "build", export, "--target", "cortex-m0", "-o", never], "cortex-m0"),
+        (["firmware", "build", export, "--target", "host", "--s8-kernel", "turbo", "-o", never], "turbo"),
+        (["benchmark", "--dataset", "bench-air", "--models", "gpt", "--out", never, "--results", never], "gpt"),
+        (["ablate", "--dataset", "bench-air", "--variants", "nothing", "--out", never, "--results", never], "nothing"),
+        (["train", cfg, "--preset", "turbo", "--out", never], "turbo"),
+        (["sweep", cfg, "--trials", "1", "--preset", "turbo", "--out", never], "turbo"),
+        (["evaluate", run, "--split", "holdout"], "holdout"),
+        (["demo", "--out", never, "--from", "deploy-everything"], "deploy-everything"),
+        (["hil", "replay", S(HOVER), "--lockstep", "--types", "NOT_A_MESSAGE"], "NOT_A_MESSAGE"),
+        (["hil", "replay", S(HOVER), "--inject", "drop=2"], "drop"),
+        (["bridge", "--autopilot", "carrier-pigeon:1", "--duration", "0.1"], "carrier-pigeon"),
+        (["data", "build", "moon-dust"], "moon-dust"),
+        (["data", "info", "moon-dust"], "moon-dust"),
+    ):
+        add("choice", argv, bad)
+    add("choice", ["--calibration-method", "vibes", "--int8", run, "-o", never], "vibes", prog="flapinv-export")
+    add("choice", ["--calibration", "8", run, "-o", never], "--int8", prog="flapinv-export")
 
     # --- missing inputs and the wrong kind of path
     missing = S(w.root / "no-such")

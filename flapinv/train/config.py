@@ -172,7 +172,8 @@ def config_from_dict(raw: dict[str, Any], source: str = "config", preset: str | 
     if preset is not None:
         if preset not in presets:
             available = ", ".join(sorted(presets)) or "none"
-            raise FlapinvError(f"{source}: no preset '{preset}' (available: {available})")
+            raise FlapinvError(f"{source}: no preset '{preset}' (available: {available}); "
+                               "name one of them or add a [presets.NAME] table")
         overrides = dict(presets[preset])
         model_over = overrides.pop("model_args", {})
         raw.update(overrides)
