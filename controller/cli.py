@@ -34,10 +34,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--backend", default="onnxruntime", choices=["onnxruntime", "torch"],
                    help="for a run directory: onnxruntime (in-memory export, checked) or torch")
     p.add_argument("--vehicle", default="pair", help="pair (default) or quad")
-    p.add_argument("--duration", type=finite_float(0.0, 600.0, low_open=True, unit="s"), default=None, help="seconds (default: the scenario's)")
+    p.add_argument("--duration", type=finite_float(0.0, 600.0, low_open=True, unit="s"), default=None,
+                   help="seconds (default: the scenario's)")
     p.add_argument("--out", type=output_dir, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     p.add_argument("--seed", type=non_negative_int, default=0, help="draws the plant's wing spread (default 0)")
-    p.add_argument("--wing-spread", type=finite_float(0.0, 0.5), default=0.05, help="relative wing parameter spread (default 0.05)")
+    p.add_argument("--wing-spread", type=finite_float(0.0, 0.5), default=0.05,
+                   help="relative wing parameter spread (default 0.05)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--threads", type=positive_int, default=1, help="torch intra-op threads (default 1)")
     p.set_defaults(func=cmd_simulate)

@@ -21,7 +21,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "C99 kernel, with a parity report (report.md, report.json) and sha256 manifest.")
     p.add_argument("--version", action="version", version=f"flapinv-export {__version__}")
     p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="run directory written by 'flapinv train'")
-    p.add_argument("-o", "--out", type=output_dir, required=True, metavar="OUT_DIR", help="output folder (must not exist)")
+    p.add_argument("-o", "--out", type=output_dir, required=True, metavar="OUT_DIR",
+                   help="output folder (must not exist)")
     p.add_argument("--int8", action="store_true", help="also export ONNX int8 (QDQ) and the C int8 path")
     p.add_argument("--force", action="store_true", help="replace OUT_DIR if it exists")
     p.add_argument("--calibration", type=positive_int, default=None, metavar="N",

@@ -112,8 +112,8 @@ class ModelDims:
         from flapinv import schema
 
         fix = "re-export the run with flapinv-export"
-        v = {m.group(1): int(m.group(2)) for m in
-             re.finditer(r"^#define FLAPINV_(\w+) \(?(-?\d+)\)?\s*$", schema.read_text(path, "model header", fix), re.M)}
+        text = schema.read_text(path, "model header", fix)
+        v = {m.group(1): int(m.group(2)) for m in re.finditer(r"^#define FLAPINV_(\w+) \(?(-?\d+)\)?\s*$", text, re.M)}
         missing = [k for k in HEADER_KEYS if k not in v]
         if missing:
             raise FlapinvError(f"{path}: model header defines no FLAPINV_{missing[0]}; {fix}")

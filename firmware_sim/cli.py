@@ -52,7 +52,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r = sub.add_parser("run", help="feed recorded test windows; report parity, instructions, ms, memory, misses")
     _common(r)
     r.add_argument("--events", type=_events, default="test", help="'test' (all test windows, default) or N windows")
-    r.add_argument("--timeout", type=finite_float(0.0, low_open=True, unit="s"), default=600.0, help="seconds each firmware run may take (default 600)")
+    r.add_argument("--timeout", type=finite_float(0.0, low_open=True, unit="s"), default=600.0,
+                   help="seconds each firmware run may take (default 600)")
     r.add_argument("--json", type=output_file, default=None, help="also write the report as JSON here")
     r.add_argument("--check-budget", action="store_true",
                    help="exit 2 when the latency budget is exceeded (flash/RAM overflow always exits 2)")

@@ -98,7 +98,8 @@ def remove_stale_temp_dirs(path: str | os.PathLike) -> list[Path]:
     tmp_pattern, old_pattern = temp_dir_pattern(target), old_dir_pattern(target)
     done = []
     try:
-        entries = [e for e in os.scandir(target.parent) if tmp_pattern.fullmatch(e.name) or old_pattern.fullmatch(e.name)]
+        entries = [e for e in os.scandir(target.parent)
+                   if tmp_pattern.fullmatch(e.name) or old_pattern.fullmatch(e.name)]
     except OSError:
         return []
     for entry in sorted(entries, key=lambda e: e.name):

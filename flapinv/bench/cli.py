@@ -37,7 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help=f"models to compare (default: {' '.join(MODELS)})")
     bm.add_argument("--out", type=output_dir, default=Path("out/benchmark"),
                     help="root of the run directories <out>/<dataset>-<preset>/<model> (default out/benchmark)")
-    bm.add_argument("--results", type=output_dir, default=Path("benchmarks/results"), help="where tables and figures go")
+    bm.add_argument("--results", type=output_dir, default=Path("benchmarks/results"),
+                    help="where tables and figures go")
     bm.add_argument("--configs", type=Path, default=Path("configs"), help="folder of <dataset>-<model>.toml configs")
     bm.add_argument("--data", default=None, help="dataset file to use instead of the configs' dataset")
     bm.add_argument("--scaling", type=positive_float, nargs="*", default=[], metavar="FACTOR",
@@ -59,7 +60,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     sw = sub.add_parser("sweep", help="Optuna hyperparameter search; many workers may share one study")
     sw.add_argument("config", type=Path, help="base TOML config; an optional [sweep] table narrows the space")
-    sw.add_argument("--trials", type=positive_int, required=True, help="total trials of the study (over all workers and runs)")
+    sw.add_argument("--trials", type=positive_int, required=True,
+                    help="total trials of the study (over all workers and runs)")
     sw.add_argument("--storage", type=storage_url, default=None, help="SQLAlchemy URL or SQLite file (default out/sweep/optuna.db)")
     sw.add_argument("--study", default=None, help="study name (default: config name[-preset])")
     sw.add_argument("--preset", default=None)
