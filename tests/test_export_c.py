@@ -125,7 +125,8 @@ def test_bad_windows_return_a_status_and_hold_the_last_output(built: Built, tmp_
         assert np.array_equal(out.view(np.uint32), good.view(np.uint32)), f"{name}: output not held"
     again = kernel.infer(path, built.windows[:8])
     assert kernel.last_status == 0
-    want = golden.run_int8(built.im, built.windows[:8]) if path == "s8" else built.kernel.infer("f32", built.windows[:8])
+    x = built.windows[:8]
+    want = golden.run_int8(built.im, x) if path == "s8" else built.kernel.infer("f32", x)
     assert np.array_equal(again.view(np.uint32), want.view(np.uint32))
 
 

@@ -62,11 +62,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     sw.add_argument("config", type=Path, help="base TOML config; an optional [sweep] table narrows the space")
     sw.add_argument("--trials", type=positive_int, required=True,
                     help="total trials of the study (over all workers and runs)")
-    sw.add_argument("--storage", type=storage_url, default=None, help="SQLAlchemy URL or SQLite file (default out/sweep/optuna.db)")
+    sw.add_argument("--storage", type=storage_url, default=None,
+                    help="SQLAlchemy URL or SQLite file (default out/sweep/optuna.db)")
     sw.add_argument("--study", default=None, help="study name (default: config name[-preset])")
     sw.add_argument("--preset", default=None)
     sw.add_argument("--data", default=None, help="dataset file or name (overrides the config)")
-    sw.add_argument("--out", type=output_dir, default=Path("out/sweep"), help="trial run directories and the best config")
+    sw.add_argument("--out", type=output_dir, default=Path("out/sweep"),
+                    help="trial run directories and the best config")
     sw.add_argument("--target", default=None, choices=["cortex-m4", "cortex-m7"],
                     help="firmware target of firmware_sim/budgets.toml: cost every config before training it")
     sw.add_argument("--latency-ms", type=positive_float, default=None,
