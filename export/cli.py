@@ -54,8 +54,12 @@ def _summary(rep: dict, out: Path) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Console-script entry point: one-line errors and exit code 2 on bad input."""
-    args = build_parser().parse_args(argv)
+    """Console-script entry point: one-line errors and exit code 2 on bad input (option errors
+    included: returned, not raised, like every other error)."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     try:
         opts = options_from_args(args)
         rep = export_run(args.run_dir, args.out, opts)

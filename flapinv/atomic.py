@@ -176,7 +176,8 @@ def check_output_path(path: str | os.PathLike, kind: str, what: str) -> Path:
     while not (probe.exists() or probe.is_symlink()) and probe != probe.parent:
         probe = probe.parent
     if probe != p and not probe.is_dir():
-        raise FlapinvError(f"{name}: {probe} is a file, so no folder can be made there; choose another path")
+        raise FlapinvError(f"{name}: {probe} is a file, not a folder, so nothing can be made below it; "
+                           "choose another path")
     targets = [p.parent if probe == p else probe] + ([p] if probe == p and kind == "dir" else [])
     for t in targets:
         if not os.access(t if str(t) else ".", os.W_OK | os.X_OK):

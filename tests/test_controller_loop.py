@@ -3,13 +3,13 @@ bad input, and the ``flapinv simulate`` command."""
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from flapinv.cli.argtypes import OneLineParser
 from flapinv.cli.main import run_cli
 from flapinv.controller import cli as controller_cli
 from flapinv.controller.inverse import open_model
@@ -110,10 +110,14 @@ def test_a_model_with_other_force_channels_is_refused(tmp_path: Path) -> None:
 
 
 def _cli(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="flapinv")
+    """The simulate verb as ``flapinv`` parses it: option errors exit 2 with one line too."""
+    parser = OneLineParser(prog="flapinv")
     sub = parser.add_subparsers(dest="command", required=True)
     controller_cli.register(sub)
-    return run_cli(parser.parse_args(argv))
+    try:
+        return run_cli(parser.parse_args(argv))
+    except SystemExit as exc:
+        return int(exc.code or 0)
 
 
 @pytest.mark.parametrize(
@@ -122,7 +126,7 @@ def _cli(argv: list[str]) -> int:
         (["simulate", "--scenario", "loop-the-loop"], "unknown scenario 'loop-the-loop'"),
         (["simulate", "--controller", "magic"], "unknown controller 'magic'"),
         (["simulate", "--vehicle", "blimp"], "unknown vehicle 'blimp'"),
-        (["simulate", "--duration", "nan"], "--duration nan"),
+        (["simulate", "--duration", "nan"], "--duration: 'nan' is not a finite number"),
         (["simulate", "--controller", "learned"], "needs a model"),
         (["simulate", "--model", "/nonexistent/run"], "neither a run directory"),
     ],
