@@ -237,6 +237,12 @@ class World:
         _onnx_with_metadata(self.onnx["bad-fs"], good_onnx, **{"flapinv.fs_hz": "fast"})
         self.ro = w / "readonly"
         self.ro_how = _make_readonly(self.ro)
+        self.run_eval_file = self._variant(self.run, "run-eval-is-a-file", lambda r: (r / "eval").write_text("x"))
+        self.run_ro = w / "run-readonly"
+        shutil.copytree(self.run, self.run_ro)
+        self.run_ro_how = "chattr" if self.ro_how == "chattr" else None
+        if self.run_ro_how:
+            subprocess.run(["chattr", "+i", str(self.run_ro)], check=True)
         self.bad_runs = self._bad_runs()
         self.bad_resumes = self._resume_runs()
         self.bad_reports = self._bad_exports()
@@ -404,6 +410,9 @@ def build_cases(w: World) -> list[Case]:
         add("output-collision", [*argv, S(d)], S(d), "is a folder")
         add("output-collision", [*argv, S(f / "x.json")], S(f))
         add("output-readonly", [*argv, S(ro / "x.json")], "read-only")
+    add("output-collision", ["evaluate", S(w.run_eval_file), "--data", npz], "eval", "is a file")
+    if w.run_ro_how:
+        add("output-readonly", ["evaluate", S(w.run_ro), "--data", npz], "read-only")
     add("output-collision", [run, "-o", S(f)], S(f), prog="flapinv-export")
     add("output-collision", [run, "-o", below], below, prog="flapinv-export")
     add("output-readonly", [run, "-o", S(ro / "e")], "read-only", prog="flapinv-export")
@@ -544,6 +553,7 @@ def world(tmp_path_factory) -> Iterator[World]:
     w = World(tmp_path_factory.mktemp("corpus"))
     yield w
     _undo_readonly(w.ro, w.ro_how)
+    _undo_readonly(w.run_ro, w.run_ro_how)
 
 
 def _failures(w: World, cases: list[Case]) -> tuple[list[str], Counter]:
@@ -638,3 +648,22 @@ def test_killed_swaps_and_writes_are_cleaned_up_on_the_next_run(tmp_path: Path) 
     removed = remove_stale_temp_files(run) + remove_stale_temp_files(run / "state")
     assert sorted(removed) == sorted(stale)
     assert fresh.exists() and all(p.exists() for p in keep)
+
+
+def test_console_scripts_behave_as_main(world: World) -> None:
+    """A sample of the corpus through real processes (the console scripts' module entry points):
+    the same exit code and single stderr line as in process, nothing written."""
+    cases = build_cases(world)
+    sample = [next(c for c in cases if c.cls == cls and c.prog == prog)
+              for cls, prog in (("number", "flapinv"), ("json", "flapinv"), ("onnx", "flapinv"),
+                                ("output-collision", "flapinv-export"))]
+    module = {"flapinv": "flapinv", "flapinv-export": "flapinv.export.cli"}
+    before = snapshot(world.root)
+    for case in sample:
+        proc = subprocess.run([sys.executable, "-m", module[case.prog], *case.argv], capture_output=True, text=True,
+                              cwd=world.cwd, timeout=300)
+        here = run_case(case, world.cwd)
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr, (case.name, proc.stderr)
+        assert lines[0] == here.stderr.strip(), case.name
+    assert snapshot(world.root) == before
