@@ -23,6 +23,22 @@ and C headers), ``missing`` (inputs that do not exist or are the wrong kind of p
 (names outside an option's choices: scenarios, modes, vehicles, targets, models, presets, …).
 ``output-collision`` also holds work that fails after it started (a storage that is no
 database, C that does not compile), which must leave no lock file or empty folder behind.
+
+Corpus size (as generated when this was written; the test prints the current one):
+
+=================  =====
+class              cases
+=================  =====
+choice             23
+encoding           5
+json               52
+missing            10
+number             107
+onnx               18
+output-collision   40
+output-readonly    19
+total              274
+=================  =====
 """
 
 from __future__ import annotations
