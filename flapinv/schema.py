@@ -50,7 +50,7 @@ def read_json(path: str | Path, what: str, fix: str, spec: Spec = None) -> Any:
         value = json.loads(text, parse_constant=_no_constant)
     except (json.JSONDecodeError, ValueError) as exc:
         raise FlapinvError(f"{path}: corrupt {what} ({exc}); {fix}") from None
-    return value if spec is None else check(value, spec, str(path), fix)
+    return value if spec is None else check(value, spec, f"{path}: {what}", fix)
 
 
 def read_json_lines(path: str | Path, what: str, fix: str, spec: Spec = None) -> list[Any]:
@@ -64,7 +64,7 @@ def read_json_lines(path: str | Path, what: str, fix: str, spec: Spec = None) ->
             value = json.loads(line, parse_constant=_no_constant)
         except (json.JSONDecodeError, ValueError) as exc:
             raise FlapinvError(f"{path}: line {n}: corrupt {what} ({exc}); {fix}") from None
-        rows.append(value if spec is None else check(value, spec, f"{path}: line {n}", fix))
+        rows.append(value if spec is None else check(value, spec, f"{path}: line {n}: {what}", fix))
     return rows
 
 
@@ -76,7 +76,7 @@ def read_toml(path: str | Path, what: str, fix: str, spec: Spec = None) -> dict[
         value = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise FlapinvError(f"{path}: {what} is not valid TOML ({exc}); {fix}") from None
-    return value if spec is None else check(value, spec, str(path), fix)
+    return value if spec is None else check(value, spec, f"{path}: {what}", fix)
 
 
 def _no_constant(name: str) -> float:

@@ -61,6 +61,7 @@ import pytest
 from conftest import make_toy_dataset
 
 HOVER = Path(__file__).resolve().parents[1] / "hil_fixtures" / "hover"
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 TOY_CONFIG = """
 dataset = "toy"
 feature_win = 32
@@ -534,7 +535,8 @@ def build_cases(w: World) -> list[Case]:
         (["firmware", "build", export, "--target", "cortex-m0", "-o", never], "cortex-m0"),
         (["firmware", "build", export, "--target", "host", "--s8-kernel", "turbo", "-o", never], "turbo"),
         (["benchmark", "--dataset", "bench-air", "--models", "gpt", "--out", never, "--results", never], "gpt"),
-        (["ablate", "--dataset", "bench-air", "--variants", "nothing", "--out", never, "--results", never], "nothing"),
+        (["ablate", "--dataset", "bench-air", "--variants", "nothing", "--configs", S(CONFIGS), "--out", never,
+          "--results", never], "nothing"),
         (["train", cfg, "--preset", "turbo", "--out", never], "turbo"),
         (["sweep", cfg, "--trials", "1", "--preset", "turbo", "--out", never], "turbo"),
         (["evaluate", run, "--split", "holdout"], "holdout"),

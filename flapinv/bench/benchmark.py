@@ -10,7 +10,6 @@ share of test events where the reference has the lower MAE.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import shlex
 import sys
@@ -108,10 +107,9 @@ class DatasetCache:
 
 def epoch_seconds(run: Path) -> float | None:
     """Sum of the epoch times in ``run/metrics.jsonl`` (None without one)."""
-    path = Path(run) / "metrics.jsonl"
-    if not path.is_file():
+    if not (Path(run) / rd.METRICS).is_file():
         return None
-    return float(sum(json.loads(line)["seconds"] for line in path.read_text().splitlines() if line.strip()))
+    return float(sum(row.get("seconds", 0.0) for row in rd.read_metrics(Path(run))))
 
 
 def summarize(name: str, res: dict[str, Any], val: dict[str, Any] | None, action: str,

@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ab = sub.add_parser("ablate", help="the paper's ASL ablations of the seq2seq-asl config: one table")
     ab.add_argument("--dataset", default="all", help="bench-air, oil-bayiz or all (default all)")
     ab.add_argument("--preset", default="quick")
-    ab.add_argument("--variants", nargs="+", default=None, metavar="NAME", choices=[v[0] for v in variants()],
+    ab.add_argument("--variants", nargs="+", default=None, metavar="NAME",
                     help=f"subset of: {' '.join(v[0] for v in variants())}")
     ab.add_argument("--out", type=output_dir, default=Path("out/ablate"),
                     help="root of the run directories <out>/<dataset>-<preset>/<variant> (default out/ablate)")

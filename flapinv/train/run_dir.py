@@ -54,7 +54,11 @@ SPECS: dict[str, Any] = {
     DATA: {"name": str, "fs": float, "force_channels": [str], "force_units": [str], "split": _SPLIT,
            "fingerprint": str, "kinematic_channels?": [str]},
     NORMALIZERS: {"features": dict, "targets": dict},
+    "trainer.json": dict,
 }
+_RETRAIN = "re-run training to rewrite the run directory (flapinv train ... --out)"
+FIXES = {CONFIG: _RETRAIN, DATA: _RETRAIN, NORMALIZERS: _RETRAIN,
+         "trainer.json": "delete the run's state/ folder to restart it from epoch 1, or train into a new --out"}
 METRICS_ROW = {"epoch": int, "train_loss?": (float, type(None)), "val_loss?": (float, type(None)),
                "seconds?": float}
 
@@ -63,10 +67,7 @@ def read_json(path: Path, what: str) -> Any:
     """Read a run directory's JSON file and check the fields readers use (:data:`SPECS`); a
     missing, corrupt, non-UTF-8, wrong-typed or incomplete file is a one-line error."""
     path = Path(path)
-    if path.name == DATA or path.name == NORMALIZERS or path.name == CONFIG:
-        fix = "re-run training to rewrite the run directory (flapinv train ... --out)"
-    else:
-        fix = "re-run training"
+    fix = FIXES.get(path.name, "re-run training")
     if not path.exists() and not path.is_symlink():
         raise FlapinvError(f"{path}: missing {what}; is this a complete run directory (flapinv train ... --out)?")
     return schema.read_json(path, what, fix, SPECS.get(path.name))
