@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import shutil
 import time
-from pathlib import Path
 
 from flapinv.atomic import atomic_path
 from flapinv.cli.argtypes import non_negative_int, output_dir, output_file
