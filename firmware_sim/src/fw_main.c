@@ -27,6 +27,11 @@
 #include "flapinv.h"
 #include "fw_hal.h"
 
+#ifndef FLAPINV_OK /* an export older than the kernel's status codes: its functions always return 0 */
+#define FLAPINV_OK 0
+#define FLAPINV_ERR_NONFINITE 1
+#define FLAPINV_ERR_RANGE 2
+#endif
 #ifndef FW_INT8
 #define FW_INT8 FLAPINV_HAS_INT8
 #endif
