@@ -165,9 +165,11 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
 def check_output_path(path: str | os.PathLike, kind: str, what: str) -> Path:
     """Refuse, before any work starts, an output ``path`` that cannot be written as a ``kind``
     (``"file"`` or ``"dir"``): a file where a folder is wanted or the reverse, a file in the way
-    of a folder to create, or a read-only location. ``what`` names the option in the message."""
+    of a folder to create, a broken symbolic link, or a read-only location. ``what`` names the option in the message."""
     p = Path(path)
     name = f"{what} {p}" if what else str(p)
+    if p.is_symlink() and not p.exists():
+        raise FlapinvError(f"{name}: is a broken symbolic link; remove it or give another path")
     if kind == "dir" and p.exists() and not p.is_dir():
         raise FlapinvError(f"{name}: is a file, not a folder; give a folder path or move the file away")
     if kind == "file" and p.is_dir():

@@ -14,7 +14,7 @@ native code (onnxruntime, compilers) is counted too. Each case must:
 
 Classes (the corpus size by class is printed by :func:`test_corpus_size_by_class` and asserted
 against :data:`MIN_BY_CLASS`): ``output-collision`` (an output that is a file where a folder is
-wanted, a folder where a file is, or lies below a file), ``output-readonly`` (below a read-only
+wanted, a folder where a file is, a broken symbolic link, or lies below a file), ``output-readonly`` (below a read-only
 folder: ``chattr +i`` as root, mode 0555 otherwise), ``json`` (wrong-typed, incomplete,
 non-UTF-8 or malformed JSON in run directories, export reports and HIL fixtures), ``onnx``
 (corrupt, empty, truncated or foreign ``.onnx`` passed to ``--model``), ``number`` (NaN, ±Inf, 0,
@@ -35,9 +35,9 @@ json               52
 missing            10
 number             107
 onnx               18
-output-collision   40
+output-collision   57
 output-readonly    19
-total              274
+total              291
 =================  =====
 """
 
@@ -222,6 +222,7 @@ class World:
         w = root
         (w / "afile").write_text("not a folder\n")
         (w / "adir").mkdir()
+        (w / "dangling").symlink_to(w / "nowhere")
         self.npz = w / "toy.npz"
         toy = make_toy_dataset()
         save_dataset(toy, self.npz)
@@ -419,6 +420,9 @@ def build_cases(w: World) -> list[Case]:
         (["autopilot-sim", "--summary"], []),
         (["hil", "replay", S(HOVER), "--summary"], []),
     ]
+    dangling = S(w.root / "dangling")
+    for argv, _ in dir_outputs + file_outputs:
+        add("output-collision", [*argv, dangling], dangling, "symbolic link")
     for argv, _ in dir_outputs:
         add("output-collision", [*argv, S(f)], S(f), "is a file")
         add("output-collision", [*argv, below], below)
