@@ -33,11 +33,15 @@ def have_compiler(cc: str = "gcc") -> bool:
 
 
 def run_tool(cmd: list[str], what: str) -> subprocess.CompletedProcess:
-    """Run a compiler or binutils command; a non-zero exit is a one-line :class:`FlapinvError`."""
+    """Run a compiler or binutils command; a non-zero exit is a one-line :class:`FlapinvError` with
+    the tool's first error line and the fix."""
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
-        first = (proc.stderr or proc.stdout).strip().splitlines()
-        raise FlapinvError(f"{what} failed: {first[0] if first else 'exit ' + str(proc.returncode)}")
+        lines = (proc.stderr or proc.stdout).strip().splitlines()
+        errors = [ln for ln in lines if "error" in ln] or lines
+        first = errors[0].strip() if errors else f"exit {proc.returncode}"
+        raise FlapinvError(f"{what} failed: {first}; the export's C does not build as written by flapinv-export "
+                           "(re-export the run)")
     return proc
 
 
@@ -90,15 +94,24 @@ class CKernel:
                 fn.restype = ctypes.c_int
                 self._fns[mode] = fn
         self._out = np.zeros(out_shape, dtype=np.float32)
+        self.last_status = 0
 
     def has(self, mode: str) -> bool:
         return mode in self._fns
 
     def infer_one(self, mode: str, window: np.ndarray) -> np.ndarray:
-        """One window [H, F] float32 (C-contiguous) → [T, O]."""
+        """One window [H, F] float32 (C-contiguous) → [T, O]; the kernel's status is kept in
+        ``last_status`` (nonzero: the previous output is returned again, as the kernel holds it)."""
         ptr = ctypes.POINTER(ctypes.c_float)
-        self._fns[mode](window.ctypes.data_as(ptr), self._out.ctypes.data_as(ptr))
+        self.last_status = int(self._fns[mode](window.ctypes.data_as(ptr), self._out.ctypes.data_as(ptr)))
         return self._out.copy()
+
+    def status(self, window: np.ndarray) -> int:
+        """``flapinv_check_window`` of one window [H, F]: 0 ok, 1 not finite, 2 outside the calibrated range."""
+        ptr = ctypes.POINTER(ctypes.c_float)
+        fn = self.lib.flapinv_check_window
+        fn.argtypes, fn.restype = [ptr], ctypes.c_int
+        return int(fn(np.ascontiguousarray(window, dtype=np.float32).ctypes.data_as(ptr)))
 
     def infer(self, mode: str, windows: np.ndarray) -> np.ndarray:
         """Windows [N, H, F] → [N, T, O]."""

@@ -3,7 +3,6 @@ the target clock, flash/RAM/stack, deadline misses, and the verdict against ``bu
 
 from __future__ import annotations
 
-import json
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -11,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from flapinv import schema
 from flapinv.errors import FlapinvError
 from flapinv.firmware_sim.build import FirmwareImage, build_firmware
 from flapinv.firmware_sim.run import FirmwareRun, run_firmware
@@ -69,6 +69,11 @@ def check_budget(target: str, items: list[BudgetItem]) -> None:
         raise BudgetError("; ".join(bad))
 
 
+# The fields of an export's report.json that firmware runs read (flapinv.schema spec language).
+REPORT_SPEC = {"source_run": {"path": str}, "dataset": {"test_windows_sha256?": str},
+               "options?": {"calibration?": int, "calibration_method?": str}}
+
+
 def recorded_windows(export_dir: Path, events: str | int) -> tuple[np.ndarray, Any, Any, dict[str, Any]]:
     """Recorded test windows of the export's source run (all with ``test``, the first N with a number).
 
@@ -79,12 +84,9 @@ def recorded_windows(export_dir: Path, events: str | int) -> tuple[np.ndarray, A
     from flapinv.export.windows import split_windows
 
     rep_path = Path(export_dir) / "report.json"
-    try:
-        rep = json.loads(rep_path.read_text())
-        run_dir = Path(rep["source_run"]["path"])
-    except (OSError, ValueError, KeyError) as exc:
-        raise FlapinvError(f"{rep_path}: cannot read the export report ({exc}); give an OUT_DIR of flapinv-export") \
-            from None
+    rep = schema.read_json(rep_path, "export report", "give an OUT_DIR of flapinv-export (or re-export the run)",
+                           REPORT_SPEC)
+    run_dir = Path(rep["source_run"]["path"])
     src = load_source(run_dir)
     ds = open_source_dataset(src, None)
     ws = split_windows(src.cfg, ds, src.data["split"]["test"], src.cfg.eval_stride)
@@ -178,6 +180,7 @@ def firmware_report(export_dir: Path, target: str, path_kind: str = "int8", even
         out["timing"].update(_per_mac(img, out["timing"]["instructions_per_inference_max"]))
     out["deadline"] = {"misses": run.summary["misses"], "skipped_ticks": run.summary["skipped_ticks"],
                        "period_cycles": run.summary["period_cycles"], "worst_cycles": run.summary["worst_cycles"]}
+    out["bad_input"] = {"nonfinite": run.summary["bad_nonfinite"], "out_of_range": run.summary["bad_range"]}
     if target != "host":
         out["memory"] = dict(img.sizes, **{"flash_budget": img.budget["flash_bytes"],
                                            "ram_budget": img.budget["ram_bytes"]})
@@ -246,6 +249,10 @@ def format_report(rep: dict[str, Any]) -> str:
     d = rep["deadline"]
     lines.append(f"  deadline misses: {d['misses']} ({d['skipped_ticks']} ticks skipped), "
                  f"period {d['period_cycles']:,} cycles, worst tick {d['worst_cycles']:,} cycles")
+    bad = rep.get("bad_input", {})
+    if any(bad.values()):
+        lines.append(f"  bad input windows (refused, last output held): {bad['nonfinite']} not finite, "
+                     f"{bad['out_of_range']} outside the calibrated range")
     if "memory" in rep:
         m, s = rep["memory"], rep["stack"]
         lines.append(f"  flash {m['flash']:,} B of {m['flash_budget']:,} (code {m['text']:,}, "

@@ -18,11 +18,13 @@ import gzip
 import io
 import json
 import math
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from flapinv import schema
 from flapinv.atomic import atomic_path, write_text_atomic
 from flapinv.digest import sha256_file
 from flapinv.errors import FlapinvError
@@ -68,10 +70,12 @@ def write_golden(path: Path, outputs: list[dict[str, Any]]) -> None:
 
 
 def read_golden(path: Path) -> list[dict[str, Any]]:
+    """The golden outputs of a fixture (gzip JSON ``{"outputs": [object, …]}``); one line if damaged."""
     try:
-        return json.loads(gzip.decompress(Path(path).read_bytes()))["outputs"]
-    except (OSError, EOFError, ValueError, KeyError) as exc:
+        data = json.loads(gzip.decompress(Path(path).read_bytes()))
+    except (OSError, EOFError, ValueError, zlib.error) as exc:
         raise FlapinvError(f"{path}: not a golden output file ({exc}); regenerate the fixture") from None
+    return schema.check(data, {"outputs": [dict]}, str(path), FIX)["outputs"]
 
 
 @dataclass
@@ -98,6 +102,13 @@ class Fixture:
             raise FlapinvError(f"{self.model}: sha256 differs from {self.root / META}; regenerate the fixture")
 
 
+FIX = "regenerate the fixture (hil_fixtures/regenerate.sh)"
+# The fields of fixture.json that replays read (flapinv.schema spec language).
+META_SPEC = {"format": str, "model?": str, "model_sha256": str, "end_us": int, "mode?": str,
+             "autopilot": {"system": int, "component": int, "vehicle": str}, "bridge": dict,
+             "tolerance": {"abs": float, "rel": float}, "ignore_fields?": [str]}
+
+
 def open_fixture(path: Path) -> Fixture:
     """A fixture folder (or its ``fixture.json``); one-line error naming what is missing."""
     root = Path(path)
@@ -106,10 +117,7 @@ def open_fixture(path: Path) -> Fixture:
     meta_path = root / META
     if not meta_path.is_file():
         raise FlapinvError(f"{root}: not a HIL fixture (no {META}); see hil_fixtures/README.md")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except ValueError as exc:
-        raise FlapinvError(f"{meta_path}: invalid JSON ({exc})") from None
+    meta = schema.read_json(meta_path, "fixture description", FIX, META_SPEC)
     if meta.get("format") != FORMAT:
         raise FlapinvError(f"{meta_path}: format {meta.get('format')!r}, expected {FORMAT!r}")
     for name in (SESSION, GOLDEN, meta.get("model", "model.onnx")):

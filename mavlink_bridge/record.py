@@ -3,7 +3,7 @@
 The simulated autopilot (plant in the loop) and a bridge with the given model run on one
 simulated clock (:func:`~flapinv.mavlink_bridge.session.record`); the fixture folder gets the
 session tlog, the golden outputs, a copy of the model and ``fixture.json``
-(:mod:`~flapinv.mavlink_bridge.fixture`). Built in a temporary folder and renamed into place, so
+(:mod:`~flapinv.mavlink_bridge.fixture`). Built with :func:`~flapinv.atomic.atomic_dir` (renamed into place), so
 a failed recording leaves the old fixture untouched. Same inputs → byte-identical files. The
 output is checked before anything is written (:func:`check_out`): only a new path, an empty
 folder or an existing fixture is replaced, never a user's file or other folder.
@@ -19,7 +19,8 @@ from typing import Any
 
 from tqdm import tqdm
 
-from flapinv.atomic import atomic_dir
+from flapinv.atomic import atomic_dir, check_output_path
+from flapinv.controller.inverse import open_model
 from flapinv.digest import sha256_file
 from flapinv.errors import FlapinvError
 from flapinv.mavlink_bridge.autopilot import AutopilotConfig, AutopilotSim
@@ -43,7 +44,7 @@ MODEL_FILE = "model.onnx"
 
 def check_out(out: Path) -> None:
     """Refuse an ``--out`` that is not a new path, an empty folder or a fixture folder (a file, a
-    link, a folder of something else, a path below a file), before anything is touched."""
+    link, a folder of something else, a path below a file, a read-only place), before anything is touched."""
     out = Path(out)
     if out.is_symlink():
         raise FlapinvError(f"--out {out}: is a symbolic link; give the fixture folder itself")
@@ -53,11 +54,7 @@ def check_out(out: Path) -> None:
     if out.is_dir() and any(out.iterdir()) and not (out / META).is_file():
         raise FlapinvError(f"--out {out}: folder exists and is not a HIL fixture (no {META}); choose a new "
                            "folder or an existing fixture to replace")
-    parent = out.parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise FlapinvError(f"--out {out}: {parent} is a file, not a folder; choose another path")
+    check_output_path(out, "dir", "--out")
 
 
 def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: BridgeConfig | None = None,
@@ -71,6 +68,7 @@ def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: B
         model = model / "model_fp32.onnx"
     if model.suffix != ".onnx" or not model.is_file():
         raise FlapinvError(f"{model}: a fixture needs an ONNX model file or export folder (flapinv-export)")
+    open_model(model).load()  # a corrupt or foreign model: refused naming the user's file, nothing made yet
     bridge_cfg = dataclasses.replace(bridge or BridgeConfig(), lockstep=True,
                                      autopilot_system=autopilot.system, autopilot_component=autopilot.component,
                                      system=autopilot.bridge_system, component=autopilot.bridge_component,
