@@ -30,7 +30,7 @@ The predicted elevation and pitch at the same phases are kept to log against the
 
 from __future__ import annotations
 
-import math
+import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -255,6 +255,15 @@ class TorchInverse:
         return hit.copy()
 
 
+CONTRACT_SPEC = {"force_channels": [str], "force_units": [str], "fs_hz": float, "feature_win": int,
+                 "target_lag": int, "reverse_input": bool, "training_ranges?": dict}
+"""The fields of the export's ``flapinv.contract`` this loader uses."""
+
+
+def _refuse_constant(name: str) -> float:
+    raise ValueError(f"{name} is not a number")
+
+
 class OnnxInverse:
     """An exported ONNX model (raw forces in model order → radians), batch 1 per call."""
 
@@ -263,7 +272,8 @@ class OnnxInverse:
     def __init__(self, path: Path) -> None:
         import onnx
 
-        from flapinv.export.onnx_export import INPUT_NAME, OUTPUT_NAME
+        from flapinv import schema
+        from flapinv.export.onnx_export import CONTRACT_KEY, INPUT_NAME, OUTPUT_NAME
 
         path = Path(path)
         fix = "give a model.onnx written by flapinv-export (or export the run again)"
@@ -272,37 +282,36 @@ class OnnxInverse:
         except Exception as exc:  # protobuf DecodeError, OSError, …: the bytes are not an ONNX model
             raise FlapinvError(f"{path}: not a readable ONNX model ({type(exc).__name__}); {fix}") from None
         meta = {p.key: p.value for p in model.metadata_props}
-        if "flapinv.input_channels" not in meta or "flapinv.fs_hz" not in meta:
-            raise FlapinvError(f"{path}: not a flapinv-export ONNX model (metadata missing); "
-                               "export it with flapinv-export")
-        channels = [c.strip() for c in meta["flapinv.input_channels"].split(",")]
-        names = tuple(c.split(" [")[0] for c in channels)
-        units = tuple(c.split("[")[1].rstrip("]") if "[" in c else "" for c in channels)
+        if CONTRACT_KEY not in meta:
+            raise FlapinvError(f"{path}: no {CONTRACT_KEY} metadata (not a flapinv-export ONNX model, or one "
+                               "exported before the contract existed); export the run again with flapinv-export")
+        try:
+            raw = json.loads(meta[CONTRACT_KEY], parse_constant=_refuse_constant)
+        except ValueError as exc:
+            raise FlapinvError(f"{path}: metadata {CONTRACT_KEY} is not JSON ({exc}); {fix}") from None
+        c = schema.check(raw, CONTRACT_SPEC, f"{path}: metadata {CONTRACT_KEY}", fix)
+        names, units = tuple(c["force_channels"]), tuple(c["force_units"])
+        fs, lag = float(c["fs_hz"]), int(c["target_lag"])
+        if not (fs > 0 and lag >= 0 and c["feature_win"] >= 1 and len(units) == len(names)):
+            raise FlapinvError(f"{path}: metadata {CONTRACT_KEY} needs fs_hz > 0, target_lag >= 0, feature_win >= 1 "
+                               f"and one unit per channel; {fix}")
         inputs = [i for i in model.graph.input if i.name == INPUT_NAME]
         dims = [d.dim_value for d in inputs[0].type.tensor_type.shape.dim] if inputs else []
-        if len(dims) != 3 or dims[1] < 1 or dims[2] != len(names):
-            raise FlapinvError(f"{path}: input '{INPUT_NAME}' must be [1, window, {len(names)}] as its metadata "
-                               f"says, not {dims}; {fix}")
-        try:
-            fs = float(meta["flapinv.fs_hz"])
-            out_doc = meta.get("flapinv.output", "")
-            lag = int(out_doc.split("K(t + ")[1].split(" ")[0]) - 1 if "K(t + " in out_doc else 0
-        except ValueError:
-            fs = math.nan
-        if not (math.isfinite(fs) and fs > 0):
-            raise FlapinvError(f"{path}: metadata flapinv.fs_hz / flapinv.output is not a valid number; {fix}")
+        if dims != [1, c["feature_win"], len(names)]:
+            raise FlapinvError(f"{path}: input '{INPUT_NAME}' must be [1, {c['feature_win']}, {len(names)}] as its "
+                               f"metadata says, not {dims}; {fix}")
         self.info = ModelInfo(
             kind="onnx",
             source=str(path),
             force_channels=names,
             force_units=units,
             fs=fs,
-            feature_win=int(dims[1]),
+            feature_win=int(c["feature_win"]),
             target_lag=lag,
             dataset=meta.get("flapinv.dataset", ""),
-            ranges=TrainingRanges.from_provenance(None),
+            ranges=TrainingRanges.from_provenance(c.get("training_ranges")),
         )
-        self._reverse = "reverse_input=true" in meta.get("flapinv.window_order", "")
+        self._reverse = bool(c["reverse_input"])
         self._path, self._in, self._out = path, INPUT_NAME, OUTPUT_NAME
         self._session = None
         self.cache = ResultCache()

@@ -24,6 +24,8 @@ from flapinv.export.deploy_model import DeployedSeq2Seq
 
 OPSET = 18
 INPUT_NAME = "forces"
+CONTRACT_KEY = "flapinv.contract"
+"""Metadata key of the machine-readable deployment contract (JSON; ``flapinv.export.pipeline.contract``)."""
 OUTPUT_NAME = "kinematics"
 PRODUCER = "flapinv-export"
 

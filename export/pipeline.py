@@ -66,6 +66,34 @@ def _check_out_dir(out: Path, run: Path, force: bool) -> None:
         raise FlapinvError(f"-o {out}: already exists; pass --force to replace it")
 
 
+RANGE_KEYS = ("stroke_amplitude", "freq_hz", "bw_k", "stroke_offset")
+
+
+def contract(src: ExportSource) -> dict[str, Any]:
+    """What a consumer of the export needs, as JSON values (the prose ``flapinv.*`` keys say the
+    same for people): input ``force_channels``/``force_units`` in model order at ``fs_hz``,
+    ``feature_win`` raw samples, ``reverse_input`` (row order), ``target_win`` steps from
+    ``target_lag`` = intersect − 1 samples after the window start, ``kinematic_channels`` in
+    ``angle_units``, normalization folded into the graph, and the training data's kinematic
+    ``training_ranges`` (those its simulator config states)."""
+    cfg, data = src.cfg, src.data
+    sim = ((data.get("provenance") or {}).get("config")) or {}
+    return {
+        "format": 1,
+        "force_channels": list(data["force_channels"]),
+        "force_units": list(data["force_units"]),
+        "fs_hz": float(data["fs"]),
+        "feature_win": int(cfg.feature_win),
+        "reverse_input": bool(cfg.reverse_input),
+        "target_win": int(cfg.target_win),
+        "target_lag": int(cfg.intersect) - 1,
+        "kinematic_channels": list(data.get("kinematic_channels") or ["stroke", "elevation", "pitch"]),
+        "angle_units": "rad",
+        "normalization": "folded",
+        "training_ranges": {k: [float(x) for x in sim[k]] for k in RANGE_KEYS if isinstance(sim.get(k), list)},
+    }
+
+
 def _metadata(src: ExportSource, digest: str) -> dict[str, str]:
     cfg, data = src.cfg, src.data
     units = ", ".join(f"{c} [{u}]" for c, u in zip(data["force_channels"], data["force_units"]))
@@ -73,6 +101,7 @@ def _metadata(src: ExportSource, digest: str) -> dict[str, str]:
              else "row 0 = oldest sample F(t), row H-1 = newest F(t+H-1) (reverse_input=false)")
     kin = data.get("kinematic_channels") or ["stroke", "elevation", "pitch"]
     return {
+        onnx_export.CONTRACT_KEY: json.dumps(contract(src), sort_keys=True),
         "flapinv.input": f"{onnx_export.INPUT_NAME} [1, {cfg.feature_win}, {len(data['force_channels'])}] float32, "
                          "raw forces in sensor units (normalization folded in)",
         "flapinv.input_channels": units,

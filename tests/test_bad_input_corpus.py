@@ -34,10 +34,10 @@ encoding           5
 json               52
 missing            10
 number             107
-onnx               18
+onnx               24
 output-collision   57
 output-readonly    19
-total              291
+total              297
 =================  =====
 """
 
@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import os
 import shutil
 import subprocess
@@ -194,6 +195,12 @@ def _tiny_onnx(path: Path) -> None:
     onnx.save(helper.make_model(graph), str(path))
 
 
+def _metadata_of(path: Path) -> dict[str, str]:
+    import onnx
+
+    return {p.key: p.value for p in onnx.load(str(path), load_external_data=False).metadata_props}
+
+
 def _onnx_with_metadata(path: Path, src: Path, **changes: str) -> None:
     """``src`` (a flapinv ONNX export) with some metadata values replaced."""
     import onnx
@@ -251,8 +258,13 @@ class World:
             self.onnx[name].write_bytes(data)
         self.onnx["foreign"] = w / "onnx" / "foreign.onnx"
         _tiny_onnx(self.onnx["foreign"])
-        self.onnx["bad-fs"] = w / "onnx" / "bad-fs.onnx"
-        _onnx_with_metadata(self.onnx["bad-fs"], good_onnx, **{"flapinv.fs_hz": "fast"})
+        contract = json.loads(_metadata_of(good_onnx)["flapinv.contract"])
+        for name, value in (("bad-fs", json.dumps({**contract, "fs_hz": "fast"})),
+                            ("no-channels", json.dumps({k: v for k, v in contract.items() if k != "force_channels"})),
+                            ("nan-fs", json.dumps(contract).replace(json.dumps(contract["fs_hz"]), "NaN", 1)),
+                            ("not-json", "{fs_hz: 5000")):
+            self.onnx[name] = w / "onnx" / f"{name}.onnx"
+            _onnx_with_metadata(self.onnx[name], good_onnx, **{"flapinv.contract": value})
         self.ro = w / "readonly"
         self.ro_how = _make_readonly(self.ro)
         self.run_eval_file = self._variant(self.run, "run-eval-is-a-file", lambda r: (r / "eval").write_text("x"))
