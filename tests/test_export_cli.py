@@ -79,7 +79,7 @@ def test_manifest_and_sums_match_the_files(exported: Path) -> None:
     assert all(_sha(exported / n) == d for n, d in sums.items())
 
 
-def test_onnx_metadata_names_inputs_outputs_and_units(exported: Path) -> None:
+def test_onnx_metadata_names_inputs_outputs_and_units(run_dir: Path, exported: Path) -> None:
     for name in ("model_fp32.onnx", "model_int8.onnx"):
         model = onnx.load(str(exported / name))
         onnx.checker.check_model(model)
@@ -88,6 +88,15 @@ def test_onnx_metadata_names_inputs_outputs_and_units(exported: Path) -> None:
         assert "F1 [N]" in meta["flapinv.input_channels"]
         assert "newest" in meta["flapinv.window_order"]
         assert model.producer_name == "flapinv-export"
+        contract = json.loads(meta["flapinv.contract"])
+        assert contract["force_channels"] == ["F1", "F2", "F3", "F4"] and contract["force_units"] == ["N"] * 4
+        assert contract["feature_win"] == 32 and contract["target_win"] == 2 and contract["reverse_input"] is True
+        assert contract["fs_hz"] == 1000.0 and contract["angle_units"] == "rad"
+        assert contract["target_lag"] == json.loads((run_dir / "config.json").read_text())["intersect"] - 1
+    from flapinv.controller.inverse import OnnxInverse
+
+    info = OnnxInverse(exported / "model_fp32.onnx").info
+    assert (info.feature_win, info.fs, info.force_channels) == (32, 1000.0, ("F1", "F2", "F3", "F4"))
     int8 = onnx.load(str(exported / "model_int8.onnx"))
     assert any(n.op_type == "QuantizeLinear" for n in int8.graph.node)
 
