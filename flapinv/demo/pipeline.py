@@ -101,7 +101,8 @@ def stages(p: Paths, data: str | None = None) -> list[Stage]:
            Command(("flapinv", "simulate", "--scenario", ",".join(SCENARIOS), "--controller", "all",
                     "--model", str(p.control_run), "--out", str(p.sim)))]
     return [
-        Stage("data", "simulate bench-air and oil-bayiz (cached by parameters), summaries and plots",
+        Stage("data", "simulate bench-air, oil-bayiz and bench-air-control (cached by parameters), summaries and "
+              "plots",
               tuple(data_cmds), outputs=tuple(p.data / f"{ds}.{ext}" for ds in ("bench-air", "oil-bayiz",
                                                                                    "bench-air-control")
                                               for ext in ("txt", "png"))),
