@@ -137,7 +137,8 @@ def markdown(rep: dict[str, Any]) -> str:
     lines += ["", "## Cost per inference", "", "| stage | MACs |", "|---|---|"]
     lines += [f"| {k} | {v:,} |" for k, v in mac["stages"].items()]
     lines += [f"| **total** | **{mac['total']:,}** |", "",
-              f"C kernels: {mac['c_total']:,} MACs (attention keys recomputed in each decoder step).", "",
+              f"C kernels: the reference kernels {mac['c_total']:,} MACs (attention keys projected again in each "
+              f"decoder step); the fast int8 kernel {mac['total']:,} (keys once per window).", "",
               "| memory | bytes |", "|---|---|"]
     wb = rep["weights_bytes"]
     lines.append(f"| fp32 weights (C arrays) | {wb['fp32_c_arrays']:,} |")
