@@ -148,6 +148,10 @@ def main() -> int:
                 f"{n} {spread([s[n]['wrench'] for s in r['seeds']])[0]:.3f}" for n in LEARNED) +
                 f"; qs {r['qs-inversion']['wrench']:.3f}, table {r['lookup']['wrench']:.3f}", flush=True)
     command = "python benchmarks/bench_controller_seeds.py --seeds " + " ".join(map(str, args.seeds))
+    if args.config != CONFIG:
+        command += f" --config {args.config} --out {args.out}"
+    if args.results is not None:
+        command += f" --results {args.results}"
     hover = [s["learned"]["wrench"] for s in rows["pair/hover"]["seeds"]]
     m, sd = spread(hover)
     lines = [f"# Learned controller over {len(args.seeds)} training seeds (`{args.config.name}`, quick preset)", "",

@@ -43,7 +43,9 @@ class TrainConfig:
     ``stride`` thins the windows: each training epoch draws a fresh seeded 1/``stride``
     share of all windows (so a short run still sees every part of every event), and
     validation uses every ``stride``-th window; ``eval_stride`` sets the grid for the
-    final evaluation (1 = every window, as the paper).
+    final evaluation (1 = every window, as the paper). ``augment_offset`` / ``augment_ramp``
+    (sensor units, 0 = off) add load-cell offsets and drift ramps to the training windows
+    (:mod:`flapinv.train.augment`).
     """
 
     dataset: str = "bench-air"
@@ -73,6 +75,8 @@ class TrainConfig:
     targets_norm_method: str = "identity"
     features_global_normalizer: bool = True
     targets_global_normalizer: bool = True
+    augment_offset: float = 0.0
+    augment_ramp: float = 0.0
 
     def validate(self, source: str = "config") -> None:
         """Raise :class:`FlapinvError` naming the field for any wrong-typed or out-of-range value."""
@@ -108,7 +112,7 @@ class TrainConfig:
                 raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be between 0 and {MAX_SEED}")
         if not self.learning_rate > 0:
             raise FlapinvError(f"{source}: learning_rate = {self.learning_rate} must be > 0")
-        for name in ("regularization_factor", "patience_tolerance"):
+        for name in ("regularization_factor", "patience_tolerance", "augment_offset", "augment_ramp"):
             if getattr(self, name) < 0:
                 raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be >= 0")
         for name in ("train_percent", "val_percent"):

@@ -27,6 +27,7 @@ from flapinv.data.windowing import WindowedEvents
 from flapinv.errors import FlapinvError
 from flapinv.models.registry import build_model, count_parameters
 from flapinv.train import run_dir as rd
+from flapinv.train.augment import SensorAugment
 from flapinv.train.config import TrainConfig
 from flapinv.train.prepare import Prepared, prepare
 
@@ -192,6 +193,8 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
             f"config: no {'training' if len(train_w) == 0 else 'validation'} windows with feature_win="
             f"{cfg.feature_win}, target_win={cfg.target_win}; lower the windows or raise val_percent"
         )
+    augment = SensorAugment(cfg.augment_offset, cfg.augment_ramp, prep.features_normalizer, cfg.feature_win,
+                            cfg.reverse_input, cfg.seed)
     model = build_for_config(cfg, ds)
     opt = make_optimizer(cfg, model)
     criterion = make_criterion(cfg.criterion_name)
@@ -248,6 +251,8 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
             for b in bar:
                 idx = np.sort(order[b * cfg.batch_size:(b + 1) * cfg.batch_size])
                 x, y = train_w.gather(idx)
+                if augment.active:
+                    x = augment(x, epoch, b)
                 pred = model(torch.from_numpy(x))
                 loss = criterion(pred, torch.from_numpy(y)) + regularization(cfg, model)
                 batch_loss = float(loss.detach())
