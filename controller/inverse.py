@@ -42,7 +42,6 @@ from flapinv.controller.calibration import AmplitudeCalibration
 from flapinv.controller.characterize import TrainingRanges
 from flapinv.controller.commands import CALIBRATIONS, StrokeCommand
 from flapinv.controller.force_windows import ForceWindows
-from flapinv.data.dataset import Dataset, Event
 from flapinv.data.normalize import Normalizer
 from flapinv.errors import FlapinvError
 from flapinv.train import run_dir as rd
@@ -155,20 +154,14 @@ class TorchInverse:
 
     def load(self) -> None:
         """Build the model and load its weights (call after the channel check)."""
-        from flapinv.train.evaluate import load_run
+        from flapinv.train.open_run import open_run
 
-        n = len(self.info.force_channels)
-        stub = Dataset(
-            name=self.info.dataset, fs=self.info.fs, force_channels=list(self.info.force_channels),
-            force_units=list(self.info.force_units),
-            events=[Event(np.zeros((self.info.feature_win, n)), np.zeros((self.info.feature_win, 3)))],
-        )
-        self.loaded = load_run(self._run, stub)
+        self.loaded = open_run(self._run)
         self._fnorm: Normalizer = self.loaded.features_normalizer
         self._tnorm: Normalizer = self.loaded.targets_normalizer
         self.backend_used = "torch"
         if self.backend == "onnxruntime":
-            session = self._export_session(n)
+            session = self._export_session(self.loaded.n_features)
             if session is not None:
                 self._session, self.backend_used = session, "onnxruntime"
 

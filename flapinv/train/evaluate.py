@@ -19,7 +19,6 @@ import numpy as np
 import torch
 
 from flapinv.data.dataset import KINEMATIC_CHANNELS, Dataset
-from flapinv.data.normalize import Normalizer
 from flapinv.data.plot import plot_event
 from flapinv.data.windowing import WindowedEvents, min_event_length
 from flapinv.errors import FlapinvError
@@ -27,32 +26,7 @@ from flapinv.models.registry import count_parameters
 from flapinv.train import round_trip as rt
 from flapinv.train import run_dir as rd
 from flapinv.train.config import TrainConfig, config_from_dict
-from flapinv.train.trainer import build_for_config
-
-
-@dataclass
-class LoadedRun:
-    """A trained model with everything needed to run it on raw forces."""
-
-    cfg: TrainConfig
-    model: torch.nn.Module
-    features_normalizer: Normalizer
-    targets_normalizer: Normalizer
-    data: dict[str, Any]
-
-
-def load_run(run: Path, ds: Dataset) -> LoadedRun:
-    """Rebuild the model of ``run`` for dataset ``ds`` and load its best weights."""
-    run = Path(run)
-    if not run.is_dir():
-        raise FlapinvError(f"{run}: run directory not found")
-    cfg = config_from_dict(rd.read_json(run / rd.CONFIG, "config"), source=str(run / rd.CONFIG))
-    data = rd.read_json(run / rd.DATA, "data record")
-    norms = rd.read_json(run / rd.NORMALIZERS, "normalizers")
-    model = build_for_config(cfg, ds)
-    rd.load_weights_into(model, run / rd.WEIGHTS)
-    model.eval()
-    return LoadedRun(cfg, model, Normalizer.from_json(norms["features"]), Normalizer.from_json(norms["targets"]), data)
+from flapinv.train.open_run import LoadedRun, open_run
 
 
 @dataclass(frozen=True)
@@ -153,7 +127,7 @@ def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None
     them (and this run) has a window are scored, so runs with different ``feature_win`` or
     ``intersect`` are compared at the same instants of the same events.
     """
-    loaded = load_run(run, ds)
+    loaded = open_run(run)
     if loaded.data["fingerprint"] != rd.dataset_fingerprint(ds):
         raise FlapinvError(f"{Path(run) / rd.DATA}: the run was trained on other data (fingerprint mismatch); "
                            "evaluate with the dataset it was trained on (--data)")
@@ -250,7 +224,7 @@ def _round_trip_lines(res: dict[str, Any]) -> list[str]:
 
 def prediction_figure(run: Path, ds: Dataset, res: dict[str, Any], out: Path) -> Path:
     """Forces above, true and predicted angles below, for the median-MAE event."""
-    loaded = load_run(run, ds)
+    loaded = open_run(run)
     ordered = sorted(res["per_event"], key=lambda e: e["mae"])
     event = ordered[len(ordered) // 2]["event"]
     times, pred, _ = predict_event(loaded, ds, event, stride=1)

@@ -1,0 +1,64 @@
+"""Open a run directory: config, data record, normalizers and the model with its best weights.
+
+The one reader of run directories for every consumer (evaluation, export, the controller and the
+bridge). It needs no dataset: the model is rebuilt from the data record's channel count and rate.
+Everything that can be wrong (missing, corrupt or incomplete files) is a one-line
+:class:`~flapinv.errors.FlapinvError` naming the file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from flapinv.data.normalize import Normalizer
+from flapinv.errors import FlapinvError
+from flapinv.models.registry import build_model
+from flapinv.train import run_dir as rd
+from flapinv.train.config import TrainConfig, config_from_dict
+
+
+@dataclass
+class LoadedRun:
+    """A trained model and what it needs to run on raw forces, read from one run directory."""
+
+    run_dir: Path
+    cfg: TrainConfig
+    model: torch.nn.Module
+    features_normalizer: Normalizer
+    targets_normalizer: Normalizer
+    data: dict[str, Any]
+
+    @property
+    def n_features(self) -> int:
+        return len(self.data["force_channels"])
+
+
+def read_config(run: Path) -> TrainConfig:
+    """The run's training config."""
+    return config_from_dict(rd.read_json(run / rd.CONFIG, "config"), source=str(run / rd.CONFIG))
+
+
+def open_run(run_dir: Path) -> LoadedRun:
+    """Read ``run_dir`` and rebuild its model with the best weights (eval mode)."""
+    run = Path(run_dir)
+    if not run.is_dir():
+        raise FlapinvError(f"{run}: run directory not found; give the --out folder of 'flapinv train'")
+    cfg = read_config(run)
+    data = rd.read_json(run / rd.DATA, "data record")
+    for key in ("name", "fs", "force_channels", "force_units", "split", "fingerprint"):
+        if not isinstance(data, dict) or key not in data:
+            raise FlapinvError(f"{run / rd.DATA}: missing '{key}'; re-run training to rewrite the run directory")
+    norms = rd.read_json(run / rd.NORMALIZERS, "normalizers")
+    if not isinstance(norms, dict) or "features" not in norms or "targets" not in norms:
+        raise FlapinvError(f"{run / rd.NORMALIZERS}: needs 'features' and 'targets'; re-run training")
+    fnorm = Normalizer.from_json(norms["features"], source=f"{run / rd.NORMALIZERS} features")
+    tnorm = Normalizer.from_json(norms["targets"], source=f"{run / rd.NORMALIZERS} targets")
+    model = build_model(cfg.model_name, cfg.model_args, n_features=len(data["force_channels"]),
+                        feature_win=cfg.feature_win, target_win=cfg.target_win, fs=float(data["fs"]))
+    rd.load_weights_into(model, run / rd.WEIGHTS)
+    model.eval()
+    return LoadedRun(run, cfg, model, fnorm, tnorm, data)
