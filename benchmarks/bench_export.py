@@ -126,14 +126,11 @@ def main(argv: list[str] | None = None) -> int:
     rows: dict[str, dict[str, float]] = {}
     with torch.inference_mode():
         rows["PyTorch fp32 (training model)"] = timed(lambda: src.model(xn), args.repeats)
-    import onnxruntime as ort
 
     for name, label in (("model_fp32.onnx", "ONNX fp32"), ("model_int8.onnx", "ONNX int8")):
         path = args.export_dir / name
         if path.exists():
-            opts = ort.SessionOptions()
-            opts.intra_op_num_threads = opts.inter_op_num_threads = 1
-            sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+            sess = onnx_export.make_session(path, optimized=True)
             feed = {onnx_export.INPUT_NAME: x[None]}
             rows[label] = timed(lambda s=sess, f=feed: s.run(None, f), args.repeats)
     with tempfile.TemporaryDirectory(prefix="flapinv-bench-") as tmp:

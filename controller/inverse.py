@@ -95,20 +95,6 @@ class ResultCache:
         self._store[key] = value
 
 
-def session_options():
-    """onnxruntime options for the control loop: one intra-op and one inter-op thread and spinning
-    off, so no worker pool busy-waits on the other core after each run against the loop."""
-    import onnxruntime as ort
-
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = 1
-    opts.inter_op_num_threads = 1
-    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
-    opts.log_severity_level = 3
-    return opts
-
-
 class TorchInverse:
     """A run directory's model on raw forward-time windows (normalizers and input reversal as
     in training; a per-event feature normalizer normalizes each window by its own statistics);
@@ -174,8 +160,9 @@ class TorchInverse:
         import io
         import warnings
 
-        import onnxruntime as ort
         import torch
+
+        from flapinv.export.onnx_export import make_session
 
         net, self._raw_session = self.loaded.model, False
         try:
@@ -197,7 +184,7 @@ class TorchInverse:
                 torch.onnx.export(net, (probe,), buf, dynamo=False, opset_version=17,
                                   input_names=["x"], output_names=["y"],
                                   dynamic_axes={"x": {0: "batch"}, "y": {0: "batch"}})
-            session = ort.InferenceSession(buf.getvalue(), session_options(), providers=["CPUExecutionProvider"])
+            session = make_session(buf.getvalue(), optimized=True)
             got = session.run(["y"], {"x": probe.numpy()})[0]
         except Exception:  # any exporter/runtime failure: PyTorch runs the model instead
             return None
@@ -310,15 +297,13 @@ class OnnxInverse:
         self.cache = ResultCache()
 
     def load(self) -> None:
-        """An onnxruntime session (:func:`session_options`: one thread, no spinning, graph
-        optimizations on — the export's parity oracle turns them off; here speed matters and the
-        graph is the same), bound once to fixed input and output buffers (I/O binding: a run
+        """An onnxruntime session (:func:`flapinv.export.onnx_export.make_session` with graph
+        optimizations on: one thread, no spinning), bound once to fixed input and output buffers (I/O binding: a run
         then skips the per-call name lookup and output allocation, ~70 µs of ~160 µs)."""
-        import onnxruntime as ort
+        from flapinv.export.onnx_export import make_session
 
         try:
-            self._session = ort.InferenceSession(str(self._path), sess_options=session_options(),
-                                                 providers=["CPUExecutionProvider"])
+            self._session = make_session(self._path, optimized=True)
             shape_out = tuple(int(d) for d in self._session.get_outputs()[0].shape)
         except Exception as exc:  # onnxruntime's own errors: an invalid graph or a symbolic output shape
             first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]

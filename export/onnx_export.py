@@ -83,14 +83,21 @@ def save(model: onnx.ModelProto, path: Path) -> None:
     Path(path).write_bytes(model.SerializeToString(deterministic=True))
 
 
-def make_session(path_or_bytes: Path | bytes, threads: int = 1):
-    """An onnxruntime CPU session with graph optimizations off (the parity oracle setting)."""
+def make_session(path_or_bytes: Path | bytes, threads: int = 1, optimized: bool = False):
+    """The one onnxruntime CPU session factory: ``threads`` intra-op threads, one inter-op
+    thread, worker spinning off (no pool busy-waits on the other core after a run, against a
+    control loop), quiet. Graph optimizations are off by default (the export's parity oracle runs
+    the graph as written) and on with ``optimized`` (the control loop and the bridge, where
+    speed matters and the graph is the same)."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1
-    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
+    if not optimized:
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
     opts.log_severity_level = 3
     src = path_or_bytes if isinstance(path_or_bytes, bytes) else str(path_or_bytes)
     return ort.InferenceSession(src, sess_options=opts, providers=["CPUExecutionProvider"])
