@@ -34,7 +34,7 @@ from flapinv.controller.chain import CONTROLLERS
 from flapinv.controller.characterize import TrainingRanges, vehicle_character
 from flapinv.controller.codegen import qp_function, time_c
 from flapinv.controller.inverse import open_model
-from flapinv.controller.simulate import SimOptions, run
+from flapinv.controller.sim.simulate import SimOptions, run
 from flapinv.controller.vehicle import vehicle_by_name
 
 

@@ -53,7 +53,7 @@ def prepared(config: Path, seed: int, out: Path) -> tuple[Path, Path]:
 
 
 def fly(model, vehicle: str, scenario: str, controller: str, calibration: str = "templates") -> dict:
-    from flapinv.controller.simulate import SimOptions, run
+    from flapinv.controller.sim.simulate import SimOptions, run
 
     m = run(SimOptions(scenario=scenario, controller=controller, vehicle=vehicle, seed=0, wing_spread=0.05,
                        calibration=calibration), model if controller == "learned" else None).metrics

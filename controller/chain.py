@@ -1,6 +1,6 @@
 """The controller chain of one vehicle, assembled once: envelope, allocation, stroke policy.
 
-Shared by the offline closed-loop simulation (:mod:`flapinv.controller.simulate`) and the MAVLink
+Shared by the offline closed-loop simulation (:mod:`flapinv.controller.sim.simulate`) and the MAVLink
 bridge (:mod:`flapinv.mavlink_bridge`), so both fly exactly the same allocation QP, force-window
 templates and policy for a given vehicle preset and model.
 """

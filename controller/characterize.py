@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flapinv.controller.plant import Plant, make_context, stroke_input
+from flapinv.controller.sim.plant import Plant, make_context, stroke_input
 from flapinv.controller.vehicle import Mount, VehicleParams, WingUnitParams, unit_axes
 from flapinv.errors import FlapinvError
 from flapinv.sim import bench_air

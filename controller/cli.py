@@ -61,10 +61,10 @@ def _names(value: str, allowed: tuple[str, ...], what: str) -> list[str]:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from flapinv.controller.chain import CONTROLLERS
-    from flapinv.controller.compare import comparison_markdown
     from flapinv.controller.inverse import check_channels, open_model
-    from flapinv.controller.scenarios import SCENARIO_NAMES
-    from flapinv.controller.simulate import SimOptions, run, write_outputs
+    from flapinv.controller.sim.compare import comparison_markdown
+    from flapinv.controller.sim.scenarios import SCENARIO_NAMES
+    from flapinv.controller.sim.simulate import SimOptions, run, write_outputs
     from flapinv.controller.vehicle import FORCE_CHANNELS, FORCE_FS, FORCE_UNITS, VEHICLES
 
     scenarios = _names(args.scenario, SCENARIO_NAMES, "scenario")

@@ -1,6 +1,6 @@
 """The simulated autopilot: the vehicle's physics plant, its estimator output and setpoints.
 
-:class:`AutopilotSim` flies the controller layer's plant (:class:`~flapinv.controller.plant.Plant`,
+:class:`AutopilotSim` flies the controller layer's plant (:class:`~flapinv.controller.sim.plant.Plant`,
 the dataset physics of every wing plus the rigid body) with the wing commands it receives, and,
 like a flight controller in offboard mode, streams what a bridge needs — clock-free, so the same
 object runs over UDP in real time (:mod:`flapinv.mavlink_bridge.link`) and in lockstep
@@ -34,14 +34,14 @@ import numpy as np
 
 from flapinv.controller.attitude import AttitudeController, euler_to_quat
 from flapinv.controller.chain import build_chain
-from flapinv.controller.plant import (
+from flapinv.controller.sim.plant import (
     Plant,
     make_context,
     quaternion_to_euler,
     stroke_input,
 )
-from flapinv.controller.scenarios import scenario_by_name
-from flapinv.controller.simulate import release_state, wingbeat_mean_state
+from flapinv.controller.sim.scenarios import scenario_by_name
+from flapinv.controller.sim.simulate import release_state, wingbeat_mean_state
 from flapinv.errors import FlapinvError
 from flapinv.mavlink_bridge import dialect
 from flapinv.mavlink_bridge.core import F_FAILSAFE, HIL_MODE, MAV, WRENCH_HOLD, reset_parser

@@ -13,7 +13,7 @@ from flapinv.cli.argtypes import OneLineParser
 from flapinv.cli.main import run_cli
 from flapinv.controller import cli as controller_cli
 from flapinv.controller.inverse import open_model
-from flapinv.controller.simulate import SimOptions, run, write_outputs
+from flapinv.controller.sim.simulate import SimOptions, run, write_outputs
 from flapinv.errors import FlapinvError
 from flapinv.train.config import config_from_dict
 from flapinv.train.trainer import train

@@ -10,7 +10,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from flapinv.controller.plant import (
+from flapinv.controller.sim.plant import (
     Plant,
     _o,
     fluid_loads,

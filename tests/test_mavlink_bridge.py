@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flapinv.controller.attitude import euler_to_quat
-from flapinv.controller.plant import quaternion_to_euler
+from flapinv.controller.sim.plant import quaternion_to_euler
 from flapinv.mavlink_bridge import dialect, inject
 from flapinv.mavlink_bridge.core import ACTIVE, FAILSAFE, BridgeConfig
 from flapinv.mavlink_bridge.frames import flip_quaternion, flip_vector

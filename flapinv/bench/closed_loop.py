@@ -21,8 +21,8 @@ VEHICLE = "pair"
 def fly(run: Path) -> dict[str, Any]:
     """``{"vehicle", "scenarios": {name: {"wrench_error", "attitude_rms_deg"}}}`` or ``{"error"}``."""
     from flapinv.controller.inverse import check_channels, open_model
-    from flapinv.controller.simulate import SimOptions
-    from flapinv.controller.simulate import run as simulate
+    from flapinv.controller.sim.simulate import SimOptions
+    from flapinv.controller.sim.simulate import run as simulate
     from flapinv.controller.vehicle import FORCE_CHANNELS, FORCE_FS, FORCE_UNITS
 
     try:

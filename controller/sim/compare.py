@@ -10,7 +10,7 @@ def _fmt(value: Any, spec: str = ".3g") -> str:
 
 
 def comparison_markdown(runs: list[dict[str, Any]], command: str, note: str = "") -> str:
-    """One row per run (metrics dicts of :func:`flapinv.controller.simulate.run`)."""
+    """One row per run (metrics dicts of :func:`flapinv.controller.sim.simulate.run`)."""
     lines = [
         "# Closed-loop comparison: learned inverse model vs baselines",
         "",

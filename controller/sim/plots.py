@@ -10,7 +10,7 @@ import numpy as np
 from flapinv.controller.vehicle import WRENCH_AXES, WRENCH_UNITS
 
 if TYPE_CHECKING:
-    from flapinv.controller.simulate import SimResult
+    from flapinv.controller.sim.simulate import SimResult
 
 
 def _figure(rows: int, cols: int = 1, height: float = 2.0):

@@ -56,13 +56,13 @@ from flapinv.controller.chain import build_chain
 from flapinv.controller.characterize import envelope_summary
 from flapinv.controller.commands import StrokePolicy
 from flapinv.controller.inverse import OnnxInverse, TorchInverse
-from flapinv.controller.plant import (
+from flapinv.controller.sim.plant import (
     Plant,
     make_context,
     quaternion_to_euler,
     stroke_input,
 )
-from flapinv.controller.scenarios import scenario_by_name
+from flapinv.controller.sim.scenarios import scenario_by_name
 from flapinv.controller.vehicle import (
     WRENCH_AXES,
     body_wrench_command_axes,
@@ -353,7 +353,7 @@ def write_outputs(result: SimResult, out: Path, plots: bool = True) -> list[Path
     write_text_atomic(paths[1], wingbeat_csv(result.beats))
     np.savez_compressed(paths[2], **result.series)
     if plots:
-        from flapinv.controller.plots import write_plots
+        from flapinv.controller.sim.plots import write_plots
 
         paths += write_plots(result, out)
     return paths
