@@ -26,7 +26,7 @@ from pathlib import Path
 
 import torch
 
-from flapinv.mavlink_bridge.replay import ReplayOptions, replay
+from flapinv.mavlink_bridge.hil.replay import ReplayOptions, replay
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -36,8 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from flapinv.mavlink_bridge.fixture import open_fixture
-from flapinv.mavlink_bridge.replay import ReplayOptions, replay
+from flapinv.mavlink_bridge.hil.fixture import open_fixture
+from flapinv.mavlink_bridge.hil.replay import ReplayOptions, replay
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -34,8 +34,8 @@ def _check_url(text: str) -> str:
 
 
 def _check_inject(text: str) -> object:
-    """:func:`~flapinv.mavlink_bridge.inject.parse_injection` (imported when ``--inject`` is parsed)."""
-    from flapinv.mavlink_bridge.inject import parse_injection
+    """:func:`~flapinv.mavlink_bridge.hil.inject.parse_injection` (imported when ``--inject`` is parsed)."""
+    from flapinv.mavlink_bridge.hil.inject import parse_injection
 
     return parse_injection(text)
 
@@ -113,7 +113,7 @@ def _autopilot_args(p: argparse.ArgumentParser) -> None:
 
 
 def _autopilot_config(args: argparse.Namespace):
-    from flapinv.mavlink_bridge.autopilot import AutopilotConfig
+    from flapinv.mavlink_bridge.hil.autopilot import AutopilotConfig
 
     return AutopilotConfig(scenario=args.scenario, mode=args.mode, vehicle=args.vehicle, duration=args.duration,
                            setpoint_hz=args.rate, seed=args.seed, wing_spread=args.wing_spread)
@@ -124,9 +124,9 @@ def _command() -> str:
 
 
 def cmd_bridge(args: argparse.Namespace) -> int:
+    from flapinv.mavlink_bridge.assemble import build_bridge
     from flapinv.mavlink_bridge.core import BridgeConfig
     from flapinv.mavlink_bridge.link import BridgeLink
-    from flapinv.mavlink_bridge.replay import build_bridge
 
     cfg = BridgeConfig(heartbeat_timeout_s=args.heartbeat_timeout, setpoint_timeout_s=args.setpoint_timeout,
                        setpoint_hz=args.setpoint_rate)
@@ -150,9 +150,9 @@ def cmd_bridge(args: argparse.Namespace) -> int:
 
 
 def cmd_autopilot(args: argparse.Namespace) -> int:
-    from flapinv.mavlink_bridge.autopilot import AutopilotSim
+    from flapinv.mavlink_bridge.hil.autopilot import AutopilotSim
+    from flapinv.mavlink_bridge.hil.tlog import TlogWriter
     from flapinv.mavlink_bridge.link import AutopilotLink
-    from flapinv.mavlink_bridge.tlog import TlogWriter
 
     sim = AutopilotSim(_autopilot_config(args))
     tlog = TlogWriter(args.tlog) if args.tlog else None
@@ -172,7 +172,7 @@ def cmd_autopilot(args: argparse.Namespace) -> int:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from flapinv.mavlink_bridge.record import record_fixture
+    from flapinv.mavlink_bridge.hil.record import record_fixture
 
     meta = record_fixture(args.out, args.model, _autopilot_config(args), command=_command())
     s = meta["autopilot_summary"]
@@ -182,7 +182,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from flapinv.mavlink_bridge.replay import ReplayOptions, replay
+    from flapinv.mavlink_bridge.hil.replay import ReplayOptions, replay
 
     rate = None if args.rate == "max" else args.rate
     if args.rate is None and not args.lockstep:

@@ -186,7 +186,7 @@ class BridgeLink:
 
 
 class AutopilotLink:
-    """A :class:`~flapinv.mavlink_bridge.autopilot.AutopilotSim` served over ``url`` in real time:
+    """A :class:`~flapinv.mavlink_bridge.hil.autopilot.AutopilotSim` served over ``url`` in real time:
     ticks paced by the wall clock, every packet both ways logged to ``tlog`` (if given)."""
 
     def __init__(self, sim: Any, url: str, tlog: Any = None, epoch_us: int | None = None) -> None:

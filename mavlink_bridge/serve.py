@@ -4,7 +4,7 @@ On a vehicle the bridge (companion computer) and the autopilot are separate mach
 real-time replay they are separate processes, so the replayer's threads never hold the bridge's
 GIL. The numeric libraries are pinned before numpy is imported: one OpenMP/OpenBLAS/MKL thread
 (no pool that spin-waits after each call against the control loop) and onnxruntime sessions
-with one intra/inter-op thread and spinning off (:mod:`flapinv.controller.inverse`).
+with one intra/inter-op thread and spinning off (:func:`flapinv.export.onnx_export.make_session`).
 
 Protocol with the parent: arguments in ``argv[1]`` as JSON (``model``, ``vehicle``, ``config``
 (:class:`~flapinv.mavlink_bridge.core.BridgeConfig` fields), ``port``, ``rate``, ``profile``);
@@ -105,9 +105,9 @@ def _percentiles(values: list[float]) -> dict[str, float | int]:
 
 def serve(spec: dict[str, Any]) -> dict[str, Any]:
     """Build the bridge of ``spec``, serve it until stdin closes; the summary."""
+    from flapinv.mavlink_bridge.assemble import build_bridge
     from flapinv.mavlink_bridge.core import FAILSAFE, BridgeConfig
     from flapinv.mavlink_bridge.link import BridgeLink
-    from flapinv.mavlink_bridge.replay import build_bridge
 
     model = Path(spec["model"]) if spec.get("model") else None
     core = build_bridge(model, spec["vehicle"], BridgeConfig(**spec["config"]))

@@ -33,12 +33,13 @@ import pytest
 from flapinv.cli.main import main
 from flapinv.errors import FlapinvError
 from flapinv.mavlink_bridge import checks, dialect
-from flapinv.mavlink_bridge.autopilot import AutopilotConfig, AutopilotSim
+from flapinv.mavlink_bridge.assemble import build_bridge
 from flapinv.mavlink_bridge.core import ACTIVE, F_FAILSAFE, FAILSAFE, BridgeConfig
-from flapinv.mavlink_bridge.inject import parse_injection
+from flapinv.mavlink_bridge.hil.autopilot import AutopilotConfig, AutopilotSim
+from flapinv.mavlink_bridge.hil.inject import parse_injection
+from flapinv.mavlink_bridge.hil.record import record_fixture
+from flapinv.mavlink_bridge.hil.replay import ReplayOptions, replay
 from flapinv.mavlink_bridge.link import BridgeLink
-from flapinv.mavlink_bridge.record import record_fixture
-from flapinv.mavlink_bridge.replay import ReplayOptions, build_bridge, replay
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "hil_fixtures"

@@ -17,17 +17,17 @@ import onnx
 import pytest
 
 from flapinv.mavlink_bridge import dialect
-from flapinv.mavlink_bridge.autopilot import AutopilotConfig
+from flapinv.mavlink_bridge.assemble import build_bridge
 from flapinv.mavlink_bridge.core import BridgeConfig
-from flapinv.mavlink_bridge.fixture import open_fixture, read_golden
-from flapinv.mavlink_bridge.link import BridgeLink
-from flapinv.mavlink_bridge.record import record_fixture
-from flapinv.mavlink_bridge.replay import (
+from flapinv.mavlink_bridge.hil.autopilot import AutopilotConfig
+from flapinv.mavlink_bridge.hil.fixture import open_fixture, read_golden
+from flapinv.mavlink_bridge.hil.record import record_fixture
+from flapinv.mavlink_bridge.hil.replay import (
     ReplayOptions,
     autopilot_packets,
-    build_bridge,
     replay,
 )
+from flapinv.mavlink_bridge.link import BridgeLink
 
 from conftest import assert_one_line_error, flapinv
 

@@ -10,11 +10,12 @@ import pytest
 
 from flapinv.controller.attitude import euler_to_quat
 from flapinv.controller.sim.plant import quaternion_to_euler
-from flapinv.mavlink_bridge import dialect, inject
+from flapinv.mavlink_bridge import dialect
+from flapinv.mavlink_bridge.assemble import build_bridge
 from flapinv.mavlink_bridge.core import ACTIVE, FAILSAFE, BridgeConfig
 from flapinv.mavlink_bridge.frames import flip_quaternion, flip_vector
-from flapinv.mavlink_bridge.replay import build_bridge
-from flapinv.mavlink_bridge.tlog import TlogWriter, read_tlog
+from flapinv.mavlink_bridge.hil import inject
+from flapinv.mavlink_bridge.hil.tlog import TlogWriter, read_tlog
 
 FIXTURES = Path(__file__).resolve().parents[1] / "hil_fixtures"
 AP = dialect.mavlink(1, 1)

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from flapinv.errors import FlapinvError
-from flapinv.mavlink_bridge import replay as replay_mod
-from flapinv.mavlink_bridge.replay import ReplayOptions, replay
+from flapinv.mavlink_bridge.hil import replay as replay_mod
+from flapinv.mavlink_bridge.hil.replay import ReplayOptions, replay
 
 FIXTURES = Path(__file__).resolve().parents[1] / "hil_fixtures"
 

@@ -4,7 +4,7 @@
 the dataset physics of every wing plus the rigid body) with the wing commands it receives, and,
 like a flight controller in offboard mode, streams what a bridge needs — clock-free, so the same
 object runs over UDP in real time (:mod:`flapinv.mavlink_bridge.link`) and in lockstep
-(:mod:`flapinv.mavlink_bridge.session`). Every ``1/setpoint_hz`` (tick) it integrates the plant to
+(:mod:`flapinv.mavlink_bridge.hil.session`). Every ``1/setpoint_hz`` (tick) it integrates the plant to
 the tick and sends:
 
 - at 1 Hz HEARTBEAT (type 16 flapping wing, autopilot generic, HIL enabled), SYSTEM_TIME and a

@@ -1,9 +1,9 @@
 """``flapinv hil record``: fly a scenario in lockstep and write it as a HIL fixture.
 
 The simulated autopilot (plant in the loop) and a bridge with the given model run on one
-simulated clock (:func:`~flapinv.mavlink_bridge.session.record`); the fixture folder gets the
+simulated clock (:func:`~flapinv.mavlink_bridge.hil.session.record`); the fixture folder gets the
 session tlog, the golden outputs, a copy of the model and ``fixture.json``
-(:mod:`~flapinv.mavlink_bridge.fixture`). Built with :func:`~flapinv.atomic.atomic_dir` (renamed into place), so
+(:mod:`~flapinv.mavlink_bridge.hil.fixture`). Built with :func:`~flapinv.atomic.atomic_dir` (renamed into place), so
 a failed recording leaves the old fixture untouched. Same inputs → byte-identical files. The
 output is checked before anything is written (:func:`check_out`): only a new path, an empty
 folder or an existing fixture is replaced, never a user's file or other folder.
@@ -23,9 +23,10 @@ from flapinv.atomic import atomic_dir, check_output_path
 from flapinv.controller.inverse import open_model
 from flapinv.digest import sha256_file
 from flapinv.errors import FlapinvError
-from flapinv.mavlink_bridge.autopilot import AutopilotConfig, AutopilotSim
+from flapinv.mavlink_bridge.assemble import build_bridge
 from flapinv.mavlink_bridge.core import BridgeConfig
-from flapinv.mavlink_bridge.fixture import (
+from flapinv.mavlink_bridge.hil.autopilot import AutopilotConfig, AutopilotSim
+from flapinv.mavlink_bridge.hil.fixture import (
     FLOAT_ABS_TOL,
     FLOAT_REL_TOL,
     GOLDEN,
@@ -35,9 +36,8 @@ from flapinv.mavlink_bridge.fixture import (
     write_golden,
     write_meta,
 )
-from flapinv.mavlink_bridge.replay import build_bridge
-from flapinv.mavlink_bridge.session import record
-from flapinv.mavlink_bridge.tlog import TlogWriter
+from flapinv.mavlink_bridge.hil.session import record
+from flapinv.mavlink_bridge.hil.tlog import TlogWriter
 
 MODEL_FILE = "model.onnx"
 

@@ -11,10 +11,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 
-from flapinv.mavlink_bridge.autopilot import AutopilotSim
 from flapinv.mavlink_bridge.core import BridgeCore
-from flapinv.mavlink_bridge.fixture import EPOCH_US
-from flapinv.mavlink_bridge.tlog import TlogWriter
+from flapinv.mavlink_bridge.hil.autopilot import AutopilotSim
+from flapinv.mavlink_bridge.hil.fixture import EPOCH_US
+from flapinv.mavlink_bridge.hil.tlog import TlogWriter
 
 POLL_US = 10_000
 Packets = list[tuple[int, bytes]]

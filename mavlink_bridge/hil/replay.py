@@ -2,11 +2,11 @@
 
 The autopilot's packets of ``session.tlog`` (by source system/component) are fed to a fresh
 bridge built from the fixture's model (or ``model``), optionally faulted
-(:mod:`~flapinv.mavlink_bridge.inject`), filtered by message type and started at ``seek_s``:
+(:mod:`~flapinv.mavlink_bridge.hil.inject`), filtered by message type and started at ``seek_s``:
 
-- lockstep: on the simulated clock of :mod:`~flapinv.mavlink_bridge.session` (deterministic; any
+- lockstep: on the simulated clock of :mod:`~flapinv.mavlink_bridge.hil.session` (deterministic; any
   speed, ``rate`` None = as fast as possible); an unfiltered, unfaulted replay must reproduce the
-  golden outputs (:func:`~flapinv.mavlink_bridge.fixture.compare_outputs`, floats within the
+  golden outputs (:func:`~flapinv.mavlink_bridge.hil.fixture.compare_outputs`, floats within the
   fixture's tolerances);
 - real time: the bridge runs in its own process (:mod:`~flapinv.mavlink_bridge.serve`, numeric
   libraries on one thread each) behind a real UDP socket on 127.0.0.1, as on a vehicle, and the
@@ -36,27 +36,26 @@ from typing import Any
 
 import numpy as np
 
-from flapinv.controller.chain import build_chain
 from flapinv.controller.inverse import open_model
 from flapinv.controller.vehicle import vehicle_by_name
 from flapinv.errors import FlapinvError
-from flapinv.mavlink_bridge import dialect, inject
+from flapinv.mavlink_bridge import dialect
+from flapinv.mavlink_bridge.assemble import build_bridge
 from flapinv.mavlink_bridge.core import (
     F_FAILSAFE,
     FAILSAFE,
     BridgeConfig,
-    BridgeCore,
-    model_id,
 )
-from flapinv.mavlink_bridge.fixture import (
+from flapinv.mavlink_bridge.hil import inject
+from flapinv.mavlink_bridge.hil.fixture import (
     EPOCH_US,
     compare_outputs,
     decode_packets,
     open_fixture,
     read_golden,
 )
-from flapinv.mavlink_bridge.session import replay_lockstep
-from flapinv.mavlink_bridge.tlog import read_tlog
+from flapinv.mavlink_bridge.hil.session import replay_lockstep
+from flapinv.mavlink_bridge.hil.tlog import read_tlog
 
 KINEMATICS = "FLAPINV_WING_KINEMATICS"
 SETPOINT_IDS = (82, 60501)  # SET_ATTITUDE_TARGET, FLAPINV_WRENCH_SETPOINT
@@ -81,19 +80,6 @@ class ReplayOptions:
     seed: int = 0
     port: int = 0
     profile: bool = False
-
-
-def build_bridge(model_path: Path | None, vehicle: str, config: BridgeConfig) -> BridgeCore:
-    """A bridge with the learned policy of ``model_path`` (the lookup table without one)."""
-    model = None
-    if model_path is not None:
-        model = open_model(Path(model_path))
-        model.load()
-    chain = build_chain(vehicle, "learned" if model is not None else "lookup", model)
-    if model is not None:  # first inference allocates; keep it out of the control loop
-        model.predict(np.zeros((1, model.info.feature_win, len(model.info.force_channels))))
-    ident, name = model_id(model_path)
-    return BridgeCore(chain, config, model_name=name, model_ident=ident)
 
 
 def autopilot_packets(fixture: Any) -> list[tuple[int, bytes]]:
