@@ -11,19 +11,18 @@ standard deviation) over seeds with the done-criteria verdicts of each row, per-
 JSON and a figure. Finished runs and exports are reused.
 
     python benchmarks/bench_controller_seeds.py [--seeds 3407 1 2] [--out out/controller-seeds]
-        [--results benchmarks/results/controller/seeds]
+        [--results benchmarks/results/controller]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import re
 import statistics
-import subprocess
-import sys
 import time
 from pathlib import Path
+
+from seeded_runs import flapinv, seeded_run
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "bench-air-control-seq2seq-asl-embedded.toml"
@@ -32,18 +31,10 @@ VEHICLES = ("pair", "quad")
 LEARNED = {"learned": ("run", "templates"), "learned, raw": ("run", "none"), "learned int8": ("int8", "templates")}
 
 
-def flapinv(*args: str, tool: str = "flapinv") -> None:
-    subprocess.run([str(Path(sys.executable).parent / tool), *args], check=True, stdout=subprocess.DEVNULL)
-
-
 def prepared(config: Path, seed: int, out: Path) -> tuple[Path, Path]:
     """Run directory and int8 ONNX file of ``config`` trained with ``seed`` (made unless there)."""
-    run, export = out / f"{config.stem}-s{seed}", out / f"{config.stem}-s{seed}-export"
-    if not (run / "model.safetensors").exists():
-        seeded = out / f"{config.stem}-s{seed}.toml"
-        seeded.parent.mkdir(parents=True, exist_ok=True)
-        seeded.write_text(re.sub(r"^seed = .*$", f"seed = {seed}", config.read_text(), flags=re.M))
-        flapinv("train", str(seeded), "--preset", "quick", "--out", str(run), "--no-progress")
+    run = seeded_run(config, seed, out)
+    export = out / f"{config.stem}-s{seed}-export"
     result = run / "eval" / "test.json"
     if not result.exists() or "round_trip" not in json.loads(result.read_text()):
         flapinv("evaluate", str(run), "--round-trip")

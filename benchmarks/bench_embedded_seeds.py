@@ -15,11 +15,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import statistics
-import subprocess
-import sys
 from pathlib import Path
+
+from seeded_runs import flapinv, seeded_run
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "bench-air-seq2seq-asl.toml"
@@ -27,18 +26,10 @@ PRESETS = {"embedded (2 ms)": ROOT / "configs" / "bench-air-seq2seq-asl-embedded
            "embedded-10ms": ROOT / "configs" / "bench-air-seq2seq-asl-embedded-10ms.toml"}
 
 
-def flapinv(*args: str) -> None:
-    subprocess.run([sys.executable, "-m", "flapinv", *args], check=True, stdout=subprocess.DEVNULL)
-
-
 def trained(config: Path, seed: int, out: Path) -> Path:
     """The quick run of ``config`` with ``seed`` (trained and evaluated unless already there)."""
-    run = out / f"{config.stem}-s{seed}"
+    run = seeded_run(config, seed, out)
     if not (run / "eval" / "test.json").exists():
-        seeded = out / f"{config.stem}-s{seed}.toml"
-        seeded.parent.mkdir(parents=True, exist_ok=True)
-        seeded.write_text(re.sub(r"^seed = .*$", f"seed = {seed}", config.read_text(), flags=re.M))
-        flapinv("train", str(seeded), "--preset", "quick", "--out", str(run), "--no-progress")
         flapinv("evaluate", str(run))
     return run
 
