@@ -26,13 +26,13 @@ def shifts(path: str) -> tuple[float, dict[str, float]]:
     model.load()
     policy = build_chain("pair", "learned", model, calibration="none").policy
     lifts = policy.windows.character.lifts
-    base = policy._windows(np.array([lifts[len(lifts) // 2]]), 0.0)
+    base = policy.phase_windows(np.array([lifts[len(lifts) // 2]]), 0.0)
     ramp = np.linspace(0.0, DRIFT_N, base.shape[1], dtype=np.float32)[None, :, None]
     cases = {"+2 mN ramp": base + ramp, "−2 mN ramp": base - ramp, "+2 mN step": base + np.float32(DRIFT_N)}
 
     def amp(w: np.ndarray) -> float:
         pred = np.asarray(model.predict(w), dtype=np.float64).reshape(1, len(policy.phases), 3)
-        return float(np.degrees(policy._decode(pred)[0][0]))
+        return float(np.degrees(policy.decode(pred)[0][0]))
 
     ref = amp(base)
     return ref, {name: amp(w) - ref for name, w in cases.items()}

@@ -30,7 +30,6 @@ The predicted elevation and pitch at the same phases are kept to log against the
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -111,16 +110,11 @@ class TorchInverse:
     PARITY_RAD = 1e-5
 
     def __init__(self, run: Path, backend: str = "onnxruntime") -> None:
-        from flapinv.train.config import config_from_dict
-
         if backend not in ("onnxruntime", "torch"):
             raise FlapinvError(f"backend {backend!r}: choose onnxruntime or torch")
         run = Path(run)
-        cfg = config_from_dict(rd.read_json(run / rd.CONFIG, "config"), source=str(run / rd.CONFIG))
-        data = rd.read_json(run / rd.DATA, "data record")
-        for key in ("force_channels", "force_units", "fs"):
-            if not isinstance(data, dict) or key not in data:
-                raise FlapinvError(f"{run / rd.DATA}: missing '{key}'; re-run training to rewrite the run directory")
+        cfg = rd.read_config(run)
+        data = rd.read_json(run / rd.DATA, "data record")  # fields checked against run_dir.SPECS
         self.info = ModelInfo(
             kind="pytorch",
             source=str(run),
@@ -240,10 +234,6 @@ CONTRACT_SPEC = {"force_channels": [str], "force_units": [str], "fs_hz": float, 
 """The fields of the export's ``flapinv.contract`` this loader uses."""
 
 
-def _refuse_constant(name: str) -> float:
-    raise ValueError(f"{name} is not a number")
-
-
 class OnnxInverse:
     """An exported ONNX model (raw forces in model order → radians), batch 1 per call."""
 
@@ -265,11 +255,7 @@ class OnnxInverse:
         if CONTRACT_KEY not in meta:
             raise FlapinvError(f"{path}: no {CONTRACT_KEY} metadata (not a flapinv-export ONNX model, or one "
                                "exported before the contract existed); export the run again with flapinv-export")
-        try:
-            raw = json.loads(meta[CONTRACT_KEY], parse_constant=_refuse_constant)
-        except ValueError as exc:
-            raise FlapinvError(f"{path}: metadata {CONTRACT_KEY} is not JSON ({exc}); {fix}") from None
-        c = schema.check(raw, CONTRACT_SPEC, f"{path}: metadata {CONTRACT_KEY}", fix)
+        c = schema.parse_json(meta[CONTRACT_KEY], str(path), f"metadata {CONTRACT_KEY}", fix, CONTRACT_SPEC)
         names, units = tuple(c["force_channels"]), tuple(c["force_units"])
         fs, lag = float(c["fs_hz"]), int(c["target_lag"])
         if not (fs > 0 and lag >= 0 and c["feature_win"] >= 1 and len(units) == len(names)):
@@ -394,13 +380,13 @@ class LearnedInverse:
         self.nan_fallbacks = 0
         self.clipped = 0
 
-    def _windows(self, lifts: Array, t_beat: float) -> Array:
+    def phase_windows(self, lifts: Array, t_beat: float) -> Array:
         """The batch of force windows [n·J, H, 4] whose predictions land on :attr:`phases`."""
         lag = self.model.info.target_lag / self.windows.fs
         starts = t_beat + self.phases / self.windows.character.flap_hz - lag
         return self.windows.windows(lifts, starts, t_beat)
 
-    def _decode(self, pred: Array) -> tuple[Array, Array]:
+    def decode(self, pred: Array) -> tuple[Array, Array]:
         """Stroke amplitude 2|c1|/h1(K) and offset (mean) of predictions [n, J, 3] at :attr:`phases`."""
         phi = pred[:, :, 0]
         return 2.0 * np.abs(phi @ self._harmonic) / self._shape_gain, phi.mean(axis=1)
@@ -409,17 +395,17 @@ class LearnedInverse:
         """Run the model on the steady template of every grid amplitude and fit the calibration."""
         character = self.windows.character
         lifts = character.lifts
-        pred = np.asarray(self.model.predict(self._windows(lifts, 0.0)), dtype=np.float64)
-        amp, offset = self._decode(pred.reshape(len(lifts), len(self.phases), 3))
+        pred = np.asarray(self.model.predict(self.phase_windows(lifts, 0.0)), dtype=np.float64)
+        amp, offset = self.decode(pred.reshape(len(lifts), len(self.phases), 3))
         return AmplitudeCalibration.fit(character.amplitudes, amp, offset)
 
     def command(self, lifts: Array, offsets: Array, t_beat: float) -> StrokeCommand:
         lifts = np.asarray(lifts, dtype=np.float64)
         n, j = len(lifts), len(self.phases)
-        pred = np.asarray(self.predictor(self._windows(lifts, t_beat)), dtype=np.float64).reshape(n, j, 3)
+        pred = np.asarray(self.predictor(self.phase_windows(lifts, t_beat)), dtype=np.float64).reshape(n, j, 3)
         self.calls += 1
         bad = ~np.isfinite(pred).all(axis=(1, 2))
-        amp, _ = self._decode(np.where(bad[:, None, None], 0.0, pred))
+        amp, _ = self.decode(np.where(bad[:, None, None], 0.0, pred))
         if self.calibration is not None:
             amp = self.calibration.amplitude(amp)
         amp_c = np.clip(amp, *self.bounds)

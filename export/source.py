@@ -16,7 +16,7 @@ from flapinv.digest import sha256_file
 from flapinv.errors import FlapinvError
 from flapinv.models.registry import MODEL_REGISTRY
 from flapinv.train import run_dir as rd
-from flapinv.train.open_run import LoadedRun, open_run, read_config
+from flapinv.train.open_run import LoadedRun, open_run
 
 EXPORTABLE_MODELS: tuple[str, ...] = ("seq2seq",)
 RUN_FILES: tuple[str, ...] = (rd.CONFIG, rd.DATA, rd.NORMALIZERS, rd.WEIGHTS)
@@ -32,7 +32,7 @@ def load_source(run_dir: Path) -> ExportSource:
     run = Path(run_dir)
     if not run.is_dir():
         raise FlapinvError(f"{run}: run directory not found; give the --out folder of 'flapinv train'")
-    cfg = read_config(run)
+    cfg = rd.read_config(run)
     if cfg.model_name not in MODEL_REGISTRY:
         raise FlapinvError(f"{run / rd.CONFIG}: unknown architecture model_name={cfg.model_name!r}; "
                            f"flapinv-export supports {', '.join(EXPORTABLE_MODELS)}")

@@ -45,12 +45,17 @@ def read_text(path: str | Path, what: str, fix: str) -> str:
 def read_json(path: str | Path, what: str, fix: str, spec: Spec = None) -> Any:
     """The JSON value of ``path`` (checked against ``spec`` if given); any problem is one line."""
     path = Path(path)
-    text = read_text(path, what, fix)
+    return parse_json(read_text(path, what, fix), str(path), what, fix, spec)
+
+
+def parse_json(text: str, source: str, what: str, fix: str, spec: Spec = None) -> Any:
+    """The JSON value of ``text`` (``what`` read from ``source``; NaN/Infinity refused), checked
+    against ``spec`` if given; any problem is one line."""
     try:
         value = json.loads(text, parse_constant=_no_constant)
     except (json.JSONDecodeError, ValueError) as exc:
-        raise FlapinvError(f"{path}: corrupt {what} ({exc}); {fix}") from None
-    return value if spec is None else check(value, spec, f"{path}: {what}", fix)
+        raise FlapinvError(f"{source}: corrupt {what} ({exc}); {fix}") from None
+    return value if spec is None else check(value, spec, f"{source}: {what}", fix)
 
 
 def read_json_lines(path: str | Path, what: str, fix: str, spec: Spec = None) -> list[Any]:

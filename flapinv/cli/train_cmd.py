@@ -9,7 +9,7 @@ from flapinv.atomic import check_output_path, write_text_atomic
 from flapinv.cli.argtypes import output_dir, positive_int
 from flapinv.data.sources import open_dataset
 from flapinv.train import run_dir as rd
-from flapinv.train.config import config_from_dict, load_config
+from flapinv.train.config import load_config
 from flapinv.train.evaluate import evaluate_run, markdown_report, prediction_figure
 from flapinv.train.trainer import train
 
@@ -57,7 +57,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     run = args.run_dir
     check_output_path(run / "eval", "dir", "evaluate: results folder")
-    cfg = config_from_dict(rd.read_json(run / rd.CONFIG, "config"), source=str(run / rd.CONFIG))
+    cfg = rd.read_config(run)
     ds = open_dataset(args.data or cfg.dataset, seed=cfg.data_seed)
     res = evaluate_run(run, ds, split=args.split, stride=args.stride, common_with=args.common_with,
                        round_trip=args.round_trip)

@@ -26,7 +26,7 @@ from scipy.signal import butter, sosfiltfilt
 
 from flapinv.errors import FlapinvError
 from flapinv.sim.aero import AeroParams, QuasiSteadyModel
-from flapinv.sim.bench_air import BenchAirConfig, _planform
+from flapinv.sim.bench_air import BenchAirConfig, _fluid_world, _planform
 from flapinv.sim.frames import body_accelerations, body_rates, wing_axes
 from flapinv.sim.geometry import wing_mass
 from flapinv.sim.hinge import GRAVITY, wing_reaction
@@ -90,9 +90,7 @@ def replay(angles: Array, fs: float, params: dict[str, Any], cfg: BenchAirConfig
     fluid = model.loads(omega, omega_dot, 0.0, None)
     axes = wing_axes(phi, th, ps)
     force, moment = wing_reaction(axes, omega, omega_dot, fluid, mass, GRAVITY)
-    _, e_c, e_n = axes
-    fluid_world = e_c * fluid.f_c[..., None] + e_n * fluid.f_n[..., None]
-    return WingLoads(force=force[:, 0], moment=moment[:, 0], fluid=fluid_world[:, 0])
+    return WingLoads(force=force[:, 0], moment=moment[:, 0], fluid=_fluid_world(axes, fluid)[:, 0])
 
 
 def wingbeat_means(loads: WingLoads, fs: float, flap_hz: float) -> tuple[Array, Array]:

@@ -12,13 +12,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-import tomllib
 import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from flapinv import schema
 from flapinv.errors import FlapinvError
 
 CRITERIA = ("L1Loss", "MSELoss", "HuberLoss")
@@ -196,20 +196,9 @@ def config_from_dict(raw: dict[str, Any], source: str = "config", preset: str | 
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
-    """The raw tables of a TOML config; a missing or malformed file is a one-line error."""
-    path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FlapinvError(f"{path}: config file not found; check the path (configs/*.toml are examples)") from None
-    except IsADirectoryError:
-        raise FlapinvError(f"{path}: is a folder; pass a TOML config file (configs/*.toml)") from None
-    except UnicodeDecodeError as exc:
-        raise FlapinvError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start}); save it as UTF-8") from None
-    except OSError as exc:
-        raise FlapinvError(f"{path}: cannot read the config ({exc.strerror}); check the path and permissions") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise FlapinvError(f"{path}: not valid TOML ({exc}); fix the syntax") from None
+    """The raw tables of a TOML config; a missing, unreadable or malformed file is a one-line error
+    (:func:`flapinv.schema.read_toml`)."""
+    raw = schema.read_toml(path, "config", "pass a UTF-8 TOML config file (configs/*.toml are examples)")
     if not raw:
         raise FlapinvError(f"{path}: config file is empty; {_NEEDS} (see configs/*.toml)")
     return raw

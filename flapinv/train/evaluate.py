@@ -25,7 +25,7 @@ from flapinv.errors import FlapinvError
 from flapinv.models.registry import count_parameters
 from flapinv.train import round_trip as rt
 from flapinv.train import run_dir as rd
-from flapinv.train.config import TrainConfig, config_from_dict
+from flapinv.train.config import TrainConfig
 from flapinv.train.open_run import LoadedRun, open_run
 
 
@@ -50,8 +50,7 @@ def common_instants(cfg: TrainConfig, stride: int, others: Sequence[Path]) -> In
     mine = Instants.of(cfg)
     past, future = mine.past, mine.future
     for other in others:
-        path = Path(other) / rd.CONFIG
-        ocfg = config_from_dict(rd.read_json(path, "config"), source=str(path))
+        ocfg = rd.read_config(Path(other))
         if (ocfg.intersect - cfg.intersect) % stride:
             raise FlapinvError(f"--common-with {other}: its intersect {ocfg.intersect} and this run's "
                                f"{cfg.intersect} put the target instants on different grids at stride {stride}; "

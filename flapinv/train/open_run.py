@@ -18,7 +18,7 @@ from flapinv.data.normalize import Normalizer
 from flapinv.errors import FlapinvError
 from flapinv.models.registry import build_model
 from flapinv.train import run_dir as rd
-from flapinv.train.config import TrainConfig, config_from_dict
+from flapinv.train.config import TrainConfig
 
 
 @dataclass
@@ -37,24 +37,14 @@ class LoadedRun:
         return len(self.data["force_channels"])
 
 
-def read_config(run: Path) -> TrainConfig:
-    """The run's training config."""
-    return config_from_dict(rd.read_json(run / rd.CONFIG, "config"), source=str(run / rd.CONFIG))
-
-
 def open_run(run_dir: Path) -> LoadedRun:
     """Read ``run_dir`` and rebuild its model with the best weights (eval mode)."""
     run = Path(run_dir)
     if not run.is_dir():
         raise FlapinvError(f"{run}: run directory not found; give the --out folder of 'flapinv train'")
-    cfg = read_config(run)
-    data = rd.read_json(run / rd.DATA, "data record")
-    for key in ("name", "fs", "force_channels", "force_units", "split", "fingerprint"):
-        if not isinstance(data, dict) or key not in data:
-            raise FlapinvError(f"{run / rd.DATA}: missing '{key}'; re-run training to rewrite the run directory")
+    cfg = rd.read_config(run)
+    data = rd.read_json(run / rd.DATA, "data record")  # fields checked against run_dir.SPECS
     norms = rd.read_json(run / rd.NORMALIZERS, "normalizers")
-    if not isinstance(norms, dict) or "features" not in norms or "targets" not in norms:
-        raise FlapinvError(f"{run / rd.NORMALIZERS}: needs 'features' and 'targets'; re-run training")
     fnorm = Normalizer.from_json(norms["features"], source=f"{run / rd.NORMALIZERS} features")
     tnorm = Normalizer.from_json(norms["targets"], source=f"{run / rd.NORMALIZERS} targets")
     model = build_model(cfg.model_name, cfg.model_args, n_features=len(data["force_channels"]),

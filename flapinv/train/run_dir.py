@@ -33,6 +33,7 @@ from flapinv import schema
 from flapinv.atomic import atomic_path, write_bytes_atomic, write_text_atomic
 from flapinv.data.dataset import Dataset
 from flapinv.errors import FlapinvError
+from flapinv.train.config import TrainConfig, config_from_dict
 
 CONFIG = "config.json"
 DATA = "data.json"
@@ -71,6 +72,12 @@ def read_json(path: Path, what: str) -> Any:
     if not path.exists() and not path.is_symlink():
         raise FlapinvError(f"{path}: missing {what}; is this a complete run directory (flapinv train ... --out)?")
     return schema.read_json(path, what, fix, SPECS.get(path.name))
+
+
+def read_config(run: Path) -> TrainConfig:
+    """The training config of run directory ``run`` (checked like a config file)."""
+    path = Path(run) / CONFIG
+    return config_from_dict(read_json(path, "config"), source=str(path))
 
 
 def save_tensors(path: Path, tensors: dict[str, torch.Tensor], metadata: dict[str, str] | None = None) -> None:
