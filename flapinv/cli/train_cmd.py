@@ -8,10 +8,11 @@ from pathlib import Path
 from flapinv.atomic import check_output_path, write_text_atomic
 from flapinv.cli.argtypes import output_dir, positive_int
 from flapinv.data.sources import open_dataset
+from flapinv.train import distributed
 from flapinv.train import run_dir as rd
-from flapinv.train.config import load_config
+from flapinv.train.config import config_from_dict, load_config
 from flapinv.train.evaluate import evaluate_run, markdown_report, prediction_figure
-from flapinv.train.trainer import train
+from flapinv.train.trainer import TrainResult, train
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,6 +24,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--out", type=output_dir, default=None, help="run directory (default runs/<config>[-<preset>])")
     tr.add_argument("--resume", action="store_true", help="continue a killed run from its last epoch")
     tr.add_argument("--no-progress", action="store_true")
+    tr.add_argument("--nproc", type=positive_int, default=1,
+                    help="data-parallel training processes on this machine (torch.distributed, gloo), each "
+                         "with --threads threads; a command started by torchrun joins its group instead")
     tr.set_defaults(func=cmd_train)
 
     ev = sub.add_parser("evaluate", help="per-event test MAE, latency and figures of a run directory")
@@ -47,11 +51,31 @@ def cmd_train(args: argparse.Namespace) -> int:
     out = args.out or check_output_path(Path("runs") / (args.config.stem + (f"-{args.preset}" if args.preset else "")),
                                         "dir", "--out (default)")
     ds = open_dataset(cfg.dataset, seed=cfg.data_seed, progress=not args.no_progress)
-    res = train(cfg, ds, out, resume=args.resume, progress=not args.no_progress)
+    world = distributed.from_environment()
+    if world is not None:  # started by torchrun: this process is one rank of its group
+        res = train(cfg, ds, out, resume=args.resume, progress=not args.no_progress, world=world)
+        if not world.leader:
+            return 0
+    elif args.nproc > 1:
+        res = distributed.launch(args.nproc, distributed_train, cfg.to_dict(), out, args.resume,
+                                 not args.no_progress, args.threads)
+    else:
+        res = train(cfg, ds, out, resume=args.resume, progress=not args.no_progress)
     print(f"trained {cfg.model_name} ({res.n_parameters:,} parameters) on {ds.name}: {res.epochs_run} epochs, "
           f"best val loss {res.best_val_loss:.5f} at epoch {res.best_epoch}"
           f"{' (early stop)' if res.stopped_early else ''} -> {out}")
     return 0
+
+
+def distributed_train(cfg_dict: dict[str, object], out: Path, resume: bool, progress: bool,
+                      threads: int) -> TrainResult | dict[str, str]:
+    """One worker of ``--nproc``: reopen the (cached) dataset and train as its rank."""
+    def job(world: distributed.World) -> TrainResult:
+        cfg = config_from_dict(dict(cfg_dict))
+        ds = open_dataset(cfg.dataset, seed=cfg.data_seed, progress=False)
+        return train(cfg, ds, out, resume=resume, progress=progress, world=world)
+
+    return distributed.run_worker(job, threads)  # type: ignore[no-any-return]
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:

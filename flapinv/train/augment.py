@@ -1,4 +1,4 @@
-"""Load-cell error augmentation of training windows: offsets and drift ramps, as the rig makes them.
+"""Load-cell error augmentation of training windows: offsets, drift ramps, noise and gain errors.
 
 Why: a load cell's tare drifts by millimewtons over an event (bench-air draws 1–5 mN per cell),
 so a window's mean level is partly sensor error; a model that reads the stroke amplitude off the
@@ -9,8 +9,11 @@ kinematics do not change with the sensor's error), so the augmentation respects 
 
 Per window and force channel: offset ~ U(−``augment_offset``, +``augment_offset``) and a ramp
 from 0 at the oldest sample to U(−``augment_ramp``, +``augment_ramp``) at the newest, in sensor
-units (N), divided by the features normalizer's scale (the windows are normalized). Draws come
-from a generator seeded by (seed, epoch, batch), so a run — and a resumed run — is deterministic.
+units (N), divided by the features normalizer's scale (the windows are normalized); a gain error
+g ~ U(1 − ``augment_gain``, 1 + ``augment_gain``) applied to the raw reading (a miscalibrated
+cell); white noise of standard deviation ``augment_noise`` (N) per sample. Draws come from a
+generator seeded by (seed, epoch, batch) for the whole global batch, so a run — a resumed run, and
+a data-parallel run whose ranks each take rows of the batch — is deterministic.
 """
 
 from __future__ import annotations
@@ -28,25 +31,41 @@ class SensorAugment:
     whose rows are in time order, newest first when ``reverse_input``."""
 
     def __init__(self, offset: float, ramp: float, normalizer: Normalizer, feature_win: int,
-                 reverse_input: bool, seed: int) -> None:
+                 reverse_input: bool, seed: int, noise: float = 0.0, gain: float = 0.0) -> None:
         self.offset, self.ramp, self.seed = float(offset), float(ramp), int(seed)
+        self.noise, self.gain = float(noise), float(gain)
         if not self.active:
             return
-        if normalizer.per_event or normalizer.scale is None:
-            raise FlapinvError("config: augment_offset/augment_ramp need a global features normalizer "
-                               "(features_global_normalizer = true)")
+        if normalizer.per_event or normalizer.scale is None or normalizer.shift is None:
+            raise FlapinvError("config: augment_offset/augment_ramp/augment_noise/augment_gain need a global "
+                               "features normalizer (features_global_normalizer = true)")
         self.inv_scale = (1.0 / np.asarray(normalizer.scale, dtype=np.float64)).astype(np.float32)
+        self.shift_n = (np.asarray(normalizer.shift, dtype=np.float64)
+                        / np.asarray(normalizer.scale, dtype=np.float64)).astype(np.float32)
         shape = np.linspace(0.0, 1.0, feature_win, dtype=np.float32)
         self.shape = (shape[::-1] if reverse_input else shape)[None, :, None].copy()
 
     @property
     def active(self) -> bool:
-        return self.offset > 0 or self.ramp > 0
+        return self.offset > 0 or self.ramp > 0 or self.noise > 0 or self.gain > 0
 
-    def __call__(self, x: Array, epoch: int, batch: int) -> Array:
-        """``x`` plus this batch's drawn sensor errors (a new array)."""
+    def __call__(self, x: Array, epoch: int, batch: int, rows: slice | None = None,
+                 batch_len: int | None = None) -> Array:
+        """``x`` with this batch's drawn sensor errors (a new array).
+
+        ``x`` holds rows ``rows`` of a global batch of ``batch_len`` windows (default: all of it).
+        """
         rng = np.random.default_rng([self.seed, epoch, batch])
-        b, _, f = x.shape
-        off = rng.uniform(-self.offset, self.offset, (b, 1, f)).astype(np.float32)
-        end = rng.uniform(-self.ramp, self.ramp, (b, 1, f)).astype(np.float32)
-        return x + (off + end * self.shape) * self.inv_scale
+        rows = rows or slice(0, x.shape[0])
+        b = batch_len or x.shape[0]
+        _, h, f = x.shape
+        off = rng.uniform(-self.offset, self.offset, (b, 1, f)).astype(np.float32)[rows]
+        end = rng.uniform(-self.ramp, self.ramp, (b, 1, f)).astype(np.float32)[rows]
+        out = x + (off + end * self.shape) * self.inv_scale
+        if self.gain > 0:  # g·raw in normalized units: g·x + (g − 1)·shift/scale
+            g = rng.uniform(1.0 - self.gain, 1.0 + self.gain, (b, 1, f)).astype(np.float32)[rows]
+            out = g * out + (g - 1.0) * self.shift_n
+        if self.noise > 0:
+            noise = rng.standard_normal((b, h, f), dtype=np.float32)[rows]
+            out = out + noise * (self.noise * self.inv_scale)
+        return out

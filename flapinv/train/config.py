@@ -26,6 +26,7 @@ OPTIMIZERS = ("Adam", "AdamW", "SGD")
 NORM_METHODS = ("zscore", "minmax", "identity")
 SPLIT_SCHEMES = ("random", "ordered", "published")
 REGULARIZERS = ("none", "l2")
+LR_SCHEDULES = ("constant", "cosine")
 REQUIRED_KEYS = ("dataset",)  # an empty file would otherwise start a full paper-default run
 MAX_SEED = 2**32 - 1
 _FLOAT_MAX = sys.float_info.max
@@ -45,7 +46,15 @@ class TrainConfig:
     validation uses every ``stride``-th window; ``eval_stride`` sets the grid for the
     final evaluation (1 = every window, as the paper). ``augment_offset`` / ``augment_ramp``
     (sensor units, 0 = off) add load-cell offsets and drift ramps to the training windows
-    (:mod:`flapinv.train.augment`).
+    (:mod:`flapinv.train.augment`), as do ``augment_noise`` (white sensor noise, standard
+    deviation in sensor units) and ``augment_gain`` (a per-channel gain error drawn from
+    1 ± ``augment_gain``).
+
+    Recipe options (all off by default, the paper's recipe): ``lr_schedule`` "cosine" decays the
+    learning rate per batch to zero at the last epoch after a linear warm-up of
+    ``warmup_epochs``; ``weight_decay`` is the optimizer's (decoupled with AdamW);
+    ``grad_clip_norm`` clips the global gradient norm; ``ema_decay`` keeps an exponential moving
+    average of the weights, which is what validation, early stopping and the saved model use.
     """
 
     dataset: str = "bench-air"
@@ -77,6 +86,13 @@ class TrainConfig:
     targets_global_normalizer: bool = True
     augment_offset: float = 0.0
     augment_ramp: float = 0.0
+    augment_noise: float = 0.0
+    augment_gain: float = 0.0
+    lr_schedule: str = "constant"
+    warmup_epochs: float = 0.0
+    weight_decay: float = 0.0
+    grad_clip_norm: float = 0.0
+    ema_decay: float = 0.0
 
     def validate(self, source: str = "config") -> None:
         """Raise :class:`FlapinvError` naming the field for any wrong-typed or out-of-range value."""
@@ -95,6 +111,7 @@ class TrainConfig:
             "targets_norm_method": NORM_METHODS,
             "split_scheme": SPLIT_SCHEMES,
             "regularizer": REGULARIZERS,
+            "lr_schedule": LR_SCHEDULES,
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -112,9 +129,17 @@ class TrainConfig:
                 raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be between 0 and {MAX_SEED}")
         if not self.learning_rate > 0:
             raise FlapinvError(f"{source}: learning_rate = {self.learning_rate} must be > 0")
-        for name in ("regularization_factor", "patience_tolerance", "augment_offset", "augment_ramp"):
+        for name in ("regularization_factor", "patience_tolerance", "augment_offset", "augment_ramp",
+                     "augment_noise", "augment_gain", "warmup_epochs", "weight_decay", "grad_clip_norm"):
             if getattr(self, name) < 0:
                 raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be >= 0")
+        if not 0 <= self.ema_decay < 1:
+            raise FlapinvError(f"{source}: ema_decay = {self.ema_decay} must be in [0, 1) (0 = off)")
+        if self.augment_gain >= 1:
+            raise FlapinvError(f"{source}: augment_gain = {self.augment_gain} must be below 1 (a relative gain error)")
+        if self.warmup_epochs > self.n_epochs:
+            raise FlapinvError(f"{source}: warmup_epochs = {self.warmup_epochs:g} is longer than n_epochs = "
+                               f"{self.n_epochs}; shorten the warm-up")
         for name in ("train_percent", "val_percent"):
             if not 0 < getattr(self, name) < 1:
                 raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be between 0 and 1 (exclusive)")

@@ -4,6 +4,10 @@ Determinism: the shuffling order of epoch ``e`` comes from a generator seeded wi
 ``(seed, e)``, and the global torch RNG (dropout) is saved with every epoch's state, so a
 run killed mid-epoch and resumed replays the interrupted epoch exactly and reaches the
 same final weights as an uninterrupted run on the same machine and thread count.
+
+Data parallel (:mod:`flapinv.train.distributed`): every rank draws the same order and takes its
+rows of each batch; rank 0 writes the run directory. The learning rate is a pure function of the
+step (no scheduler state), and the weight average (``ema_decay``) is saved with the resume state.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from flapinv.models.registry import build_model, count_parameters
 from flapinv.train import run_dir as rd
 from flapinv.train.augment import SensorAugment
 from flapinv.train.config import TrainConfig
+from flapinv.train.distributed import SINGLE, World
 from flapinv.train.prepare import Prepared, prepare
 
 BatchHook = Callable[[int, int], None]
@@ -70,7 +75,38 @@ def make_criterion(name: str) -> torch.nn.Module:
 
 def make_optimizer(cfg: TrainConfig, model: torch.nn.Module) -> torch.optim.Optimizer:
     cls = {"Adam": torch.optim.Adam, "AdamW": torch.optim.AdamW, "SGD": torch.optim.SGD}[cfg.optimizer_name]
-    return cls(model.parameters(), lr=cfg.learning_rate)
+    return cls(model.parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay)
+
+
+def learning_rate(cfg: TrainConfig, step: int, steps_per_epoch: int) -> float:
+    """The learning rate of optimizer step ``step`` (0-based): linear warm-up over
+    ``warmup_epochs``, then constant or a cosine decay to zero at the end of ``n_epochs``."""
+    warmup = cfg.warmup_epochs * steps_per_epoch
+    if step < warmup:
+        return cfg.learning_rate * (step + 1) / warmup
+    if cfg.lr_schedule == "constant":
+        return cfg.learning_rate
+    total = cfg.n_epochs * steps_per_epoch
+    progress = (step - warmup) / max(total - warmup, 1.0)
+    return 0.5 * cfg.learning_rate * (1.0 + math.cos(math.pi * min(progress, 1.0)))
+
+
+def make_average(cfg: TrainConfig, model: torch.nn.Module) -> torch.optim.swa_utils.AveragedModel | None:
+    """The exponential moving average of the weights (``ema_decay`` > 0), else None."""
+    if cfg.ema_decay <= 0:
+        return None
+    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+    return AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(cfg.ema_decay), use_buffers=True)
+
+
+def batch_slices(n_windows: int, batch_size: int, world: World) -> list[slice]:
+    """The batches of an epoch of ``n_windows``; a last batch smaller than the world joins the one before."""
+    starts = list(range(0, n_windows, batch_size))
+    if len(starts) > 1 and n_windows - starts[-1] < world.size:
+        starts.pop()
+    ends = starts[1:] + [n_windows]
+    return [slice(a, b) for a, b in zip(starts, ends, strict=True)]
 
 
 def regularization(cfg: TrainConfig, model: torch.nn.Module) -> torch.Tensor:
@@ -91,25 +127,28 @@ def build_for_config(cfg: TrainConfig, ds: Dataset) -> torch.nn.Module:
 
 
 def evaluate_loss(model: torch.nn.Module, windows: WindowedEvents, criterion: torch.nn.Module,
-                  batch_size: int) -> float:
-    """Mean criterion over all windows (weighted by batch size)."""
+                  batch_size: int, world: World = SINGLE) -> float:
+    """Mean criterion over all windows (weighted by batch size); each rank scores its share."""
     model.eval()
     total, count = 0.0, 0
+    share = world.rows(len(windows))
     with torch.inference_mode():
-        for start in range(0, len(windows), batch_size):
-            idx = np.arange(start, min(start + batch_size, len(windows)))
+        for start in range(share.start, share.stop, batch_size):
+            idx = np.arange(start, min(start + batch_size, share.stop))
             x, y = windows.gather(idx)
             pred = model(torch.from_numpy(x))
             total += float(criterion(pred, torch.from_numpy(y))) * len(idx)
             count += len(idx)
-    return total / max(count, 1)
+    total, count_all = world.sum([total, float(count)])
+    return total / max(count_all, 1.0)
 
 
 def _epoch_generator(seed: int, epoch: int) -> torch.Generator:
     return torch.Generator().manual_seed(seed * 100_003 + epoch)
 
 
-def _save_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, meta: dict[str, Any]) -> None:
+def _save_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, meta: dict[str, Any],
+                average: torch.nn.Module | None = None) -> None:
     """Resume state after a finished epoch: weights, optimizer tensors, RNG, counters.
 
     The tensors go to a new file named by their sha256; then ``trainer.json`` (written
@@ -123,6 +162,8 @@ def _save_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, m
         for name, value in pstate.items():
             tensors[f"optim.{pid}.{name}"] = torch.as_tensor(value)
     tensors["rng.torch"] = torch.get_rng_state()
+    if average is not None:
+        tensors.update({f"average.{k}": v for k, v in average.state_dict().items()})
     state_dir.mkdir(parents=True, exist_ok=True)
     name, digest = rd.save_tensors_by_digest(state_dir, STATE_STEM, tensors)
     meta = dict(meta, param_groups=opt_state["param_groups"], tensors=name, tensors_sha256=digest)
@@ -133,7 +174,8 @@ def _save_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, m
             path.unlink(missing_ok=True)
 
 
-def _load_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer) -> dict[str, Any]:
+def _load_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer,
+                average: torch.nn.Module | None = None) -> dict[str, Any]:
     """Restore what :func:`_save_state` wrote; a damaged or mismatched pair is a one-line error."""
     state_dir = run / rd.STATE
     meta_path = state_dir / STATE_META
@@ -160,6 +202,8 @@ def _load_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer) -
                 _, pid, pname = key.split(".", 2)
                 opt_state["state"].setdefault(int(pid), {})[pname] = value
         opt.load_state_dict(opt_state)
+        if average is not None:
+            average.load_state_dict({k[len("average."):]: v for k, v in tensors.items() if k.startswith("average.")})
         torch.set_rng_state(tensors["rng.torch"])
     except (KeyError, ValueError, RuntimeError, TypeError) as exc:
         raise FlapinvError(f"{state_dir}: resume state does not fit the configured model "
@@ -173,12 +217,17 @@ def _diverged(run: Path, epoch: int, where: str, value: float, cfg: TrainConfig,
             f"(now {cfg.learning_rate:g}) or regularization_factor and train into a new --out ({kept})")
 
 
+def _rank_seed(seed: int, rank: int, epoch: int) -> int:
+    """Dropout seed of a rank other than 0 for one epoch (rank 0 keeps the saved global RNG)."""
+    return (seed * 1_000_003 + rank * 10_007 + epoch) % 2**63
+
+
 def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progress: bool = True,
-          on_batch: BatchHook | None = None) -> TrainResult:
+          on_batch: BatchHook | None = None, world: World = SINGLE) -> TrainResult:
     """Train ``cfg`` on ``ds`` into run directory ``run``; ``resume`` continues a killed run.
 
     ``on_batch(epoch, batch)`` is called before every optimizer step (tests use it to
-    simulate a crash mid-epoch).
+    simulate a crash mid-epoch). ``world`` is this process's place in a data-parallel group.
     """
     run = Path(run)
     cfg.validate()
@@ -194,11 +243,15 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
             f"{cfg.feature_win}, target_win={cfg.target_win}; lower the windows or raise val_percent"
         )
     augment = SensorAugment(cfg.augment_offset, cfg.augment_ramp, prep.features_normalizer, cfg.feature_win,
-                            cfg.reverse_input, cfg.seed)
+                            cfg.reverse_input, cfg.seed, noise=cfg.augment_noise, gain=cfg.augment_gain)
     model = build_for_config(cfg, ds)
     opt = make_optimizer(cfg, model)
+    average = make_average(cfg, model)
     criterion = make_criterion(cfg.criterion_name)
     n_params = count_parameters(model)
+    net: torch.nn.Module = model
+    if world.size > 1:
+        net = torch.nn.parallel.DistributedDataParallel(model)
 
     fingerprint = rd.dataset_fingerprint(ds)
     data_info = {
@@ -211,8 +264,9 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
     meta: dict[str, Any] = {"epoch": 0, "best_val": math.inf, "best_epoch": 0, "ref_val": math.inf,
                             "counter": 0, "finished": False}
     history: list[dict[str, Any]] = []
-    for folder in (run, run / rd.STATE, run / "eval"):  # what writes killed mid-way left behind
-        remove_stale_temp_files(folder)
+    if world.leader:
+        for folder in (run, run / rd.STATE, run / "eval"):  # what writes killed mid-way left behind
+            remove_stale_temp_files(folder)
     if resume and (run / rd.STATE / STATE_META).exists():
         saved_cfg = rd.read_json(run / rd.CONFIG, "config")
         if saved_cfg != json.loads(json.dumps(cfg.to_dict())):
@@ -222,40 +276,53 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
         if saved_data["fingerprint"] != fingerprint:
             raise FlapinvError(f"{run / rd.DATA}: --resume on different data (fingerprint mismatch); "
                                "use the original dataset")
-        meta = _load_state(run, model, opt)
+        meta = _load_state(run, model, opt, average)
         history = rd.read_metrics(run)[: meta["epoch"]]
     else:
         if (run / rd.WEIGHTS).exists() and not resume:
             raise FlapinvError(f"{run}: already holds a trained model; pass --resume or choose a new --out")
-        rd.write_json(run / rd.CONFIG, cfg.to_dict())
-        rd.write_json(run / rd.DATA, data_info)
-        rd.write_json(run / rd.NORMALIZERS, {
-            "features": prep.features_normalizer.to_json(), "targets": prep.targets_normalizer.to_json(),
-        })
+        world.barrier()  # every rank has looked before rank 0 writes
+        if world.leader:
+            rd.write_json(run / rd.CONFIG, cfg.to_dict())
+            rd.write_json(run / rd.DATA, data_info)
+            rd.write_json(run / rd.NORMALIZERS, {
+                "features": prep.features_normalizer.to_json(), "targets": prep.targets_normalizer.to_json(),
+            })
 
     from torch.utils.tensorboard import SummaryWriter
 
-    writer = SummaryWriter(log_dir=str(run / "tb"))
+    writer = SummaryWriter(log_dir=str(run / "tb")) if world.leader else None
+    show = progress and world.leader
     stopped_early = False
-    n_batches = math.ceil(per_epoch / cfg.batch_size)
+    batches = batch_slices(per_epoch, cfg.batch_size, world)
+    n_batches = len(batches)
+    scored = model if average is None else average.module
     try:
         for epoch in range(meta["epoch"] + 1, cfg.n_epochs + 1):
             if meta["finished"]:
                 break
+            if world.rank > 0:
+                torch.manual_seed(_rank_seed(cfg.seed, world.rank, epoch))
             model.train()
             order = torch.randperm(len(train_w), generator=_epoch_generator(cfg.seed, epoch)).numpy()[:per_epoch]
             t0 = time.perf_counter()
             running = 0.0
-            bar = tqdm(range(n_batches), desc=f"epoch {epoch}/{cfg.n_epochs}", disable=not progress,
+            bar = tqdm(range(n_batches), desc=f"epoch {epoch}/{cfg.n_epochs}", disable=not show,
                        leave=False, unit="batch")
             for b in bar:
-                idx = np.sort(order[b * cfg.batch_size:(b + 1) * cfg.batch_size])
-                x, y = train_w.gather(idx)
+                idx = np.sort(order[batches[b]])
+                rows = world.rows(len(idx))
+                x, y = train_w.gather(idx[rows])
                 if augment.active:
-                    x = augment(x, epoch, b)
-                pred = model(torch.from_numpy(x))
-                loss = criterion(pred, torch.from_numpy(y)) + regularization(cfg, model)
-                batch_loss = float(loss.detach())
+                    x = augment(x, epoch, b, rows=rows, batch_len=len(idx))
+                for group in opt.param_groups:
+                    group["lr"] = learning_rate(cfg, (epoch - 1) * n_batches + b, n_batches)
+                pred = net(torch.from_numpy(x))
+                fit = criterion(pred, torch.from_numpy(y))
+                share = (rows.stop - rows.start) / len(idx)
+                penalty = regularization(cfg, model)
+                loss = fit * (share * world.size) + penalty
+                batch_loss = world.sum([float(fit.detach()) * share])[0] + float(penalty.detach())
                 if not math.isfinite(batch_loss):
                     bar.close()
                     raise TrainingDiverged(_diverged(run, epoch, f"batch {b + 1}/{n_batches} training",
@@ -264,19 +331,24 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
                 loss.backward()
                 if on_batch is not None:
                     on_batch(epoch, b)
+                if cfg.grad_clip_norm > 0:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip_norm)
                 opt.step()
+                if average is not None:
+                    average.update_parameters(model)
                 running += batch_loss * len(idx)
                 bar.set_postfix(loss=f"{batch_loss:.4f}")
             bar.close()
             train_loss = running / per_epoch
-            val_loss = evaluate_loss(model, val_w, criterion, cfg.batch_size)
+            val_loss = evaluate_loss(scored, val_w, criterion, cfg.batch_size, world)
             if not math.isfinite(val_loss):
                 raise TrainingDiverged(_diverged(run, epoch, "validation", val_loss, cfg, meta))
             seconds = time.perf_counter() - t0
             improved = val_loss < meta["best_val"]
             if improved:
                 meta["best_val"], meta["best_epoch"] = val_loss, epoch
-                rd.save_tensors(run / rd.WEIGHTS, model.state_dict(), metadata={"epoch": str(epoch)})
+                if world.leader:
+                    rd.save_tensors(run / rd.WEIGHTS, scored.state_dict(), metadata={"epoch": str(epoch)})
             if val_loss < meta["ref_val"] - cfg.patience_tolerance:
                 meta["ref_val"], meta["counter"] = val_loss, 0
             else:
@@ -287,19 +359,25 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
             history.append({"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss,
                             "best": improved, "seconds": seconds,
                             "windows_per_s": per_epoch / seconds})
-            rd.write_metrics(run, history)
-            writer.add_scalar("Loss/Train", train_loss, epoch)
-            writer.add_scalar("Loss/Val", val_loss, epoch)
-            _save_state(run, model, opt, meta)
-            if progress:
+            if writer is not None:
+                rd.write_metrics(run, history)
+                writer.add_scalar("Loss/Train", train_loss, epoch)
+                writer.add_scalar("Loss/Val", val_loss, epoch)
+                _save_state(run, model, opt, meta, average)
+            world.barrier()
+            if show:
                 tqdm.write(f"epoch {epoch:3d}  train {train_loss:.5f}  val {val_loss:.5f}"
                            f"{'  *best*' if improved else ''}  ({seconds:.1f} s)")
         meta["finished"] = True
-        _save_state(run, model, opt, meta)
-        hparams = {k: v for k, v in cfg.to_dict().items() if isinstance(v, (int, float, str, bool))}
-        hparams.update({f"model.{k}": v for k, v in cfg.model_args.items() if isinstance(v, (int, float, str, bool))})
-        hparams["params"] = n_params
-        writer.add_hparams(hparams, {"hparam/best_val_loss": meta["best_val"]}, run_name="hparams")
+        if writer is not None:
+            _save_state(run, model, opt, meta, average)
+            hparams = {k: v for k, v in cfg.to_dict().items() if isinstance(v, (int, float, str, bool))}
+            hparams.update({f"model.{k}": v for k, v in cfg.model_args.items()
+                            if isinstance(v, (int, float, str, bool))})
+            hparams["params"] = n_params
+            writer.add_hparams(hparams, {"hparam/best_val_loss": meta["best_val"]}, run_name="hparams")
+        world.barrier()
     finally:
-        writer.close()
+        if writer is not None:
+            writer.close()
     return TrainResult(run, meta["epoch"], meta["best_epoch"], meta["best_val"], stopped_early, n_params)
