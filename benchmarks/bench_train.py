@@ -1,16 +1,26 @@
 """Training throughput (windows/s) and batch-1 inference latency of the paper's configurations.
 
-Runs the shipped configs' models on random windows of the right shape (the numbers do
+Part 1 runs the shipped configs' models on random windows of the right shape (the numbers do
 not depend on the data values), in one process, after warm-up; prints medians.
 
-    python benchmarks/bench_train.py [--batches 3] [--repeats 100] [--threads 1]
+Part 2 (``--trainer``) times the real trainer on bench-air: ``flapinv train`` of the paper
+configuration at batch 64 and 512 for two short epochs (a fixed share of the training windows),
+as one process with one thread (the default), one process with two threads, and ``--nproc 2``
+data-parallel processes of one thread each; it prints the second epoch's training windows/s
+(validation excluded) and the ratio to the one-process run, all in this one invocation.
+
+    python benchmarks/bench_train.py [--batches 3] [--repeats 100] [--threads 1] [--trainer]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import re
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -43,11 +53,47 @@ def throughput(model: torch.nn.Module, batch: int, h: int, f: int, batches: int)
     return statistics.median(rates)
 
 
+TRAINER_BATCHES = {64: 16, 512: 6}  # batches per timed epoch
+TRAINER_MODES = (("1 process x 1 thread (default)", 1, 1), ("1 process x 2 threads", 1, 2),
+                 ("--nproc 2 x 1 thread", 2, 1))
+
+
+def trainer_throughput(batch: int, nproc: int, threads: int, work: Path) -> float:
+    """Training windows/s of the second epoch of ``flapinv train`` (paper config, bench-air)."""
+    n_train = 145_732  # bench-air training windows at feature_win 512 (data.json of any run)
+    stride = n_train // (TRAINER_BATCHES[batch] * batch)
+    text = (ROOT / "configs/bench-air-seq2seq-asl.toml").read_text(encoding="utf-8")
+    for key, value in (("batch_size", batch), ("stride", stride), ("n_epochs", 2)):
+        text = re.sub(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.M)
+    config = work / f"b{batch}-n{nproc}-t{threads}.toml"
+    config.write_text(text, encoding="utf-8")
+    run = work / config.stem
+    subprocess.run([str(Path(sys.executable).parent / "flapinv"), "--threads", str(threads), "train", str(config),
+                    "--out", str(run), "--no-progress", "--nproc", str(nproc)], check=True,
+                   stdout=subprocess.DEVNULL)
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    return float(rows[-1]["train_windows_per_s"])
+
+
+def trainer_table() -> None:
+    print(f"\ntrainer on bench-air, paper configuration ({TRAINER_BATCHES} batches per epoch), "
+          "training windows/s of epoch 2:")
+    print(f"{'batch':>5} {'mode':<32} {'win/s':>8} {'ratio':>6}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for batch in TRAINER_BATCHES:
+            base = None
+            for label, nproc, threads in TRAINER_MODES:
+                rate = trainer_throughput(batch, nproc, threads, Path(tmp))
+                base = base or rate
+                print(f"{batch:>5} {label:<32} {rate:>8.1f} {rate / base:>5.2f}x", flush=True)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batches", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=100)
     ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads (flapinv's default is 1)")
+    ap.add_argument("--trainer", action="store_true", help="also time the real trainer (part 2, a few minutes)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -62,8 +108,10 @@ def main() -> int:
         lat = measure_latency(model, f, cfg.feature_win, repeats=args.repeats)
         print(f"{name:<10} {cfg.feature_win:>4} {count_parameters(model):>9,} {cfg.batch_size:>5} "
               f"{rate:>12.1f} {lat['p50_ms']:>10.3f} {lat['p99_ms']:>10.3f}")
+    if args.trainer:
+        trainer_table()
     print(f"reproduce: python {Path(sys.argv[0]).as_posix()} --batches {args.batches} --repeats {args.repeats} "
-          f"--threads {args.threads}")
+          f"--threads {args.threads}{' --trainer' if args.trainer else ''}")
     return 0
 
 

@@ -251,3 +251,36 @@ def test_benchmark_closed_loop_flies_vehicle_models_and_names_why_others_cannot(
                 assert s["wrench_error"] > 0 and 0 < s["attitude_rms_deg"] < 90
         else:
             assert "5000 Hz" in rec["closed_loop"]["error"] and "cannot fly" in md
+
+
+@pytest.mark.slow
+def test_benchmark_over_seeds_reports_spread_and_workers_share_the_grid(workdir: Path, capsys, monkeypatch) -> None:
+    args = ["benchmark", "--dataset", "toy", "--preset", "quick", "--data", "toy.npz", "--configs", "cfg",
+            "--models", "seq2seq-asl", "linear", "--results", "res", "--seeds", "2"]
+    code, err = in_process(capsys, monkeypatch, workdir, *args)
+    assert code == 0, err
+    res = json.loads((workdir / "res" / "toy-quick-seeds.json").read_text())
+    seeds = res["seeds"]
+    assert len(seeds) == 2 and seeds[1] == seeds[0] + 1
+    for m in res["models"]:
+        per_seed = [m["per_seed"][str(s)]["mae_median"] for s in seeds]
+        assert m["mae_median"]["mean"] == pytest.approx(sum(per_seed) / 2)
+        assert m["mae_median"]["min"] == min(per_seed) and m["mae_median"]["max"] == max(per_seed)
+    assert len({tuple(j["per_event"][0]) for j in res["jobs"] if j["model"] == "linear"}) == 2  # seeds differ
+    vs = res["models"][1]["vs_reference"]
+    test_events = {j["seed"]: len(j["per_event"]) for j in res["jobs"] if j["model"] == "linear"}
+    assert vs["pairs"] == sum(test_events.values()) and 0 <= vs["seeds_won"] <= 2
+    assert (workdir / "res" / "toy-quick-seeds.png").stat().st_size > 1000
+    assert "± " in (workdir / "res" / "toy-quick-seeds.md").read_text()
+
+    # Two workers on one Optuna storage: the grid is run once, the report is the same.
+    cmd = [sys.executable, "-m", "flapinv.bench.cli", *args[:-4], "--results", "res2", "--seeds", "2",
+           "--storage", "grid.db", "--out", "shared"]
+    workers = [subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+               for _ in range(2)]
+    outs = [w.communicate(timeout=300) for w in workers]
+    assert all(w.returncode == 0 for w in workers), outs
+    runs = sorted(p.name for p in (workdir / "shared" / "toy-quick-seeds").iterdir() if p.is_dir())
+    assert runs == [f"{m}-s{s}" for m in ("linear", "seq2seq-asl") for s in seeds]
+    shared = json.loads((workdir / "res2" / "toy-quick-seeds.json").read_text())
+    assert [m["mae_median"] for m in shared["models"]] == [m["mae_median"] for m in res["models"]]

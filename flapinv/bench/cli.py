@@ -9,6 +9,7 @@ from pathlib import Path
 
 from flapinv.bench.ablate import run_ablations, variants
 from flapinv.bench.benchmark import DATASETS, MODELS, command_line, run_benchmark
+from flapinv.bench.seeds import run_seed_benchmark
 from flapinv.bench.sweep import run_sweep
 from flapinv.cli.argtypes import OneLineParser, output_dir, output_file, positive_float, positive_int
 from flapinv.errors import FlapinvError
@@ -47,6 +48,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     bm.add_argument("--closed-loop", action="store_true",
                     help="also score each model by the force round trip and fly it as the learned policy "
                          "(pair hover and step-roll): extra table columns")
+    bm.add_argument("--seeds", type=positive_int, default=None, metavar="N",
+                    help="train every model with N seeds (config seed + 0..N-1) and report mean ± spread and a "
+                         "paired test over seeds x events (<results>/<dataset>-<preset>-seeds.md/.json/.png)")
+    bm.add_argument("--storage", type=storage_url, default=None,
+                    help="with --seeds: share the (model, seed) grid among workers through an Optuna study on "
+                         "this RDB storage (SQLAlchemy URL or SQLite file); run the same command on each worker")
     bm.set_defaults(func=cmd_benchmark)
 
     ab = sub.add_parser("ablate", help="the paper's ASL ablations of the seq2seq-asl config: one table")
@@ -84,6 +91,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
+    if args.seeds is not None:
+        return cmd_benchmark_seeds(args)
+    if args.storage is not None:
+        raise FlapinvError("--storage shares the grid of --seeds; add --seeds N")
     for dataset in _datasets(args.dataset, args.data):
         out = args.out / f"{dataset}-{args.preset}"
         report = run_benchmark(dataset, args.preset, args.models, out, args.results, config_dir=args.configs,
@@ -91,6 +102,24 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
                                command=command_line(), closed_loop=args.closed_loop)
         print(f"wrote {args.results / (dataset + '-' + args.preset)}.md/.json and figures "
               f"({len(report['models'])} models, {report['test_events']} test events)")
+    return 0
+
+
+def cmd_benchmark_seeds(args: argparse.Namespace) -> int:
+    if args.closed_loop or args.scaling:
+        raise FlapinvError("--seeds reports test MAE over seeds; run --closed-loop and --scaling without it")
+    storage = args.storage
+    if storage is not None and "://" not in storage:
+        storage = f"sqlite:///{Path(storage).resolve()}"
+    for dataset in _datasets(args.dataset, args.data):
+        out = args.out / f"{dataset}-{args.preset}-seeds"
+        report = run_seed_benchmark(dataset, args.preset, args.models, args.seeds, out, args.results,
+                                    config_dir=args.configs, data=args.data, storage=storage, command=command_line())
+        if report is None:
+            print(f"{dataset}: this worker's jobs are done; the last worker writes the report")
+        else:
+            print(f"wrote {args.results / (dataset + '-' + args.preset)}-seeds.md/.json/.png "
+                  f"({len(report['models'])} models x {len(report['seeds'])} seeds)")
     return 0
 
 

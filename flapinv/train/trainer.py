@@ -339,6 +339,7 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
                 running += batch_loss * len(idx)
                 bar.set_postfix(loss=f"{batch_loss:.4f}")
             bar.close()
+            train_seconds = time.perf_counter() - t0
             train_loss = running / per_epoch
             val_loss = evaluate_loss(scored, val_w, criterion, cfg.batch_size, world)
             if not math.isfinite(val_loss):
@@ -358,7 +359,8 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
                 meta["finished"] = stopped_early = True
             history.append({"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss,
                             "best": improved, "seconds": seconds,
-                            "windows_per_s": per_epoch / seconds})
+                            "windows_per_s": per_epoch / seconds,
+                            "train_windows_per_s": per_epoch / train_seconds})
             if writer is not None:
                 rd.write_metrics(run, history)
                 writer.add_scalar("Loss/Train", train_loss, epoch)
