@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import statistics
 import subprocess
@@ -28,6 +29,7 @@ import torch
 
 from flapinv.models.registry import build_model, count_parameters
 from flapinv.train.config import load_config
+from flapinv.train.distributed import WORKER_MALLOC_ENV
 from flapinv.train.evaluate import measure_latency
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,11 +56,12 @@ def throughput(model: torch.nn.Module, batch: int, h: int, f: int, batches: int)
 
 
 TRAINER_BATCHES = {64: 16, 512: 6}  # batches per timed epoch
-TRAINER_MODES = (("1 process x 1 thread (default)", 1, 1), ("1 process x 2 threads", 1, 2),
-                 ("--nproc 2 x 1 thread", 2, 1))
+# (label, processes, threads per process, glibc malloc keeps freed memory)
+TRAINER_MODES = (("1 process x 1 thread (default)", 1, 1, False), ("1 process x 2 threads", 1, 2, False),
+                 ("1 process x 1 thread, malloc env", 1, 1, True), ("--nproc 2 x 1 thread", 2, 1, True))
 
 
-def trainer_throughput(batch: int, nproc: int, threads: int, work: Path) -> float:
+def trainer_throughput(batch: int, nproc: int, threads: int, malloc_env: bool, work: Path) -> float:
     """Training windows/s of the second epoch of ``flapinv train`` (paper config, bench-air)."""
     n_train = 145_732  # bench-air training windows at feature_win 512 (data.json of any run)
     stride = n_train // (TRAINER_BATCHES[batch] * batch)
@@ -67,10 +70,13 @@ def trainer_throughput(batch: int, nproc: int, threads: int, work: Path) -> floa
         text = re.sub(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.M)
     config = work / f"b{batch}-n{nproc}-t{threads}.toml"
     config.write_text(text, encoding="utf-8")
-    run = work / config.stem
+    run = work / f"{config.stem}-m{int(malloc_env)}"
+    env = {k: v for k, v in os.environ.items() if k not in WORKER_MALLOC_ENV}
+    if malloc_env:
+        env.update(WORKER_MALLOC_ENV)
     subprocess.run([str(Path(sys.executable).parent / "flapinv"), "--threads", str(threads), "train", str(config),
                     "--out", str(run), "--no-progress", "--nproc", str(nproc)], check=True,
-                   stdout=subprocess.DEVNULL)
+                   stdout=subprocess.DEVNULL, env=env)
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     return float(rows[-1]["train_windows_per_s"])
 
@@ -82,8 +88,8 @@ def trainer_table() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for batch in TRAINER_BATCHES:
             base = None
-            for label, nproc, threads in TRAINER_MODES:
-                rate = trainer_throughput(batch, nproc, threads, Path(tmp))
+            for label, nproc, threads, malloc_env in TRAINER_MODES:
+                rate = trainer_throughput(batch, nproc, threads, malloc_env, Path(tmp))
                 base = base or rate
                 print(f"{batch:>5} {label:<32} {rate:>8.1f} {rate / base:>5.2f}x", flush=True)
 

@@ -67,3 +67,25 @@ def test_augmented_training_is_deterministic_and_changes_the_weights(toy_dataset
         weights[name] = load_file(str(tmp_path / name / "model.safetensors"))
     assert all(np.array_equal(weights["a"][k], weights["b"][k]) for k in weights["a"])
     assert any(not np.array_equal(weights["a"][k], weights["plain"][k]) for k in weights["a"])
+
+
+def test_gain_errors_scale_the_raw_reading_and_noise_has_its_sigma_in_sensor_units() -> None:
+    norm = _normalizer([2e-3, 5e-3, 1e-2])
+    shift, scale = norm.shift.astype(np.float32), norm.scale.astype(np.float32)
+    raw = np.random.default_rng(1).standard_normal((512, 16, 3)).astype(np.float32) * scale + shift
+    x = (raw - shift) / scale
+    gained = SensorAugment(0.0, 0.0, norm, 16, True, seed=3, gain=0.05)(x, 2, 0) * scale + shift
+    ratio = gained / raw  # one gain per window and channel, inside 1 ± 0.05
+    np.testing.assert_allclose(ratio, ratio[:, :1, :].repeat(16, axis=1), rtol=1e-3)
+    assert 0.95 - 1e-4 <= ratio.min() and ratio.max() <= 1.05 + 1e-4 and ratio.max() - ratio.min() > 0.09
+    noisy = SensorAugment(0.0, 0.0, norm, 16, True, seed=3, noise=1e-3)(x, 2, 0) * scale + shift
+    assert np.std(noisy - raw) == pytest.approx(1e-3, rel=0.05)
+
+
+def test_a_rank_draws_its_rows_of_the_global_batch() -> None:
+    norm = _normalizer([2e-3, 5e-3, 1e-2])
+    aug = SensorAugment(3e-3, 1e-3, norm, 32, True, seed=5, noise=1e-3, gain=0.02)
+    x = np.random.default_rng(2).standard_normal((10, 32, 3)).astype(np.float32)
+    whole = aug(x, 4, 7)
+    rows = slice(6, 10)
+    np.testing.assert_array_equal(aug(x[rows], 4, 7, rows=rows, batch_len=10), whole[rows])

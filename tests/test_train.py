@@ -97,6 +97,11 @@ def test_same_seed_same_weights_other_seed_differs(toy_dataset, tmp_path: Path) 
         ({"batch_size": 1.5}, "'batch_size'"),
         ({"criterion_name": "L3Loss"}, "criterion_name"),
         ({"model_args": {"enc_hidden_sise": 3}}, "enc_hidden_sise"),
+        ({"lr_schedule": "step"}, "lr_schedule"),
+        ({"ema_decay": 1.0}, "ema_decay"),
+        ({"augment_gain": 1.5}, "augment_gain"),
+        ({"warmup_epochs": 50.0}, "warmup_epochs"),
+        ({"grad_clip_norm": -1.0}, "grad_clip_norm"),
     ],
 )
 def test_bad_config_is_a_one_line_error(toy_dataset, tmp_path: Path, raw: dict, message: str) -> None:
@@ -116,3 +121,37 @@ def test_shipped_configs_load_with_and_without_quick_preset() -> None:
         full, quick = load_config(path), load_config(path, preset="quick")
         assert quick.n_epochs < full.n_epochs and quick.stride > full.stride, path
         assert full.model_args == quick.model_args
+
+
+def test_learning_rate_warms_up_linearly_then_follows_the_cosine_to_zero() -> None:
+    from flapinv.train.trainer import learning_rate
+
+    cfg = small_config(n_epochs=4, learning_rate=0.01, lr_schedule="cosine", warmup_epochs=1.0)
+    lrs = [learning_rate(cfg, step, 10) for step in range(40)]
+    assert lrs[:10] == pytest.approx([0.001 * (k + 1) for k in range(10)])
+    assert lrs[10] == pytest.approx(0.01) and lrs[-1] < 1e-4
+    assert all(a >= b for a, b in zip(lrs[10:], lrs[11:], strict=False))
+    assert learning_rate(cfg, 25, 10) == pytest.approx(0.005, rel=0.03)  # half-way through the decay
+    assert {learning_rate(small_config(), s, 10) for s in (0, 5, 39)} == {0.01}
+
+
+@pytest.mark.slow
+def test_killed_run_with_weight_average_resumes_to_identical_weights(toy_dataset, tmp_path: Path) -> None:
+    cfg = small_config(n_epochs=3, ema_decay=0.9, lr_schedule="cosine", warmup_epochs=0.5, grad_clip_norm=1.0)
+    train(cfg, toy_dataset, tmp_path / "straight", progress=False)
+
+    def crash(epoch: int, batch: int) -> None:
+        if epoch == 2 and batch == 1:
+            raise Crash
+
+    with pytest.raises(Crash):
+        train(cfg, toy_dataset, tmp_path / "killed", progress=False, on_batch=crash)
+    train(cfg, toy_dataset, tmp_path / "killed", resume=True, progress=False)
+    a = load_file(str(tmp_path / "straight" / "model.safetensors"))
+    b = load_file(str(tmp_path / "killed" / "model.safetensors"))
+    for key in a:
+        assert np.array_equal(a[key].numpy(), b[key].numpy()), key
+    plain = small_config(n_epochs=3, lr_schedule="cosine", warmup_epochs=0.5, grad_clip_norm=1.0)
+    train(plain, toy_dataset, tmp_path / "plain", progress=False)
+    c = load_file(str(tmp_path / "plain" / "model.safetensors"))
+    assert any(not np.array_equal(a[k].numpy(), c[k].numpy()) for k in a)  # the average is what was saved

@@ -77,10 +77,18 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+# glibc's malloc returns every freed block above its mmap threshold to the system, so each
+# training step of the 512-step GRU at batch 512 faults ~0.5 M fresh pages back in (a fifth of the
+# step's CPU time, benchmarks/bench_train.py). Workers keep freed memory instead (RSS stays at the
+# step's peak). Set these variables yourself to get the same in a single-process run.
+WORKER_MALLOC_ENV = {"MALLOC_MMAP_THRESHOLD_": str(1 << 30), "MALLOC_TRIM_THRESHOLD_": str(1 << 31)}
+
+
 def launch(nproc: int, entry: Callable[..., Any], *args: Any) -> Any:
     """Run ``entry(*args)`` in ``nproc`` local worker processes; rank 0's return value.
 
-    A worker that fails with a :class:`FlapinvError` returns ``{"error": message}`` (see
+    The workers start with :data:`WORKER_MALLOC_ENV` unless the caller's environment sets those
+    variables. A worker that fails with a :class:`FlapinvError` returns ``{"error": message}`` (see
     :func:`run_worker`); that message is raised here as one line.
     """
     from torch.distributed.elastic.multiprocessing.errors import ChildFailedError
@@ -89,6 +97,8 @@ def launch(nproc: int, entry: Callable[..., Any], *args: Any) -> Any:
     config = LaunchConfig(min_nodes=1, max_nodes=1, nproc_per_node=nproc, run_id=uuid.uuid4().hex,
                           rdzv_backend="c10d", rdzv_endpoint=f"127.0.0.1:{free_port()}", max_restarts=0,
                           monitor_interval=0.1)
+    added = {k: v for k, v in WORKER_MALLOC_ENV.items() if k not in os.environ}
+    os.environ.update(added)
     try:
         results = elastic_launch(config, entry)(*args)
     except ChildFailedError as exc:
@@ -96,6 +106,9 @@ def launch(nproc: int, entry: Callable[..., Any], *args: Any) -> Any:
         raise FlapinvError(f"training worker failed (exit code {first.exitcode}): "
                            f"{str(first.message).splitlines()[0] if first.message else 'see its output above'}"
                            ) from None
+    finally:
+        for key in added:
+            del os.environ[key]
     for rank in sorted(results):
         if isinstance(results[rank], dict) and "error" in results[rank]:
             raise FlapinvError(results[rank]["error"])
