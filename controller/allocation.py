@@ -1,10 +1,11 @@
 """Control allocation: body wrench command → per-wing targets, as checked CasADi QPs.
 
-Effectiveness model (:func:`vehicle_problem`, from :mod:`flapinv.controller.characterize` and the
-mounts): the wingbeat-averaged body wrench w = (thrust, roll, pitch, yaw) is affine in the
-per-wing variables u (each wing's mean lift, N, and stroke offset, rad): w = B u + c0. Each u_i is
-bounded by its achievable envelope [lower_i, upper_i] (the lift range the wing reaches inside the
-training data's kinematic ranges; the offset range).
+The effectiveness model (vehicle geometry and wing characterization → B, c0 and the bounds) is
+:mod:`flapinv.controller.effectiveness`: the wingbeat-averaged body wrench w = (thrust, roll,
+pitch, yaw) is affine in the per-wing variables u (each wing's mean lift, N, and stroke offset,
+rad): w = B u + c0, each u_i bounded by its achievable envelope [lower_i, upper_i]. This module
+only turns it into an :class:`AllocationProblem` (axis scales, weights, trim preference) and
+solves it.
 
 Level 0 (weighted least squares, Härkegård 2002): min ‖W_v(Bu + c0 − v)‖² + γ‖W_u(u − u_p)‖²
 (+ γ_p‖W_u(u − u_pref)‖², optional and smaller, toward a preferred trim) over the box,
@@ -38,6 +39,7 @@ import casadi as ca
 import numpy as np
 
 from flapinv.controller.codegen import STEP_REASONS
+from flapinv.controller.effectiveness import vehicle_effectiveness
 from flapinv.errors import FlapinvError
 
 if TYPE_CHECKING:
@@ -413,44 +415,20 @@ def vehicle_problem(vehicle: VehicleParams, character: WingCharacter, max_offset
                     change_penalty: float = 1e-3, preference_penalty: float = 1e-4) -> AllocationProblem:
     """The vehicle's allocation problem over u = (lift L_1…L_N in N, stroke offset φ0_1…φ0_N in rad).
 
-    Lift: the envelope's affine mean-wrench model w(L) = w0 + w1·L (force and moment about the
-    hinge, unit axes; :meth:`WingCharacter.affine_wrench`), bounded by the envelope's lift range.
-    Offset: a stroke offset rotates the whole wingbeat about the stroke axis, and the unit's
-    physics is symmetric about that axis (gravity lies along it), so the mean wrench becomes
-    R_z(φ0)·w(L) exactly; its effectiveness is linearised at φ0 = 0 and the hover lift,
-    ∂w/∂φ0 = ẑ × w(L_hover), bounded by ±``max_offset`` (the training data has no offsets, so the
-    inverse model is only asked for the amplitude; the offset is a separate stroke-bias channel,
-    as DelFly/Flapper use separate servos for pitch and yaw). Each column is mapped through the
-    unit's mount to (thrust, roll, pitch, yaw) about the CG. Axis scales: the weight for thrust,
+    Effectiveness, offset, bounds and the hover trim come from
+    :func:`flapinv.controller.effectiveness.vehicle_effectiveness`. Axis scales: the weight for thrust,
     each torque axis' authority. An axis whose authority is below ``UNACTUATED_FRACTION`` of
     weight × 10 mm (the two-wing pair's yaw: 2 %) is unactuated: weight 0, scale weight × 10 mm,
     and the attitude controller leaves it alone — commanding it would only saturate the offsets.
     Preferred trim: hover lift, zero offset (``preference_penalty``).
     """
-    from flapinv.controller.vehicle import body_wrench_command_axes, unit_wrench_to_body
-
-    w0, w1, _ = character.affine_wrench()
-    n = vehicle.n_wings
-    tilt = float(np.mean([m.matrix[2, 2] for m in vehicle.mounts]))
-    w_hover = w0 + w1 * vehicle.weight / n / tilt
-    z = np.array([0.0, 0.0, 1.0])
-    dw = np.concatenate([np.cross(z, w_hover[:3]), np.cross(z, w_hover[3:])])
-    lift_cols, offset_cols, offset = [], [], np.zeros(4)
-    for mount in vehicle.mounts:
-        f0, m0 = unit_wrench_to_body(mount, w0[:3], w0[3:])
-        offset += body_wrench_command_axes(f0, m0)
-        lift_cols.append(body_wrench_command_axes(*unit_wrench_to_body(mount, w1[:3], w1[3:])))
-        offset_cols.append(body_wrench_command_axes(*unit_wrench_to_body(mount, dw[:3], dw[3:])))
-    b = np.stack(lift_cols + offset_cols, axis=1)
-    lo, hi = character.lift_range
-    lower = np.concatenate([np.full(n, lo), np.full(n, -max_offset)])
-    upper = np.concatenate([np.full(n, hi), np.full(n, max_offset)])
+    eff = vehicle_effectiveness(vehicle, character, max_offset)
+    b, lower, upper = eff.matrix, eff.lower, eff.upper
     authority = np.abs(b) @ ((upper - lower) / 2.0)
     floor = vehicle.weight * 0.010
     actuated = np.concatenate([[True], authority[1:] >= UNACTUATED_FRACTION * floor])
     scale = np.array([vehicle.weight, *np.where(actuated[1:], authority[1:], floor)])
-    preferred = np.concatenate([np.full(n, vehicle.weight / n / tilt), np.zeros(n)])
-    return AllocationProblem(effectiveness=b, offset=offset, lower=lower, upper=upper, axis_scale=scale,
+    return AllocationProblem(effectiveness=b, offset=eff.offset, lower=lower, upper=upper, axis_scale=scale,
                              axis_weights=actuated.astype(np.float64),
-                             change_penalty=change_penalty, preferred=preferred,
+                             change_penalty=change_penalty, preferred=eff.trim,
                              preference_penalty=preference_penalty)
