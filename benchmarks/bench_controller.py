@@ -31,16 +31,17 @@ import torch
 
 from flapinv.controller.allocation import Allocator, vehicle_problem
 from flapinv.controller.chain import CONTROLLERS
-from flapinv.controller.characterize import TrainingRanges, vehicle_character
+from flapinv.controller.characterization import TrainingRanges
 from flapinv.controller.codegen import qp_function, time_c
 from flapinv.controller.inverse import open_model
+from flapinv.controller.sim.characterize import vehicle_characterization
 from flapinv.controller.sim.simulate import SimOptions, run
 from flapinv.controller.vehicle import vehicle_by_name
 
 
 def bench_allocation(vehicle_name: str, solves: int, seed: int = 0) -> None:
     vehicle = vehicle_by_name(vehicle_name)
-    problem = vehicle_problem(vehicle, vehicle_character(vehicle, TrainingRanges.from_provenance(None)))
+    problem = vehicle_problem(vehicle, vehicle_characterization(vehicle, TrainingRanges.from_provenance(None)))
     alloc = Allocator(problem)
     alloc.reset(problem.preferred)
     rng = np.random.default_rng(seed)

@@ -14,8 +14,8 @@ import sys
 
 import numpy as np
 
-from flapinv.controller.chain import build_chain
 from flapinv.controller.inverse import open_model
+from flapinv.controller.sim.characterize import swept_chain
 
 DRIFT_N = 2e-3
 
@@ -24,8 +24,8 @@ def shifts(path: str) -> tuple[float, dict[str, float]]:
     """Raw Φ̂ (deg) of the middle template and its shift under each drift (deg)."""
     model = open_model(path)
     model.load()
-    policy = build_chain("pair", "learned", model, calibration="none").policy
-    lifts = policy.windows.character.lifts
+    policy = swept_chain("pair", "learned", model, calibration="none").policy
+    lifts = policy.windows.characterization.lifts
     base = policy.phase_windows(np.array([lifts[len(lifts) // 2]]), 0.0)
     ramp = np.linspace(0.0, DRIFT_N, base.shape[1], dtype=np.float32)[None, :, None]
     cases = {"+2 mN ramp": base + ramp, "−2 mN ramp": base - ramp, "+2 mN step": base + np.float32(DRIFT_N)}

@@ -1,6 +1,6 @@
 """flapinv.controller: the controller layer, flown offline against the physics simulator.
 
-Chain (one module each): :mod:`attitude` (setpoints → body wrench, wingbeat-averaged PID) →
+The chain (one module each): :mod:`attitude` (setpoints → body wrench, wingbeat-averaged PID) →
 :mod:`allocation` (wrench → per-wing lift and stroke-offset targets, checked CasADi/DAQP QPs
 with priorities, over the wrench model of :mod:`effectiveness`; :mod:`codegen` emits its QP
 as C) → :mod:`force_windows` (targets → the force windows the inverse model consumes, from the

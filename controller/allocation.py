@@ -43,7 +43,7 @@ from flapinv.controller.effectiveness import vehicle_effectiveness
 from flapinv.errors import FlapinvError
 
 if TYPE_CHECKING:
-    from flapinv.controller.characterize import WingCharacter
+    from flapinv.controller.characterization import WingCharacterization
     from flapinv.controller.vehicle import VehicleParams
 
 Array = np.ndarray
@@ -411,8 +411,9 @@ class Allocator:
         }
 
 
-def vehicle_problem(vehicle: VehicleParams, character: WingCharacter, max_offset: float = math.radians(10.0),
-                    change_penalty: float = 1e-3, preference_penalty: float = 1e-4) -> AllocationProblem:
+def vehicle_problem(vehicle: VehicleParams, characterization: WingCharacterization,
+                    max_offset: float = math.radians(10.0), change_penalty: float = 1e-3,
+                    preference_penalty: float = 1e-4) -> AllocationProblem:
     """The vehicle's allocation problem over u = (lift L_1…L_N in N, stroke offset φ0_1…φ0_N in rad).
 
     Effectiveness, offset, bounds and the hover trim come from
@@ -422,7 +423,7 @@ def vehicle_problem(vehicle: VehicleParams, character: WingCharacter, max_offset
     and the attitude controller leaves it alone — commanding it would only saturate the offsets.
     Preferred trim: hover lift, zero offset (``preference_penalty``).
     """
-    eff = vehicle_effectiveness(vehicle, character, max_offset)
+    eff = vehicle_effectiveness(vehicle, characterization, max_offset)
     b, lower, upper = eff.matrix, eff.lower, eff.upper
     authority = np.abs(b) @ ((upper - lower) / 2.0)
     floor = vehicle.weight * 0.010

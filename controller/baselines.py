@@ -9,7 +9,7 @@
   and the membrane's circulation loss — which is what a learned model should capture.
 - :class:`LookupTable`: open-loop table of wingbeat parameters, lift → Φ (at the vehicle's f
   and K; offset = the allocated offset), tabulated from the steady sweep of the nominal wing
-  (:mod:`flapinv.controller.characterize`).
+  (:mod:`flapinv.controller.characterization`).
   Exact for the nominal wing in steady state; blind to the plant's manufacturing spread.
 
 Both clip Φ to the training amplitude range, the bound every policy shares.
@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from flapinv.controller.characterize import WingCharacter
+from flapinv.controller.characterization import WingCharacterization
 from flapinv.controller.commands import StrokeCommand
 from flapinv.controller.vehicle import VehicleParams, WingUnitParams, build_wing_model
 from flapinv.sim.aero import force_coefficients
@@ -43,19 +43,19 @@ class LookupTable:
 
     name = "lookup"
 
-    def __init__(self, character: WingCharacter) -> None:
-        self.character = character
-        self.bounds = (float(character.amplitudes[0]), float(character.amplitudes[-1]))
+    def __init__(self, characterization: WingCharacterization) -> None:
+        self.characterization = characterization
+        self.bounds = (float(characterization.amplitudes[0]), float(characterization.amplitudes[-1]))
 
     def amplitude(self, lift: float) -> float:
-        return self.character.amplitude_for_lift(lift)
+        return self.characterization.amplitude_for_lift(lift)
 
     def command(self, lifts: Array, offsets: Array, t_beat: float) -> StrokeCommand:
         lifts = np.asarray(lifts, dtype=np.float64)
         amps = np.array([self.amplitude(float(lift)) for lift in lifts])
-        strokes = np.stack([amps, np.full(len(lifts), self.character.bw_k), np.asarray(offsets, dtype=np.float64)],
-                           axis=1)
-        lo, hi = self.character.lift_range
+        bw_k = np.full(len(lifts), self.characterization.bw_k)
+        strokes = np.stack([amps, bw_k, np.asarray(offsets, dtype=np.float64)], axis=1)
+        lo, hi = self.characterization.lift_range
         clipped = (lifts < lo) | (lifts > hi)
         return StrokeCommand(strokes=strokes, t_beat=t_beat, clipped=clipped, fallback=np.zeros(len(lifts), bool))
 

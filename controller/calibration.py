@@ -3,7 +3,7 @@
 Why: the model's decoded stroke amplitude on steady force windows is a smooth, repeatable but
 biased function of the amplitude that made them (a quick bench-air model answers
 Φ̂ ≈ 0.46·Φ + 19°: it compresses). The chain knows the true amplitude of each of its steady
-templates (:mod:`flapinv.controller.characterize` made them with the nominal wing), so when the
+templates (:mod:`flapinv.controller.sim.characterize` made them with the nominal wing), so when the
 chain is built it runs the model once on the template windows, fits Φ̂(Φ) by isotonic regression
 (monotone non-decreasing, least squares) and flies the inverse Φ = g(Φ̂), linear between
 templates and clipped to the templates' range. The model's stroke-offset answer on the same

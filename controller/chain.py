@@ -2,7 +2,10 @@
 
 Shared by the offline closed-loop simulation (:mod:`flapinv.controller.sim.simulate`) and the MAVLink
 bridge (:mod:`flapinv.mavlink_bridge`), so both fly exactly the same allocation QP, force-window
-templates and policy for a given vehicle preset and model.
+templates and policy for a given vehicle preset, model and wing characterization. The chain is
+given the characterization: the bridge reads it from its file
+(:func:`~flapinv.controller.characterization.read_characterization`), the offline rig sweeps it
+(:func:`flapinv.controller.sim.characterize.swept_chain`).
 """
 
 from __future__ import annotations
@@ -19,11 +22,11 @@ from flapinv.controller.allocation import (
     vehicle_problem,
 )
 from flapinv.controller.baselines import LookupTable, QuasiSteadyInversion
-from flapinv.controller.characterize import (
+from flapinv.controller.characterization import (
     TrainingRanges,
-    WingCharacter,
+    WingCharacterization,
+    check_matches,
     hover_check,
-    vehicle_character,
 )
 from flapinv.controller.commands import StrokeCommand, StrokePolicy
 from flapinv.controller.force_windows import ForceWindows
@@ -47,13 +50,13 @@ CONTROLLERS: tuple[str, ...] = ("learned", "qs-inversion", "lookup")
 
 
 @dataclass
-class Chain:
-    """The nominal ``vehicle``, its wing envelope ``character``, the allocation ``problem`` and
+class ControlChain:
+    """The nominal ``vehicle``, its wing ``characterization``, the allocation ``problem`` and
     ``allocator``, the ``table`` and ``qs`` baselines, the model's force ``windows`` and the
     chosen stroke ``policy``."""
 
     vehicle: VehicleParams
-    character: WingCharacter
+    characterization: WingCharacterization
     problem: AllocationProblem
     allocator: Allocator
     table: LookupTable
@@ -88,22 +91,28 @@ def make_policy(name: str, model: TorchInverse | OnnxInverse | None, windows: Fo
     raise FlapinvError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")
 
 
-def build_chain(vehicle: str, controller: str, model: TorchInverse | OnnxInverse | None = None,
-                predictor: Callable[[Array], Array] | None = None, calibration: str = "templates") -> Chain:
+def training_ranges(model: TorchInverse | OnnxInverse | None) -> TrainingRanges:
+    """The kinematic ranges the chain is built for: the model's training data, or the bench-air
+    defaults without a model."""
+    return model.info.ranges if model is not None else TrainingRanges.from_provenance(None)
+
+
+def build_chain(vehicle: str, controller: str, characterization: WingCharacterization,
+                model: TorchInverse | OnnxInverse | None = None, predictor: Callable[[Array], Array] | None = None,
+                calibration: str = "templates", source: str = "wing characterization",
+                fix: str = "regenerate it with flapinv characterize") -> ControlChain:
     """The chain of the vehicle preset ``vehicle`` with the policy ``controller``; ``model`` (loaded)
-    must have the vehicle's force channels, units and rate, and sets the training envelope;
-    ``calibration`` of the learned policy ("templates" or "none")."""
+    must have the vehicle's force channels, units and rate, and sets the training envelope, which
+    ``characterization`` (read from ``source``; ``fix`` says how to make a matching one) must have
+    been swept for; ``calibration`` of the learned policy ("templates" or "none")."""
     nominal = vehicle_by_name(vehicle)
     if model is not None:
         check_channels(model.info, FORCE_CHANNELS, FORCE_UNITS, FORCE_FS)
-        ranges = model.info.ranges
-    else:
-        ranges = TrainingRanges.from_provenance(None)
-    character = vehicle_character(nominal, ranges)
-    hover_check(nominal, character)
-    problem = vehicle_problem(nominal, character)
-    table = LookupTable(character)
+    check_matches(characterization, nominal, training_ranges(model), source, fix)
+    hover_check(nominal, characterization)
+    problem = vehicle_problem(nominal, characterization)
+    table = LookupTable(characterization)
     qs = QuasiSteadyInversion(nominal, table.bounds)
-    windows = ForceWindows(character, FORCE_FS, model.info.feature_win if model is not None else 512)
+    windows = ForceWindows(characterization, FORCE_FS, model.info.feature_win if model is not None else 512)
     policy = make_policy(controller, model, windows, table, qs, predictor, calibration)
-    return Chain(nominal, character, problem, Allocator(problem), table, qs, windows, policy)
+    return ControlChain(nominal, characterization, problem, Allocator(problem), table, qs, windows, policy)

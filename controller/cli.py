@@ -1,10 +1,16 @@
-"""``flapinv simulate``: closed-loop runs of the controller chain against the physics plant.
+"""``flapinv simulate``: closed-loop runs of the controller chain against the physics plant;
+``flapinv characterize``: the wing characterization file the bridge flies with.
 
 One scenario and controller writes ``metrics.json``, ``wingbeats.csv``, ``timeseries.npz`` and
 the plots into ``--out``; several (comma lists or ``all``) write one subfolder per run plus
 ``comparison.md``/``comparison.json`` with the command that made them. Bad input (unknown
 scenario, controller or vehicle, a model whose force channels are not the vehicle's, a
 non-finite duration) is a one-line :class:`FlapinvError` (exit 2).
+
+``characterize`` sweeps the nominal wing of ``--vehicle`` through the plant physics over the
+training amplitude range of ``--model`` (the bench-air defaults without one) and writes
+``characterization.json`` (:mod:`flapinv.controller.characterization`) beside the model, or to
+``--out``.
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ import shlex
 from pathlib import Path
 
 from flapinv.atomic import write_text_atomic
-from flapinv.cli.argtypes import finite_float, non_negative_int, output_dir, positive_int
+from flapinv.cli.argtypes import finite_float, non_negative_int, output_dir, output_file, positive_int
 from flapinv.controller.commands import CALIBRATIONS
 from flapinv.errors import FlapinvError
 
@@ -47,6 +53,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="learned policy: calibrate the model's stroke amplitude on the steady templates "
                         "(templates, default) or fly its raw answer (none)")
     p.set_defaults(func=cmd_simulate)
+
+    c = sub.add_parser("characterize", help="sweep the vehicle's wing through the physics and write the "
+                       "characterization the bridge reads")
+    c.add_argument("--model", type=Path, default=None,
+                   help="run directory, export folder or .onnx whose training ranges the sweep covers "
+                        "(default: the bench-air defaults, for the lookup-table bridge)")
+    c.add_argument("--vehicle", default="pair", help="pair (default) or quad")
+    c.add_argument("-o", "--out", type=output_file, default=None,
+                   help="output file (default: characterization.json beside the model; required without --model)")
+    c.set_defaults(func=cmd_characterize)
 
 
 def _names(value: str, allowed: tuple[str, ...], what: str) -> list[str]:
@@ -105,6 +121,30 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         write_text_atomic(args.out / "comparison.json", json.dumps({"command": command, "runs": results},
                                                                     indent=2, sort_keys=True) + "\n")
         print(f"wrote {args.out / 'comparison.md'}")
+    return 0
+
+
+def cmd_characterize(args: argparse.Namespace) -> int:
+    from flapinv.controller.chain import training_ranges
+    from flapinv.controller.characterization import default_path, write_characterization
+    from flapinv.controller.inverse import check_channels, open_model
+    from flapinv.controller.sim.characterize import vehicle_characterization
+    from flapinv.controller.vehicle import FORCE_CHANNELS, FORCE_FS, FORCE_UNITS, vehicle_by_name
+
+    vehicle = vehicle_by_name(args.vehicle)
+    if args.out is None and args.model is None:
+        raise FlapinvError("-o/--out: missing, and there is no --model folder to write characterization.json into; "
+                           "give the output file")
+    model = None
+    if args.model is not None:
+        model = open_model(args.model)
+        check_channels(model.info, FORCE_CHANNELS, FORCE_UNITS, FORCE_FS)
+    out = args.out if args.out is not None else default_path(args.model)
+    wing = vehicle_characterization(vehicle, training_ranges(model))
+    write_characterization(out, wing)
+    lo, hi = wing.lift_range
+    print(f"wrote {out}: {len(wing.amplitudes)} amplitudes, lift {lo * 1e3:.3f}–{hi * 1e3:.3f} mN per wing at "
+          f"{wing.flap_hz:g} Hz, K={wing.bw_k:g} (vehicle {vehicle.name})")
     return 0
 
 

@@ -6,7 +6,7 @@ the commands. Per-wing variables u = (lift L_1鈥_N in N, stroke offset 蠁0_1鈥
 wrench w = (thrust N, roll, pitch, yaw N路m) about the CG (:data:`~flapinv.controller.vehicle.WRENCH_AXES`).
 
 Lift: the characterization's affine mean-wrench model w(L) = w0 + w1路L (force and moment about
-the hinge, unit axes; :meth:`WingCharacter.affine_wrench`), bounded by its lift range. Offset: a
+the hinge, unit axes; :meth:`WingCharacterization.affine_wrench`), bounded by its lift range. Offset: a
 stroke offset rotates the whole wingbeat about the stroke axis, and the unit's physics is
 symmetric about that axis (gravity lies along it), so the mean wrench becomes R_z(蠁0)路w(L)
 exactly (:func:`body_wrench`); the effectiveness linearises it at 蠁0 = 0 and the hover lift,
@@ -27,7 +27,7 @@ import numpy as np
 from flapinv.controller.vehicle import body_wrench_command_axes, unit_wrench_to_body
 
 if TYPE_CHECKING:
-    from flapinv.controller.characterize import WingCharacter
+    from flapinv.controller.characterization import WingCharacterization
     from flapinv.controller.vehicle import VehicleParams
 
 Array = np.ndarray
@@ -60,10 +60,10 @@ def _mean_tilt(vehicle: VehicleParams) -> float:
     return float(np.mean([m.matrix[2, 2] for m in vehicle.mounts]))
 
 
-def vehicle_effectiveness(vehicle: VehicleParams, character: WingCharacter,
+def vehicle_effectiveness(vehicle: VehicleParams, characterization: WingCharacterization,
                           max_offset: float = math.radians(10.0)) -> Effectiveness:
-    """The effectiveness of ``vehicle`` with every wing as ``character`` (see the module docstring)."""
-    w0, w1, _ = character.affine_wrench()
+    """The effectiveness of ``vehicle`` with every wing as ``characterization`` (see the module docstring)."""
+    w0, w1, _ = characterization.affine_wrench()
     n = vehicle.n_wings
     w_hover = w0 + w1 * vehicle.weight / n / _mean_tilt(vehicle)
     z = np.array([0.0, 0.0, 1.0])
@@ -74,7 +74,7 @@ def vehicle_effectiveness(vehicle: VehicleParams, character: WingCharacter,
         offset += body_wrench_command_axes(f0, m0)
         lift_cols.append(body_wrench_command_axes(*unit_wrench_to_body(mount, w1[:3], w1[3:])))
         offset_cols.append(body_wrench_command_axes(*unit_wrench_to_body(mount, dw[:3], dw[3:])))
-    lo, hi = character.lift_range
+    lo, hi = characterization.lift_range
     return Effectiveness(
         matrix=np.stack(lift_cols + offset_cols, axis=1),
         offset=offset,
@@ -84,11 +84,11 @@ def vehicle_effectiveness(vehicle: VehicleParams, character: WingCharacter,
     )
 
 
-def body_wrench(vehicle: VehicleParams, character: WingCharacter, u: Array) -> Array:
+def body_wrench(vehicle: VehicleParams, characterization: WingCharacterization, u: Array) -> Array:
     """The wrench model itself, not linearised: (thrust, roll, pitch, yaw) [4] of the per-wing
     variables ``u`` [2N], each unit's affine wrench w0 + w1路L_i rotated by R_z(蠁0_i) about its
     stroke axis and mapped to the body."""
-    w0, w1, _ = character.affine_wrench()
+    w0, w1, _ = characterization.affine_wrench()
     n = vehicle.n_wings
     u = np.asarray(u, dtype=np.float64)
     total = np.zeros(4)

@@ -2,7 +2,7 @@
 
 A target is one wing's wingbeat-mean lift (N) inside its envelope. Its force window is H samples
 × the four cell channels at the dataset rate, in forward time order, built from the steady
-waveform templates of :mod:`flapinv.controller.characterize`: the two templates whose mean lifts
+waveform templates of :mod:`flapinv.controller.characterization`: the two templates whose mean lifts
 bracket the target are blended linearly (same frequency and K, so the blend is phase-coherent),
 and the blend is shifted by a constant per channel so that its wingbeat mean equals the target's
 mean cell readings exactly (the mean cells interpolated the same way). The window is the
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flapinv.controller.characterize import WingCharacter
+from flapinv.controller.characterization import WingCharacterization
 
 Array = np.ndarray
 
@@ -30,22 +30,22 @@ WINDOW_MEAN_TOLERANCE = 0.01
 
 @dataclass(frozen=True)
 class ForceWindows:
-    """Force windows of ``feature_win`` samples at ``fs`` Hz from one wing character."""
+    """Force windows of ``feature_win`` samples at ``fs`` Hz from one wing characterization."""
 
-    character: WingCharacter
+    characterization: WingCharacterization
     fs: float
     feature_win: int
 
     def target_cells(self, lift: float) -> Array:
         """Mean cell readings [4] (N) of a wing producing mean ``lift`` (N)."""
-        j, lam = self.character.bracket(lift)
-        m = self.character.mean_cells
+        j, lam = self.characterization.bracket(lift)
+        m = self.characterization.mean_cells
         return (1.0 - lam) * m[j] + lam * m[j + 1]
 
     def waveform(self, lift: float) -> Array:
         """One wingbeat [P, 4] (N) at phases k/P whose mean is exactly :meth:`target_cells`."""
-        j, lam = self.character.bracket(lift)
-        w = self.character.cell_waveforms
+        j, lam = self.characterization.bracket(lift)
+        w = self.characterization.cell_waveforms
         blend = (1.0 - lam) * w[j] + lam * w[j + 1]
         return blend + (self.target_cells(lift) - blend.mean(axis=0))
 
@@ -55,7 +55,7 @@ class ForceWindows:
         wave = self.waveform(lift)
         p = wave.shape[0]
         t = t_start + np.arange(self.feature_win) / self.fs
-        phase = np.mod((t - t_beat) * self.character.flap_hz, 1.0) * p
+        phase = np.mod((t - t_beat) * self.characterization.flap_hz, 1.0) * p
         k0 = np.floor(phase).astype(np.int64) % p
         frac = (phase - np.floor(phase))[:, None]
         return ((1.0 - frac) * wave[k0] + frac * wave[(k0 + 1) % p]).astype(np.float32)
@@ -65,9 +65,9 @@ class ForceWindows:
         the same numbers as :meth:`window` per pair, one waveform per wing and one phase grid
         for all starts."""
         starts = np.asarray(starts, dtype=np.float64)
-        p = self.character.cell_waveforms.shape[1]
+        p = self.characterization.cell_waveforms.shape[1]
         t = starts[:, None] + np.arange(self.feature_win) / self.fs
-        phase = np.mod((t - t_beat) * self.character.flap_hz, 1.0) * p
+        phase = np.mod((t - t_beat) * self.characterization.flap_hz, 1.0) * p
         k0 = np.floor(phase).astype(np.int64) % p
         k1 = (k0 + 1) % p
         frac = (phase - np.floor(phase))[..., None]
@@ -78,7 +78,7 @@ class ForceWindows:
 
     def _waveforms(self, lifts: Array) -> Array:
         """:meth:`waveform` of every lift [n, P, 4] (the same arithmetic, brackets in plain floats)."""
-        grid = self.character.lifts
+        grid = self.characterization.lifts
         lo, hi, last = float(grid[0]), float(grid[-1]), len(grid) - 2
         js, lams = [], []
         for lift in lifts:
@@ -88,7 +88,7 @@ class ForceWindows:
             js.append(j)
             lams.append(min(max(float(lam), 0.0), 1.0))
         j, lam = np.asarray(js), np.asarray(lams)[:, None, None]
-        w, m = self.character.cell_waveforms, self.character.mean_cells
+        w, m = self.characterization.cell_waveforms, self.characterization.mean_cells
         blend = (1.0 - lam) * w[j] + lam * w[j + 1]
         target = (1.0 - lam[:, 0]) * m[j] + lam[:, 0] * m[j + 1]
         return blend + (target[:, None, :] - blend.mean(axis=1, keepdims=True))

@@ -38,7 +38,7 @@ import numpy as np
 
 from flapinv.controller.baselines import LookupTable
 from flapinv.controller.calibration import AmplitudeCalibration
-from flapinv.controller.characterize import TrainingRanges
+from flapinv.controller.characterization import TrainingRanges
 from flapinv.controller.commands import CALIBRATIONS, StrokeCommand
 from flapinv.controller.force_windows import ForceWindows
 from flapinv.data.normalize import Normalizer
@@ -372,7 +372,7 @@ class LearnedInverse:
         self.fallback = fallback
         self.phases = np.asarray(self.PHASES, dtype=np.float64)
         self._harmonic = np.exp(-2j * np.pi * self.phases) * 2.0 / len(self.phases)
-        self._shape_gain = first_harmonic_share(windows.character.bw_k)
+        self._shape_gain = first_harmonic_share(windows.characterization.bw_k)
         self.bounds = fallback.bounds
         self.calibration = self._calibrate() if calibration == "templates" else None
         self.predictor = predictor or model.predict
@@ -383,7 +383,7 @@ class LearnedInverse:
     def phase_windows(self, lifts: Array, t_beat: float) -> Array:
         """The batch of force windows [n·J, H, 4] whose predictions land on :attr:`phases`."""
         lag = self.model.info.target_lag / self.windows.fs
-        starts = t_beat + self.phases / self.windows.character.flap_hz - lag
+        starts = t_beat + self.phases / self.windows.characterization.flap_hz - lag
         return self.windows.windows(lifts, starts, t_beat)
 
     def decode(self, pred: Array) -> tuple[Array, Array]:
@@ -393,11 +393,11 @@ class LearnedInverse:
 
     def _calibrate(self) -> AmplitudeCalibration:
         """Run the model on the steady template of every grid amplitude and fit the calibration."""
-        character = self.windows.character
-        lifts = character.lifts
+        characterization = self.windows.characterization
+        lifts = characterization.lifts
         pred = np.asarray(self.model.predict(self.phase_windows(lifts, 0.0)), dtype=np.float64)
         amp, offset = self.decode(pred.reshape(len(lifts), len(self.phases), 3))
-        return AmplitudeCalibration.fit(character.amplitudes, amp, offset)
+        return AmplitudeCalibration.fit(characterization.amplitudes, amp, offset)
 
     def command(self, lifts: Array, offsets: Array, t_beat: float) -> StrokeCommand:
         lifts = np.asarray(lifts, dtype=np.float64)
@@ -410,7 +410,8 @@ class LearnedInverse:
             amp = self.calibration.amplitude(amp)
         amp_c = np.clip(amp, *self.bounds)
         clipped = ~bad & (amp_c != amp)
-        strokes = np.stack([amp_c, np.full(n, self.windows.character.bw_k), np.asarray(offsets, np.float64)], axis=1)
+        bw_k = np.full(n, self.windows.characterization.bw_k)
+        strokes = np.stack([amp_c, bw_k, np.asarray(offsets, np.float64)], axis=1)
         if bad.any():
             table = self.fallback.command(lifts, offsets, t_beat).strokes
             strokes[bad] = table[bad]

@@ -62,6 +62,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help=f"pymavlink URL of the autopilot link (default {DEFAULT_AUTOPILOT}: talk first)")
     br.add_argument("--model", type=Path, default=None, help="run directory, export folder or .onnx (default: lookup table)")
     br.add_argument("--vehicle", default="pair")
+    br.add_argument("--characterization", type=Path, default=None,
+                    help="wing characterization file (flapinv characterize; default: characterization.json "
+                         "beside the model, required without --model)")
     br.add_argument("--duration", type=SECONDS, default=None, help="seconds to run (default: until Ctrl-C)")
     br.add_argument("--heartbeat-timeout", type=SECONDS, default=2.0, help="s without a heartbeat → failsafe")
     br.add_argument("--setpoint-timeout", type=SECONDS, default=0.25, help="s without a setpoint → failsafe")
@@ -130,7 +133,7 @@ def cmd_bridge(args: argparse.Namespace) -> int:
 
     cfg = BridgeConfig(heartbeat_timeout_s=args.heartbeat_timeout, setpoint_timeout_s=args.setpoint_timeout,
                        setpoint_hz=args.setpoint_rate)
-    core = build_bridge(args.model, args.vehicle, cfg)
+    core = build_bridge(args.model, args.vehicle, cfg, args.characterization)
     link = BridgeLink(core, args.autopilot).start()
     print(f"bridge: {args.autopilot}, model {core.model_name}, vehicle {args.vehicle}", flush=True)
     t0 = time.monotonic()

@@ -19,7 +19,7 @@ estimate ATTITUDE_QUATERNION + LOCAL_POSITION_NED (NED/FRD, converted to the con
 - FLAPINV_WRENCH_SETPOINT: a wrench from the autopilot's own attitude loop (HOLD = on the stand).
 
 Every accepted setpoint runs one control step: wrench → allocation → force windows → inverse
-model (:class:`~flapinv.controller.chain.Chain`) → one FLAPINV_WING_KINEMATICS per wing for the
+model (:class:`~flapinv.controller.chain.ControlChain`) → one FLAPINV_WING_KINEMATICS per wing for the
 next wingbeat (first boundary strictly after the setpoint time; boundaries at multiples of
 1/f in autopilot boot time) plus the HIL_ACTUATOR_CONTROLS mirror (per wing w, channels
 4w..4w+3: Φ/π, K, φ0/(π/2), lift / weight; flags bit 0 = lockstep). FLAPINV_BRIDGE_STATUS at
@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 
 from flapinv.controller.attitude import AttitudeController
-from flapinv.controller.chain import Chain
+from flapinv.controller.chain import ControlChain
 from flapinv.controller.commands import StrokeCommand
 from flapinv.errors import FlapinvError
 from flapinv.mavlink_bridge import checks, dialect
@@ -162,7 +162,7 @@ class BridgeCore:
     """One bridge (see the module docstring): ``chain`` of the vehicle, ``config``, and the
     ``model_name``/``model_id`` it reports."""
 
-    def __init__(self, chain: Chain, config: BridgeConfig | None = None, model_name: str = "",
+    def __init__(self, chain: ControlChain, config: BridgeConfig | None = None, model_name: str = "",
                  model_ident: int = 0) -> None:
         self.chain = chain
         self.config = cfg = config or BridgeConfig()

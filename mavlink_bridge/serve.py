@@ -6,7 +6,8 @@ GIL. The numeric libraries are pinned before numpy is imported: one OpenMP/OpenB
 (no pool that spin-waits after each call against the control loop) and onnxruntime sessions
 with one intra/inter-op thread and spinning off (:func:`flapinv.export.onnx_export.make_session`).
 
-Protocol with the parent: arguments in ``argv[1]`` as JSON (``model``, ``vehicle``, ``config``
+Protocol with the parent: arguments in ``argv[1]`` as JSON (``model``, ``vehicle``,
+``characterization`` (file), ``config``
 (:class:`~flapinv.mavlink_bridge.core.BridgeConfig` fields), ``port``, ``rate``, ``profile``);
 one line ``ready`` on stdout once the bridge listens; the bridge serves until stdin closes, then
 prints one JSON line: the bridge's counters and final state, garbage collections (count,
@@ -70,7 +71,7 @@ def instrument(core: Any) -> dict[str, list[float]]:
     if hasattr(policy, "predictor"):
         policy.predictor = _timed(policy.predictor, t["inference"])
         windows = policy.windows
-        policy.windows = type("TimedWindows", (), {"character": windows.character, "fs": windows.fs,
+        policy.windows = type("TimedWindows", (), {"characterization": windows.characterization, "fs": windows.fs,
                                                    "windows": staticmethod(_timed(windows.windows, t["windows"]))})()
     core._emit_command = _timed(core._emit_command, t["packing"])
     core._control = _timed(core._control, t["control"])
@@ -110,7 +111,8 @@ def serve(spec: dict[str, Any]) -> dict[str, Any]:
     from flapinv.mavlink_bridge.link import BridgeLink
 
     model = Path(spec["model"]) if spec.get("model") else None
-    core = build_bridge(model, spec["vehicle"], BridgeConfig(**spec["config"]))
+    wing = Path(spec["characterization"]) if spec.get("characterization") else None
+    core = build_bridge(model, spec["vehicle"], BridgeConfig(**spec["config"]), wing)
     stages = instrument(core) if spec.get("profile") else None
     link = BridgeLink(core, f"udpin:127.0.0.1:{int(spec['port'])}", rate=float(spec["rate"]))
     link.start()

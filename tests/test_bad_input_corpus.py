@@ -276,6 +276,10 @@ class World:
         self.bad_resumes = self._resume_runs()
         self.bad_reports = self._bad_exports()
         self.bad_fixtures = self._bad_fixtures()
+        self.bad_wings = self._bad_characterizations()
+        self.lonely_model = w / "lonely" / "model.onnx"  # an ONNX model with no characterization.json beside it
+        self.lonely_model.parent.mkdir()
+        shutil.copy(good_onnx, self.lonely_model)
         self.latin1_header = self._latin1_header()
         self.not_a_db = w / "notes.db"
         self.not_a_db.write_text("these are notes, not an SQLite database\n")
@@ -384,11 +388,42 @@ class World:
         for name, (obj, needle) in variants.items():
             root = self.root / "variants" / f"fixture-{name}"
             root.mkdir(parents=True)
-            for f in ("session.tlog", "golden.json.gz", "model.onnx"):
+            for f in ("session.tlog", "golden.json.gz", "model.onnx", "characterization.json"):
                 os.symlink(HOVER / f, root / f)
             data = '{"format": "caf\xe9"}'.encode("latin-1") if obj is None else json.dumps(obj).encode()
             (root / "fixture.json").write_bytes(data)
             out[name] = (root, needle)
+        return out
+
+    def _bad_characterizations(self) -> dict[str, tuple[Path, str]]:
+        """Damaged copies of the hover fixture's ``characterization.json``, and the field each must name."""
+        import json
+
+        good = json.loads((HOVER / "characterization.json").read_text())
+        out = {}
+        ragged = [row[:-1] if i == 3 else row for i, row in enumerate(good["cell_waveforms"][0])]
+        variants = {
+            "not-json": ("{flap_hz: 12", "corrupt"),
+            "list": ([good], "the file"),
+            "no-wrench": ({k: v for k, v in good.items() if k != "unit_wrench"}, "unit_wrench"),
+            "format": (dict(good, format="flapinv-wing-characterization/0"), "format"),
+            "wrench-rows": (dict(good, unit_wrench=[r[:5] for r in good["unit_wrench"]]), "unit_wrench"),
+            "ragged": (dict(good, cell_waveforms=[ragged, *good["cell_waveforms"][1:]]), "cell_waveforms"),
+            "lift-falls": (dict(good, unit_wrench=good["unit_wrench"][::-1]), "unit_wrench"),
+            "other-frequency": (dict(good, flap_hz=13.0), "flap_hz"),
+            "other-amplitudes": (dict(good, amplitudes=[a * 0.9 for a in good["amplitudes"]]), "amplitudes"),
+            "wing-string": (dict(good, wing=dict(good["wing"], rod_mass="light")), "wing.rod_mass"),
+        }
+        for name, (obj, needle) in variants.items():
+            path = self.root / "characterizations" / f"{name}.json"
+            path.parent.mkdir(exist_ok=True)
+            path.write_text(obj if isinstance(obj, str) else json.dumps(obj))
+            out[name] = (path, needle)
+        fixture = self.root / "variants" / "fixture-no-characterization"
+        fixture.mkdir(parents=True)
+        for f in ("session.tlog", "golden.json.gz", "model.onnx", "fixture.json"):
+            os.symlink(HOVER / f, fixture / f)
+        self.fixture_without_wing = fixture
         return out
 
     def _latin1_header(self) -> Path:
@@ -430,6 +465,7 @@ def build_cases(w: World) -> list[Case]:
         (["autopilot-sim", "--tlog"], []),
         (["autopilot-sim", "--summary"], []),
         (["hil", "replay", S(HOVER), "--summary"], []),
+        (["characterize", "-o"], []),
     ]
     dangling = S(w.root / "dangling")
     for argv, _ in dir_outputs + file_outputs:
@@ -462,6 +498,10 @@ def build_cases(w: World) -> list[Case]:
         add("json", ["firmware", "run", S(bad), "--target", "host", "--events", "2"], needle)
     for bad, needle in w.bad_fixtures.values():
         add("json", ["hil", "replay", S(bad), "--lockstep"], needle)
+    for bad, needle in w.bad_wings.values():  # wing characterizations, with and without a model
+        add("json", ["bridge", "--model", S(HOVER / "model.onnx"), "--characterization", S(bad), "--duration", "0.1"],
+            S(bad), needle)
+        add("json", ["bridge", "--characterization", S(bad), "--duration", "0.1"], S(bad), needle)
 
     # --- corrupt ONNX files given to --model
     for name, path in w.onnx.items():
@@ -547,6 +587,7 @@ def build_cases(w: World) -> list[Case]:
         (["autopilot-sim", "--mode", "rate"], "rate"),
         (["autopilot-sim", "--vehicle", "hexa"], "hexa"),
         (["bridge", "--vehicle", "hexa", "--duration", "0.1"], "hexa"),
+        (["characterize", "--vehicle", "hexa", "-o", S(w.root / "never.json")], "hexa"),
         (["firmware", "build", export, "--target", "cortex-m0", "-o", never], "cortex-m0"),
         (["firmware", "build", export, "--target", "host", "--s8-kernel", "turbo", "-o", never], "turbo"),
         (["benchmark", "--dataset", "bench-air", "--models", "gpt", "--out", never, "--results", never], "gpt"),
@@ -576,6 +617,13 @@ def build_cases(w: World) -> list[Case]:
     add("missing", ["simulate", "--model", missing, "--out", S(w.root / "never")], missing)
     add("missing", ["bridge", "--model", missing, "--duration", "0.1"], missing)
     add("missing", ["hil", "replay", missing], missing)
+    add("missing", ["hil", "replay", S(w.fixture_without_wing), "--lockstep"], "characterization.json")
+    add("missing", ["bridge", "--duration", "0.1"], "--characterization", "flapinv characterize")
+    add("missing", ["bridge", "--model", S(w.lonely_model), "--duration", "0.1"],
+        S(w.lonely_model.parent / "characterization.json"), "flapinv characterize")
+    add("missing", ["bridge", "--characterization", missing, "--duration", "0.1"], missing)
+    add("missing", ["characterize", "--model", missing], missing)
+    add("missing", ["characterize"], "-o/--out")
     add("missing", ["data", "info", missing], missing)
     add("missing", ["sweep", missing, "--trials", "1", "--out", S(w.root / "never")], missing)
     return cases

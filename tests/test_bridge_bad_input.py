@@ -44,6 +44,7 @@ from flapinv.mavlink_bridge.link import BridgeLink
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "hil_fixtures"
 MODEL = FIXTURES / "hover" / "model.onnx"
+WING = FIXTURES / "hover" / "characterization.json"  # the same nominal wing and amplitude range without a model
 NAN, INF = math.nan, math.inf
 F32_MAX, F32_TINY = 3.4028235e38, 1.1754944e-38
 FLOATS = (NAN, INF, -INF, 0.0, F32_MAX, -F32_MAX, F32_TINY)
@@ -375,7 +376,7 @@ def test_cli_bridge_survives_a_zero_quaternion_and_shows_the_counter(tmp_path: P
     """The issue's reproduction: rc 2 after one ATTITUDE_QUATERNION q = 0 and a setpoint."""
     port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "flapinv", "bridge", "--autopilot", f"udpin:127.0.0.1:{port}",
-                             "--duration", "120"], stdout=subprocess.PIPE,
+                             "--duration", "120", "--characterization", str(WING)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     ap = Autopilot(port)
     try:
@@ -424,7 +425,7 @@ def _lockstep_tick(core: Any, t_us: int, boot_ms: int) -> None:
 
 
 def test_system_time_at_uint32_max_never_moves_the_clock_even_as_first_sample() -> None:
-    core = build_bridge(None, "pair", dataclasses.replace(CONFIG, lockstep=True))
+    core = build_bridge(None, "pair", dataclasses.replace(CONFIG, lockstep=True), WING)
     boot0 = 10_000  # autopilot boot time (ms) at core time 0
     _feed(core, "SYSTEM_TIME", good_fields("SYSTEM_TIME", U32_MAX), 0)  # bad, and nothing to judge it by
     for i in range(1, 40):
@@ -447,7 +448,7 @@ def _answered_setpoints(core: Any) -> list[int]:
 
 
 def test_a_failing_control_step_enters_the_failsafe_and_the_next_setpoint_recovers() -> None:
-    core = build_bridge(None, "pair", dataclasses.replace(CONFIG, lockstep=True))
+    core = build_bridge(None, "pair", dataclasses.replace(CONFIG, lockstep=True), WING)
     _lockstep_tick(core, 0, 0)
     assert core.state == ACTIVE and _answered_setpoints(core) == [0, 0]
     real = core.chain.allocate_and_command

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from flapinv.controller.calibration import AmplitudeCalibration
-from flapinv.controller.chain import build_chain
-from flapinv.controller.characterize import TrainingRanges
+from flapinv.controller.characterization import TrainingRanges
 from flapinv.controller.inverse import LearnedInverse
+from flapinv.controller.sim.characterize import swept_chain
 from flapinv.errors import FlapinvError
 
 DEG = math.pi / 180.0
@@ -63,9 +63,9 @@ class _Model:
         self.info = ModelInfo(kind="test", source="test", force_channels=("F1", "F2", "F3", "F4"),
                               force_units=("N",) * 4, fs=5000.0, feature_win=512, target_lag=0, dataset="t",
                               ranges=TrainingRanges((30 * DEG, 60 * DEG), (5.0, 20.0), (0.01, 1.0), offsets))
-        self.character = chain.character
+        self.characterization = chain.characterization
         self.bias = 0.02
-        self.queue = [chain.character.lifts]
+        self.queue = [chain.characterization.lifts]
 
     def predict(self, windows: np.ndarray) -> np.ndarray:
         from flapinv.sim.kinematics import berman_wang_angle
@@ -73,23 +73,24 @@ class _Model:
         lifts = self.queue.pop(0)
         phases = np.asarray(LearnedInverse.PHASES)
         assert len(windows) == len(phases) * len(lifts)
-        amp = 0.5 * np.interp(lifts, self.character.lifts, self.character.amplitudes) + 0.3
+        amp = 0.5 * np.interp(lifts, self.characterization.lifts, self.characterization.amplitudes) + 0.3
         out = np.zeros((len(lifts), len(phases), 3))
-        out[:, :, 0] = berman_wang_angle(phases[None, :] - 0.1, 1.0, self.character.bw_k, amp[:, None]) + self.bias
+        bw_k = self.characterization.bw_k
+        out[:, :, 0] = berman_wang_angle(phases[None, :] - 0.1, 1.0, bw_k, amp[:, None]) + self.bias
         return out.reshape(-1, 3)
 
 
 @pytest.mark.parametrize("offsets", [(0.0, 0.0), (-0.17, 0.17)])
 def test_the_calibrated_policy_commands_the_template_amplitude_and_the_allocated_offset(offsets) -> None:
-    chain = build_chain("pair", "lookup")
+    chain = swept_chain("pair", "lookup")
     model = _Model(chain, offsets)
     policy = LearnedInverse(model, chain.windows, chain.table)
     raw = LearnedInverse(model, chain.windows, chain.table, calibration="none")
-    lifts = 0.5 * (chain.character.lifts[[2, 5]] + chain.character.lifts[[3, 6]])
+    lifts = 0.5 * (chain.characterization.lifts[[2, 5]] + chain.characterization.lifts[[3, 6]])
     allocated = np.array([0.05, -0.03])
     model.queue += [lifts, lifts]
     cmd = policy.command(lifts, allocated, 0.0)
-    amps = np.interp(lifts, chain.character.lifts, chain.character.amplitudes)
+    amps = np.interp(lifts, chain.characterization.lifts, chain.characterization.amplitudes)
     np.testing.assert_allclose(cmd.strokes[:, 0], amps, atol=1e-9)
     np.testing.assert_allclose(cmd.strokes[:, 0], chain.table.command(lifts, allocated, 0.0).strokes[:, 0], atol=1e-9)
     np.testing.assert_allclose(cmd.strokes[:, 2], allocated, atol=1e-12)
@@ -100,7 +101,7 @@ def test_the_calibrated_policy_commands_the_template_amplitude_and_the_allocated
 
 
 def test_an_unknown_calibration_is_refused() -> None:
-    chain = build_chain("pair", "lookup")
+    chain = swept_chain("pair", "lookup")
     with pytest.raises(FlapinvError, match="templates, none"):
         LearnedInverse(_Model(chain, (0.0, 0.0)), chain.windows, chain.table, calibration="linear")
     model = _Model(chain, (0.0, 0.0))

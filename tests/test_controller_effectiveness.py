@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flapinv.controller.characterize import WingCharacter
+from flapinv.controller.characterization import WingCharacterization
 from flapinv.controller.effectiveness import body_wrench, vehicle_effectiveness
 from flapinv.controller.vehicle import VehicleParams, pair_vehicle, quad_vehicle
 
 
-def synthetic_characterization(seed: int = 0) -> WingCharacter:
+def synthetic_characterization(seed: int = 0) -> WingCharacterization:
     """A wing whose mean unit wrench is affine in the lift with every component nonzero (so that
     every column of the effectiveness is exercised), lifts 0.5–3 mN."""
     rng = np.random.default_rng(seed)
@@ -21,9 +21,8 @@ def synthetic_characterization(seed: int = 0) -> WingCharacter:
     w1[2] = 1.0
     wrench = w0 + lifts[:, None] * w1
     g = lifts.size
-    return WingCharacter(flap_hz=12.0, bw_k=0.5, amplitudes=np.linspace(0.5, 1.0, g), unit_wrench=wrench,
-                         mean_cells=np.zeros((g, 4)), cell_waveforms=np.zeros((g, 8, 4)),
-                         angle_waveforms=np.zeros((g, 8, 3)))
+    return WingCharacterization(flap_hz=12.0, bw_k=0.5, amplitudes=np.linspace(0.5, 1.0, g), unit_wrench=wrench,
+                         mean_cells=np.zeros((g, 4)), cell_waveforms=np.zeros((g, 8, 4)))
 
 
 @pytest.mark.parametrize("vehicle", [pair_vehicle(), quad_vehicle()], ids=["pair", "quad"])

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from flapinv.controller.allocation import Allocator, c_solver, daqp_solver
-from flapinv.controller.chain import build_chain
 from flapinv.controller.force_windows import ForceWindows
 from flapinv.controller.inverse import open_model
+from flapinv.controller.sim.characterize import swept_chain
 
 FIXTURE_MODEL = Path(__file__).resolve().parents[1] / "hil_fixtures" / "hover" / "model.onnx"
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
@@ -54,7 +54,7 @@ def _commands(weight: float, n: int, seed: int) -> list[np.ndarray]:
 @needs_gcc
 @pytest.mark.parametrize("vehicle", ["pair", "quad"])
 def test_generated_c_allocator_equals_the_casadi_reference_on_every_solve(vehicle: str) -> None:
-    chain = build_chain(vehicle, "lookup")
+    chain = swept_chain(vehicle, "lookup")
     compared = Compared()
     checked, reference = Allocator(chain.problem, compared), Allocator(chain.problem, daqp_solver)
     levels = set()
@@ -71,7 +71,7 @@ def test_generated_c_allocator_equals_the_casadi_reference_on_every_solve(vehicl
 @needs_gcc
 @pytest.mark.parametrize("vehicle", ["pair", "quad"])
 def test_the_default_allocator_solves_in_c_and_matches_the_python_reference_on_every_solve(vehicle: str) -> None:
-    chain = build_chain(vehicle, "lookup")
+    chain = swept_chain(vehicle, "lookup")
     fast, reference = Allocator(chain.problem), Allocator(chain.problem, daqp_solver)
     assert fast.backend.startswith("generated C") and "checks in C" in fast.backend
     assert chain.allocator.backend == fast.backend
@@ -90,7 +90,7 @@ def test_the_default_allocator_solves_in_c_and_matches_the_python_reference_on_e
 
 @needs_gcc
 def test_the_c_checks_catch_an_answer_outside_the_bounds() -> None:
-    chain = build_chain("pair", "lookup")
+    chain = swept_chain("pair", "lookup")
     alloc = Allocator(chain.problem)
     alloc._step._prob.tol_bound = -1.0  # every answer now "violates" the bounds by more than the tolerance
     res = alloc.solve(np.array([chain.vehicle.weight, 0.0, 0.0, 0.0]))
@@ -98,13 +98,13 @@ def test_the_c_checks_catch_an_answer_outside_the_bounds() -> None:
 
 
 def test_batched_force_windows_equal_the_single_windows_bit_for_bit() -> None:
-    chain = build_chain("pair", "lookup")
+    chain = swept_chain("pair", "lookup")
     rng = np.random.default_rng(2)
-    lo, hi = chain.character.lift_range
+    lo, hi = chain.characterization.lift_range
     for h in (28, 512):
-        fw = ForceWindows(chain.character, chain.windows.fs, h)
+        fw = ForceWindows(chain.characterization, chain.windows.fs, h)
         for k in range(40):
-            lifts = chain.character.lifts[rng.integers(0, len(chain.character.lifts), 2)] if k % 5 == 0 \
+            lifts = chain.characterization.lifts[rng.integers(0, len(chain.characterization.lifts), 2)] if k % 5 == 0 \
                 else rng.uniform(lo * 0.9, hi * 1.1, 2)
             starts, t_beat = rng.uniform(0.0, 30.0, 2), float(rng.uniform(0.0, 30.0))
             single = np.stack([fw.window(float(lift), float(s), t_beat) for lift in lifts for s in starts])

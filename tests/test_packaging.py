@@ -16,3 +16,29 @@ def test_every_package_folder_is_listed_under_the_flapinv_namespace() -> None:
             found.add(".".join((pkg, *init.parent.relative_to(ROOT / folder).parts)))
     assert found == set(setup["packages"]), found ^ set(setup["packages"])
     assert all(p == "flapinv" or p.startswith("flapinv.") for p in found)
+
+
+def _imports(path: Path) -> set[str]:
+    """Every module a Python file imports (top level or inside functions)."""
+    import ast
+
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+    return names
+
+
+def test_flight_code_never_imports_the_offline_rig() -> None:
+    """What would run on the vehicle (controller/ and mavlink_bridge/ outside their sim/ and hil/
+    rigs and CLIs) imports neither the physics plant's rig nor the HIL rig: the bridge reads the
+    wing characterization from its file instead of sweeping the plant at start-up."""
+    rigs = ("flapinv.controller.sim", "flapinv.mavlink_bridge.hil")
+    flight = [p for folder in ("controller", "mavlink_bridge") for p in sorted((ROOT / folder).glob("*.py"))
+              if p.name != "cli.py"]
+    assert len(flight) > 15
+    bad = {f"{p.relative_to(ROOT)}: {name}" for p in flight for name in _imports(p)
+           if any(name == r or name.startswith(r + ".") for r in rigs)}
+    assert not bad, sorted(bad)

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from flapinv.controller.allocation import vehicle_problem
-from flapinv.controller.characterize import TrainingRanges, vehicle_character
+from flapinv.controller.characterization import TrainingRanges
+from flapinv.controller.sim.characterize import vehicle_characterization
 from flapinv.controller.vehicle import VEHICLES, vehicle_by_name
 from flapinv.errors import FlapinvError
 from flapinv.sim import bench_air as ba
@@ -31,9 +32,9 @@ def test_the_vehicles_fly_inside_the_control_data() -> None:
     for name in VEHICLES:
         vehicle = vehicle_by_name(name)
         assert cfg.freq_hz[0] < vehicle.flap_hz < cfg.freq_hz[1] and cfg.bw_k[0] < vehicle.bw_k < cfg.bw_k[1]
-        character = vehicle_character(vehicle, ranges)
-        assert cfg.stroke_amplitude == (character.amplitudes[0], character.amplitudes[-1])
-        problem = vehicle_problem(vehicle, character)
+        characterization = vehicle_characterization(vehicle, ranges)
+        assert cfg.stroke_amplitude == (characterization.amplitudes[0], characterization.amplitudes[-1])
+        problem = vehicle_problem(vehicle, characterization)
         n = vehicle.n_wings
         assert cfg.stroke_offset[0] <= problem.lower[n:].min() and problem.upper[n:].max() <= cfg.stroke_offset[1]
 

@@ -52,10 +52,10 @@ import numpy as np
 from flapinv.atomic import write_text_atomic
 from flapinv.controller.allocation import Allocator
 from flapinv.controller.attitude import AttitudeController, euler_to_quat
-from flapinv.controller.chain import build_chain
-from flapinv.controller.characterize import envelope_summary
+from flapinv.controller.characterization import envelope_summary
 from flapinv.controller.commands import StrokePolicy
 from flapinv.controller.inverse import OnnxInverse, TorchInverse
+from flapinv.controller.sim.characterize import swept_chain
 from flapinv.controller.sim.plant import (
     Plant,
     make_context,
@@ -156,8 +156,8 @@ def run(opts: SimOptions, model: TorchInverse | OnnxInverse | None = None,
         raise FlapinvError(f"--duration {opts.duration!r}: must be a number of seconds in (0, 600]")
     nominal = vehicle_by_name(opts.vehicle)
     vehicle = nominal.with_wing_spread(opts.seed, opts.wing_spread)
-    chain = build_chain(opts.vehicle, opts.controller, model, predictor, opts.calibration)
-    character, problem, allocator, pol = chain.character, chain.problem, chain.allocator, chain.policy
+    chain = swept_chain(opts.vehicle, opts.controller, model, predictor, opts.calibration)
+    characterization, problem, allocator, pol = chain.characterization, chain.problem, chain.allocator, chain.policy
     plant = Plant(vehicle, opts.steps_per_beat)
     period = 1.0 / vehicle.flap_hz
     attitude = AttitudeController(nominal, period, actuated=problem.actuated)
@@ -251,7 +251,7 @@ def run(opts: SimOptions, model: TorchInverse | OnnxInverse | None = None,
 
     beats = {k: np.stack(v) for k, v in recs.items() if v}
     ser = {k: np.concatenate(v) for k, v in series.items()}
-    metrics = _metrics(opts, scenario, vehicle, problem, allocator, pol, beats, ser, character,
+    metrics = _metrics(opts, scenario, vehicle, problem, allocator, pol, beats, ser, characterization,
                        duration, (n_spin + n_run) * period, loop_s, setup_s, model)
     metrics["stand_trim_factors"] = [float(v) for v in trim]
     return SimResult(metrics, beats, ser)
@@ -262,7 +262,7 @@ def _rms(a: Array, axis: int = 0) -> Array:
 
 
 def _metrics(opts: SimOptions, scenario, vehicle, problem, allocator: Allocator, policy: StrokePolicy,
-             beats: dict[str, Array], series: dict[str, Array], character, duration: float,
+             beats: dict[str, Array], series: dict[str, Array], characterization, duration: float,
              sim_s: float, loop_s: float, setup_s: float, model) -> dict[str, Any]:
     scale = np.asarray(problem.axis_scale)
     err = beats["achieved"] - beats["command"]
@@ -324,7 +324,7 @@ def _metrics(opts: SimOptions, scenario, vehicle, problem, allocator: Allocator,
         "duration_s": duration,
         "wingbeats": len(beats["t"]),
         "flap_hz": vehicle.flap_hz,
-        "envelope": envelope_summary(character),
+        "envelope": envelope_summary(characterization),
         "wrench": {"tracking_error": tracking, "axes": per_axis},
         "attitude": {
             "rms_deg": dict(zip(("roll", "pitch", "yaw"), map(float, np.degrees(_rms(att_err))))),

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from flapinv.controller.attitude import AttitudeController, euler_to_quat
-from flapinv.controller.chain import build_chain
+from flapinv.controller.sim.characterize import swept_chain
 from flapinv.controller.sim.plant import (
     Plant,
     make_context,
@@ -96,7 +96,7 @@ class AutopilotSim:
         self.mod = dialect.load()
         self.mav = dialect.mavlink(cfg.system, cfg.component)
         self.parser = dialect.mavlink(cfg.system, cfg.component)
-        chain = build_chain(cfg.vehicle, "lookup")
+        chain = swept_chain(cfg.vehicle, "lookup")
         self.nominal = chain.vehicle
         self.vehicle = self.nominal.with_wing_spread(cfg.seed, cfg.wing_spread)
         self.plant = Plant(self.vehicle, cfg.steps_per_beat)
@@ -115,7 +115,7 @@ class AutopilotSim:
         self.x = self.plant.initial_state()
         self.step_i = 0
         n = self.vehicle.n_wings
-        self.bw_k = chain.character.bw_k
+        self.bw_k = chain.characterization.bw_k
         self.current = np.tile([0.0, self.bw_k, 0.0], (n, 1))
         self.pending: dict[int, dict[int, Array]] = {}
         self.recent: deque[Array] = deque()

@@ -7,6 +7,8 @@ One folder per fixture (format documented in ``hil_fixtures/README.md``):
   time) + raw MAVLink 2 packet; readable by ``pymavlink.mavutil`` with the flapinv dialect.
 - ``golden.json.gz``: the bridge's outputs as decoded fields, ``{"outputs": [{"t_us", "type",
   "fields"}, ...]}`` in send order (gzip with a zero mtime, so regeneration is byte-identical).
+- ``characterization.json``: the wing characterization the bridge read
+  (:mod:`flapinv.controller.characterization`), so a replay builds the same chain without the plant.
 - ``fixture.json``: scenario, setpoint mode, rates, vehicle, bridge and autopilot configs, the
   model file (``model`` relative to the fixture folder) and its sha256, the comparison
   tolerances and the command that regenerates the fixture.
@@ -35,6 +37,7 @@ FORMAT = "flapinv-hil-fixture/1"
 FLOAT_ABS_TOL = 1e-5
 FLOAT_REL_TOL = 1e-4
 SESSION, GOLDEN, META = "session.tlog", "golden.json.gz", "fixture.json"
+CHARACTERIZATION = "characterization.json"  # the wing characterization the bridge flew with
 
 
 def decode_fields(msg: Any) -> dict[str, Any]:
@@ -97,6 +100,10 @@ class Fixture:
     def model(self) -> Path:
         return self.root / self.meta["model"]
 
+    @property
+    def characterization(self) -> Path:
+        return self.root / CHARACTERIZATION
+
     def check_model(self) -> None:
         if sha256_file(self.model) != self.meta["model_sha256"]:
             raise FlapinvError(f"{self.model}: sha256 differs from {self.root / META}; regenerate the fixture")
@@ -120,7 +127,7 @@ def open_fixture(path: Path) -> Fixture:
     meta = schema.read_json(meta_path, "fixture description", FIX, META_SPEC)
     if meta.get("format") != FORMAT:
         raise FlapinvError(f"{meta_path}: format {meta.get('format')!r}, expected {FORMAT!r}")
-    for name in (SESSION, GOLDEN, meta.get("model", "model.onnx")):
+    for name in (SESSION, GOLDEN, CHARACTERIZATION, meta.get("model", "model.onnx")):
         if not (root / name).is_file():
             raise FlapinvError(f"{root / name}: missing from the fixture; regenerate it (hil_fixtures/regenerate.sh)")
     return Fixture(root, meta)

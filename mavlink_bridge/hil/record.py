@@ -2,7 +2,8 @@
 
 The simulated autopilot (plant in the loop) and a bridge with the given model run on one
 simulated clock (:func:`~flapinv.mavlink_bridge.hil.session.record`); the fixture folder gets the
-session tlog, the golden outputs, a copy of the model and ``fixture.json``
+session tlog, the golden outputs, a copy of the model, the wing characterization the bridge
+read (swept here, through the plant) and ``fixture.json``
 (:mod:`~flapinv.mavlink_bridge.hil.fixture`). Built with :func:`~flapinv.atomic.atomic_dir` (renamed into place), so
 a failed recording leaves the old fixture untouched. Same inputs → byte-identical files. The
 output is checked before anything is written (:func:`check_out`): only a new path, an empty
@@ -20,13 +21,18 @@ from typing import Any
 from tqdm import tqdm
 
 from flapinv.atomic import atomic_dir, check_output_path
+from flapinv.controller.chain import training_ranges
+from flapinv.controller.characterization import write_characterization
 from flapinv.controller.inverse import open_model
+from flapinv.controller.sim.characterize import vehicle_characterization
+from flapinv.controller.vehicle import vehicle_by_name
 from flapinv.digest import sha256_file
 from flapinv.errors import FlapinvError
 from flapinv.mavlink_bridge.assemble import build_bridge
 from flapinv.mavlink_bridge.core import BridgeConfig
 from flapinv.mavlink_bridge.hil.autopilot import AutopilotConfig, AutopilotSim
 from flapinv.mavlink_bridge.hil.fixture import (
+    CHARACTERIZATION,
     FLOAT_ABS_TOL,
     FLOAT_REL_TOL,
     GOLDEN,
@@ -68,7 +74,9 @@ def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: B
         model = model / "model_fp32.onnx"
     if model.suffix != ".onnx" or not model.is_file():
         raise FlapinvError(f"{model}: a fixture needs an ONNX model file or export folder (flapinv-export)")
-    open_model(model).load()  # a corrupt or foreign model: refused naming the user's file, nothing made yet
+    loaded = open_model(model)
+    loaded.load()  # a corrupt or foreign model: refused naming the user's file, nothing made yet
+    wing = vehicle_characterization(vehicle_by_name(autopilot.vehicle), training_ranges(loaded))
     bridge_cfg = dataclasses.replace(bridge or BridgeConfig(), lockstep=True,
                                      autopilot_system=autopilot.system, autopilot_component=autopilot.component,
                                      system=autopilot.bridge_system, component=autopilot.bridge_component,
@@ -81,7 +89,8 @@ def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: B
             raise FlapinvError(f"--out {out}: cannot create the fixture folder ({exc.strerror}); "
                                "choose a writable folder") from None
         shutil.copy(model, tmp / MODEL_FILE)
-        core = build_bridge(tmp / MODEL_FILE, autopilot.vehicle, bridge_cfg)
+        write_characterization(tmp / CHARACTERIZATION, wing)
+        core = build_bridge(tmp / MODEL_FILE, autopilot.vehicle, bridge_cfg, tmp / CHARACTERIZATION)
         tlog = TlogWriter(tmp / SESSION)
         bar = tqdm(total=100, desc=f"record {out.name}", unit="%", disable=not progress, leave=False)
 

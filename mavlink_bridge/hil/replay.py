@@ -139,7 +139,7 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
     exact = not injection.active and not opts.types and start_us == 0
     golden = [g for g in golden if g["t_us"] <= end_us]
     if opts.lockstep:
-        bridge = build_bridge(model, vehicle, config)
+        bridge = build_bridge(model, vehicle, config, fixture.characterization)
         t0 = time.perf_counter()
         outputs = replay_lockstep(fed, bridge, end_us, opts.rate, start_us)
         wall = time.perf_counter() - t0
@@ -153,7 +153,8 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
                                     rel_tol=fixture.meta["tolerance"]["rel"])
             summary["golden"] = {"compared": len(golden), "differences": diffs}
     else:
-        decoded, latency, missing, late, child, wall = _realtime(model, vehicle, config, fed, start_us, opts)
+        decoded, latency, missing, late, child, wall = _realtime(model, vehicle, config, fed, start_us, opts,
+                                                                       fixture.characterization)
         summary = _summary(fixture, child.pop("bridge"), child.pop("state"), [d for _, d in decoded], packets,
                            wall, (end_us - start_us) / 1e6, opts, injection)
         summary["latency_ms"] = {"n": len(latency), "p50": _pct(latency, 50), "p99": _pct(latency, 99),
@@ -278,8 +279,9 @@ def _stop_bridge(proc: subprocess.Popen, timeout_s: float = 60.0) -> dict[str, A
 
 
 def _realtime(model: Path | None, vehicle: str, config: BridgeConfig, fed: list[tuple[int, bytes]],
-              start_us: int, opts: ReplayOptions) -> tuple[list[tuple[float, dict[str, Any]]], list[float], int,
-                                                             int, dict[str, Any], float]:
+              start_us: int, opts: ReplayOptions,
+              characterization: Path) -> tuple[list[tuple[float, dict[str, Any]]], list[float], int, int,
+                                               dict[str, Any], float]:
     """Send ``fed`` to a bridge process over UDP at fixture time / rate; returns (decoded outputs
     with their arrival time, latencies ms, setpoints without a complete command, late commands,
     the bridge process's summary, wall seconds). Arrival times are the kernel's receive stamps
@@ -292,7 +294,8 @@ def _realtime(model: Path | None, vehicle: str, config: BridgeConfig, fed: list[
     n_wings = vehicle_by_name(vehicle).n_wings
     if model is not None:
         open_model(model)  # a bad model path is this process's one-line error, before any process starts
-    spec = {"model": str(model) if model is not None else None, "vehicle": vehicle, "config": asdict(config),
+    spec = {"model": str(model) if model is not None else None, "vehicle": vehicle,
+            "characterization": str(characterization), "config": asdict(config),
             "port": port, "rate": rate, "profile": opts.profile}
     proc = _start_bridge(spec)
     arrivals: list[tuple[float, bytes]] = []
