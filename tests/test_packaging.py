@@ -42,3 +42,25 @@ def test_flight_code_never_imports_the_offline_rig() -> None:
     bad = {f"{p.relative_to(ROOT)}: {name}" for p in flight for name in _imports(p)
            if any(name == r or name.startswith(r + ".") for r in rigs)}
     assert not bad, sorted(bad)
+
+
+def test_the_lock_pins_every_declared_dependency_within_its_range() -> None:
+    """requirements.lock (scripts/lock.py) holds one exact pin per package, and every dependency of
+    pyproject.toml (the test extra included) is pinned at a version its specifier allows."""
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    lines = [ln for ln in (ROOT / "requirements.lock").read_text().splitlines() if ln and not ln.startswith("#")]
+    pins = {}
+    for line in lines:
+        name, _, version = line.partition("==")
+        assert version and canonicalize_name(name) not in pins, line
+        pins[canonicalize_name(name)] = version
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    declared = [*project["dependencies"], *project["optional-dependencies"]["test"]]
+    for text in declared:
+        req = Requirement(text)
+        version = pins.get(canonicalize_name(req.name))
+        assert version is not None, f"{req.name} is not in requirements.lock; run scripts/lock.py"
+        assert req.specifier.contains(version, prereleases=True), (text, version)
+    assert pins["torch"] == "2.13.0"
