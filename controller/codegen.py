@@ -23,10 +23,14 @@ import casadi as ca
 import numpy as np
 
 from flapinv.errors import FlapinvError
+from flapinv.export.c_harness import WARN_FLAGS
 
 Array = np.ndarray
+OWN_C_FLAGS = (*WARN_FLAGS, "-O2")
+"""Flags of the C written here (the checked step, the timing harness): the exported kernel's warning set."""
 
 HARNESS_C = r"""
+#define _POSIX_C_SOURCE 199309L /* clock_gettime under -std=c99 */
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
@@ -276,23 +280,43 @@ def load_library(n_vars: int) -> ctypes.PyDLL:
                         .replace("QP3", solver_name(n_vars, 3)).replace("STEP", step_name(n_vars)))
         # the library links (rpath) against this interpreter's CasADi/DAQP: key the cache on that too
         digest = hashlib.sha256(src.read_bytes() + step.read_bytes() + str(Path(ca.__file__).parent).encode()
-                                ).hexdigest()[:16]
+                                + " ".join(OWN_C_FLAGS).encode()).hexdigest()[:16]
         lib = cache_dir() / f"flapinv_alloc_{digest}.so"
         if not lib.exists():
             lib.parent.mkdir(parents=True, exist_ok=True)
             part = lib.with_suffix(f".{os.getpid()}.part")
-            _compile([src, step], part, ["-shared", "-fPIC"])
+            _compile([src], [step], part, shared=True)
             os.replace(part, lib)
     return ctypes.PyDLL(str(lib))
 
 
-def _compile(sources: list[Path], out: Path, extra: list[str]) -> None:
+def _compile(generated: list[Path], own: list[Path], out: Path, shared: bool = False) -> None:
+    """Build ``out`` (a shared library or an executable) from CasADi's ``generated`` C (its own
+    style: unused parameters; plain ``-O2``) and this module's ``own`` C (:data:`OWN_C_FLAGS`, warnings
+    are errors), linked against the wheel's DAQP."""
     root = Path(ca.__file__).parent
-    cmd = ["gcc", "-O2", *map(str, sources), "-I", str(root / "include"), "-I", str(root / "include" / "daqp"),
-           "-L", str(root), "-ldaqp", f"-Wl,-rpath,{root}", "-lm", "-o", str(out), *extra]
+    includes = ["-I", str(root / "include"), "-I", str(root / "include" / "daqp")]
+    pic = ["-fPIC"] if shared else []
+    objects = []
+    for src in [*generated, *own]:
+        flags = OWN_C_FLAGS if src in own else ("-O2",)
+        obj = out.with_name(f"{out.name}.{src.stem}.o")
+        _run(["gcc", *flags, *pic, *includes, "-c", str(src), "-o", str(obj)])
+        objects.append(str(obj))
+    try:
+        _run(["gcc", *(["-shared"] if shared else []), *objects, "-L", str(root), "-ldaqp", f"-Wl,-rpath,{root}",
+              "-lm", "-o", str(out)])
+    finally:
+        for obj in objects:
+            Path(obj).unlink(missing_ok=True)
+
+
+def _run(cmd: list[str]) -> None:
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode:
-        raise FlapinvError(f"compiling the generated allocator failed: {done.stderr.strip().splitlines()[-1]}")
+        lines = done.stderr.strip().splitlines() or [f"exit {done.returncode}"]
+        first = next((ln for ln in lines if "error" in ln), lines[-1])
+        raise FlapinvError(f"compiling the generated allocator failed: {first}")
 
 
 def time_c(problems: list[tuple[Array, Array, Array, Array]], work: Path, reps: int = 50) -> tuple[Array, Array]:
@@ -303,7 +327,7 @@ def time_c(problems: list[tuple[Array, Array, Array, Array]], work: Path, reps: 
     harness = Path(work) / "harness.c"
     harness.write_text(HARNESS_C.replace("NAME", name))
     exe = Path(work) / "harness"
-    _compile([src, harness], exe, [])
+    _compile([src], [harness], exe)
     blob = np.concatenate([np.concatenate([np.asarray(h, float).T.ravel(), g, lb, ub]) for h, g, lb, ub in problems])
     inp, outp = Path(work) / "in.bin", Path(work) / "out.bin"
     with open(inp, "wb") as fh:

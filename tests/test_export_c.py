@@ -164,6 +164,24 @@ def test_sanitized_harness_runs_all_paths_and_the_ring_buffer(tmp_path: Path) ->
 
 
 @pytest.mark.slow
+@needs_gcc
+def test_clang_builds_the_kernel_warning_free_and_bit_identical_to_gcc(tmp_path: Path) -> None:
+    """The same sources under clang with the kernel's flags (-Wall -Wextra -Werror -pedantic,
+    -ffp-contract=off): both paths give gcc's bits, reference and fast int8 kernels alike."""
+    if not c_harness.have_compiler("clang"):
+        pytest.fail("clang not installed: apt-get install clang (bash scripts/setup.sh --test does)")
+    b = Built(VARIANTS["paper"], tmp_path, seed=5)
+    x = b.windows[:8]
+    for extra in ((), ("-DFLAPINV_S8_FAST=1",)):
+        lib = c_harness.build_shared(b.c_dir, tmp_path / f"clang{len(extra)}.so", cc="clang", extra=extra)
+        kernel = c_harness.CKernel(lib, (H, F), (T, 3))
+        for path in ("f32", "s8"):
+            assert np.array_equal(kernel.infer(path, x).view(np.uint32), b.kernel.infer(path, x).view(np.uint32)), \
+                (path, extra)
+    assert np.array_equal(b.kernel.infer("s8", x), golden.run_int8(b.im, x))
+
+
+@pytest.mark.slow
 @pytest.mark.skipif(not c_harness.have_compiler(c_harness.ARM_CC), reason="arm-none-eabi-gcc not installed")
 def test_cortex_m4f_build_is_warning_free(built: Built, tmp_path: Path) -> None:
     sizes = c_harness.compile_arm(built.c_dir, tmp_path / "obj")
