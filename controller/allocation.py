@@ -33,7 +33,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypedDict
 
 import casadi as ca
 import numpy as np
@@ -44,12 +44,27 @@ from flapinv.errors import FlapinvError
 
 if TYPE_CHECKING:
     from flapinv.controller.characterization import WingCharacterization
+    from flapinv.controller.codegen import CAllocStep
     from flapinv.controller.vehicle import VehicleParams
 
 Array = np.ndarray
-QPSolver = Callable[..., dict[str, Array]]
-"""A QP solve: keyword arguments h, g, a, lbx, ubx, lba, uba, x0, lam_x0, lam_a0 → dict with x,
-lam_x, lam_a (numpy) and ``success`` (bool), ``status`` (str)."""
+
+
+class QPResult(TypedDict):
+    """One QP answer: the solution ``x`` and multipliers ``lam_x``, ``lam_a``, the solver's
+    ``success`` flag and ``status`` text."""
+
+    x: Array
+    lam_x: Array
+    lam_a: Array
+    success: bool
+    status: str
+
+
+QPSolver = Callable[..., QPResult]
+"""A QP solve: keyword arguments h, g, a, lbx, ubx, lba, uba, x0, lam_x0, lam_a0 → :class:`QPResult`."""
+LevelTerms = tuple[Array, Array, Array, Array, Array, float]
+"""A priority level's constant QP parts: row indices, H, 2BᵀW_v², c0 rows, H⁻¹ and max|H|."""
 
 PRIMARY_AXES: tuple[int, ...] = (0, 1, 2)
 """Thrust, roll and pitch: satisfied first when the command is infeasible."""
@@ -139,7 +154,7 @@ def daqp_solver(n_vars: int, n_rows: int) -> QPSolver:
     sp_a = ca.Sparsity.dense(n_rows, n_vars)
     conic = ca.conic("allocation_qp", "daqp", {"h": sp_h, "a": sp_a}, {"error_on_fail": False})
 
-    def solve(**kw: Array) -> dict[str, Array]:
+    def solve(**kw: Array) -> QPResult:
         args = {k: v for k, v in kw.items() if v is not None}
         if n_rows == 0:
             for k in ("a", "lba", "uba", "lam_a0"):
@@ -238,7 +253,7 @@ class Allocator:
         self._pref = np.zeros(m) if p.preferred is None else np.asarray(p.preferred, dtype=np.float64) / self._sx
         self._wv2 = np.asarray(p.axis_weights, dtype=np.float64) ** 2
         self._r2, self._pref_g = 2.0 * self._r, 2.0 * self._rp * self._pref
-        self._cache: dict[tuple[int, ...], tuple] = {}
+        self._cache: dict[tuple[int, ...], LevelTerms] = {}
         all_rows = tuple(range(4))
         self._levels = [
             _Level(all_rows, (), solver_factory(m, 0), np.zeros(m), np.zeros(0)),
@@ -257,7 +272,7 @@ class Allocator:
         self.fallback_reasons: dict[str, int] = {}
         self.solve_times: list[float] = []
 
-    def _c_step(self):
+    def _c_step(self) -> CAllocStep:
         """The whole checked solve in C (:class:`flapinv.controller.codegen.CAllocStep`) on this
         allocator's levels, terms and tolerances."""
         from flapinv.controller.codegen import CAllocStep
@@ -276,7 +291,7 @@ class Allocator:
         h, g = self._quadratic(tuple(range(4)), np.asarray(v, dtype=np.float64) / self.problem.axis_scale, xp)
         return np.linalg.solve(h, -g) * self._sx
 
-    def _terms(self, rows: tuple[int, ...]) -> tuple[Array, Array, Array, Array, Array, Array]:
+    def _terms(self, rows: tuple[int, ...]) -> LevelTerms:
         """The constant parts of a level's QP (computed once): row indices, H, 2BᵀW_v², c0 rows,
         H⁻¹ and max|H|."""
         terms = self._cache.get(rows)
@@ -293,7 +308,7 @@ class Allocator:
         g = bw2 @ (c0 - v_scaled[idx]) - self._r2 * xp - self._pref_g
         return h, g
 
-    def _check(self, res: dict[str, Array], h: Array, g: Array, a: Array, lba: Array, uba: Array,
+    def _check(self, res: QPResult, h: Array, g: Array, a: Array, lba: Array, uba: Array,
                reference: Array | None, h_max: float | None = None) -> str:
         """Empty string if the answer is trustworthy, else the first reason it is not
         (``h_max`` = max|H|, computed here if not given)."""
@@ -325,7 +340,7 @@ class Allocator:
                      hold: Array | None) -> tuple[Array | None, str]:
         h, g = self._quadratic(level.rows, v_scaled, xp)
         a = self._a[level.constrained]
-        if level.constrained:
+        if hold is not None:  # the constrained level: hold the primary wrench
             lba = hold - self.tol["constraint"] / 4.0
             uba = hold + self.tol["constraint"] / 4.0
         else:

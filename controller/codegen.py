@@ -18,12 +18,16 @@ import subprocess
 import tempfile
 from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from flapinv.errors import FlapinvError
 from flapinv.export.c_harness import WARN_FLAGS
+
+if TYPE_CHECKING:
+    from flapinv.controller.allocation import LevelTerms, QPResult
 
 Array = np.ndarray
 OWN_C_FLAGS = (*WARN_FLAGS, "-O2")
@@ -307,8 +311,8 @@ def _compile(generated: list[Path], own: list[Path], out: Path, shared: bool = F
         _run(["gcc", *(["-shared"] if shared else []), *objects, "-L", str(root), "-ldaqp", f"-Wl,-rpath,{root}",
               "-lm", "-o", str(out)])
     finally:
-        for obj in objects:
-            Path(obj).unlink(missing_ok=True)
+        for name in objects:
+            Path(name).unlink(missing_ok=True)
 
 
 def _run(cmd: list[str]) -> None:
@@ -372,7 +376,7 @@ class CQPSolver:
         self._mem = int(getattr(lib, f"{name}_checkout")())
 
     def __call__(self, h: Array, g: Array, lbx: Array, ubx: Array, a: Array | None = None, lba: Array | None = None,
-                 uba: Array | None = None, **_warm: Array) -> dict[str, Array]:
+                 uba: Array | None = None, **_warm: Array) -> QPResult:
         r = self.n_rows
         bh, bg, ba, bl, bu, bx, by = self._in
         bh[:] = np.asarray(h, dtype=np.float64).ravel(order="F")
@@ -402,12 +406,12 @@ class CAllocStep:
     bounds, change and preference terms and tolerances as in
     :class:`flapinv.controller.allocation.Allocator`. ``solve(vs, xp)`` → (x, levels, reason code)."""
 
-    def __init__(self, levels: list[tuple], a: Array, lb: Array, ub: Array, r2: Array, pref_g: Array,
+    def __init__(self, levels: list[LevelTerms], a: Array, lb: Array, ub: Array, r2: Array, pref_g: Array,
                  tol: dict[str, float], sat_tol: float) -> None:
         m = len(lb)
         self._fn = getattr(load_library(m), step_name(m))
         self._fn.restype = ctypes.c_int
-        keep = [np.ascontiguousarray(v, dtype=np.float64) for v in (lb, ub, r2, pref_g, a)]
+        keep: list[Array] = [np.ascontiguousarray(v, dtype=np.float64) for v in (lb, ub, r2, pref_g, a)]
         prob = _Problem(*[k.ctypes.data for k in keep])
         for i, (rows, h, bw2, c0, hinv, hmax) in enumerate(levels):
             arrs = [np.ascontiguousarray(v, dtype=np.float64) for v in (h, bw2, c0, hinv)]

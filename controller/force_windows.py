@@ -87,8 +87,8 @@ class ForceWindows:
             lam = (x - grid[j]) / (grid[j + 1] - grid[j])
             js.append(j)
             lams.append(min(max(float(lam), 0.0), 1.0))
-        j, lam = np.asarray(js), np.asarray(lams)[:, None, None]
+        rows, weights = np.asarray(js), np.asarray(lams)[:, None, None]
         w, m = self.characterization.cell_waveforms, self.characterization.mean_cells
-        blend = (1.0 - lam) * w[j] + lam * w[j + 1]
-        target = (1.0 - lam[:, 0]) * m[j] + lam[:, 0] * m[j + 1]
+        blend = (1.0 - weights) * w[rows] + weights * w[rows + 1]
+        target = (1.0 - weights[:, 0]) * m[rows] + weights[:, 0] * m[rows + 1]
         return blend + (target[:, None, :] - blend.mean(axis=1, keepdims=True))

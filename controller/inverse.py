@@ -33,6 +33,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -44,6 +45,9 @@ from flapinv.controller.force_windows import ForceWindows
 from flapinv.data.normalize import Normalizer
 from flapinv.errors import FlapinvError
 from flapinv.train import run_dir as rd
+
+if TYPE_CHECKING:
+    from onnxruntime import InferenceSession
 
 Array = np.ndarray
 
@@ -128,7 +132,7 @@ class TorchInverse:
         )
         self._cfg, self._run, self.backend = cfg, run, backend
         self.backend_used = ""
-        self._session = None
+        self._session: InferenceSession | None = None
         self._raw_session = False
         self.cache = ResultCache(256)
 
@@ -145,7 +149,7 @@ class TorchInverse:
             if session is not None:
                 self._session, self.backend_used = session, "onnxruntime"
 
-    def _export_session(self, n_features: int):
+    def _export_session(self, n_features: int) -> InferenceSession | None:
         """An onnxruntime session of the network, or None if export or parity fails.
 
         A deployable model (flapinv.export's plain-op form: DFT as matmuls, normalizers folded)
@@ -175,7 +179,8 @@ class TorchInverse:
             with warnings.catch_warnings(), torch.inference_mode(), contextlib.redirect_stdout(sink), \
                     contextlib.redirect_stderr(sink):
                 warnings.simplefilter("ignore")
-                torch.onnx.export(net, (probe,), buf, dynamo=False, opset_version=17,
+                # torch's stub names only paths; the TorchScript exporter writes any binary file object
+                torch.onnx.export(net, (probe,), buf, dynamo=False, opset_version=17,  # type: ignore[arg-type]
                                   input_names=["x"], output_names=["y"],
                                   dynamic_axes={"x": {0: "batch"}, "y": {0: "batch"}})
             session = make_session(buf.getvalue(), optimized=True)
@@ -279,7 +284,7 @@ class OnnxInverse:
         )
         self._reverse = bool(c["reverse_input"])
         self._path, self._in, self._out = path, INPUT_NAME, OUTPUT_NAME
-        self._session = None
+        self._session: InferenceSession | None = None
         self.cache = ResultCache()
 
     def load(self) -> None:
@@ -289,8 +294,8 @@ class OnnxInverse:
         from flapinv.export.onnx_export import make_session
 
         try:
-            self._session = make_session(self._path, optimized=True)
-            shape_out = tuple(int(d) for d in self._session.get_outputs()[0].shape)
+            session = make_session(self._path, optimized=True)
+            shape_out = tuple(int(d) for d in session.get_outputs()[0].shape)
         except Exception as exc:  # onnxruntime's own errors: an invalid graph or a symbolic output shape
             first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
             raise FlapinvError(f"{self._path}: onnxruntime cannot run this model ({first}); give a model.onnx "
@@ -298,13 +303,17 @@ class OnnxInverse:
         shape_in = (1, self.info.feature_win, len(self.info.force_channels))
         self._x = np.zeros(shape_in, dtype=np.float32)
         self._y = np.zeros(shape_out, dtype=np.float32)
-        self._binding = self._session.io_binding()
+        self._session = session
+        self._binding = session.io_binding()
         self._binding.bind_input(self._in, "cpu", 0, np.float32, list(shape_in), self._x.ctypes.data)
         self._binding.bind_output(self._out, "cpu", 0, np.float32, list(shape_out), self._y.ctypes.data)
 
     def predict(self, windows: Array) -> Array:
         """[B, H, F] raw windows → [B, 3] rad, one bound run per window (the export is batch 1)
         that is not in :attr:`cache`."""
+        session = self._session
+        if session is None:
+            raise FlapinvError(f"{self._path}: predict() before load(); load the model first")
         x = windows[:, ::-1, :] if self._reverse else windows
         out = np.empty((len(x), 3), dtype=np.float64)
         for i in range(len(x)):
@@ -312,7 +321,7 @@ class OnnxInverse:
             key = self._x.tobytes()
             hit = self.cache.get(key)
             if hit is None:
-                self._session.run_with_iobinding(self._binding)
+                session.run_with_iobinding(self._binding)
                 hit = self._y[0, 0].astype(np.float64)
                 self.cache.put(key, hit)
             out[i] = hit
@@ -404,7 +413,7 @@ class LearnedInverse:
         n, j = len(lifts), len(self.phases)
         pred = np.asarray(self.predictor(self.phase_windows(lifts, t_beat)), dtype=np.float64).reshape(n, j, 3)
         self.calls += 1
-        bad = ~np.isfinite(pred).all(axis=(1, 2))
+        bad = ~np.all(np.isfinite(pred), axis=(1, 2))
         amp, _ = self.decode(np.where(bad[:, None, None], 0.0, pred))
         if self.calibration is not None:
             amp = self.calibration.amplitude(amp)

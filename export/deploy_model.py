@@ -35,8 +35,8 @@ from torch.nn import functional as F
 from flapinv.data.normalize import Normalizer
 from flapinv.errors import FlapinvError
 from flapinv.models.asl import AdaptiveSpectrumLayer, PerBinLinear, safe_polar
-from flapinv.models.decimation import unwrap
-from flapinv.models.seq2seq import Seq2Seq
+from flapinv.models.decimation import DecimatingFrontEnd, unwrap
+from flapinv.models.seq2seq import AdditiveAttention, Seq2Seq
 
 Taps = dict[str, Tensor]
 
@@ -66,8 +66,9 @@ def dft_bases(history_size: int, n_bins: int) -> tuple[np.ndarray, np.ndarray]:
     return forward, np.concatenate([inv_re, inv_im], axis=0)
 
 
-def check_deployable(model: nn.Module) -> None:
-    """Raise a one-line error for model options the plain-op form does not implement."""
+def check_deployable(model: nn.Module) -> Seq2Seq:
+    """The Seq2Seq behind any front end of ``model``; a one-line error for model options the
+    plain-op form does not implement."""
     model = unwrap(model)[1]
     if not isinstance(model, Seq2Seq):
         raise FlapinvError(f"export: unknown architecture {type(model).__name__}; supported: Seq2Seq")
@@ -78,10 +79,17 @@ def check_deployable(model: nn.Module) -> None:
         if c.phase_encoding != "sincos":
             raise FlapinvError(f"model_args.asl.phase_encoding = {c.phase_encoding!r} needs atan2, which ONNX "
                                "lacks; retrain with phase_encoding = \"sincos\"")
+    return model
 
 
 class PlainASL(nn.Module):
     """The ASL with DFT matmuls; works in [B, F, bins] layout internally, [B, H, F] at the edges."""
+
+    dft_forward: Tensor  # buffers: the orthonormal DFT bases and the kept bins' frequencies
+    dft_inverse: Tensor
+    bin_frequencies: Tensor
+    projection: nn.Module
+    gate_fc: nn.Linear
 
     def __init__(self, asl: AdaptiveSpectrumLayer) -> None:
         super().__init__()
@@ -133,17 +141,34 @@ class PlainASL(nn.Module):
 class DeployedSeq2Seq(nn.Module):
     """Raw force window → radians with plain ops; see the module docstring for the contract."""
 
+    in_scale: Tensor  # buffers: the folded feature and target normalizers
+    in_shift: Tensor
+    out_scale: Tensor
+    out_shift: Tensor
+    pos_encoding: Tensor | None
+    frontend: DecimatingFrontEnd | None
+    asl: PlainASL | None
+    enc_embedding: nn.Linear
+    encoder: nn.GRU
+    enc_residual: nn.Linear
+    enc_to_dec: nn.Linear
+    attention: AdditiveAttention
+    dec_init: nn.Linear
+    dec_embedding: nn.Linear
+    decoder: nn.GRUCell
+    dec_output: nn.Linear
+
     def __init__(self, model: nn.Module, features: Normalizer, targets: Normalizer) -> None:
         super().__init__()
-        check_deployable(model)
-        frontend, model = unwrap(model)
+        seq2seq = check_deployable(model)
+        frontend = unwrap(model)[0]
         # the training front end is already plain ops (a constant depthwise strided Conv)
         self.frontend = copy.deepcopy(frontend) if frontend is not None else None
         for role, norm in (("features", features), ("targets", targets)):
             if norm.per_event or norm.shift is None or norm.scale is None:
                 raise FlapinvError(f"normalizers.json {role}: per-event normalization cannot be folded into "
                                    "a deployed model; retrain with a global normalizer")
-        model = copy.deepcopy(model).eval()
+        model = copy.deepcopy(seq2seq).eval()
         c = model.config
         self.config = c
         self.model_win = model.feature_win

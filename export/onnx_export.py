@@ -12,7 +12,9 @@ import contextlib
 import io
 import logging
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import onnx
@@ -21,6 +23,9 @@ import torch
 from flapinv import __version__
 from flapinv.errors import FlapinvError
 from flapinv.export.deploy_model import DeployedSeq2Seq
+
+if TYPE_CHECKING:
+    from onnxruntime import InferenceSession
 
 OPSET = 18
 INPUT_NAME = "forces"
@@ -31,7 +36,7 @@ PRODUCER = "flapinv-export"
 
 
 @contextlib.contextmanager
-def _quiet():
+def _quiet() -> Iterator[None]:
     """Silence the exporter's progress prints, warnings and logging."""
     loggers = [logging.getLogger(n) for n in ("torch.onnx", "torch.export", "onnxscript", "torch._dynamo")]
     levels = [lg.level for lg in loggers]
@@ -72,6 +77,8 @@ def export_fp32(model: DeployedSeq2Seq, metadata: dict[str, str]) -> onnx.ModelP
         program = torch.onnx.export(model, (example,), dynamo=True, opset_version=OPSET, verbose=False,
                                     optimize=True, input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
                                     external_data=False)
+    if program is None:
+        raise FlapinvError("ONNX export returned no program (torch.onnx.export with dynamo=True); please report")
     proto = program.model_proto
     doc = ("flapinv Seq2Seq(+ASL) deployment form: raw forces in sensor units (window in model order, see "
            "metadata flapinv.window_order) -> kinematics in radians.")
@@ -83,7 +90,7 @@ def save(model: onnx.ModelProto, path: Path) -> None:
     Path(path).write_bytes(model.SerializeToString(deterministic=True))
 
 
-def make_session(path_or_bytes: Path | bytes, threads: int = 1, optimized: bool = False):
+def make_session(path_or_bytes: Path | bytes, threads: int = 1, optimized: bool = False) -> InferenceSession:
     """The one onnxruntime CPU session factory: ``threads`` intra-op threads, one inter-op
     thread, worker spinning off (no pool busy-waits on the other core after a run, against a
     control loop), quiet. Graph optimizations are off by default (the export's parity oracle runs
@@ -103,7 +110,7 @@ def make_session(path_or_bytes: Path | bytes, threads: int = 1, optimized: bool 
     return ort.InferenceSession(src, sess_options=opts, providers=["CPUExecutionProvider"])
 
 
-def run_session(session, windows: np.ndarray) -> np.ndarray:
+def run_session(session: InferenceSession, windows: np.ndarray) -> np.ndarray:
     """Batch-1 onnxruntime inference over windows [N, H, F] → [N, T, 3]."""
     outs = [session.run([OUTPUT_NAME], {INPUT_NAME: windows[i:i + 1].astype(np.float32)})[0]
             for i in range(len(windows))]

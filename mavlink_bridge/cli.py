@@ -15,10 +15,13 @@ import shlex
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flapinv.atomic import write_text_atomic
 from flapinv.cli.argtypes import finite_float, from_flapinv_error, non_negative_int, output_file
+
+if TYPE_CHECKING:
+    from flapinv.mavlink_bridge.hil.autopilot import AutopilotConfig
 
 DEFAULT_AUTOPILOT = "udpout:127.0.0.1:14550"
 DEFAULT_BRIDGE = "udpin:127.0.0.1:14550"
@@ -115,7 +118,7 @@ def _autopilot_args(p: argparse.ArgumentParser) -> None:
                    help="manufacturing spread of the plant's wings, share of each parameter (default 0)")
 
 
-def _autopilot_config(args: argparse.Namespace):
+def _autopilot_config(args: argparse.Namespace) -> AutopilotConfig:
     from flapinv.mavlink_bridge.hil.autopilot import AutopilotConfig
 
     return AutopilotConfig(scenario=args.scenario, mode=args.mode, vehicle=args.vehicle, duration=args.duration,

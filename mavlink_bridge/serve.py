@@ -118,7 +118,7 @@ def serve(spec: dict[str, Any]) -> dict[str, Any]:
     link.start()
     gct = GcTimer()
     gc.callbacks.append(gct)
-    names = {t.native_id: t.name for t in threading.enumerate()}
+    names = {t.native_id: t.name for t in threading.enumerate() if t.native_id is not None}
     cpu_start = thread_cpu(names)
     wall0, cpu0 = time.monotonic(), time.process_time()
     print("ready", flush=True)

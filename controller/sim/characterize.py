@@ -69,7 +69,8 @@ def characterize(
     """
     rig = rig or bench_air.BenchAirConfig()
     ranges.check_flapping(flap_hz, bw_k)
-    amps = np.linspace(*ranges.stroke_amplitude, n_grid)
+    lo, hi = ranges.stroke_amplitude
+    amps = np.linspace(lo, hi, n_grid)
     plant = Plant(_sweep_vehicle(wing, flap_hz, bw_k, n_grid, rig), steps_per_beat, compile=False)
     command = np.stack([amps, np.full(n_grid, bw_k), np.zeros(n_grid)], axis=1)
     strokes = stroke_input(command, command)

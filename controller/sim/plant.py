@@ -43,6 +43,7 @@ import tempfile
 import types
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -74,7 +75,8 @@ def _o(e: object) -> Array:
     return np.array([e], dtype=object)
 
 
-def _symbolic_circulatory(self: QuasiSteadyModel, wx: Array, wy: Array, wz: Array):
+def _symbolic_circulatory(self: QuasiSteadyModel, wx: Array, wy: Array,
+                          wz: Array) -> tuple[Array, tuple[Array, Array, Array, Array]]:
     """:meth:`QuasiSteadyModel.circulatory` on CasADi symbols (same formulas and constants)."""
     wx, wy, wz = wx[0], wy[0], wz[0]
     speed = ca.sqrt(wy * wy + wz * wz)
@@ -91,7 +93,8 @@ def _symbolic_circulatory(self: QuasiSteadyModel, wx: Array, wy: Array, wz: Arra
     return _o(speed), (_o(g_c), _o(g_n), _o(g_mx), _o(g_rot))
 
 
-def fluid_loads(model: QuasiSteadyModel, omega, omega_dot, wake) -> BodyLoads:
+def fluid_loads(model: QuasiSteadyModel, omega: tuple[Array, Array, Array], omega_dot: tuple[Array, Array, Array],
+                wake: Array) -> BodyLoads:
     """:meth:`QuasiSteadyModel.loads` without Wagner lag, usable on object arrays (the wake-capture
     force is not passed through ``np.asarray(..., float)``)."""
     wx, wy, wz = omega
@@ -190,7 +193,8 @@ class Plant:
             out.append(layout @ np.array([-f_z[0], -m_x[0], m_y[0]]))
         return out
 
-    def _wing_terms(self, i: int, xw: ca.SX, acc: ca.SX):
+    def _wing_terms(self, i: int, xw: ca.SX,
+                    acc: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX, tuple[ca.SX, ca.SX], tuple[Array, Array]]:
         """θ̈, ψ̈, Ω² and the unit's reaction (without / with wing weight) for wing ``i``."""
         wm = self.wings[i]
         phi, phi_d, th, ps, th_d, ps_d, wake = (_o(xw[k]) for k in range(7))
@@ -221,14 +225,14 @@ class Plant:
         statics = v.cell_layout.statics_matrix()
         h = v.rig.hinge_height
 
-        def deriv(xs: ca.SX, with_outputs: bool):
+        def deriv(xs: ca.SX, with_outputs: bool) -> tuple[ca.SX, list[Any], ca.SX]:
             t = xs[-1]
             ramp_u = ca.fmin(ca.fmax((t - ramp0) / ca.fmax(ramp_len, 1e-9), 0.0), 1.0)
             ramp = 0.5 * (1.0 - ca.cos(math.pi * ramp_u))
             dx = []
             force_b = ca.SX.zeros(3)
             moment_b = ca.SX.zeros(3)
-            outs = []
+            outs: list[Any] = []  # per wing: (angles, cells, unit wrench, Ω²) or Ω² alone
             for i, wm in enumerate(self.wings):
                 xw = xs[nw * i: nw * (i + 1)]
                 a0, a1, k_bw, o0, o1 = (u[N_STROKE_PARAMS * i + j] for j in range(N_STROKE_PARAMS))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -10,10 +11,14 @@ import numpy as np
 from flapinv.controller.vehicle import WRENCH_AXES, WRENCH_UNITS
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
     from flapinv.controller.sim.simulate import SimResult
 
+Array = np.ndarray
 
-def _figure(rows: int, cols: int = 1, height: float = 2.0):
+
+def _figure(rows: int, cols: int = 1, height: float = 2.0) -> tuple[ModuleType, Figure, Array]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -28,7 +33,8 @@ def _title(result: SimResult) -> str:
     return f"{m['scenario']} · {m['controller']} · {m['vehicle']} · seed {m['seed']}"
 
 
-def _finish(plt, fig, ax, title: str, path: Path, legend_size: int = 8, legend_cols: int = 1) -> Path:
+def _finish(plt: ModuleType, fig: Figure, ax: Array, title: str, path: Path, legend_size: int = 8,
+            legend_cols: int = 1) -> Path:
     """Legend, axis label and title, then write ``path`` atomically and close the figure."""
     from flapinv.atomic import atomic_path
 

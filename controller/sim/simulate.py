@@ -45,14 +45,14 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from flapinv.atomic import write_text_atomic
-from flapinv.controller.allocation import Allocator
+from flapinv.atomic import atomic_path, write_text_atomic
+from flapinv.controller.allocation import AllocationProblem, Allocator
 from flapinv.controller.attitude import AttitudeController, euler_to_quat
-from flapinv.controller.characterization import envelope_summary
+from flapinv.controller.characterization import WingCharacterization, envelope_summary
 from flapinv.controller.commands import StrokePolicy
 from flapinv.controller.inverse import OnnxInverse, TorchInverse
 from flapinv.controller.sim.characterize import swept_chain
@@ -62,9 +62,10 @@ from flapinv.controller.sim.plant import (
     quaternion_to_euler,
     stroke_input,
 )
-from flapinv.controller.sim.scenarios import scenario_by_name
+from flapinv.controller.sim.scenarios import Scenario, scenario_by_name
 from flapinv.controller.vehicle import (
     WRENCH_AXES,
+    VehicleParams,
     body_wrench_command_axes,
     vehicle_by_name,
 )
@@ -119,7 +120,7 @@ def wingbeat_mean_state(states: Array, body0: int) -> tuple[Array, Array, Array,
         states[:, body0 + 10:body0 + 13].mean(0)
 
 
-def release_state(x: Array, wrench: Array, dt: float, vehicle, b0: int) -> Array:
+def release_state(x: Array, wrench: Array, dt: float, vehicle: VehicleParams, b0: int) -> Array:
     """The state at release with the periodic body motion's mean rates: a wingbeat-periodic
     torque τ(t) released at an arbitrary phase would otherwise leave the mean of ∫τ/I as a
     constant rate (and likewise the force ripple a constant velocity), so start from
@@ -132,7 +133,7 @@ def release_state(x: Array, wrench: Array, dt: float, vehicle, b0: int) -> Array
     return x
 
 
-def stand_trim(problem, wrench: Array, u: Array) -> Array:
+def stand_trim(problem: AllocationProblem, wrench: Array, u: Array) -> Array:
     """One stand-trim update per wing: the held wingbeat's mean wrench ``wrench`` [4] is solved
     (least squares over the actuated axes, offsets as commanded) for the lifts the wings made;
     the factor is allocated / made (clipped to [0.8, 1.25] per update)."""
@@ -261,9 +262,10 @@ def _rms(a: Array, axis: int = 0) -> Array:
     return np.sqrt(np.mean(np.square(a), axis=axis))
 
 
-def _metrics(opts: SimOptions, scenario, vehicle, problem, allocator: Allocator, policy: StrokePolicy,
-             beats: dict[str, Array], series: dict[str, Array], characterization, duration: float,
-             sim_s: float, loop_s: float, setup_s: float, model) -> dict[str, Any]:
+def _metrics(opts: SimOptions, scenario: Scenario, vehicle: VehicleParams, problem: AllocationProblem,
+             allocator: Allocator, policy: StrokePolicy, beats: dict[str, Array], series: dict[str, Array],
+             characterization: WingCharacterization, duration: float, sim_s: float, loop_s: float, setup_s: float,
+             model: TorchInverse | OnnxInverse | None) -> dict[str, Any]:
     scale = np.asarray(problem.axis_scale)
     err = beats["achieved"] - beats["command"]
     rms_cmd = _rms(beats["command"])
@@ -351,7 +353,8 @@ def write_outputs(result: SimResult, out: Path, plots: bool = True) -> list[Path
     paths = [out / "metrics.json", out / "wingbeats.csv", out / "timeseries.npz"]
     write_text_atomic(paths[0], json.dumps(result.metrics, indent=2, sort_keys=True) + "\n")
     write_text_atomic(paths[1], wingbeat_csv(result.beats))
-    np.savez_compressed(paths[2], **result.series)
+    with atomic_path(paths[2]) as tmp, open(tmp, "wb") as fh:  # numpy's stub types every keyword as allow_pickle
+        np.savez_compressed(fh, **cast(dict[str, Any], result.series))
     if plots:
         from flapinv.controller.sim.plots import write_plots
 

@@ -25,6 +25,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import IO
 
 from flapinv.atomic import write_text_atomic
 from flapinv.errors import FlapinvError
@@ -80,7 +81,7 @@ class Stage:
     inputs: tuple[Path, ...] = ()
     outputs: tuple[Path, ...] = ()
     clean: tuple[Path, ...] = ()
-    python: Callable[[], None] | None = field(default=None, compare=False)
+    python: Callable[[], object] | None = field(default=None, compare=False)
 
 
 def source_hash() -> str:
@@ -208,7 +209,7 @@ class Runner:
         marker.unlink()
         return state
 
-    def _subprocess(self, stage: Stage, cmd: Command, log, log_path: Path, env: dict,
+    def _subprocess(self, stage: Stage, cmd: Command, log: IO[str], log_path: Path, env: dict[str, str],
                     resuming: bool) -> tuple[int, str]:
         """Run ``cmd`` with its output appended to ``log``; every ``PROGRESS_S`` print the log's
         last line (the command's progress bar or message). Returns (exit code, stdout if kept)."""

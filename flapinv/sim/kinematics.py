@@ -59,7 +59,7 @@ def stroke_command(
     return start_ramp(t, ramp_duration) * berman_wang_angle(t, freq, k, amplitude)
 
 
-def berman_wang_angle(t: Array, freq: Array, k: Array, amplitude: Array) -> Array:
+def berman_wang_angle(t: Array, freq: Array | float, k: Array | float, amplitude: Array | float) -> Array:
     """The angle of :func:`berman_wang` alone (cheaper; the servo needs no derivatives)."""
     k = np.asarray(k, dtype=np.float64)
     s = np.sin(2.0 * np.pi * np.asarray(freq) * np.asarray(t))

@@ -32,7 +32,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -248,9 +248,17 @@ def _start_bridge(spec: dict[str, Any], timeout_s: float = 300.0) -> subprocess.
     return proc
 
 
+def _pipe(stream: IO[str] | None) -> IO[str]:
+    """A pipe of the bridge process (started with stdin and stdout pipes)."""
+    if stream is None:
+        raise FlapinvError("real-time replay: the bridge process has no pipe to talk through")
+    return stream
+
+
 def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
-    ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
-    return proc.stdout.readline() if ready else ""
+    out = _pipe(proc.stdout)
+    ready, _, _ = select.select([out], [], [], timeout_s)
+    return out.readline() if ready else ""
 
 
 def _child_error(line: str) -> str:
@@ -262,7 +270,7 @@ def _child_error(line: str) -> str:
 
 def _stop_bridge(proc: subprocess.Popen, timeout_s: float = 60.0) -> dict[str, Any]:
     """Close the bridge process's stdin; its summary."""
-    proc.stdin.close()
+    _pipe(proc.stdin).close()
     line = _read_line(proc, timeout_s)
     try:
         proc.wait(timeout_s)
@@ -286,6 +294,8 @@ def _realtime(model: Path | None, vehicle: str, config: BridgeConfig, fed: list[
     with their arrival time, latencies ms, setpoints without a complete command, late commands,
     the bridge process's summary, wall seconds). Arrival times are the kernel's receive stamps
     (SO_TIMESTAMPNS), send times are taken right after each send, both on CLOCK_REALTIME."""
+    if opts.rate is None:
+        raise FlapinvError("--rate max needs --lockstep: a real-time replay needs a finite rate (e.g. 1 or 10)")
     rate = float(opts.rate)
     listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     listener.bind(("127.0.0.1", opts.port))
