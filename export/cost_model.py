@@ -28,11 +28,14 @@ import re
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from flapinv.errors import FlapinvError
+
+if TYPE_CHECKING:
+    from flapinv.export.int8_model import IntModel
 
 PATHS = ("ref", "fast")
 TARGETS = ("cortex-m4", "cortex-m7")
@@ -107,9 +110,9 @@ class ModelDims:
                    frontend_macs=int(frontend_macs))
 
     @classmethod
-    def from_int_model(cls, im: Any, frontend_macs: int = 0) -> ModelDims:
-        f = im.flags
-        return cls(**im.dims, asl=bool(f["asl"]), gate=bool(f["gate"]), skip=bool(f["skip"]),
+    def from_int_model(cls, int_model: IntModel, frontend_macs: int = 0) -> ModelDims:
+        f = int_model.flags
+        return cls(**int_model.dims, asl=bool(f["asl"]), gate=bool(f["gate"]), skip=bool(f["skip"]),
                    per_bin_w=bool(f["per_bin_weights"]), per_bin_b=bool(f["per_bin_bias"]),
                    frontend_macs=frontend_macs)
 
@@ -377,9 +380,9 @@ def build_untrained_export(out_dir: Path, model_args: dict[str, Any], feature_wi
     phase = rng.uniform(0, 2 * np.pi, (n, 1, n_features))
     windows = (3.0 + 2.0 * np.sin(2 * np.pi * 0.1 * fs * t + phase)
                + 0.5 * rng.normal(size=(n, feature_win, n_features))).astype(np.float32)
-    im = build_int_model(deployed, capture_taps(deployed, windows[:16]), "minmax")
-    c_emitter.emit_c(Path(out_dir) / "c", deployed, {"reverse_input": True}, im)
-    return deployed, im, windows[:n_windows]
+    int_model = build_int_model(deployed, capture_taps(deployed, windows[:16]), "minmax")
+    c_emitter.emit_c(Path(out_dir) / "c", deployed, {"reverse_input": True}, int_model)
+    return deployed, int_model, windows[:n_windows]
 
 
 def measure(export_dir: Path, windows: np.ndarray, target: str, path: str, work: Path) -> np.ndarray:
@@ -438,8 +441,8 @@ def _fit_main(work: Path) -> dict[str, Any]:
     samples: dict[tuple[str, str], list[tuple[ModelDims, float]]] = {}
     for i, (args, win, fs, t_out, n_features) in enumerate(fit_configs()):
         root = work / f"fit{i}"
-        deployed, im, windows = build_untrained_export(root, args, win, n_features, t_out, fs, n_windows=1)
-        dims = ModelDims.from_int_model(im)
+        deployed, int_model, windows = build_untrained_export(root, args, win, n_features, t_out, fs, n_windows=1)
+        dims = ModelDims.from_int_model(int_model)
         for target in TARGETS:
             for path in PATHS:
                 insn = float(measure(root, windows, target, path, root / "fw").max())
@@ -481,7 +484,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "estimate":
             print(json.dumps(estimate(dims), indent=1))
             return 0
-        _, im, windows = build_untrained_export(args.work, cfg.model_args, cfg.feature_win, args.features,
+        _, int_model, windows = build_untrained_export(args.work, cfg.model_args, cfg.feature_win, args.features,
                                                 cfg.target_win, args.fs, n_windows=1)
         total = macs(dims)
         for target in args.target or TARGETS:

@@ -154,7 +154,7 @@ def _build(tmp: Path, src: ExportSource, ds: Dataset, opts: ExportOptions) -> di
         onnx_export.run_session(onnx_export.make_session(tmp / FP32_ONNX), test.x), ref, test)
 
     calib: WindowSet | None = None
-    im = None
+    int_model = None
     golden: np.ndarray | None = None
     extra: dict[str, Any] = {"file_bytes": {FP32_ONNX: (tmp / FP32_ONNX).stat().st_size}}
     if opts.int8:
@@ -167,21 +167,22 @@ def _build(tmp: Path, src: ExportSource, ds: Dataset, opts: ExportOptions) -> di
             onnx_export.run_session(onnx_export.make_session(tmp / INT8_ONNX), test.x), ref, test)
         extra["onnx_int8_ops"] = quantize.float_ops(int8)
         _progress("int8: integer model and its golden outputs", t0)
-        im = build_int_model(deployed, capture_taps(deployed, calib.x), opts.calibration_method)
-        golden = run_int8(im, model_windows(deployed, test.x, cfg.reverse_input))
+        int_model = build_int_model(deployed, capture_taps(deployed, calib.x), opts.calibration_method)
+        golden = run_int8(int_model, model_windows(deployed, test.x, cfg.reverse_input))
         rows["golden_int8"] = parity.parity_row(golden, ref, test)
 
     _progress("C: emit, compile (gcc, arm-none-eabi-gcc) and run on the test windows", t0)
     c_dir = tmp / C_DIR
     train_forces = np.concatenate([ds.events[i].forces for i in src.data["split"]["train"]])
     in_range = c_emitter.input_range(train_forces, deployed.n_features)
-    c_emitter.emit_c(c_dir, deployed, _c_info(src, meta), im, in_range)
+    c_emitter.emit_c(c_dir, deployed, _c_info(src, meta), int_model, in_range)
     extra["c"] = _check_c(c_dir, deployed, test, ref, rows, golden, cfg.reverse_input)
     extra["c"]["input_range"] = {"lo": in_range[0].tolist(), "hi": in_range[1].tolist()}
     return report.build_report(
         src=src, ds=ds, opts=opts, run_digest=run_digest, rows=rows, test=test, calib=calib,
         n_params=count_parameters(src.model), shapes=describe(deployed), macs=budget.macs(deployed),
-        ram=budget.ram_bytes(deployed), im=im, fp32_c_bytes=c_emitter.array_bytes(c_emitter.f32_arrays(deployed)),
+        ram=budget.ram_bytes(deployed), int_model=int_model,
+        fp32_c_bytes=c_emitter.array_bytes(c_emitter.f32_arrays(deployed)),
         extra=extra, tolerances=TOLERANCES, onnx_ops=onnx_export.op_histogram(fp32))
 
 

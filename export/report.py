@@ -61,14 +61,14 @@ def _checks(rows: dict[str, Any], tol: dict[str, float]) -> dict[str, Any]:
 
 def build_report(*, src: ExportSource, ds: Dataset, opts: Any, run_digest: dict[str, Any], rows: dict[str, Any],
                  test: WindowSet, calib: WindowSet | None, n_params: int, shapes: dict[str, Any],
-                 macs: dict[str, Any], ram: dict[str, int], im: IntModel | None, fp32_c_bytes: int,
+                 macs: dict[str, Any], ram: dict[str, int], int_model: IntModel | None, fp32_c_bytes: int,
                  extra: dict[str, Any], tolerances: dict[str, float], onnx_ops: dict[str, int]) -> dict[str, Any]:
     """The report as a JSON-ready dict (manifest added by :func:`write_reports`)."""
     cfg = src.cfg
     weights: dict[str, Any] = {"fp32_c_arrays": fp32_c_bytes, "fp32_parameters": 4 * n_params,
                                "onnx_files": extra.get("file_bytes", {})}
-    if im is not None:
-        weights["int8"] = im.byte_counts()
+    if int_model is not None:
+        weights["int8"] = int_model.byte_counts()
     rep: dict[str, Any] = {
         "format_version": 1,
         "tool": f"flapinv-export {__version__}",

@@ -113,10 +113,10 @@ def reference_outputs(src: Any, ds: Any, rep: dict[str, Any], windows: np.ndarra
         return run_deployed(deployed, windows)
     opts = rep.get("options", {})
     calib = calibration_windows(src.cfg, ds, src.data["split"]["train"], int(opts.get("calibration", 256)))
-    im = build_int_model(deployed, capture_taps(deployed, calib.x), opts.get("calibration_method", "minmax"))
+    int_model = build_int_model(deployed, capture_taps(deployed, calib.x), opts.get("calibration_method", "minmax"))
     from flapinv.export.frontend import model_windows
 
-    return run_int8(im, model_windows(deployed, windows, src.cfg.reverse_input))
+    return run_int8(int_model, model_windows(deployed, windows, src.cfg.reverse_input))
 
 
 def _parity(a: np.ndarray, b: np.ndarray) -> dict[str, Any]:

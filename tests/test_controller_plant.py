@@ -12,7 +12,7 @@ import pytest
 
 from flapinv.controller.sim.plant import (
     Plant,
-    _o,
+    _obj,
     fluid_loads,
     make_context,
     quaternion_to_euler,
@@ -37,9 +37,9 @@ def test_symbolic_loads_equal_the_numpy_quasi_steady_model() -> None:
     sym_model = plant.wings[0].wing.model
     rng = np.random.default_rng(0)
     x = ca.SX.sym("x", 7)
-    omega = tuple(_o(x[i]) for i in range(3))
-    omega_dot = tuple(_o(x[3 + i]) for i in range(3))
-    loads = fluid_loads(sym_model, omega, omega_dot, _o(x[6]))
+    omega = tuple(_obj(x[i]) for i in range(3))
+    omega_dot = tuple(_obj(x[3 + i]) for i in range(3))
+    loads = fluid_loads(sym_model, omega, omega_dot, _obj(x[6]))
     fn = ca.Function("loads", [x], [ca.vertcat(*[v[0] for v in loads])])
     numpy_model = wm.wing.model
     for _ in range(20):

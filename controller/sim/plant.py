@@ -67,11 +67,11 @@ N_CONTEXT = 4 + 6
 and torque (body, N·m)."""
 
 
-def _c(value: object) -> float:
+def _num(value: object) -> float:
     return float(np.asarray(value, dtype=np.float64).reshape(-1)[0])
 
 
-def _o(e: object) -> Array:
+def _obj(e: object) -> Array:
     return np.array([e], dtype=object)
 
 
@@ -82,15 +82,15 @@ def _symbolic_circulatory(self: QuasiSteadyModel, wx: Array, wy: Array,
     speed = ca.sqrt(wy * wy + wz * wz)
     abs_wz = ca.fabs(wz)
     alpha = ca.atan2(ca.fabs(wy), abs_wz)
-    c_l = _c(self.cl_a) + _c(self.cl_b) * ca.sin(_c(self.cl_k) * alpha - _c(self.cl_o))
-    c_d = _c(self.cd_a) - _c(self.cd_b) * ca.cos(_c(self.cd_k) * alpha - _c(self.cd_o))
+    c_l = _num(self.cl_a) + _num(self.cl_b) * ca.sin(_num(self.cl_k) * alpha - _num(self.cl_o))
+    c_d = _num(self.cd_a) - _num(self.cd_b) * ca.cos(_num(self.cd_k) * alpha - _num(self.cd_o))
     c_ls = c_l * ca.sign(wy * wz)
-    h = _c(self.circ_half_rho_s2)
+    h = _num(self.circ_half_rho_s2)
     g_c = h * (c_ls * wy - c_d * wz)
     g_n = h * (c_ls * wz + c_d * wy)
-    g_mx = (_c(self.cop_slope) * alpha + _c(self.cop_offset)) * _c(self.arm_chord) * g_n
-    g_rot = _c(self.rot_coef) * wx * wz / (abs_wz + _c(self.sign_eps) * speed + _c(self.tiny))
-    return _o(speed), (_o(g_c), _o(g_n), _o(g_mx), _o(g_rot))
+    g_mx = (_num(self.cop_slope) * alpha + _num(self.cop_offset)) * _num(self.arm_chord) * g_n
+    g_rot = _num(self.rot_coef) * wx * wz / (abs_wz + _num(self.sign_eps) * speed + _num(self.tiny))
+    return _obj(speed), (_obj(g_c), _obj(g_n), _obj(g_mx), _obj(g_rot))
 
 
 def fluid_loads(model: QuasiSteadyModel, omega: tuple[Array, Array, Array], omega_dot: tuple[Array, Array, Array],
@@ -197,12 +197,12 @@ class Plant:
                     acc: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX, tuple[ca.SX, ca.SX], tuple[Array, Array]]:
         """θ̈, ψ̈, Ω² and the unit's reaction (without / with wing weight) for wing ``i``."""
         wm = self.wings[i]
-        phi, phi_d, th, ps, th_d, ps_d, wake = (_o(xw[k]) for k in range(7))
+        phi, phi_d, th, ps, th_d, ps_d, wake = (_obj(xw[k]) for k in range(7))
         th_dd, ps_dd, speed2, _ = wm.wing.accelerations(
-            phi_d, _o(acc), np.stack([th, ps]), np.stack([th_d, ps_d]), wake
+            phi_d, _obj(acc), np.stack([th, ps]), np.stack([th_d, ps_d]), wake
         )
         omega = body_rates(phi_d, th, th_d, ps, ps_d)
-        omega_dot = body_accelerations(phi_d, _o(acc), th, th_d, th_dd, ps, ps_d, ps_dd)
+        omega_dot = body_accelerations(phi_d, _obj(acc), th, th_d, th_dd, ps, ps_d, ps_dd)
         fluid = fluid_loads(wm.wing.model, omega, omega_dot, wake)
         axes = wing_axes(phi, th, ps)
         f0, m0 = wing_reaction(axes, omega, omega_dot, fluid, wm.mass, 0.0)
