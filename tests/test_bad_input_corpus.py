@@ -16,7 +16,8 @@ Classes (the corpus size by class is printed by :func:`test_corpus_size_by_class
 against :data:`MIN_BY_CLASS`): ``output-collision`` (an output that is a file where a folder is
 wanted, a folder where a file is, a broken symbolic link, or lies below a file), ``output-readonly`` (below a read-only
 folder: ``chattr +i`` as root, mode 0555 otherwise), ``json`` (wrong-typed, incomplete,
-non-UTF-8 or malformed JSON in run directories, export reports and HIL fixtures), ``onnx``
+non-UTF-8 or malformed JSON in run directories, export reports, HIL fixtures and wing
+characterizations), ``onnx``
 (corrupt, empty, truncated or foreign ``.onnx`` passed to ``--model``), ``number`` (NaN, ±Inf, 0,
 negative or non-numeric values of every numeric option), ``encoding`` (non-UTF-8 TOML configs
 and C headers), ``missing`` (inputs that do not exist or are the wrong kind of path), ``choice``
@@ -29,15 +30,15 @@ Corpus size (as generated when this was written; the test prints the current one
 =================  =====
 class              cases
 =================  =====
-choice             23
+choice             24
 encoding           5
-json               52
-missing            10
+json               72
+missing            16
 number             107
 onnx               24
-output-collision   57
-output-readonly    19
-total              297
+output-collision   60
+output-readonly    20
+total              328
 =================  =====
 """
 
