@@ -35,8 +35,8 @@ from flapinv.sim import bench_air
 Array = np.ndarray
 FORMAT = "flapinv-wing-characterization/1"
 FILE_NAME = "characterization.json"
-SPEC = {"format": str, "flap_hz": float, "bw_k": float,
-        "wing": {f.name: float for f in dataclasses.fields(WingUnitParams)},
+WING_FIELDS = tuple(f.name for f in dataclasses.fields(WingUnitParams))
+SPEC = {"format": str, "flap_hz": float, "bw_k": float, "wing": {name: float for name in WING_FIELDS},
         "amplitudes": [float], "unit_wrench": [[float]], "mean_cells": [[float]], "cell_waveforms": [[[float]]]}
 
 
@@ -180,7 +180,7 @@ def read_characterization(path: Path, fix: str) -> WingCharacterization:
         raise FlapinvError(f"{where}: field 'unit_wrench' mean lift must grow with 'amplitudes' (both strictly "
                            f"increasing); {fix}")
     return WingCharacterization(flap_hz=float(doc["flap_hz"]), bw_k=float(doc["bw_k"]),
-                                wing=WingUnitParams(**{k: float(v) for k, v in doc["wing"].items()}), **arrays)
+                                wing=WingUnitParams(**{k: float(doc["wing"][k]) for k in WING_FIELDS}), **arrays)
 
 
 def check_matches(characterization: WingCharacterization, vehicle: VehicleParams, ranges: TrainingRanges,
