@@ -1,10 +1,11 @@
 """Control allocation: body wrench command → per-wing targets, as checked CasADi QPs.
 
-Effectiveness model (:func:`vehicle_problem`, from :mod:`flapinv.controller.characterize` and the
-mounts): the wingbeat-averaged body wrench w = (thrust, roll, pitch, yaw) is affine in the
-per-wing variables u (each wing's mean lift, N, and stroke offset, rad): w = B u + c0. Each u_i is
-bounded by its achievable envelope [lower_i, upper_i] (the lift range the wing reaches inside the
-training data's kinematic ranges; the offset range).
+The effectiveness model (vehicle geometry and wing characterization → B, c0 and the bounds) is
+:mod:`flapinv.controller.effectiveness`: the wingbeat-averaged body wrench w = (thrust, roll,
+pitch, yaw) is affine in the per-wing variables u (each wing's mean lift, N, and stroke offset,
+rad): w = B u + c0, each u_i bounded by its achievable envelope [lower_i, upper_i]. This module
+only turns it into an :class:`AllocationProblem` (axis scales, weights, trim preference) and
+solves it.
 
 Level 0 (weighted least squares, Härkegård 2002): min ‖W_v(Bu + c0 − v)‖² + γ‖W_u(u − u_p)‖²
 (+ γ_p‖W_u(u − u_pref)‖², optional and smaller, toward a preferred trim) over the box,
@@ -32,22 +33,38 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypedDict
 
 import casadi as ca
 import numpy as np
 
 from flapinv.controller.codegen import STEP_REASONS
+from flapinv.controller.effectiveness import vehicle_effectiveness
 from flapinv.errors import FlapinvError
 
 if TYPE_CHECKING:
-    from flapinv.controller.characterize import WingCharacter
+    from flapinv.controller.characterization import WingCharacterization
+    from flapinv.controller.codegen import CAllocStep
     from flapinv.controller.vehicle import VehicleParams
 
 Array = np.ndarray
-QPSolver = Callable[..., dict[str, Array]]
-"""A QP solve: keyword arguments h, g, a, lbx, ubx, lba, uba, x0, lam_x0, lam_a0 → dict with x,
-lam_x, lam_a (numpy) and ``success`` (bool), ``status`` (str)."""
+
+
+class QPResult(TypedDict):
+    """One QP answer: the solution ``x`` and multipliers ``lam_x``, ``lam_a``, the solver's
+    ``success`` flag and ``status`` text."""
+
+    x: Array
+    lam_x: Array
+    lam_a: Array
+    success: bool
+    status: str
+
+
+QPSolver = Callable[..., QPResult]
+"""A QP solve: keyword arguments h, g, a, lbx, ubx, lba, uba, x0, lam_x0, lam_a0 → :class:`QPResult`."""
+LevelTerms = tuple[Array, Array, Array, Array, Array, float]
+"""A priority level's constant QP parts: row indices, H, 2BᵀW_v², c0 rows, H⁻¹ and max|H|."""
 
 PRIMARY_AXES: tuple[int, ...] = (0, 1, 2)
 """Thrust, roll and pitch: satisfied first when the command is infeasible."""
@@ -137,7 +154,7 @@ def daqp_solver(n_vars: int, n_rows: int) -> QPSolver:
     sp_a = ca.Sparsity.dense(n_rows, n_vars)
     conic = ca.conic("allocation_qp", "daqp", {"h": sp_h, "a": sp_a}, {"error_on_fail": False})
 
-    def solve(**kw: Array) -> dict[str, Array]:
+    def solve(**kw: Array) -> QPResult:
         args = {k: v for k, v in kw.items() if v is not None}
         if n_rows == 0:
             for k in ("a", "lba", "uba", "lam_a0"):
@@ -236,7 +253,7 @@ class Allocator:
         self._pref = np.zeros(m) if p.preferred is None else np.asarray(p.preferred, dtype=np.float64) / self._sx
         self._wv2 = np.asarray(p.axis_weights, dtype=np.float64) ** 2
         self._r2, self._pref_g = 2.0 * self._r, 2.0 * self._rp * self._pref
-        self._cache: dict[tuple[int, ...], tuple] = {}
+        self._cache: dict[tuple[int, ...], LevelTerms] = {}
         all_rows = tuple(range(4))
         self._levels = [
             _Level(all_rows, (), solver_factory(m, 0), np.zeros(m), np.zeros(0)),
@@ -255,7 +272,7 @@ class Allocator:
         self.fallback_reasons: dict[str, int] = {}
         self.solve_times: list[float] = []
 
-    def _c_step(self):
+    def _c_step(self) -> CAllocStep:
         """The whole checked solve in C (:class:`flapinv.controller.codegen.CAllocStep`) on this
         allocator's levels, terms and tolerances."""
         from flapinv.controller.codegen import CAllocStep
@@ -274,7 +291,7 @@ class Allocator:
         h, g = self._quadratic(tuple(range(4)), np.asarray(v, dtype=np.float64) / self.problem.axis_scale, xp)
         return np.linalg.solve(h, -g) * self._sx
 
-    def _terms(self, rows: tuple[int, ...]) -> tuple[Array, Array, Array, Array, Array, Array]:
+    def _terms(self, rows: tuple[int, ...]) -> LevelTerms:
         """The constant parts of a level's QP (computed once): row indices, H, 2BᵀW_v², c0 rows,
         H⁻¹ and max|H|."""
         terms = self._cache.get(rows)
@@ -291,7 +308,7 @@ class Allocator:
         g = bw2 @ (c0 - v_scaled[idx]) - self._r2 * xp - self._pref_g
         return h, g
 
-    def _check(self, res: dict[str, Array], h: Array, g: Array, a: Array, lba: Array, uba: Array,
+    def _check(self, res: QPResult, h: Array, g: Array, a: Array, lba: Array, uba: Array,
                reference: Array | None, h_max: float | None = None) -> str:
         """Empty string if the answer is trustworthy, else the first reason it is not
         (``h_max`` = max|H|, computed here if not given)."""
@@ -323,7 +340,7 @@ class Allocator:
                      hold: Array | None) -> tuple[Array | None, str]:
         h, g = self._quadratic(level.rows, v_scaled, xp)
         a = self._a[level.constrained]
-        if level.constrained:
+        if hold is not None:  # the constrained level: hold the primary wrench
             lba = hold - self.tol["constraint"] / 4.0
             uba = hold + self.tol["constraint"] / 4.0
         else:
@@ -409,48 +426,25 @@ class Allocator:
         }
 
 
-def vehicle_problem(vehicle: VehicleParams, character: WingCharacter, max_offset: float = math.radians(10.0),
-                    change_penalty: float = 1e-3, preference_penalty: float = 1e-4) -> AllocationProblem:
+def vehicle_problem(vehicle: VehicleParams, characterization: WingCharacterization,
+                    max_offset: float = math.radians(10.0), change_penalty: float = 1e-3,
+                    preference_penalty: float = 1e-4) -> AllocationProblem:
     """The vehicle's allocation problem over u = (lift L_1…L_N in N, stroke offset φ0_1…φ0_N in rad).
 
-    Lift: the envelope's affine mean-wrench model w(L) = w0 + w1·L (force and moment about the
-    hinge, unit axes; :meth:`WingCharacter.affine_wrench`), bounded by the envelope's lift range.
-    Offset: a stroke offset rotates the whole wingbeat about the stroke axis, and the unit's
-    physics is symmetric about that axis (gravity lies along it), so the mean wrench becomes
-    R_z(φ0)·w(L) exactly; its effectiveness is linearised at φ0 = 0 and the hover lift,
-    ∂w/∂φ0 = ẑ × w(L_hover), bounded by ±``max_offset`` (the training data has no offsets, so the
-    inverse model is only asked for the amplitude; the offset is a separate stroke-bias channel,
-    as DelFly/Flapper use separate servos for pitch and yaw). Each column is mapped through the
-    unit's mount to (thrust, roll, pitch, yaw) about the CG. Axis scales: the weight for thrust,
+    Effectiveness, offset, bounds and the hover trim come from
+    :func:`flapinv.controller.effectiveness.vehicle_effectiveness`. Axis scales: the weight for thrust,
     each torque axis' authority. An axis whose authority is below ``UNACTUATED_FRACTION`` of
     weight × 10 mm (the two-wing pair's yaw: 2 %) is unactuated: weight 0, scale weight × 10 mm,
     and the attitude controller leaves it alone — commanding it would only saturate the offsets.
     Preferred trim: hover lift, zero offset (``preference_penalty``).
     """
-    from flapinv.controller.vehicle import body_wrench_command_axes, unit_wrench_to_body
-
-    w0, w1, _ = character.affine_wrench()
-    n = vehicle.n_wings
-    tilt = float(np.mean([m.matrix[2, 2] for m in vehicle.mounts]))
-    w_hover = w0 + w1 * vehicle.weight / n / tilt
-    z = np.array([0.0, 0.0, 1.0])
-    dw = np.concatenate([np.cross(z, w_hover[:3]), np.cross(z, w_hover[3:])])
-    lift_cols, offset_cols, offset = [], [], np.zeros(4)
-    for mount in vehicle.mounts:
-        f0, m0 = unit_wrench_to_body(mount, w0[:3], w0[3:])
-        offset += body_wrench_command_axes(f0, m0)
-        lift_cols.append(body_wrench_command_axes(*unit_wrench_to_body(mount, w1[:3], w1[3:])))
-        offset_cols.append(body_wrench_command_axes(*unit_wrench_to_body(mount, dw[:3], dw[3:])))
-    b = np.stack(lift_cols + offset_cols, axis=1)
-    lo, hi = character.lift_range
-    lower = np.concatenate([np.full(n, lo), np.full(n, -max_offset)])
-    upper = np.concatenate([np.full(n, hi), np.full(n, max_offset)])
+    eff = vehicle_effectiveness(vehicle, characterization, max_offset)
+    b, lower, upper = eff.matrix, eff.lower, eff.upper
     authority = np.abs(b) @ ((upper - lower) / 2.0)
     floor = vehicle.weight * 0.010
     actuated = np.concatenate([[True], authority[1:] >= UNACTUATED_FRACTION * floor])
     scale = np.array([vehicle.weight, *np.where(actuated[1:], authority[1:], floor)])
-    preferred = np.concatenate([np.full(n, vehicle.weight / n / tilt), np.zeros(n)])
-    return AllocationProblem(effectiveness=b, offset=offset, lower=lower, upper=upper, axis_scale=scale,
+    return AllocationProblem(effectiveness=b, offset=eff.offset, lower=lower, upper=upper, axis_scale=scale,
                              axis_weights=actuated.astype(np.float64),
-                             change_penalty=change_penalty, preferred=preferred,
+                             change_penalty=change_penalty, preferred=eff.trim,
                              preference_penalty=preference_penalty)

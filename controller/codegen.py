@@ -18,15 +18,23 @@ import subprocess
 import tempfile
 from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from flapinv.errors import FlapinvError
+from flapinv.export.c_harness import WARN_FLAGS
+
+if TYPE_CHECKING:
+    from flapinv.controller.allocation import LevelTerms, QPResult
 
 Array = np.ndarray
+OWN_C_FLAGS = (*WARN_FLAGS, "-O2")
+"""Flags of the C written here (the checked step, the timing harness): the exported kernel's warning set."""
 
 HARNESS_C = r"""
+#define _POSIX_C_SOURCE 199309L /* clock_gettime under -std=c99 */
 #include <stdio.h>
 #include <stdlib.h>
 #include <time.h>
@@ -276,23 +284,43 @@ def load_library(n_vars: int) -> ctypes.PyDLL:
                         .replace("QP3", solver_name(n_vars, 3)).replace("STEP", step_name(n_vars)))
         # the library links (rpath) against this interpreter's CasADi/DAQP: key the cache on that too
         digest = hashlib.sha256(src.read_bytes() + step.read_bytes() + str(Path(ca.__file__).parent).encode()
-                                ).hexdigest()[:16]
+                                + " ".join(OWN_C_FLAGS).encode()).hexdigest()[:16]
         lib = cache_dir() / f"flapinv_alloc_{digest}.so"
         if not lib.exists():
             lib.parent.mkdir(parents=True, exist_ok=True)
             part = lib.with_suffix(f".{os.getpid()}.part")
-            _compile([src, step], part, ["-shared", "-fPIC"])
+            _compile([src], [step], part, shared=True)
             os.replace(part, lib)
     return ctypes.PyDLL(str(lib))
 
 
-def _compile(sources: list[Path], out: Path, extra: list[str]) -> None:
+def _compile(generated: list[Path], own: list[Path], out: Path, shared: bool = False) -> None:
+    """Build ``out`` (a shared library or an executable) from CasADi's ``generated`` C (its own
+    style: unused parameters; plain ``-O2``) and this module's ``own`` C (:data:`OWN_C_FLAGS`, warnings
+    are errors), linked against the wheel's DAQP."""
     root = Path(ca.__file__).parent
-    cmd = ["gcc", "-O2", *map(str, sources), "-I", str(root / "include"), "-I", str(root / "include" / "daqp"),
-           "-L", str(root), "-ldaqp", f"-Wl,-rpath,{root}", "-lm", "-o", str(out), *extra]
+    includes = ["-I", str(root / "include"), "-I", str(root / "include" / "daqp")]
+    pic = ["-fPIC"] if shared else []
+    objects = []
+    for src in [*generated, *own]:
+        flags = OWN_C_FLAGS if src in own else ("-O2",)
+        obj = out.with_name(f"{out.name}.{src.stem}.o")
+        _run(["gcc", *flags, *pic, *includes, "-c", str(src), "-o", str(obj)])
+        objects.append(str(obj))
+    try:
+        _run(["gcc", *(["-shared"] if shared else []), *objects, "-L", str(root), "-ldaqp", f"-Wl,-rpath,{root}",
+              "-lm", "-o", str(out)])
+    finally:
+        for name in objects:
+            Path(name).unlink(missing_ok=True)
+
+
+def _run(cmd: list[str]) -> None:
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode:
-        raise FlapinvError(f"compiling the generated allocator failed: {done.stderr.strip().splitlines()[-1]}")
+        lines = done.stderr.strip().splitlines() or [f"exit {done.returncode}"]
+        first = next((ln for ln in lines if "error" in ln), lines[-1])
+        raise FlapinvError(f"compiling the generated allocator failed: {first}")
 
 
 def time_c(problems: list[tuple[Array, Array, Array, Array]], work: Path, reps: int = 50) -> tuple[Array, Array]:
@@ -303,7 +331,7 @@ def time_c(problems: list[tuple[Array, Array, Array, Array]], work: Path, reps: 
     harness = Path(work) / "harness.c"
     harness.write_text(HARNESS_C.replace("NAME", name))
     exe = Path(work) / "harness"
-    _compile([src, harness], exe, [])
+    _compile([src], [harness], exe)
     blob = np.concatenate([np.concatenate([np.asarray(h, float).T.ravel(), g, lb, ub]) for h, g, lb, ub in problems])
     inp, outp = Path(work) / "in.bin", Path(work) / "out.bin"
     with open(inp, "wb") as fh:
@@ -348,7 +376,7 @@ class CQPSolver:
         self._mem = int(getattr(lib, f"{name}_checkout")())
 
     def __call__(self, h: Array, g: Array, lbx: Array, ubx: Array, a: Array | None = None, lba: Array | None = None,
-                 uba: Array | None = None, **_warm: Array) -> dict[str, Array]:
+                 uba: Array | None = None, **_warm: Array) -> QPResult:
         r = self.n_rows
         bh, bg, ba, bl, bu, bx, by = self._in
         bh[:] = np.asarray(h, dtype=np.float64).ravel(order="F")
@@ -378,12 +406,12 @@ class CAllocStep:
     bounds, change and preference terms and tolerances as in
     :class:`flapinv.controller.allocation.Allocator`. ``solve(vs, xp)`` → (x, levels, reason code)."""
 
-    def __init__(self, levels: list[tuple], a: Array, lb: Array, ub: Array, r2: Array, pref_g: Array,
+    def __init__(self, levels: list[LevelTerms], a: Array, lb: Array, ub: Array, r2: Array, pref_g: Array,
                  tol: dict[str, float], sat_tol: float) -> None:
         m = len(lb)
         self._fn = getattr(load_library(m), step_name(m))
         self._fn.restype = ctypes.c_int
-        keep = [np.ascontiguousarray(v, dtype=np.float64) for v in (lb, ub, r2, pref_g, a)]
+        keep: list[Array] = [np.ascontiguousarray(v, dtype=np.float64) for v in (lb, ub, r2, pref_g, a)]
         prob = _Problem(*[k.ctypes.data for k in keep])
         for i, (rows, h, bw2, c0, hinv, hmax) in enumerate(levels):
             arrs = [np.ascontiguousarray(v, dtype=np.float64) for v in (h, bw2, c0, hinv)]

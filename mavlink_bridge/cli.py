@@ -15,10 +15,13 @@ import shlex
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from flapinv.atomic import write_text_atomic
 from flapinv.cli.argtypes import finite_float, from_flapinv_error, non_negative_int, output_file
+
+if TYPE_CHECKING:
+    from flapinv.mavlink_bridge.hil.autopilot import AutopilotConfig
 
 DEFAULT_AUTOPILOT = "udpout:127.0.0.1:14550"
 DEFAULT_BRIDGE = "udpin:127.0.0.1:14550"
@@ -62,6 +65,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help=f"pymavlink URL of the autopilot link (default {DEFAULT_AUTOPILOT}: talk first)")
     br.add_argument("--model", type=Path, default=None, help="run directory, export folder or .onnx (default: lookup table)")
     br.add_argument("--vehicle", default="pair")
+    br.add_argument("--characterization", type=Path, default=None,
+                    help="wing characterization file (flapinv characterize; default: characterization.json "
+                         "beside the model, required without --model)")
     br.add_argument("--duration", type=SECONDS, default=None, help="seconds to run (default: until Ctrl-C)")
     br.add_argument("--heartbeat-timeout", type=SECONDS, default=2.0, help="s without a heartbeat → failsafe")
     br.add_argument("--setpoint-timeout", type=SECONDS, default=0.25, help="s without a setpoint → failsafe")
@@ -112,7 +118,7 @@ def _autopilot_args(p: argparse.ArgumentParser) -> None:
                    help="manufacturing spread of the plant's wings, share of each parameter (default 0)")
 
 
-def _autopilot_config(args: argparse.Namespace):
+def _autopilot_config(args: argparse.Namespace) -> AutopilotConfig:
     from flapinv.mavlink_bridge.hil.autopilot import AutopilotConfig
 
     return AutopilotConfig(scenario=args.scenario, mode=args.mode, vehicle=args.vehicle, duration=args.duration,
@@ -130,7 +136,7 @@ def cmd_bridge(args: argparse.Namespace) -> int:
 
     cfg = BridgeConfig(heartbeat_timeout_s=args.heartbeat_timeout, setpoint_timeout_s=args.setpoint_timeout,
                        setpoint_hz=args.setpoint_rate)
-    core = build_bridge(args.model, args.vehicle, cfg)
+    core = build_bridge(args.model, args.vehicle, cfg, args.characterization)
     link = BridgeLink(core, args.autopilot).start()
     print(f"bridge: {args.autopilot}, model {core.model_name}, vehicle {args.vehicle}", flush=True)
     t0 = time.monotonic()

@@ -32,7 +32,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -139,7 +139,7 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
     exact = not injection.active and not opts.types and start_us == 0
     golden = [g for g in golden if g["t_us"] <= end_us]
     if opts.lockstep:
-        bridge = build_bridge(model, vehicle, config)
+        bridge = build_bridge(model, vehicle, config, fixture.characterization)
         t0 = time.perf_counter()
         outputs = replay_lockstep(fed, bridge, end_us, opts.rate, start_us)
         wall = time.perf_counter() - t0
@@ -153,7 +153,8 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
                                     rel_tol=fixture.meta["tolerance"]["rel"])
             summary["golden"] = {"compared": len(golden), "differences": diffs}
     else:
-        decoded, latency, missing, late, child, wall = _realtime(model, vehicle, config, fed, start_us, opts)
+        decoded, latency, missing, late, child, wall = _realtime(model, vehicle, config, fed, start_us, opts,
+                                                                       fixture.characterization)
         summary = _summary(fixture, child.pop("bridge"), child.pop("state"), [d for _, d in decoded], packets,
                            wall, (end_us - start_us) / 1e6, opts, injection)
         summary["latency_ms"] = {"n": len(latency), "p50": _pct(latency, 50), "p99": _pct(latency, 99),
@@ -247,9 +248,17 @@ def _start_bridge(spec: dict[str, Any], timeout_s: float = 300.0) -> subprocess.
     return proc
 
 
+def _pipe(stream: IO[str] | None) -> IO[str]:
+    """A pipe of the bridge process (started with stdin and stdout pipes)."""
+    if stream is None:
+        raise FlapinvError("real-time replay: the bridge process has no pipe to talk through")
+    return stream
+
+
 def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
-    ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
-    return proc.stdout.readline() if ready else ""
+    out = _pipe(proc.stdout)
+    ready, _, _ = select.select([out], [], [], timeout_s)
+    return out.readline() if ready else ""
 
 
 def _child_error(line: str) -> str:
@@ -261,7 +270,7 @@ def _child_error(line: str) -> str:
 
 def _stop_bridge(proc: subprocess.Popen, timeout_s: float = 60.0) -> dict[str, Any]:
     """Close the bridge process's stdin; its summary."""
-    proc.stdin.close()
+    _pipe(proc.stdin).close()
     line = _read_line(proc, timeout_s)
     try:
         proc.wait(timeout_s)
@@ -278,12 +287,15 @@ def _stop_bridge(proc: subprocess.Popen, timeout_s: float = 60.0) -> dict[str, A
 
 
 def _realtime(model: Path | None, vehicle: str, config: BridgeConfig, fed: list[tuple[int, bytes]],
-              start_us: int, opts: ReplayOptions) -> tuple[list[tuple[float, dict[str, Any]]], list[float], int,
-                                                             int, dict[str, Any], float]:
+              start_us: int, opts: ReplayOptions,
+              characterization: Path) -> tuple[list[tuple[float, dict[str, Any]]], list[float], int, int,
+                                               dict[str, Any], float]:
     """Send ``fed`` to a bridge process over UDP at fixture time / rate; returns (decoded outputs
     with their arrival time, latencies ms, setpoints without a complete command, late commands,
     the bridge process's summary, wall seconds). Arrival times are the kernel's receive stamps
     (SO_TIMESTAMPNS), send times are taken right after each send, both on CLOCK_REALTIME."""
+    if opts.rate is None:
+        raise FlapinvError("--rate max needs --lockstep: a real-time replay needs a finite rate (e.g. 1 or 10)")
     rate = float(opts.rate)
     listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     listener.bind(("127.0.0.1", opts.port))
@@ -292,7 +304,8 @@ def _realtime(model: Path | None, vehicle: str, config: BridgeConfig, fed: list[
     n_wings = vehicle_by_name(vehicle).n_wings
     if model is not None:
         open_model(model)  # a bad model path is this process's one-line error, before any process starts
-    spec = {"model": str(model) if model is not None else None, "vehicle": vehicle, "config": asdict(config),
+    spec = {"model": str(model) if model is not None else None, "vehicle": vehicle,
+            "characterization": str(characterization), "config": asdict(config),
             "port": port, "rate": rate, "profile": opts.profile}
     proc = _start_bridge(spec)
     arrivals: list[tuple[float, bytes]] = []
