@@ -5,9 +5,10 @@ not depend on the data values), in one process, after warm-up; prints medians.
 
 Part 2 (``--trainer``) times the real trainer on bench-air: ``flapinv train`` of the paper
 configuration at batch 64 and 512 for two short epochs (a fixed share of the training windows),
-as one process with one thread (the default), one process with two threads, and ``--nproc 2``
-data-parallel processes of one thread each; it prints the second epoch's training windows/s
-(validation excluded) and the ratio to the one-process run, all in this one invocation.
+as one process with one thread (the default: today's trainer), one process with two threads, one
+process with glibc malloc keeping freed memory (the environment ``--nproc`` workers get), and
+``--nproc 2`` data-parallel processes of one thread each; it prints the second epoch's training
+windows/s (validation excluded) and the ratio to the default run, all in this one invocation.
 
     python benchmarks/bench_train.py [--batches 3] [--repeats 100] [--threads 1] [--trainer]
 """
