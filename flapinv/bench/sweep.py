@@ -312,7 +312,7 @@ def run_sweep(config: Path, trials: int, storage: str | None = None, study_name:
             raise OverBudget(f"trial {trial.number}: the study already has {trials} trials")
         params = sample(trial, space)
         cfg = trial_config(base, params)
-        if target is not None:
+        if target is not None and latency_ms is not None:  # given together (checked above)
             try:
                 cost = fr.predicted_ms(cfg, ds.n_force_channels, ds.fs, target)
             except FlapinvError as exc:
@@ -395,7 +395,7 @@ def run_sweep(config: Path, trials: int, storage: str | None = None, study_name:
             continue
         study.optimize(objective, n_trials=1, catch=(OverBudget,), callbacks=[finished])
     summary = export_best(study, base, out / f"{name}-best.toml", log)
-    if target is not None:
+    if target is not None and latency_ms is not None:
         summary["front"] = write_front(study, target, latency_ms, out / f"{name}-front", command, log)
     return summary
 

@@ -13,7 +13,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NotRequired, TypedDict
 
 import numpy as np
 import torch
@@ -43,6 +43,17 @@ class Instants:
     @classmethod
     def of(cls, cfg: TrainConfig) -> Instants:
         return cls(max(cfg.intersect - 1, 0), cfg.feature_win - cfg.intersect + 1)
+
+
+class EventScore(TypedDict):
+    """One row of :func:`evaluate_run`'s ``per_event`` (MAEs in rad)."""
+
+    event: int
+    windows: int
+    mae: float
+    mae_per_angle: dict[str, float]
+    baseline_mae: float
+    round_trip: NotRequired[dict[str, float]]  # only with ``round_trip`` and a whole wingbeat
 
 
 def common_instants(cfg: TrainConfig, stride: int, others: Sequence[Path]) -> Instants:
@@ -137,7 +148,8 @@ def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None
     indices = loaded.data["split"][split]
     train_mean = np.concatenate([ds.events[i].kinematics for i in loaded.data["split"]["train"]]).mean(axis=0)
     rig = rt.dataset_rig(ds) if round_trip else None
-    per_event, trips = [], []
+    per_event: list[EventScore] = []
+    trips: list[dict[str, float]] = []
     for i in indices:
         times, pred, true = predict_event(loaded, ds, i, stride, instants=instants)
         if len(times) == 0:

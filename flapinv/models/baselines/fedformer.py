@@ -119,6 +119,8 @@ def _complex_weights(n_heads: int, d_head: int, n_modes: int, scale: float) -> n
 class FourierBlock(nn.Module):
     """FEB-f on [B, L, heads, E] queries: select modes → per-head complex mixing → pad → irfft."""
 
+    index: Tensor  # registered buffer: the selected Fourier bins
+
     def __init__(self, d_model: int, n_heads: int, length: int, index: Tensor) -> None:
         super().__init__()
         self.length = length
@@ -136,6 +138,9 @@ class FourierBlock(nn.Module):
 
 class FourierCrossAttention(nn.Module):
     """FEA-f: σ(Q̃·K̃ᵀ)·Ṽ on selected modes, complex weight per query mode, padded back, irfft."""
+
+    index_q: Tensor  # registered buffers: the query and key/value Fourier bins
+    index_kv: Tensor
 
     def __init__(
         self, d_model: int, n_heads: int, index_q: Tensor, index_kv: Tensor, activation: str

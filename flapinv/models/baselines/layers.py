@@ -9,7 +9,7 @@ sample's output does not depend on its batch position.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -143,7 +143,7 @@ class AttentionLayer(nn.Module):
         s = keys.shape[1]
         h = self.n_heads
         q = self.query_projection(queries).view(b, length, h, -1)
-        if self.key_projection is None:
+        if self.key_projection is None or self.value_projection is None:  # both or neither (use_keys_values)
             out = self.inner(q, q, q)
         else:
             k = self.key_projection(keys).view(b, s, h, -1)
@@ -351,8 +351,8 @@ class DecompTransformer(nn.Module):
         out_size: int,
         moving_avg: int,
         dropout: float,
-        encoder_layers: list[nn.Module],
-        decoder_layers: list[nn.Module],
+        encoder_layers: Sequence[nn.Module],
+        decoder_layers: Sequence[nn.Module],
     ) -> None:
         super().__init__()
         self.target_win = target_win
