@@ -120,7 +120,13 @@ def test_shipped_configs_load_with_and_without_quick_preset() -> None:
     for path in sorted(Path(__file__).parents[1].glob("configs/*.toml")):
         full, quick = load_config(path), load_config(path, preset="quick")
         assert quick.n_epochs < full.n_epochs and quick.stride > full.stride, path
-        assert full.model_args == quick.model_args
+        # the quick preset may add the decimating front end (the recipe), never change the model
+        assert full.model_args == {k: v for k, v in quick.model_args.items()
+                                   if k != "decimation" or "decimation" in full.model_args}, path
+        if "decimation" in quick.model_args and "decimation" not in full.model_args:
+            paper = load_config(path, preset="paper-quick")  # the official recipe at the same budget
+            assert paper.model_args == full.model_args and paper.n_epochs == quick.n_epochs, path
+            assert (paper.stride, paper.batch_size) == (quick.stride, quick.batch_size), path
 
 
 def test_learning_rate_warms_up_linearly_then_follows_the_cosine_to_zero() -> None:

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from flapinv.data.dataset import Dataset
 from flapinv.errors import FlapinvError
 from flapinv.train import run_dir as rd
 from flapinv.train.config import TrainConfig
-from flapinv.train.trainer import train
+from flapinv.train.trainer import same_config, train
 
 
 def run_state(run: Path) -> str:
@@ -30,7 +29,7 @@ def ensure_trained(cfg: TrainConfig, ds: Dataset, run: Path, progress: bool = Fa
     status = run_state(run)
     if status == "finished":
         saved = rd.read_json(run / rd.CONFIG, "config")
-        if saved != json.loads(json.dumps(cfg.to_dict())):
+        if not same_config(saved, cfg):
             raise FlapinvError(f"{run / rd.CONFIG}: a finished run with a different config; "
                                "delete it or use another --out")
         if rd.read_json(run / rd.DATA, "data record")["fingerprint"] != rd.dataset_fingerprint(ds):

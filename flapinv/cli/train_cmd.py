@@ -75,7 +75,7 @@ def distributed_train(cfg_dict: dict[str, object], out: Path, resume: bool, prog
         ds = open_dataset(cfg.dataset, seed=cfg.data_seed, progress=False)
         return train(cfg, ds, out, resume=resume, progress=progress, world=world)
 
-    return distributed.run_worker(job, threads)  # type: ignore[no-any-return]
+    return distributed.run_worker(job, threads)
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:

@@ -217,6 +217,15 @@ def _diverged(run: Path, epoch: int, where: str, value: float, cfg: TrainConfig,
             f"(now {cfg.learning_rate:g}) or regularization_factor and train into a new --out ({kept})")
 
 
+def same_config(saved: Any, cfg: TrainConfig) -> bool:
+    """Whether a run's saved ``config.json`` is ``cfg`` (keys added since it was written take their
+    defaults, which reproduce what the run did)."""
+    if not isinstance(saved, dict):
+        return False
+    filled = {**TrainConfig().to_dict(), **saved}
+    return bool(filled == json.loads(json.dumps(cfg.to_dict())))
+
+
 def _rank_seed(seed: int, rank: int, epoch: int) -> int:
     """Dropout seed of a rank other than 0 for one epoch (rank 0 keeps the saved global RNG)."""
     return (seed * 1_000_003 + rank * 10_007 + epoch) % 2**63
@@ -268,8 +277,7 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
         for folder in (run, run / rd.STATE, run / "eval"):  # what writes killed mid-way left behind
             remove_stale_temp_files(folder)
     if resume and (run / rd.STATE / STATE_META).exists():
-        saved_cfg = rd.read_json(run / rd.CONFIG, "config")
-        if saved_cfg != json.loads(json.dumps(cfg.to_dict())):
+        if not same_config(rd.read_json(run / rd.CONFIG, "config"), cfg):
             raise FlapinvError(f"{run / rd.CONFIG}: --resume with a different config; "
                                "use the same config or a new --out")
         saved_data = rd.read_json(run / rd.DATA, "data record")
