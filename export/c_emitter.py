@@ -182,8 +182,7 @@ def model_header(model: DeployedSeq2Seq, info: dict[str, Any], arrays: list[CArr
     lines += [f"#define FLAPINV_{k} {int(v)}" for k, v in flags.items()]
     if im is not None:
         lines.append("")
-        for key, tensor in (("X", "x"), ("PROJ", "proj"), ("ASL", "asl"), ("EMB", "emb"), ("ENC", "enc"),
-                            ("CTX", "ctx"), ("DEMB", "demb")):
+        for key, tensor in (("PROJ", "proj"), ("EMB", "emb"), ("ENC", "enc"), ("CTX", "ctx"), ("DEMB", "demb")):
             zp = im.act[tensor][1] if tensor in im.act else 0
             lines.append(f"#define FLAPINV_ZP_{key} ({zp})")
         for key, name in (("SKIP", "skip"), ("ENC_H", "enc_h"), ("SOFTMAX", "softmax"), ("CTX", "ctx")):

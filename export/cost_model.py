@@ -218,14 +218,14 @@ def const_bytes(d: ModelDims) -> dict[str, int]:
 def ram_bytes(d: ModelDims) -> dict[str, int]:
     """Static RAM of the int8 kernels' buffers (sum of their arrays), per path."""
     h, f, he, dd, nf, p = d.H, d.F, d.HE, d.D, d.NF, d.P
-    ref = (h * f + h * he + 2 * he + 2 * dd + d.E + 2 * 12 * d.GMAX + 4 * d.TMAX + 4 * dd + 4 * dd + 4 * h
+    ref = (2 * h * f + h * he + 2 * he + 2 * dd + d.E + 2 * 12 * d.GMAX + 4 * d.TMAX + 4 * dd + 4 * dd + 4 * h
            + 4 * he + he + 2 * d.O + d.DE)
     xs_n = max(f, d.E, he, dd, d.DE, d.O, max(h, nf * p, 2 * nf) if d.asl else 1)
-    fast = (h * f + h * he + 2 * he + 2 * dd + d.E + 2 * 12 * d.GMAX + 4 * d.TMAX + 4 * he + 4 * dd + 4 * h + he
+    fast = (2 * h * f + h * he + 2 * he + 2 * dd + d.E + 2 * 12 * d.GMAX + 4 * d.TMAX + 4 * he + 4 * dd + 4 * h + he
             + 2 * d.O + 4 * d.O + d.DE + 2 * row_bytes(xs_n) + (4 * h * dd if d.T > 1 else 4 * dd))
     if d.asl:
-        ref += h * f + h + 8 * nf + nf * p
-        fast += h * f + 16 * nf + nf * p
+        ref += 2 * h * f + 2 * h + 8 * nf + nf * p
+        fast += 2 * h * f + 16 * nf + nf * p
     return {"ref": ref, "fast": fast}
 
 

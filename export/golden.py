@@ -86,13 +86,13 @@ def div_round(n: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 
 def quantize_input(im: IntModel, x: np.ndarray) -> np.ndarray:
-    """Raw forces → int8 model input: v = x·mul; v += add; v += 0.5; clamp; floor (float32 steps)."""
+    """Raw forces → int16 model input: v = x·mul; v += add; v += 0.5; clamp to ±32767; floor (float32 steps)."""
     f32 = np.float32
     v = (x.astype(f32) * im.in_mul.astype(f32)).astype(f32)
     v = (v + im.in_add.astype(f32)).astype(f32)
     v = (v + f32(0.5)).astype(f32)
-    v = np.where(v >= f32(-128.0), v, f32(-128.0))
-    v = np.where(v <= f32(127.0), v, f32(127.0))
+    v = np.where(v >= f32(-32767.0), v, f32(-32767.0))
+    v = np.where(v <= f32(32767.0), v, f32(32767.0))
     return np.floor(v).astype(I64)
 
 
@@ -107,10 +107,9 @@ def gru_gates(im: IntModel, gx: np.ndarray, gh: np.ndarray, h: np.ndarray) -> np
 
 
 def asl(im: IntModel, xq: np.ndarray) -> np.ndarray:
-    """int8 window [B, H, F] → int8 ASL output [B, H, F]."""
+    """int16 window [B, H, F] → int16 ASL output [B, H, F]."""
     d, p = im.dims, im.proj
     nf = d["NF"]
-    zx = im.act["x"][1]
     spec = sat(fc(im.fc["dft"], xq.transpose(0, 2, 1)), -32767, 32767)  # [B, F, 2Nf]
     re, imag = spec[..., :nf], spec[..., nf:]
     mag = isqrt(re * re + imag * imag)
@@ -129,8 +128,8 @@ def asl(im: IntModel, xq: np.ndarray) -> np.ndarray:
     y = mulq15(spec, np.concatenate([w, w], axis=-1))
     acc = fc(im.fc["idft"], y).transpose(0, 2, 1)  # [B, H, F]
     if im.flags["skip"]:
-        acc = acc + rq_scale(xq - zx, im.scales["skip"])
-    return sat(acc + im.act["asl"][1], -128, 127)
+        acc = acc + rq_scale(xq, im.scales["skip"])
+    return sat(acc, -32767, 32767)
 
 
 def attention(im: IntModel, keys: np.ndarray, enc: np.ndarray, h: np.ndarray) -> np.ndarray:

@@ -227,14 +227,14 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
     hid_e, hid_d = c.enc_hidden_size, c.dec_hidden_size
     shape = ModelDims.from_deployed(model)
     dims, flags = shape.sizes(), shape.layer_flags()
-    act: dict[str, tuple[float, int]] = {"x": _act(taps, "input_norm", method)}
+    act: dict[str, tuple[float, int]] = {"x": (cal.int16_scale(taps["input_norm"]), 0)}
     fc: dict[str, QFC] = {}
     scales: dict[str, QScale] = {}
     proj: dict[str, np.ndarray] = {}
-    sx, zx = act["x"]
+    sx = act["x"][0]
     inv = 1.0 / sx
     in_mul = (model.in_scale.double().numpy() * inv).astype(np.float32)
-    in_add = (model.in_shift.double().numpy() * inv + zx).astype(np.float32)
+    in_add = (model.in_shift.double().numpy() * inv).astype(np.float32)
     a_name = "x"
     if model.asl is not None:
         asl = model.asl
@@ -242,22 +242,22 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
         s_spec = cal.int16_scale(taps["asl_spectrum"])
         act["spec"] = (s_spec, 0)
         fwd, inv_basis = dft_bases(model.model_win, nf)
-        fc["dft"] = quant_fc("ASL DFT", fwd.T, None, sx, zx, s_spec)
+        fc["dft"] = quant_fc("ASL DFT", fwd.T, None, sx, 0, s_spec, in_kind="s16")
         act["proj"] = _act(taps, "asl_hidden", method)
         sp, zp = act["proj"]
         proj.update(_quant_projection(asl, s_spec, sp, nf, hid_p))
         gw, gb = _np(asl.gate_fc.weight), _np(asl.gate_fc.bias)
         fc["gate"] = quant_fc("ASL gate", gw, gb, sp, zp, Q12)
-        act["asl"] = _act(taps, "asl_out", method)
-        sa, za = act["asl"]
+        act["asl"] = (cal.int16_scale(taps["asl_out"]), 0)
+        sa = act["asl"][0]
         fc["idft"] = quant_fc("ASL inverse DFT", inv_basis.T, None, s_spec, 0, sa, in_kind="s16")
         scales["skip"] = QScale.of(sx / sa)
         a_name = "asl"
-    sa, za = act[a_name]
+    sa = act[a_name][0]
     act["emb"] = _act(taps, "enc_embedding", method)
     se, ze = act["emb"]
     fc["emb"] = quant_fc("encoder embedding", _np(model.enc_embedding.weight), _np(model.enc_embedding.bias),
-                         sa, za, se)
+                         sa, 0, se, in_kind="s16")
     gru = model.encoder
     fc["enc_ih"] = quant_fc("encoder GRU input", _np(gru.weight_ih_l0), _np(gru.bias_ih_l0), se, ze, Q12)
     fc["enc_hh"] = quant_fc("encoder GRU recurrent", _np(gru.weight_hh_l0), _np(gru.bias_hh_l0), Q15, 0, Q12,
@@ -265,7 +265,7 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
     act["enc"] = _act(taps, "enc_out", method)
     so, zo = act["enc"]
     fc["res"] = quant_fc("encoder residual", _np(model.enc_residual.weight), _np(model.enc_residual.bias),
-                         sa, za, so)
+                         sa, 0, so, in_kind="s16")
     scales["enc_h"] = QScale.of(Q15 / so)
     fc["h0"] = quant_fc("decoder init state", _np(model.enc_to_dec.weight), _np(model.enc_to_dec.bias),
                         Q15, 0, Q12, in_kind="s16")
@@ -284,7 +284,8 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
     scales["ctx"] = QScale.of(so * Q20 / sc)
     sy = cal.int16_scale(np.concatenate([taps["y0"].ravel(), taps["dec_y"].ravel()]))
     act["y"] = (sy, 0)
-    fc["y0"] = quant_fc("decoder init output", _np(model.dec_init.weight), _np(model.dec_init.bias), sa, za, sy)
+    fc["y0"] = quant_fc("decoder init output", _np(model.dec_init.weight), _np(model.dec_init.bias), sa, 0, sy,
+                        in_kind="s16")
     act["demb"] = _act(taps, "dec_embed", method)
     sde, zde = act["demb"]
     fc["demb"] = quant_fc("decoder embedding", _np(model.dec_embedding.weight), _np(model.dec_embedding.bias),

@@ -5,8 +5,8 @@
  * flapinv_s8_fast.c (FLAPINV_S8_FAST, see flapinv_s8_ops.h); flapinv_infer_s8 runs one of
  * the two, chosen at compile time, and both give the same bits.
  *
- * Formats: activations int8 with per-tensor (scale, zero point); ASL spectrum, GRU states
- * and outputs int16; gate pre-activations Q3.12, gate outputs and states Q0.15; attention
+ * Formats: activations int8 with per-tensor (scale, zero point); the input window, ASL
+ * spectrum and output, GRU states and outputs int16 (symmetric); gate pre-activations Q3.12, gate outputs and states Q0.15; attention
  * weights Q0.20. rq() is the fixed-point requantization (acc * m + 2^(s-1)) >> s, saturated
  * to [-2^28, 2^28 - 1]. Weight rows are stored padded to FLAPINV_ROW(n_in) bytes.
  * Float is used only to quantize the input window and to dequantize the output.
@@ -24,7 +24,7 @@
 #define HE FLAPINV_HE
 #define D FLAPINV_D
 
-static int8_t xq[H * F];
+static int16_t xq[H * F];
 static int8_t enc[H * HE];
 static int16_t h_enc[HE];
 static int16_t h_dec[D];
@@ -40,8 +40,8 @@ static int8_t ctx[HE];
 static int16_t y_buf[FLAPINV_O];
 static int8_t ed[FLAPINV_DE];
 #if FLAPINV_HAS_ASL
-static int8_t a_buf[H * F];
-static int8_t col[H];
+static int16_t a_buf[H * F];
+static int16_t col[H];
 static int16_t spec[2 * FLAPINV_NF];
 static int16_t y_spec[2 * FLAPINV_NF];
 static int8_t hidden[FLAPINV_NF * FLAPINV_P];
@@ -115,7 +115,7 @@ static void asl_channel(int c)
     for (t = 0; t < H; ++t) {
         col[t] = xq[t * F + c];
     }
-    FC_S8(dft, col, H, 2 * nf, tmp, 0);
+    FC_S16(dft, col, H, 2 * nf, tmp, 0);
     for (k = 0; k < 2 * nf; ++k) {
         spec[k] = (int16_t)sat(tmp[k], -32767, 32767);
     }
@@ -153,9 +153,9 @@ static void asl_channel(int c)
     for (t = 0; t < H; ++t) {
         int32_t acc = tmp[t];
         if (FLAPINV_ASL_SKIP) {
-            acc += rq(xq[t * F + c] - FLAPINV_ZP_X, FLAPINV_SKIP_MULT, FLAPINV_SKIP_SHIFT);
+            acc += rq(xq[t * F + c], FLAPINV_SKIP_MULT, FLAPINV_SKIP_SHIFT);
         }
-        a_buf[t * F + c] = (int8_t)sat(acc + FLAPINV_ZP_ASL, -128, 127);
+        a_buf[t * F + c] = (int16_t)sat(acc, -32767, 32767);
     }
 }
 #endif
@@ -211,15 +211,15 @@ static int infer_reference(const float *window, float *out)
         h_enc[j] = 0;
     }
     for (t = 0; t < H; ++t) {
-        const int8_t *a = A_IN + t * F;
-        FC_S8(emb, a, F, FLAPINV_E, tmp, 0);
+        const int16_t *a = A_IN + t * F;
+        FC_S16(emb, a, F, FLAPINV_E, tmp, 0);
         for (j = 0; j < FLAPINV_E; ++j) {
             e_buf[j] = (int8_t)sat(tmp[j] + FLAPINV_ZP_EMB, FLAPINV_ZP_EMB, 127);
         }
         FC_S8(enc_ih, e_buf, FLAPINV_E, 3 * HE, gx, 0);
         FC_S16(enc_hh, h_enc, HE, 3 * HE, gh, 0);
         gru_gates(gx, gh, h_enc, HE);
-        FC_S8(res, a, F, HE, tmp, 0);
+        FC_S16(res, a, F, HE, tmp, 0);
         for (j = 0; j < HE; ++j) {
             int32_t v = rq(h_enc[j], FLAPINV_ENC_H_MULT, FLAPINV_ENC_H_SHIFT) + tmp[j] + FLAPINV_ZP_ENC;
             enc[t * HE + j] = (int8_t)sat(v, FLAPINV_ZP_ENC, 127);
@@ -229,7 +229,7 @@ static int infer_reference(const float *window, float *out)
     for (j = 0; j < D; ++j) {
         h_dec[j] = (int16_t)lut(flapinv_s8_tanh_table, sat(tmp[j], -32768, 32767));
     }
-    FC_S8(y0, A_IN + (H - 1) * F, F, FLAPINV_O, tmp, 0);
+    FC_S16(y0, A_IN + (H - 1) * F, F, FLAPINV_O, tmp, 0);
     for (j = 0; j < FLAPINV_O; ++j) {
         y_buf[j] = (int16_t)sat(tmp[j], -32767, 32767);
     }

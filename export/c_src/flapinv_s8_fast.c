@@ -47,7 +47,7 @@
 
 typedef char flapinv_asr_check[((-9 >> 1) == -5 && ((int64_t)-9 >> 1) == -5) ? 1 : -1];
 
-static int8_t xq[H * F];
+static int16_t xq[H * F];
 static int8_t enc[H * HE];
 static int16_t h_enc[HE];
 static int16_t h_dec[D];
@@ -69,7 +69,7 @@ static int32_t keys[H * D];
 static int32_t kq[D];
 #endif
 #if FLAPINV_HAS_ASL
-static int8_t a_buf[H * F];
+static int16_t a_buf[H * F];
 static int16_t spec[2 * FLAPINV_NF];
 static int16_t y_spec[2 * FLAPINV_NF];
 static int32_t mag_k[FLAPINV_NF];
@@ -424,14 +424,14 @@ static void quantize_input_fast(const float *window)
         int32_t q;
         v = v + flapinv_s8_in_add[c];
         v = v + 0.5f;
-        if (!(v >= -128.0f)) {
-            v = -128.0f;
+        if (!(v >= -32767.0f)) {
+            v = -32767.0f;
         }
-        if (v > 127.0f) {
-            v = 127.0f;
+        if (v > 32767.0f) {
+            v = 32767.0f;
         }
         q = (int32_t)v; /* truncation; floor below for the negative non-integers */
-        xq[i] = (int8_t)((float)q > v ? q - 1 : q);
+        xq[i] = (int16_t)((float)q > v ? q - 1 : q);
     }
 }
 
@@ -526,11 +526,11 @@ static void asl_channel(int c)
     for (t = 0; t < H; ++t) {
         int32_t acc = tmp[t];
         if (FLAPINV_ASL_SKIP) {
-            int32_t x = xq[t * F + c] - FLAPINV_ZP_X;
+            int32_t x = xq[t * F + c];
             acc += FLAPINV_SKIP_SHIFT > 32 ? rq_fast(x, FLAPINV_SKIP_MULT, FLAPINV_SKIP_SHIFT)
                                            : rq_wide_inline(x, FLAPINV_SKIP_MULT, FLAPINV_SKIP_SHIFT);
         }
-        a_buf[t * F + c] = (int8_t)dsp_ssat(acc + FLAPINV_ZP_ASL, 8);
+        a_buf[t * F + c] = (int16_t)sat16s(acc);
     }
 }
 #endif
@@ -606,7 +606,7 @@ int flapinv_infer_s8_fast(const float *window, float *out)
         h_enc[j] = 0;
     }
     for (t = 0; t < H; ++t) {
-        pairs_s8(A_IN + t * F, F);
+        pairs_s16(A_IN + t * F, F);
         FC(res, F, HE, res_t);
         FC(emb, F, FLAPINV_E, tmp);
         for (j = 0; j < FLAPINV_E; ++j) {
@@ -633,7 +633,7 @@ int flapinv_infer_s8_fast(const float *window, float *out)
     for (j = 0; j < D; ++j) {
         h_dec[j] = (int16_t)lut(flapinv_s8_tanh_table, dsp_ssat(tmp[j], 16));
     }
-    pairs_s8(A_IN + (H - 1) * F, F);
+    pairs_s16(A_IN + (H - 1) * F, F);
     FC(y0, F, FLAPINV_O, tmp);
     for (j = 0; j < FLAPINV_O; ++j) {
         y_buf[j] = (int16_t)sat16s(tmp[j]);

@@ -129,8 +129,8 @@ static inline int32_t div_round(int32_t n, int32_t d)
     return n < 0 ? -q : q;
 }
 
-/* Raw forces -> int8 model input (float32 steps in the golden model's order; -ffp-contract=off). */
-static inline void quantize_input(const float *window, int8_t *xq)
+/* Raw forces -> int16 model input (float32 steps in the golden model's order; -ffp-contract=off). */
+static inline void quantize_input(const float *window, int16_t *xq)
 {
     int t, c;
     for (t = 0; t < FLAPINV_H; ++t) {
@@ -138,13 +138,13 @@ static inline void quantize_input(const float *window, int8_t *xq)
             float v = window[t * FLAPINV_F + c] * flapinv_s8_in_mul[c];
             v = v + flapinv_s8_in_add[c];
             v = v + 0.5f;
-            if (!(v >= -128.0f)) {
-                v = -128.0f;
+            if (!(v >= -32767.0f)) {
+                v = -32767.0f;
             }
-            if (v > 127.0f) {
-                v = 127.0f;
+            if (v > 32767.0f) {
+                v = 32767.0f;
             }
-            xq[t * FLAPINV_F + c] = (int8_t)floorf(v);
+            xq[t * FLAPINV_F + c] = (int16_t)floorf(v);
         }
     }
 }
