@@ -6,7 +6,7 @@ Output folder ``c/``:
   reference kernel, ``flapinv_s8_fast.c``, the DSP-optimized one, and ``flapinv_s8_ops.h``):
   the kernel, copied verbatim from the package's ``c_src/``; int8 weight rows are zero-padded
   to whole 32-bit words (``int8_model.padded_rows``);
-- ``flapinv_model.h``: dimensions, flags, zero points and per-tensor multipliers as
+- ``flapinv_model.h``: dimensions, flags and per-tensor multipliers as
   macros, ``extern`` declarations of every array, the input/output contract in a comment;
 - ``flapinv_weights_f32.c`` (``flapinv_weights_s8.c``): ``const`` arrays (flash on an MCU),
   the first also the calibrated input range ``flapinv_in_lo``/``flapinv_in_hi`` that
@@ -182,9 +182,8 @@ def model_header(model: DeployedSeq2Seq, info: dict[str, Any], arrays: list[CArr
     lines += [f"#define FLAPINV_{k} {int(v)}" for k, v in flags.items()]
     if im is not None:
         lines.append("")
-        for key, tensor in (("PROJ", "proj"), ("EMB", "emb"), ("ENC", "enc"), ("CTX", "ctx"), ("DEMB", "demb")):
-            zp = im.act[tensor][1] if tensor in im.act else 0
-            lines.append(f"#define FLAPINV_ZP_{key} ({zp})")
+        for key, tensor in (("X", "x"), ("PROJ", "proj")):
+            lines.append(f"#define FLAPINV_QMAX_{key} ({im.limits.get(tensor, 32767)})")
         for key, name in (("SKIP", "skip"), ("ENC_H", "enc_h"), ("SOFTMAX", "softmax"), ("CTX", "ctx")):
             s = im.scales.get(name)
             lines.append(f"#define FLAPINV_{key}_MULT ((int32_t){s.mult if s else 0})")

@@ -48,15 +48,6 @@ def tensor_range(values: np.ndarray, method: str) -> tuple[float, float]:
     return min(lo, 0.0), max(hi, 0.0)
 
 
-def int8_params(rmin: float, rmax: float) -> tuple[float, int]:
-    """Asymmetric int8 (scale, zero point) covering [rmin, rmax] ∋ 0."""
-    scale = (rmax - rmin) / 255.0
-    if not scale > 0:
-        return 1.0, 0
-    zp = int(np.clip(np.round(-128.0 - rmin / scale), -128, 127))
-    return float(scale), zp
-
-
 def int16_scale(values: np.ndarray) -> float:
     """Symmetric int16 scale from the observed absolute maximum."""
     m = float(np.abs(np.asarray(values, dtype=np.float64)).max())

@@ -218,14 +218,14 @@ def const_bytes(d: ModelDims) -> dict[str, int]:
 def ram_bytes(d: ModelDims) -> dict[str, int]:
     """Static RAM of the int8 kernels' buffers (sum of their arrays), per path."""
     h, f, he, dd, nf, p = d.H, d.F, d.HE, d.D, d.NF, d.P
-    ref = (2 * h * f + h * he + 2 * he + 2 * dd + d.E + 2 * 12 * d.GMAX + 4 * d.TMAX + 4 * dd + 4 * dd + 4 * h
-           + 4 * he + he + 2 * d.O + d.DE)
+    ref = (2 * h * f + 2 * h * he + 2 * he + 2 * dd + 2 * d.E + 2 * 12 * d.GMAX + 4 * d.TMAX + 4 * dd + 4 * dd
+           + 4 * h + 4 * he + 2 * he + 2 * d.O + 2 * d.DE)
     xs_n = max(f, d.E, he, dd, d.DE, d.O, max(h, nf * p, 2 * nf) if d.asl else 1)
-    fast = (2 * h * f + h * he + 2 * he + 2 * dd + d.E + 2 * 12 * d.GMAX + 4 * d.TMAX + 4 * he + 4 * dd + 4 * h + he
-            + 2 * d.O + 4 * d.O + d.DE + 2 * row_bytes(xs_n) + (4 * h * dd if d.T > 1 else 4 * dd))
+    fast = (2 * h * f + 2 * h * he + 2 * he + 2 * dd + 2 * d.E + 2 * 12 * d.GMAX + 4 * d.TMAX + 4 * he + 4 * dd
+            + 4 * h + 2 * he + 2 * d.O + 4 * d.O + 2 * d.DE + 2 * row_bytes(xs_n) + (4 * h * dd if d.T > 1 else 4 * dd))
     if d.asl:
-        ref += 2 * h * f + 2 * h + 8 * nf + nf * p
-        fast += 2 * h * f + 16 * nf + nf * p
+        ref += 2 * h * f + 2 * h + 8 * nf + 2 * nf * p
+        fast += 2 * h * f + 16 * nf + 2 * nf * p
     return {"ref": ref, "fast": fast}
 
 
@@ -285,30 +285,30 @@ FEATURES = {"ref": ("fc_calls", "fc_rows", "fc_macs") + _ELEMENTWISE,
 # do: the integer work does not depend on their values. Refit after changing the kernels.
 COEFFICIENTS: dict[tuple[str, str], dict[str, float]] = {
     ("ref", "cortex-m4"): {
-        "fc_calls": 64.43, "fc_rows": 0, "fc_macs": 5.058, "enc_units": 389.9, "enc_emb": 45.45, "dec_units": 656.6,
-        "att_scores": 62.04, "att_context": 2.106, "att_keys": 191.8, "asl_proj_shared": 89.75,
-        "asl_proj_per_bin": 98.79, "asl_bins": 467.1, "asl_samples": 45.36, "inputs": 33.34, "fixed": 0
+        "fc_calls": 6.161, "fc_rows": 0, "fc_macs": 5.036, "enc_units": 406.5, "enc_emb": 42.18, "dec_units": 557,
+        "att_scores": 68.35, "att_context": 0.33, "att_keys": 333, "asl_proj_shared": 83.74,
+        "asl_proj_per_bin": 84.11, "asl_bins": 485.5, "asl_samples": 48.42, "inputs": 70.83, "fixed": 0
     },
     ("fast", "cortex-m4"): {
-        "fc_calls": 78.98, "fc_passes": 47.74, "fc_pass_words": 16.99, "fc_rest_rows": 0, "fc_rest_words": 14.89,
-        "enc_units": 51.5, "enc_emb": 9.971, "dec_units": 80.44, "att_scores": 14.87, "att_context": 6.05,
-        "att_keys": 57.61, "asl_proj_shared": 30.67, "asl_proj_per_bin": 52.32, "asl_bins": 63.53,
-        "asl_samples": 17.27, "inputs": 9.599, "fixed": 1575
+        "fc_calls": 72.67, "fc_passes": 42.43, "fc_pass_words": 16.99, "fc_rest_rows": 0, "fc_rest_words": 12.05,
+        "enc_units": 91.98, "enc_emb": 3, "dec_units": 57.02, "att_scores": 22.52, "att_context": 7.405,
+        "att_keys": 21.87, "asl_proj_shared": 33.38, "asl_proj_per_bin": 51.47, "asl_bins": 84.07,
+        "asl_samples": 17.1, "inputs": 47.15, "fixed": 3302
     },
     ("ref", "cortex-m7"): {
-        "fc_calls": 76.43, "fc_rows": 0, "fc_macs": 5.059, "enc_units": 373.6, "enc_emb": 41.37, "dec_units": 599.3,
-        "att_scores": 60.33, "att_context": 2.761, "att_keys": 176, "asl_proj_shared": 86.73,
-        "asl_proj_per_bin": 95.32, "asl_bins": 431.9, "asl_samples": 49.07, "inputs": 0, "fixed": 0
+        "fc_calls": 25.44, "fc_rows": 0, "fc_macs": 5.059, "enc_units": 384, "enc_emb": 36.01, "dec_units": 487.9,
+        "att_scores": 65.16, "att_context": 0, "att_keys": 335.8, "asl_proj_shared": 80.55, "asl_proj_per_bin": 82.38,
+        "asl_bins": 439.7, "asl_samples": 35.71, "inputs": 46.95, "fixed": 0
     },
     ("fast", "cortex-m7"): {
-        "fc_calls": 80.49, "fc_passes": 47.86, "fc_pass_words": 16.98, "fc_rest_rows": 0, "fc_rest_words": 14.95,
-        "enc_units": 51.47, "enc_emb": 9.718, "dec_units": 77.85, "att_scores": 14.88, "att_context": 6.084,
-        "att_keys": 61.01, "asl_proj_shared": 30.52, "asl_proj_per_bin": 52.34, "asl_bins": 69.49,
-        "asl_samples": 15.86, "inputs": 7.784, "fixed": 1663
+        "fc_calls": 77.61, "fc_passes": 30.71, "fc_pass_words": 17.15, "fc_rest_rows": 0, "fc_rest_words": 11.26,
+        "enc_units": 117, "enc_emb": 10.85, "dec_units": 135, "att_scores": 25.26, "att_context": 6.346,
+        "att_keys": 3.706, "asl_proj_shared": 33.64, "asl_proj_per_bin": 52.72, "asl_bins": 63.35,
+        "asl_samples": 32.08, "inputs": 42.99, "fixed": 3114
     },
 }
-FIT_ERROR: dict[tuple[str, str], float] = {("ref", "cortex-m4"): 0.0197, ("fast", "cortex-m4"): 0.0176,
-                                            ("ref", "cortex-m7"): 0.0208, ("fast", "cortex-m7"): 0.0171}
+FIT_ERROR: dict[tuple[str, str], float] = {("ref", "cortex-m4"): 0.0144, ("fast", "cortex-m4"): 0.018,
+                                            ("ref", "cortex-m7"): 0.0145, ("fast", "cortex-m7"): 0.0211}
 # Instructions per front-end FIR MAC: not fitted (the streaming front end is timed apart from the
 # inference by the firmware); a float multiply-add with two loads, about 4 instructions.
 FRONTEND_INSN_PER_MAC = 4.0

@@ -86,13 +86,14 @@ def div_round(n: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 
 def quantize_input(im: IntModel, x: np.ndarray) -> np.ndarray:
-    """Raw forces → int16 model input: v = x·mul; v += add; v += 0.5; clamp to ±32767; floor (float32 steps)."""
+    """Raw forces → int16 model input: v = x·mul; v += add; v += 0.5; clamp to ±limit; floor (float32 steps)."""
     f32 = np.float32
+    lim = f32(im.limits["x"])
     v = (x.astype(f32) * im.in_mul.astype(f32)).astype(f32)
     v = (v + im.in_add.astype(f32)).astype(f32)
     v = (v + f32(0.5)).astype(f32)
-    v = np.where(v >= f32(-32767.0), v, f32(-32767.0))
-    v = np.where(v <= f32(32767.0), v, f32(32767.0))
+    v = np.where(v >= -lim, v, -lim)
+    v = np.where(v <= lim, v, lim)
     return np.floor(v).astype(I64)
 
 
@@ -119,8 +120,7 @@ def asl(im: IntModel, xq: np.ndarray) -> np.ndarray:
     wm, wcs = p["w_mag"].astype(I64), p["w_cs"].astype(I64)
     part_m = rq(wm * mag[..., None], p["mult_mag"], p["shift_mag"])
     part_c = rq(wcs[..., 0] * cos[..., None] + wcs[..., 1] * sin[..., None], p["mult_cs"], p["shift_cs"])
-    zp = im.act["proj"][1]
-    hidden = sat(part_m + part_c + p["bias"].astype(I64) + zp, zp, 127)  # [B, F, Nf, P] with ReLU
+    hidden = sat(part_m + part_c + p["bias"].astype(I64), 0, im.limits["proj"])  # [B, F, Nf, P] with ReLU
     logits = sat(fc(im.fc["gate"], hidden.reshape(*hidden.shape[:2], -1)), -32768, 32767)
     if im.flags["gate"]:
         logits = mulq15(logits, lut(im.tables["sigmoid"], logits))
@@ -133,7 +133,7 @@ def asl(im: IntModel, xq: np.ndarray) -> np.ndarray:
 
 
 def attention(im: IntModel, keys: np.ndarray, enc: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """Context int8 [B, HE] from Q3.12 keys [B, H, D], int8 encoder outputs and Q0.15 state."""
+    """Context int16 [B, HE] from Q3.12 keys [B, H, D], int16 encoder outputs and Q0.15 state."""
     q = fc(im.fc["query"], h)
     th = lut(im.tables["tanh"], sat(keys + q[:, None, :], -32768, 32767))
     score = matmul_exact(th, im.v.astype(np.float64)[:, None])[..., 0]  # [B, H]
@@ -142,11 +142,9 @@ def attention(im: IntModel, keys: np.ndarray, enc: np.ndarray, h: np.ndarray) ->
     e = exp_lut(im.tables["exp"], xs)
     total = e.sum(axis=1, keepdims=True)
     inv = ((I64(1) << 51) + total // 2) // total
-    alpha = (e * inv + (1 << 30)) >> 31
-    zo = im.act["enc"][1]
-    cacc = matmul_exact(alpha[:, None, :], enc - zo)[:, 0, :]
-    zc = im.act["ctx"][1]
-    return sat(rq_scale(cacc, im.scales["ctx"]) + zc, -128, 127)
+    alpha = (e * inv + (I64(1) << 35)) >> 36  # Q0.15
+    cacc = matmul_exact(alpha[:, None, :], enc)[:, 0, :]
+    return sat(rq_scale(cacc, im.scales["ctx"]), -32767, 32767)
 
 
 def run_int8(im: IntModel, windows: np.ndarray, chunk: int = 256) -> np.ndarray:
@@ -164,8 +162,7 @@ def _run_chunk(im: IntModel, windows: np.ndarray) -> np.ndarray:
     d = im.dims
     xq = quantize_input(im, windows)
     a = asl(im, xq) if im.flags["asl"] else xq
-    ze, zo = im.act["emb"][1], im.act["enc"][1]
-    e_all = sat(fc(im.fc["emb"], a) + ze, ze, 127)
+    e_all = sat(fc(im.fc["emb"], a), 0, 32767)
     gx_all = fc(im.fc["enc_ih"], e_all)
     res_all = fc(im.fc["res"], a)
     batch = len(windows)
@@ -173,14 +170,13 @@ def _run_chunk(im: IntModel, windows: np.ndarray) -> np.ndarray:
     enc = np.empty((batch, d["H"], d["HE"]), dtype=I64)
     for t in range(d["H"]):
         h = gru_gates(im, gx_all[:, t], fc(im.fc["enc_hh"], h), h)
-        enc[:, t] = sat(rq_scale(h, im.scales["enc_h"]) + res_all[:, t] + zo, zo, 127)
+        enc[:, t] = sat(rq_scale(h, im.scales["enc_h"]) + res_all[:, t], 0, 32767)
     hd = lut(im.tables["tanh"], sat(fc(im.fc["h0"], h), -32768, 32767))
     y = sat(fc(im.fc["y0"], a[:, -1, :]), -32767, 32767)
     keys = fc(im.fc["key"], enc)
-    zde = im.act["demb"][1]
     outs = []
     for _ in range(d["T"]):
-        ed = sat(fc(im.fc["demb"], y) + zde, -128, 127)
+        ed = sat(fc(im.fc["demb"], y), -32767, 32767)
         c = attention(im, keys, enc, hd)
         gx = fc(im.fc["dec_ih_e"], ed) + fc(im.fc["dec_ih_c"], c)
         hd = gru_gates(im, gx, fc(im.fc["dec_hh"], hd), hd)

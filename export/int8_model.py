@@ -1,18 +1,21 @@
 """Integer-only parameters of the C int8 kernel: int8 weights, int32 biases, fixed-point multipliers.
 
-Scheme (Jacob et al. 2018 / TFLite, see docs/quantization.md §2–§4, §6):
+Scheme (Jacob et al. 2018 / TFLite and its 16x8 mode, see docs/quantization.md §2–§4, §6):
 
-- weights int8 symmetric per output row (zero point 0, [−127, 127]); activations int8
-  asymmetric per tensor; biases int32 in the accumulator scale with the input zero point
-  folded in (bias − Z_x·Σw), so an FC is ``acc = bias + Σ w·x`` over raw integers;
+- weights int8 symmetric per output row (zero point 0, [−127, 127]); every activation int16
+  symmetric per tensor (zero point 0), so every FC is a 16x8 layer (int16 activations × int8
+  weights → int32), ``acc = bias + Σ w·x`` over raw integers, bias int32 in the accumulator scale;
 - requantization ``rq(acc) = (acc·m + 2^(s−1)) >> s`` (exact product, floor shift, result
   saturated to [−2^28, 2^28 − 1], the range of one Arm SSAT #29) with m ∈ [2^30, 2^31) and
   s ∈ [1, 62], one (m, s) per row. For s ≥ 33 (every row but degenerate ones) it equals the
   32-bit form ((⌊acc·m / 2^32⌋ >> (s − 33)) + 1) >> 1 the fast C kernel uses;
-- the ASL spectrum, the GRU hidden states and the decoded outputs are int16 (16x8 layers:
-  int16 activations × int8 weights → int32); gate pre-activations are int16 Q3.12, gate
-  outputs and hidden states Q0.15, from 513-entry sigmoid/tanh tables with linear
-  interpolation; softmax uses an exp table in Q0.20 and a Q0.20 reciprocal.
+- gate pre-activations are int16 Q3.12, gate outputs and hidden states Q0.15, from 513-entry
+  sigmoid/tanh tables with linear interpolation; softmax uses an exp table in Q0.20 and a
+  Q0.20 reciprocal, the attention weights enter the context sum in Q0.15.
+
+Why int16 activations: at int8 the input step was coarser than the force differences between
+neighbouring steady templates, and each further int8 tensor added its own steps to the decoded
+stroke amplitude; the controller's int8 model did not fly (docs/learned-policy.md §7).
 
 Every accumulator is proven not to overflow int32 here (worst case Σ|w|·max|x| + |bias|);
 a model that cannot be proven safe is rejected with a one-line error.
@@ -40,7 +43,7 @@ ACC_LIMIT = (1 << 31) - 1
 LUT_SIZE = 513
 LUT_SHIFT = 7
 EXP_SIZE = 257
-MAX_ABS = {"s8": 128, "s16": 32767, "mag": 46341}
+MAX_ABS = {"s16": 32767, "mag": 46341}
 
 
 def quantize_multiplier(real: float) -> tuple[int, int]:
@@ -70,7 +73,6 @@ class QFC:
     bias: np.ndarray
     mult: np.ndarray
     shift: np.ndarray
-    in_kind: str
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -99,26 +101,42 @@ def _row_scales(w: np.ndarray) -> np.ndarray:
     return np.where(amax > 0, amax / 127.0, 1.0)
 
 
-def _check_bound(name: str, w8: np.ndarray, bias: np.ndarray, in_kind: str) -> None:
-    bound = np.abs(w8.astype(np.int64)).sum(axis=-1) * MAX_ABS[in_kind] + np.abs(bias.astype(np.int64))
+def _check_bound(name: str, w8: np.ndarray, bias: np.ndarray, in_max: int) -> None:
+    bound = np.abs(w8.astype(np.int64)).sum(axis=-1) * in_max + np.abs(bias.astype(np.int64))
     if bound.max() > ACC_LIMIT:
         raise FlapinvError(f"int8 export: the int32 accumulator of {name} could overflow (bound "
                            f"{int(bound.max())}); this layer is too wide for the int8 kernel")
 
 
-def quant_fc(name: str, w: np.ndarray, b: np.ndarray | None, in_scale: float, in_zp: int, out_scale: float,
-             in_kind: str = "s8") -> QFC:
-    """Quantize float ``w`` [out, in] (+ ``b``) for inputs of (``in_scale``, ``in_zp``) to ``out_scale``."""
+def headroom(r: float, layers: list[tuple[np.ndarray, np.ndarray | None]]) -> int:
+    """The largest integer magnitude (≤ 32767) of an int16 activation of range ±``r`` whose consumer
+    FC layers (float weights [out, in], biases) keep their int32 accumulators provably in range:
+    full 16 bits for all but very wide layers (the ASL gate over all bins, the DFT of a long window)."""
+    q = MAX_ABS["s16"]
+    for w, b in layers:
+        w = np.asarray(w, dtype=np.float64)
+        ws = _row_scales(w)
+        per_step = np.abs(np.clip(np.round(w / ws[:, None]), -127, 127)).sum(axis=1)
+        if b is not None and r > 0:
+            per_step = per_step + np.abs(np.asarray(b, dtype=np.float64)) / (r * ws)
+        q = min(q, int((ACC_LIMIT - 1) // (float(per_step.max()) + 1.0)))
+    return q
+
+
+def quant_fc(name: str, w: np.ndarray, b: np.ndarray | None, in_scale: float, out_scale: float,
+             in_max: int = MAX_ABS["s16"]) -> QFC:
+    """Quantize float ``w`` [out, in] (+ ``b``) for int16 inputs of ``in_scale`` (symmetric, |x| ≤
+    ``in_max``) to ``out_scale``."""
     w = np.asarray(w, dtype=np.float64)
     ws = _row_scales(w)
     w8 = np.clip(np.round(w / ws[:, None]), -127, 127).astype(np.int8)
     acc_scale = in_scale * ws
     bias = np.zeros(w.shape[0]) if b is None else np.round(np.asarray(b, dtype=np.float64) / acc_scale)
-    bias = bias.astype(np.int64) - in_zp * w8.astype(np.int64).sum(axis=1)
-    _check_bound(name, w8, bias, in_kind)
+    bias = bias.astype(np.int64)
+    _check_bound(name, w8, bias, in_max)
     ms = [quantize_multiplier(float(a / out_scale)) for a in acc_scale]
     return QFC(name, w8, bias.astype(np.int32), np.array([m for m, _ in ms], dtype=np.int32),
-               np.array([s for _, s in ms], dtype=np.int32), in_kind)
+               np.array([s for _, s in ms], dtype=np.int32))
 
 
 @dataclass
@@ -152,11 +170,14 @@ def exp_table() -> np.ndarray:
 
 @dataclass
 class IntModel:
-    """Everything the integer kernel needs; dims, activation quantization and layers."""
+    """Everything the integer kernel needs; dims, activation quantization and layers. ``act``: the
+    scale of each int16 activation; ``limits``: the saturation bound of the input window ("x") and
+    of the ASL projection ("proj"), below 32767 where a consumer layer is too wide (:func:`headroom`)."""
 
     dims: dict[str, int]
     flags: dict[str, bool]
-    act: dict[str, tuple[float, int]]
+    act: dict[str, float]
+    limits: dict[str, int]
     in_mul: np.ndarray
     in_add: np.ndarray
     out_mul: np.ndarray
@@ -210,8 +231,14 @@ def _np(t: Any) -> np.ndarray:
     return t.detach().double().numpy()
 
 
-def _act(taps: dict[str, np.ndarray], name: str, method: str) -> tuple[float, int]:
-    return cal.int8_params(*cal.tensor_range(taps[name], method))
+def _range(taps: dict[str, np.ndarray], name: str, method: str) -> float:
+    """The calibrated range (``method``) of an activation as one symmetric bound r (|x| ≤ r)."""
+    return float(np.abs(cal.tensor_range(taps[name], method)).max())
+
+
+def _act(taps: dict[str, np.ndarray], name: str, method: str) -> float:
+    """Symmetric int16 scale of an activation from its calibrated range (``method``)."""
+    return cal.int16_scale(np.asarray([_range(taps, name, method)]))
 
 
 def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method: str) -> IntModel:
@@ -227,51 +254,51 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
     hid_e, hid_d = c.enc_hidden_size, c.dec_hidden_size
     shape = ModelDims.from_deployed(model)
     dims, flags = shape.sizes(), shape.layer_flags()
-    act: dict[str, tuple[float, int]] = {"x": (cal.int16_scale(taps["input_norm"]), 0)}
+    first: list[tuple[np.ndarray, np.ndarray | None]] = (  # the layers that read the input window
+        [(dft_bases(model.model_win, model.asl.n_bins)[0].T, None)] if model.asl is not None else
+        [(_np(lin.weight), _np(lin.bias)) for lin in (model.enc_embedding, model.enc_residual, model.dec_init)])
+    r_x = _range(taps, "input_norm", method)
+    limits = {"x": headroom(r_x, first)}
+    act: dict[str, float] = {"x": r_x / limits["x"] if r_x > 0 else 1.0}
     fc: dict[str, QFC] = {}
     scales: dict[str, QScale] = {}
     proj: dict[str, np.ndarray] = {}
-    sx = act["x"][0]
-    inv = 1.0 / sx
-    in_mul = (model.in_scale.double().numpy() * inv).astype(np.float32)
-    in_add = (model.in_shift.double().numpy() * inv).astype(np.float32)
+    sx = act["x"]
+    in_mul = (model.in_scale.double().numpy() / sx).astype(np.float32)
+    in_add = (model.in_shift.double().numpy() / sx).astype(np.float32)
     a_name = "x"
     if model.asl is not None:
         asl = model.asl
         nf, hid_p = asl.n_bins, asl.hidden_size
-        s_spec = cal.int16_scale(taps["asl_spectrum"])
-        act["spec"] = (s_spec, 0)
+        act["spec"] = cal.int16_scale(taps["asl_spectrum"])
         fwd, inv_basis = dft_bases(model.model_win, nf)
-        fc["dft"] = quant_fc("ASL DFT", fwd.T, None, sx, 0, s_spec, in_kind="s16")
-        act["proj"] = _act(taps, "asl_hidden", method)
-        sp, zp = act["proj"]
-        proj.update(_quant_projection(asl, s_spec, sp, nf, hid_p))
+        fc["dft"] = quant_fc("ASL DFT", fwd.T, None, sx, act["spec"], limits["x"])
         gw, gb = _np(asl.gate_fc.weight), _np(asl.gate_fc.bias)
-        fc["gate"] = quant_fc("ASL gate", gw, gb, sp, zp, Q12)
-        act["asl"] = (cal.int16_scale(taps["asl_out"]), 0)
-        sa = act["asl"][0]
-        fc["idft"] = quant_fc("ASL inverse DFT", inv_basis.T, None, s_spec, 0, sa, in_kind="s16")
-        scales["skip"] = QScale.of(sx / sa)
+        r_p = _range(taps, "asl_hidden", method)
+        limits["proj"] = headroom(r_p, [(gw, gb)])
+        act["proj"] = r_p / limits["proj"] if r_p > 0 else 1.0
+        proj.update(_quant_projection(asl, act["spec"], act["proj"], nf, hid_p))
+        fc["gate"] = quant_fc("ASL gate", gw, gb, act["proj"], Q12, limits["proj"])
+        act["asl"] = _act(taps, "asl_out", method)
+        fc["idft"] = quant_fc("ASL inverse DFT", inv_basis.T, None, act["spec"], act["asl"])
+        scales["skip"] = QScale.of(sx / act["asl"])
         a_name = "asl"
-    sa = act[a_name][0]
-    act["emb"] = _act(taps, "enc_embedding", method)
-    se, ze = act["emb"]
-    fc["emb"] = quant_fc("encoder embedding", _np(model.enc_embedding.weight), _np(model.enc_embedding.bias),
-                         sa, 0, se, in_kind="s16")
+    sa = act[a_name]
+    act["emb"] = se = _act(taps, "enc_embedding", method)
+    la = limits.get(a_name, MAX_ABS["s16"])
+    fc["emb"] = quant_fc("encoder embedding", _np(model.enc_embedding.weight), _np(model.enc_embedding.bias), sa, se,
+                         la)
     gru = model.encoder
-    fc["enc_ih"] = quant_fc("encoder GRU input", _np(gru.weight_ih_l0), _np(gru.bias_ih_l0), se, ze, Q12)
-    fc["enc_hh"] = quant_fc("encoder GRU recurrent", _np(gru.weight_hh_l0), _np(gru.bias_hh_l0), Q15, 0, Q12,
-                            in_kind="s16")
-    act["enc"] = _act(taps, "enc_out", method)
-    so, zo = act["enc"]
-    fc["res"] = quant_fc("encoder residual", _np(model.enc_residual.weight), _np(model.enc_residual.bias),
-                         sa, 0, so, in_kind="s16")
+    fc["enc_ih"] = quant_fc("encoder GRU input", _np(gru.weight_ih_l0), _np(gru.bias_ih_l0), se, Q12)
+    fc["enc_hh"] = quant_fc("encoder GRU recurrent", _np(gru.weight_hh_l0), _np(gru.bias_hh_l0), Q15, Q12)
+    act["enc"] = so = _act(taps, "enc_out", method)
+    fc["res"] = quant_fc("encoder residual", _np(model.enc_residual.weight), _np(model.enc_residual.bias), sa, so,
+                         la)
     scales["enc_h"] = QScale.of(Q15 / so)
-    fc["h0"] = quant_fc("decoder init state", _np(model.enc_to_dec.weight), _np(model.enc_to_dec.bias),
-                        Q15, 0, Q12, in_kind="s16")
+    fc["h0"] = quant_fc("decoder init state", _np(model.enc_to_dec.weight), _np(model.enc_to_dec.bias), Q15, Q12)
     att = model.attention
-    fc["key"] = quant_fc("attention keys", _np(att.key_proj.weight), _np(att.key_proj.bias), so, zo, Q12)
-    fc["query"] = quant_fc("attention query", _np(att.query_proj.weight), None, Q15, 0, Q12, in_kind="s16")
+    fc["key"] = quant_fc("attention keys", _np(att.key_proj.weight), _np(att.key_proj.bias), so, Q12)
+    fc["query"] = quant_fc("attention query", _np(att.query_proj.weight), None, Q15, Q12)
     v = _np(att.v)[0]
     sv = float(np.abs(v).max()) / 127.0 or 1.0
     v8 = np.clip(np.round(v / sv), -127, 127).astype(np.int8)
@@ -279,32 +306,26 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
         raise FlapinvError("int8 export: attention score differences could overflow int32; dec_hidden_size "
                            "is too large for the int8 kernel")
     scales["softmax"] = QScale.of(sv * Q15 / Q12)
-    act["ctx"] = _act(taps, "dec_context", method)
-    sc, zc = act["ctx"]
-    scales["ctx"] = QScale.of(so * Q20 / sc)
-    sy = cal.int16_scale(np.concatenate([taps["y0"].ravel(), taps["dec_y"].ravel()]))
-    act["y"] = (sy, 0)
-    fc["y0"] = quant_fc("decoder init output", _np(model.dec_init.weight), _np(model.dec_init.bias), sa, 0, sy,
-                        in_kind="s16")
-    act["demb"] = _act(taps, "dec_embed", method)
-    sde, zde = act["demb"]
+    act["ctx"] = sc = _act(taps, "dec_context", method)
+    scales["ctx"] = QScale.of(so * Q15 / sc)
+    act["y"] = sy = cal.int16_scale(np.concatenate([taps["y0"].ravel(), taps["dec_y"].ravel()]))
+    fc["y0"] = quant_fc("decoder init output", _np(model.dec_init.weight), _np(model.dec_init.bias), sa, sy, la)
+    act["demb"] = sde = _act(taps, "dec_embed", method)
     fc["demb"] = quant_fc("decoder embedding", _np(model.dec_embedding.weight), _np(model.dec_embedding.bias),
-                          sy, 0, sde, in_kind="s16")
+                          sy, sde)
     cell = model.decoder
     wih, de = _np(cell.weight_ih), dims["DE"]
-    fc["dec_ih_e"] = quant_fc("decoder GRU input (embedding)", wih[:, :de], _np(cell.bias_ih), sde, zde, Q12)
-    fc["dec_ih_c"] = quant_fc("decoder GRU input (context)", wih[:, de:], None, sc, zc, Q12)
-    fc["dec_hh"] = quant_fc("decoder GRU recurrent", _np(cell.weight_hh), _np(cell.bias_hh), Q15, 0, Q12,
-                            in_kind="s16")
+    fc["dec_ih_e"] = quant_fc("decoder GRU input (embedding)", wih[:, :de], _np(cell.bias_ih), sde, Q12)
+    fc["dec_ih_c"] = quant_fc("decoder GRU input (context)", wih[:, de:], None, sc, Q12)
+    fc["dec_hh"] = quant_fc("decoder GRU recurrent", _np(cell.weight_hh), _np(cell.bias_hh), Q15, Q12)
     wo = _np(model.dec_output.weight)
-    fc["out_h"] = quant_fc("decoder output (state)", wo[:, :hid_d], _np(model.dec_output.bias), Q15, 0, sy,
-                           in_kind="s16")
-    fc["out_c"] = quant_fc("decoder output (context)", wo[:, hid_d:hid_d + hid_e], None, sc, zc, sy)
-    fc["out_e"] = quant_fc("decoder output (embedding)", wo[:, hid_d + hid_e:], None, sde, zde, sy)
+    fc["out_h"] = quant_fc("decoder output (state)", wo[:, :hid_d], _np(model.dec_output.bias), Q15, sy)
+    fc["out_c"] = quant_fc("decoder output (context)", wo[:, hid_d:hid_d + hid_e], None, sc, sy)
+    fc["out_e"] = quant_fc("decoder output (embedding)", wo[:, hid_d + hid_e:], None, sde, sy)
     out_mul = (model.out_scale.double().numpy() * sy).astype(np.float32)
     out_add = model.out_shift.double().numpy().astype(np.float32)
     tables = {"sigmoid": sigmoid_table(), "tanh": tanh_table(), "exp": exp_table()}
-    return IntModel(dims, flags, act, in_mul, in_add, out_mul, out_add, fc, scales, proj, v8, tables, method)
+    return IntModel(dims, flags, act, limits, in_mul, in_add, out_mul, out_add, fc, scales, proj, v8, tables, method)
 
 
 def _quant_projection(asl: Any, s_spec: float, sp: float, nf: int, hid: int) -> dict[str, np.ndarray]:
@@ -336,8 +357,8 @@ def _quant_projection(asl: Any, s_spec: float, sp: float, nf: int, hid: int) -> 
         raise FlapinvError("int8 export: the ASL projection bias is out of range for its calibrated scale; "
                            "calibrate on more windows")
     zero = np.zeros(bias.shape, np.int64)
-    _check_bound("ASL projection |X|", wm8[..., None], zero, "mag")
-    _check_bound("ASL projection cos/sin", wcs8, zero, "s16")
+    _check_bound("ASL projection |X|", wm8[..., None], zero, MAX_ABS["mag"])
+    _check_bound("ASL projection cos/sin", wcs8, zero, MAX_ABS["s16"])
     mm = [quantize_multiplier(float(x)) for x in (sm * s_spec / sp).ravel()]
     mc = [quantize_multiplier(float(x)) for x in (scs * Q15 / sp).ravel()]
     shape = (nf, hid)

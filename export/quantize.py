@@ -1,4 +1,5 @@
-"""ONNX int8: onnxruntime static QDQ quantization, per-channel weights, calibrated on training windows.
+"""ONNX int8: onnxruntime static QDQ quantization, per-channel int8 weights and int16 activations
+(the "16x8" scheme of the C kernel), calibrated on training windows.
 
 Quantized: every matrix product (MatMul/Gemm: DFT bases, projections, gate, GRU-cell and
 attention products, heads) and the ops that only move data. Left in float, between
@@ -10,9 +11,10 @@ median MAE of a quick-trained bench-air model by 34 % (MatMul/Gemm only: −0.1 
 :func:`float_ops` lists exactly which nodes stay float. The C kernel has its own integer
 GRU, softmax and features (``export/int8_model.py``).
 
-As in the C kernel, the tensors that carry the input window's resolution (:func:`int16_tensors`:
-the normalized, decimated window and the ASL output) are int16, symmetric: at int8 their step was
-coarser than the force differences between neighbouring steady templates (docs/quantization.md §9).
+Activations are int16 (symmetric), as in the C kernel: at int8 the input step was coarser than the
+force differences between neighbouring steady templates, and every further int8 tensor added its
+own steps to the decoded amplitude (docs/quantization.md §9). onnxruntime's 16-bit QuantizeLinear
+needs opset 21, to which ``quantize_static`` raises the model.
 """
 
 from __future__ import annotations
@@ -35,30 +37,6 @@ CALIBRATION_METHODS: tuple[str, ...] = ("minmax", "percentile", "entropy")
 QUANTIZED_OP_TYPES: tuple[str, ...] = ("MatMul", "Gemm", "Relu", "Reshape", "Transpose", "Squeeze", "Unsqueeze",
                                        "Slice", "Split", "Gather")
 PERCENTILE = 99.999
-STOP_OP_TYPES: tuple[str, ...] = ("MatMul", "Gemm", "GRU")
-INVERSE_DFT = "asl.dft_inverse"
-
-
-def int16_tensors(model: onnx.ModelProto) -> list[str]:
-    """The activations that carry the input window's resolution, quantized to int16 (docs/quantization.md §9):
-    every tensor reached from the graph input, and from the ASL inverse DFT's product, through
-    operations other than a matrix product or the GRU — the normalized and decimated window, its
-    transposes, the ASL output (with the skip added) and the decoder's last input row."""
-    consumers: dict[str, list[onnx.NodeProto]] = {}
-    for node in model.graph.node:
-        for name in node.input:
-            consumers.setdefault(name, []).append(node)
-    seeds = [INPUT_NAME] + [n.output[0] for n in model.graph.node
-                            if n.op_type == "MatMul" and INVERSE_DFT in n.input]
-    found: list[str] = []
-    todo = list(seeds)
-    while todo:
-        name = todo.pop(0)
-        if name in found:
-            continue
-        found.append(name)
-        todo += [o for n in consumers.get(name, []) if n.op_type not in STOP_OP_TYPES for o in n.output]
-    return sorted(found)
 
 
 class _WindowReader:
@@ -87,16 +65,13 @@ def _method(name: str) -> Any:
 
 def quantize_int8(fp32: onnx.ModelProto, calibration: np.ndarray, method: str,
                   metadata: dict[str, str]) -> onnx.ModelProto:
-    """Static QDQ int8 (activations per tensor, asymmetric, the :func:`int16_tensors` int16 symmetric;
-    weights per channel, symmetric). The int16 overrides raise the opset to 21 (16-bit QuantizeLinear)."""
+    """Static QDQ: int16 activations per tensor, symmetric; int8 weights per channel, symmetric."""
     from onnxruntime.quantization import QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
     if method not in CALIBRATION_METHODS:
         raise FlapinvError(f"--calibration-method {method!r}: choose {', '.join(CALIBRATION_METHODS)}")
-    extra: dict[str, Any] = {"WeightSymmetric": True, "ActivationSymmetric": False}
-    extra["TensorQuantOverrides"] = {name: [{"quant_type": QuantType.QInt16, "symmetric": True}]
-                                     for name in int16_tensors(fp32)}
+    extra = {"WeightSymmetric": True, "ActivationSymmetric": True}
     if method == "percentile":
         extra["CalibPercentile"] = PERCENTILE
         extra["CalibTensorRangeSymmetric"] = False
@@ -111,20 +86,21 @@ def quantize_int8(fp32: onnx.ModelProto, calibration: np.ndarray, method: str,
                 quant_pre_process(str(src), str(pre), skip_optimization=True)
                 quantize_static(str(pre), str(out), _WindowReader(calibration), quant_format=QuantFormat.QDQ,
                                 op_types_to_quantize=list(QUANTIZED_OP_TYPES), per_channel=True,
-                                reduce_range=False, activation_type=QuantType.QInt8,
+                                reduce_range=False, activation_type=QuantType.QInt16,
                                 weight_type=QuantType.QInt8, calibrate_method=_method(method),
                                 extra_options=extra)
             finally:
                 logging.getLogger().setLevel(level)
         model = onnx.load(str(out))
-    doc = (f"flapinv Seq2Seq(+ASL) int8 QDQ ({method} calibration on {len(calibration)} training windows); "
-           "same input/output contract as the fp32 model.")
+    doc = (f"flapinv Seq2Seq(+ASL) QDQ, int8 weights and int16 activations ({method} calibration on "
+           f"{len(calibration)} training windows); same input/output contract as the fp32 model.")
     return finalize(model, metadata, doc)
 
 
 def float_ops(model: onnx.ModelProto) -> dict[str, Any]:
     """Which compute nodes of a QDQ model stay float: op types not quantized, or not fed by DequantizeLinear;
-    and which activations are quantized to int16 (``int16_activations``).
+    and the stored types of the quantized activations and weights (``activations``, ``weights``: counts
+    of QuantizeLinear / stored-weight DequantizeLinear nodes by integer type).
 
     int8 = a node of :data:`QUANTIZED_OP_TYPES` whose inputs all come from DequantizeLinear
     (weights included). Everything else computes in float on dequantized values (with the
@@ -143,9 +119,15 @@ def float_ops(model: onnx.ModelProto) -> dict[str, Any]:
             quantized[node.op_type] = quantized.get(node.op_type, 0) + 1
         else:
             floating.setdefault(node.op_type, []).append(node.name)
-    int16 = sorted(n.input[0] for n in model.graph.node
-                   if n.op_type == "QuantizeLinear" and len(n.input) > 2 and n.input[2] in inits
-                   and inits[n.input[2]].data_type == onnx.TensorProto.INT16)
-    return {"quantized": dict(sorted(quantized.items())), "int16_activations": int16,
+    stored: dict[str, dict[str, int]] = {"activations": {}, "weights": {}}
+    for node in model.graph.node:
+        if node.op_type == "QuantizeLinear" and len(node.input) > 2 and node.input[2] in inits:
+            kind = "weights" if node.input[0] in inits else "activations"
+            name = onnx.TensorProto.DataType.Name(inits[node.input[2]].data_type).lower()
+            stored[kind][name] = stored[kind].get(name, 0) + 1
+        elif node.op_type == "DequantizeLinear" and node.input[0] in inits:
+            name = onnx.TensorProto.DataType.Name(inits[node.input[0]].data_type).lower()
+            stored["weights"][name] = stored["weights"].get(name, 0) + 1
+    return {"quantized": dict(sorted(quantized.items())), **stored,
             "float": {k: len(v) for k, v in sorted(floating.items())},
             "float_nodes": {k: sorted(v) for k, v in sorted(floating.items())}}

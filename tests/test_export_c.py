@@ -12,8 +12,16 @@ import torch
 from flapinv.data.normalize import Normalizer
 from flapinv.errors import FlapinvError
 from flapinv.export import c_emitter, c_harness, golden
-from flapinv.export.deploy_model import capture_taps, deploy, reference_predict
-from flapinv.export.int8_model import build_int_model, quant_fc, quantize_multiplier, sigmoid_table, tanh_table
+from flapinv.export.deploy_model import capture_taps, deploy, dft_bases, reference_predict
+from flapinv.export.int8_model import (
+    ACC_LIMIT,
+    build_int_model,
+    headroom,
+    quant_fc,
+    quantize_multiplier,
+    sigmoid_table,
+    tanh_table,
+)
 from flapinv.models.registry import build_model
 
 needs_gcc = pytest.mark.skipif(not c_harness.have_compiler("gcc"), reason="no host C compiler")
@@ -23,6 +31,7 @@ VARIANTS = {
     "per_bin_freqs_nyquist": {"asl": {"per_freq_layer": True, "use_freqs": True, "freq_threshold": 0}},
     "no_gate_no_skip": {"asl": {"gate": False, "skip": False}},
     "no_asl": {"use_asl": False},
+    "wide_gate": {"enc_hidden_size": 64, "asl": {"freq_threshold": 0}},  # ASL gate over 21 × 64 int16 inputs
 }
 H, F, T = 40, 4, 2
 
@@ -31,7 +40,7 @@ class Built:
     """A random-init model exported to C and compiled for the host."""
 
     def __init__(self, opts: dict, root: Path, seed: int = 0, method: str = "minmax",
-                 reverse_input: bool = True) -> None:
+                 reverse_input: bool = True, compile_c: bool = True) -> None:
         rng = np.random.default_rng(seed)
         self.fnorm = Normalizer("zscore").fit([rng.normal(3.0, 2.0, (200, F))])
         self.tnorm = Normalizer("zscore").fit([rng.normal(0.1, 0.5, (200, 3))])
@@ -43,6 +52,8 @@ class Built:
         self.windows = (3.0 + 2.0 * np.sin(2 * np.pi * 40 * t + phase)
                         + 0.5 * rng.normal(size=(64, H, F))).astype(np.float32)
         self.im = build_int_model(self.deployed, capture_taps(self.deployed, self.windows[:32]), method)
+        if not compile_c:
+            return
         self.c_dir = root / "c"
         self.in_range = c_emitter.input_range(self.windows.reshape(-1, F), F)
         c_emitter.emit_c(self.c_dir, self.deployed, {"reverse_input": reverse_input}, self.im, self.in_range)
@@ -203,10 +214,37 @@ def test_integer_helpers_are_exact() -> None:
     assert golden.div_round(n, np.full_like(n, 2)).tolist() == [-4, -3, -1, 0, 1, 3, 4]
 
 
+def test_wide_gate_variant_saturates_its_projection_below_int16() -> None:
+    # the wide_gate variant of the bit-identity tests runs the ASL projection at a reduced bound
+    b = Built(VARIANTS["wide_gate"], Path("/nonexistent"), compile_c=False)
+    assert 16000 < b.im.limits["proj"] < 32767 and b.im.limits["x"] == 32767
+    assert Built(VARIANTS["paper"], Path("/nonexistent"), compile_c=False).im.limits == {"x": 32767, "proj": 32767}
+
+
+@pytest.mark.parametrize("win", [40, 512, 2000])
+def test_headroom_keeps_the_dft_of_any_window_within_int32(win: int) -> None:
+    fwd = dft_bases(win, 20)[0].T  # [2 * bins, window]
+    q = headroom(1.0, [(fwd, None)])
+    assert q == 32767 if win <= 512 else 8000 < q < 32767
+    layer = quant_fc("DFT", fwd, None, 1.0 / q, 1.0, q)
+    assert int(np.abs(layer.w.astype(np.int64)).sum(axis=1).max()) * q <= ACC_LIMIT
+    if q < 32767:
+        with pytest.raises(FlapinvError, match="overflow"):
+            quant_fc("DFT", fwd, None, 1.0 / 32767, 1.0, 32767)
+
+
+def test_headroom_counts_the_bias() -> None:
+    rng = np.random.default_rng(3)
+    w, b = rng.normal(size=(4, 3000)), rng.normal(size=4) * 50.0
+    q, r = headroom(2.0, [(w, b)]), 2.0
+    assert q < headroom(2.0, [(w, None)]) <= 32767
+    quant_fc("biased", w, b, r / q, 1.0, q)  # accepted: bias and Σ|w|·q within int32
+
+
 def test_overflowing_layer_is_rejected() -> None:
     wide = np.ones((2, 70000))
     with pytest.raises(FlapinvError, match="overflow"):
-        quant_fc("wide", wide, None, 1.0, 0, 1.0, in_kind="s16")
+        quant_fc("wide", wide, None, 1.0, 1.0)
 
 
 def test_unsupported_c_options_are_rejected(tmp_path: Path) -> None:

@@ -143,6 +143,8 @@ def test_onnx_int8_quantizes_matmuls_and_reports_float_ops(onnx_model, method: s
     ops = quantize.float_ops(q)
     assert ops["quantized"].get("MatMul", 0) + ops["quantized"].get("Gemm", 0) > 0
     assert {"GRU", "Softmax", "Sqrt"} <= set(ops["float"])
+    assert set(ops["activations"]) == {"int16"} and ops["activations"]["int16"] > 0  # the 16x8 scheme of the C kernel
+    assert set(ops["weights"]) <= {"int8", "int32"} and ops["weights"].get("int8", 0) > 0  # int32: biases
     assert {p.key: p.value for p in q.metadata_props} == {"k": "v"}
     out = onnx_export.run_session(onnx_export.make_session(q.SerializeToString()), windows)
     ref = reference_predict(model, fnorm, tnorm, windows)

@@ -5,9 +5,9 @@
  * flapinv_s8_fast.c (FLAPINV_S8_FAST, see flapinv_s8_ops.h); flapinv_infer_s8 runs one of
  * the two, chosen at compile time, and both give the same bits.
  *
- * Formats: activations int8 with per-tensor (scale, zero point); the input window, ASL
- * spectrum and output, GRU states and outputs int16 (symmetric); gate pre-activations Q3.12, gate outputs and states Q0.15; attention
- * weights Q0.20. rq() is the fixed-point requantization (acc * m + 2^(s-1)) >> s, saturated
+ * Formats: activations int16, symmetric per tensor (the 16x8 scheme: int16 activations times
+ * int8 weights into int32); gate pre-activations Q3.12, gate outputs and states Q0.15; attention
+ * weights Q0.20 (Q0.15 in the context sum). rq() is the fixed-point requantization (acc * m + 2^(s-1)) >> s, saturated
  * to [-2^28, 2^28 - 1]. Weight rows are stored padded to FLAPINV_ROW(n_in) bytes.
  * Float is used only to quantize the input window and to dequantize the output.
  */
@@ -25,10 +25,10 @@
 #define D FLAPINV_D
 
 static int16_t xq[H * F];
-static int8_t enc[H * HE];
+static int16_t enc[H * HE];
 static int16_t h_enc[HE];
 static int16_t h_dec[D];
-static int8_t e_buf[FLAPINV_E];
+static int16_t e_buf[FLAPINV_E];
 static int32_t gx[3 * FLAPINV_GMAX];
 static int32_t gh[3 * FLAPINV_GMAX];
 static int32_t tmp[FLAPINV_TMAX];
@@ -36,15 +36,15 @@ static int32_t q_buf[D];
 static int32_t kq[D];
 static int32_t score[H];
 static int32_t ctx_acc[HE];
-static int8_t ctx[HE];
+static int16_t ctx[HE];
 static int16_t y_buf[FLAPINV_O];
-static int8_t ed[FLAPINV_DE];
+static int16_t ed[FLAPINV_DE];
 #if FLAPINV_HAS_ASL
 static int16_t a_buf[H * F];
 static int16_t col[H];
 static int16_t spec[2 * FLAPINV_NF];
 static int16_t y_spec[2 * FLAPINV_NF];
-static int8_t hidden[FLAPINV_NF * FLAPINV_P];
+static int16_t hidden[FLAPINV_NF * FLAPINV_P];
 #define A_IN a_buf
 #else
 #define A_IN xq
@@ -56,22 +56,7 @@ static int32_t mulq15(int32_t a, int32_t b)
     return (int32_t)floor_shift((int64_t)a * b + (1 << 14), 15);
 }
 
-/* out[o] (+)= rq(bias[o] + sum_i w[o][i] * x[i]); int8 inputs (zero point folded into bias). */
-FLAPINV_NOINLINE static void fc_s8(const int8_t *x, int n_in, const int8_t *w, const int32_t *bias,
-                                   const int32_t *mult, const int8_t *shift, int n_out, int32_t *out, int add)
-{
-    int o, i;
-    for (o = 0; o < n_out; ++o) {
-        const int8_t *row = w + o * FLAPINV_ROW(n_in);
-        int32_t acc = bias[o];
-        for (i = 0; i < n_in; ++i) {
-            acc += (int32_t)row[i] * x[i];
-        }
-        out[o] = (add ? out[o] : 0) + rq(acc, mult[o], shift[o]);
-    }
-}
-
-/* Same for int16 inputs (zero point 0). */
+/* out[o] (+)= rq(bias[o] + sum_i w[o][i] * x[i]) for int16 inputs x. */
 FLAPINV_NOINLINE static void fc_s16(const int16_t *x, int n_in, const int8_t *w, const int32_t *bias,
                                     const int32_t *mult, const int8_t *shift, int n_out, int32_t *out, int add)
 {
@@ -86,9 +71,6 @@ FLAPINV_NOINLINE static void fc_s16(const int16_t *x, int n_in, const int8_t *w,
     }
 }
 
-#define FC_S8(name, x, n_in, n_out, out, add) \
-    fc_s8(x, n_in, flapinv_s8_##name##_w, flapinv_s8_##name##_b, flapinv_s8_##name##_m, flapinv_s8_##name##_s, \
-          n_out, out, add)
 #define FC_S16(name, x, n_in, n_out, out, add) \
     fc_s16(x, n_in, flapinv_s8_##name##_w, flapinv_s8_##name##_b, flapinv_s8_##name##_m, flapinv_s8_##name##_s, \
            n_out, out, add)
@@ -134,11 +116,11 @@ static void asl_channel(int c)
             int32_t pm = rq(flapinv_s8_proj_w_mag[i] * mag, flapinv_s8_proj_m_mag[i], flapinv_s8_proj_s_mag[i]);
             int32_t acc = flapinv_s8_proj_w_cs[2 * i] * cs + flapinv_s8_proj_w_cs[2 * i + 1] * sn;
             int32_t pc = rq(acc, flapinv_s8_proj_m_cs[i], flapinv_s8_proj_s_cs[i]);
-            int32_t v = pm + pc + flapinv_s8_proj_b[kbb * FLAPINV_P + o] + FLAPINV_ZP_PROJ;
-            hidden[k * FLAPINV_P + o] = (int8_t)sat(v, FLAPINV_ZP_PROJ, 127);
+            int32_t v = pm + pc + flapinv_s8_proj_b[kbb * FLAPINV_P + o];
+            hidden[k * FLAPINV_P + o] = (int16_t)sat(v, 0, FLAPINV_QMAX_PROJ);
         }
     }
-    FC_S8(gate, hidden, nf * FLAPINV_P, nf, tmp, 0);
+    FC_S16(gate, hidden, nf * FLAPINV_P, nf, tmp, 0);
     for (k = 0; k < nf; ++k) {
         int32_t z = sat(tmp[k], -32768, 32767);
         int32_t w;
@@ -169,7 +151,7 @@ static void attend(void)
     FC_S16(query, h_dec, D, D, q_buf, 0);
     for (t = 0; t < H; ++t) {
         int32_t s = 0;
-        FC_S8(key, enc + t * HE, HE, D, kq, 0);
+        FC_S16(key, enc + t * HE, HE, D, kq, 0);
         for (a = 0; a < D; ++a) {
             s += flapinv_s8_att_v[a] * lut(flapinv_s8_tanh_table, sat(kq[a] + q_buf[a], -32768, 32767));
         }
@@ -188,13 +170,13 @@ static void attend(void)
         ctx_acc[j] = 0;
     }
     for (t = 0; t < H; ++t) {
-        int32_t alpha = (int32_t)(((int64_t)score[t] * inv + ((int64_t)1 << 30)) >> 31);
+        int32_t alpha = (int32_t)(((int64_t)score[t] * inv + ((int64_t)1 << 35)) >> 36); /* Q0.15 */
         for (j = 0; j < HE; ++j) {
-            ctx_acc[j] += alpha * (enc[t * HE + j] - FLAPINV_ZP_ENC);
+            ctx_acc[j] += alpha * enc[t * HE + j];
         }
     }
     for (j = 0; j < HE; ++j) {
-        ctx[j] = (int8_t)sat(rq(ctx_acc[j], FLAPINV_CTX_MULT, FLAPINV_CTX_SHIFT) + FLAPINV_ZP_CTX, -128, 127);
+        ctx[j] = (int16_t)sat(rq(ctx_acc[j], FLAPINV_CTX_MULT, FLAPINV_CTX_SHIFT), -32767, 32767);
     }
 }
 
@@ -214,15 +196,15 @@ static int infer_reference(const float *window, float *out)
         const int16_t *a = A_IN + t * F;
         FC_S16(emb, a, F, FLAPINV_E, tmp, 0);
         for (j = 0; j < FLAPINV_E; ++j) {
-            e_buf[j] = (int8_t)sat(tmp[j] + FLAPINV_ZP_EMB, FLAPINV_ZP_EMB, 127);
+            e_buf[j] = (int16_t)sat(tmp[j], 0, 32767);
         }
-        FC_S8(enc_ih, e_buf, FLAPINV_E, 3 * HE, gx, 0);
+        FC_S16(enc_ih, e_buf, FLAPINV_E, 3 * HE, gx, 0);
         FC_S16(enc_hh, h_enc, HE, 3 * HE, gh, 0);
         gru_gates(gx, gh, h_enc, HE);
         FC_S16(res, a, F, HE, tmp, 0);
         for (j = 0; j < HE; ++j) {
-            int32_t v = rq(h_enc[j], FLAPINV_ENC_H_MULT, FLAPINV_ENC_H_SHIFT) + tmp[j] + FLAPINV_ZP_ENC;
-            enc[t * HE + j] = (int8_t)sat(v, FLAPINV_ZP_ENC, 127);
+            int32_t v = rq(h_enc[j], FLAPINV_ENC_H_MULT, FLAPINV_ENC_H_SHIFT) + tmp[j];
+            enc[t * HE + j] = (int16_t)sat(v, 0, 32767);
         }
     }
     FC_S16(h0, h_enc, HE, D, tmp, 0);
@@ -236,16 +218,16 @@ static int infer_reference(const float *window, float *out)
     for (step = 0; step < FLAPINV_T; ++step) {
         FC_S16(demb, y_buf, FLAPINV_O, FLAPINV_DE, tmp, 0);
         for (j = 0; j < FLAPINV_DE; ++j) {
-            ed[j] = (int8_t)sat(tmp[j] + FLAPINV_ZP_DEMB, -128, 127);
+            ed[j] = (int16_t)sat(tmp[j], -32767, 32767);
         }
         attend();
-        FC_S8(dec_ih_e, ed, FLAPINV_DE, 3 * D, gx, 0);
-        FC_S8(dec_ih_c, ctx, HE, 3 * D, gx, 1);
+        FC_S16(dec_ih_e, ed, FLAPINV_DE, 3 * D, gx, 0);
+        FC_S16(dec_ih_c, ctx, HE, 3 * D, gx, 1);
         FC_S16(dec_hh, h_dec, D, 3 * D, gh, 0);
         gru_gates(gx, gh, h_dec, D);
         FC_S16(out_h, h_dec, D, FLAPINV_O, tmp, 0);
-        FC_S8(out_c, ctx, HE, FLAPINV_O, tmp, 1);
-        FC_S8(out_e, ed, FLAPINV_DE, FLAPINV_O, tmp, 1);
+        FC_S16(out_c, ctx, HE, FLAPINV_O, tmp, 1);
+        FC_S16(out_e, ed, FLAPINV_DE, FLAPINV_O, tmp, 1);
         for (j = 0; j < FLAPINV_O; ++j) {
             float v;
             y_buf[j] = (int16_t)sat(tmp[j], -32767, 32767);

@@ -3,8 +3,9 @@
  * see flapinv_s8_ops.h). Same integer arithmetic as the reference flapinv_s8.c and
  * export/golden.py, bit for bit, arranged for Cortex-M4F/M7:
  *
- * - Fully connected layers: the input vector is converted once per call into sign-extended
- *   16-bit pairs, (x0, x2) and (x1, x3) for each group of 4 (pairs_*), so one 32-bit weight
+ * - Fully connected layers (all 16x8: int16 activations, int8 weights): the input vector is
+ *   arranged once per call into 16-bit pairs, (x0, x2) and (x1, x3) for each group of 4
+ *   (pairs_s16), so one 32-bit weight
  *   word w0..w3 gives (w0, w2) and (w1, w3) with SXTB16 and two SMLADs do 4 multiply-
  *   accumulates; 3 output rows per pass (GRU layers have 3·hidden rows) share each input
  *   load. Weight rows are zero-padded to whole words by the exporter, so there is no tail.
@@ -16,7 +17,7 @@
  * - Q0.15 products in int32 (|a·b| < 2^31 for every operand range here), saturations with SSAT,
  *   input flooring by conversion instead of floorf.
  * - Attention: keys projected once per window when the decoder runs several steps (as
- *   golden.attention); the context sum with the zero point taken out of the loop.
+ *   golden.attention); the context sum two columns at a time.
  * Right shifts of negative values are arithmetic (checked below; true of gcc, clang, armcc).
  */
 #include <stdint.h>
@@ -48,20 +49,20 @@
 typedef char flapinv_asr_check[((-9 >> 1) == -5 && ((int64_t)-9 >> 1) == -5) ? 1 : -1];
 
 static int16_t xq[H * F];
-static int8_t enc[H * HE];
+static int16_t enc[H * HE];
 static int16_t h_enc[HE];
 static int16_t h_dec[D];
-static int8_t e_buf[FLAPINV_E];
+static int16_t e_buf[FLAPINV_E];
 static int32_t gx[3 * FLAPINV_GMAX];
 static int32_t gh[3 * FLAPINV_GMAX];
 static int32_t tmp[FLAPINV_TMAX];
 static int32_t res_t[HE];
 static int32_t q_buf[D];
 static int32_t score[H];
-static int8_t ctx[HE];
+static int16_t ctx[HE];
 static int16_t y_buf[FLAPINV_O];
 static int32_t y_acc[FLAPINV_O];
-static int8_t ed[FLAPINV_DE];
+static int16_t ed[FLAPINV_DE];
 static uint32_t xs[FLAPINV_ROW(XS_N) / 2];
 #if CACHE_KEYS
 static int32_t keys[H * D];
@@ -74,7 +75,7 @@ static int16_t spec[2 * FLAPINV_NF];
 static int16_t y_spec[2 * FLAPINV_NF];
 static int32_t mag_k[FLAPINV_NF];
 static uint32_t cs_k[FLAPINV_NF];
-static int8_t hidden[FLAPINV_NF * FLAPINV_P];
+static int16_t hidden[FLAPINV_NF * FLAPINV_P];
 #define A_IN a_buf
 #else
 #define A_IN xq
@@ -102,11 +103,18 @@ HOT_INLINE int32_t rq_fast(int32_t acc, int32_t mult, int shift)
     return rq_wide(acc, mult, shift);
 }
 
-/* sat(v, zp, 127) for zp >= -128 (a ReLU at the zero point): SSAT #8 and one compare. */
-HOT_INLINE int32_t sat8_lo(int32_t v, int32_t zp)
+/* sat(v, 0, 32767) (a ReLU into int16): SSAT #16 and one compare. */
+HOT_INLINE int32_t relu16(int32_t v)
 {
-    v = dsp_ssat(v, 8);
-    return v < zp ? zp : v;
+    v = dsp_ssat(v, 16);
+    return v < 0 ? 0 : v;
+}
+
+/* sat(v, 0, FLAPINV_QMAX_PROJ), the ASL projection's ReLU (its bound may be below 32767). */
+HOT_INLINE int32_t relu_proj(int32_t v)
+{
+    v = relu16(v);
+    return v > FLAPINV_QMAX_PROJ ? FLAPINV_QMAX_PROJ : v;
 }
 
 /* sat(v, -32767, 32767). */
@@ -122,26 +130,7 @@ HOT_INLINE int32_t q15mul(int32_t a, int32_t b)
     return (a * b + (1 << 14)) >> 15;
 }
 
-/* n int8 values -> xs as 16-bit pairs (x0, x2), (x1, x3) per group of 4, zero-padded. */
-static void pairs_s8(const int8_t *x, int n)
-{
-    int g, ng = n >> 2, i;
-    for (g = 0; g < ng; ++g) {
-        uint32_t w = load_w32(x + 4 * g);
-        xs[2 * g] = dsp_sxtb16(w);
-        xs[2 * g + 1] = dsp_sxtb16_ror8(w);
-    }
-    if (n & 3) {
-        int32_t v[4] = {0, 0, 0, 0};
-        for (i = 0; i < (n & 3); ++i) {
-            v[i] = x[4 * ng + i];
-        }
-        xs[2 * ng] = pack16(v[0], v[2]);
-        xs[2 * ng + 1] = pack16(v[1], v[3]);
-    }
-}
-
-/* Same for n int16 values. */
+/* n int16 values -> xs as 16-bit pairs (x0, x2), (x1, x3) per group of 4, zero-padded. */
 static void pairs_s16(const int16_t *x, int n)
 {
     int g, ng = n >> 2, i;
@@ -424,11 +413,11 @@ static void quantize_input_fast(const float *window)
         int32_t q;
         v = v + flapinv_s8_in_add[c];
         v = v + 0.5f;
-        if (!(v >= -32767.0f)) {
-            v = -32767.0f;
+        if (!(v >= -(float)FLAPINV_QMAX_X)) {
+            v = -(float)FLAPINV_QMAX_X;
         }
-        if (v > 32767.0f) {
-            v = 32767.0f;
+        if (v > (float)FLAPINV_QMAX_X) {
+            v = (float)FLAPINV_QMAX_X;
         }
         q = (int32_t)v; /* truncation; floor below for the negative non-integers */
         xq[i] = (int16_t)((float)q > v ? q - 1 : q);
@@ -487,15 +476,15 @@ static void asl_channel(int c)
             /* shared projection: the row's constants stay in registers over the bins */
             const int32_t wm = flapinv_s8_proj_w_mag[o], mm = flapinv_s8_proj_m_mag[o];
             const int32_t km = flapinv_s8_proj_s_mag[o] - 33, mc = flapinv_s8_proj_m_cs[o];
-            const int32_t kc = flapinv_s8_proj_s_cs[o] - 33, bz = flapinv_s8_proj_b[o] + FLAPINV_ZP_PROJ;
+            const int32_t kc = flapinv_s8_proj_s_cs[o] - 33, bz = flapinv_s8_proj_b[o];
             const uint32_t wcs = pack16(flapinv_s8_proj_w_cs[2 * o], flapinv_s8_proj_w_cs[2 * o + 1]);
-            int8_t *hp = hidden + o;
+            int16_t *hp = hidden + o;
             for (k = 0; k < nf; ++k, hp += np) {
                 int32_t pm = (int32_t)(((int64_t)(wm * mag_k[k]) * mm) >> 32);
                 int32_t pc = (int32_t)(((int64_t)dsp_smuad(wcs, cs_k[k]) * mc) >> 32);
                 pm = dsp_ssat(((pm >> km) + 1) >> 1, 29);
                 pc = dsp_ssat(((pc >> kc) + 1) >> 1, 29);
-                *hp = (int8_t)sat8_lo(pm + pc + bz, FLAPINV_ZP_PROJ);
+                *hp = (int16_t)relu_proj(pm + pc + bz);
             }
             continue;
         }
@@ -505,11 +494,11 @@ static void asl_channel(int c)
                                  flapinv_s8_proj_s_mag[i]);
             int32_t acc = dsp_smuad(pack16(flapinv_s8_proj_w_cs[2 * i], flapinv_s8_proj_w_cs[2 * i + 1]), cs_k[k]);
             int32_t pc = rq_fast(acc, flapinv_s8_proj_m_cs[i], flapinv_s8_proj_s_cs[i]);
-            int32_t val = pm + pc + flapinv_s8_proj_b[(FLAPINV_PROJ_PER_BIN_B ? k : 0) * np + o] + FLAPINV_ZP_PROJ;
-            hidden[k * np + o] = (int8_t)sat8_lo(val, FLAPINV_ZP_PROJ);
+            int32_t val = pm + pc + flapinv_s8_proj_b[(FLAPINV_PROJ_PER_BIN_B ? k : 0) * np + o];
+            hidden[k * np + o] = (int16_t)relu_proj(val);
         }
     }
-    pairs_s8(hidden, nf * np);
+    pairs_s16(hidden, nf * np);
     FC(gate, nf * np, nf, tmp);
     for (k = 0; k < nf; ++k) {
         int32_t z = dsp_ssat(tmp[k], 16);
@@ -539,7 +528,7 @@ static void asl_channel(int c)
 static void attend(void)
 {
     int t, a, j;
-    int32_t m = INT32_MIN, total = 0, zsum;
+    int32_t m = INT32_MIN, total = 0;
     int64_t inv;
     pairs_s16(h_dec, D);
     FC(query, D, D, q_buf);
@@ -549,7 +538,7 @@ static void attend(void)
         const int32_t *kt = keys + t * D;
 #else
         const int32_t *kt = kq;
-        pairs_s8(enc + t * HE, HE);
+        pairs_s16(enc + t * HE, HE);
         FC(key, HE, D, kq);
 #endif
         for (a = 0; a < D; ++a) {
@@ -566,30 +555,27 @@ static void attend(void)
         total += score[t];
     }
     inv = (((int64_t)1 << 51) + total / 2) / total;
-    zsum = 0;
     for (t = 0; t < H; ++t) {
-        score[t] = (int32_t)(((int64_t)score[t] * inv + ((int64_t)1 << 30)) >> 31); /* alpha, Q0.20 */
-        zsum += score[t];
+        score[t] = (int32_t)(((int64_t)score[t] * inv + ((int64_t)1 << 35)) >> 36); /* alpha, Q0.15 */
     }
-    zsum *= FLAPINV_ZP_ENC;
-    /* sum_t alpha_t (enc_tj - zp) = sum_t alpha_t enc_tj - zp sum_t alpha_t (exact in int32) */
+    /* sum_t alpha_t enc_tj, exact in int32 (sum_t alpha_t <= 2^15 + H / 2, |enc| <= 32767) */
     for (j = 0; j + 2 <= HE; j += 2) {
-        const int8_t *e = enc + j;
+        const int16_t *e = enc + j;
         int32_t c0 = 0, c1 = 0;
         for (t = 0; t < H; ++t, e += HE) {
             c0 += score[t] * e[0];
             c1 += score[t] * e[1];
         }
-        ctx[j] = (int8_t)dsp_ssat(rq_fast(c0 - zsum, FLAPINV_CTX_MULT, FLAPINV_CTX_SHIFT) + FLAPINV_ZP_CTX, 8);
-        ctx[j + 1] = (int8_t)dsp_ssat(rq_fast(c1 - zsum, FLAPINV_CTX_MULT, FLAPINV_CTX_SHIFT) + FLAPINV_ZP_CTX, 8);
+        ctx[j] = (int16_t)sat16s(rq_fast(c0, FLAPINV_CTX_MULT, FLAPINV_CTX_SHIFT));
+        ctx[j + 1] = (int16_t)sat16s(rq_fast(c1, FLAPINV_CTX_MULT, FLAPINV_CTX_SHIFT));
     }
     for (; j < HE; ++j) {
-        const int8_t *e = enc + j;
+        const int16_t *e = enc + j;
         int32_t c0 = 0;
         for (t = 0; t < H; ++t, e += HE) {
             c0 += score[t] * e[0];
         }
-        ctx[j] = (int8_t)dsp_ssat(rq_fast(c0 - zsum, FLAPINV_CTX_MULT, FLAPINV_CTX_SHIFT) + FLAPINV_ZP_CTX, 8);
+        ctx[j] = (int16_t)sat16s(rq_fast(c0, FLAPINV_CTX_MULT, FLAPINV_CTX_SHIFT));
     }
 }
 
@@ -610,21 +596,21 @@ int flapinv_infer_s8_fast(const float *window, float *out)
         FC(res, F, HE, res_t);
         FC(emb, F, FLAPINV_E, tmp);
         for (j = 0; j < FLAPINV_E; ++j) {
-            e_buf[j] = (int8_t)sat8_lo(tmp[j] + FLAPINV_ZP_EMB, FLAPINV_ZP_EMB);
+            e_buf[j] = (int16_t)relu16(tmp[j]);
         }
-        pairs_s8(e_buf, FLAPINV_E);
+        pairs_s16(e_buf, FLAPINV_E);
         FC(enc_ih, FLAPINV_E, 3 * HE, gx);
         pairs_s16(h_enc, HE);
         FC(enc_hh, HE, 3 * HE, gh);
         gru_gates(gx, gh, h_enc, HE);
         for (j = 0; j < HE; ++j) {
-            int32_t v = rq_fast(h_enc[j], FLAPINV_ENC_H_MULT, FLAPINV_ENC_H_SHIFT) + res_t[j] + FLAPINV_ZP_ENC;
-            enc[t * HE + j] = (int8_t)sat8_lo(v, FLAPINV_ZP_ENC);
+            int32_t v = rq_fast(h_enc[j], FLAPINV_ENC_H_MULT, FLAPINV_ENC_H_SHIFT) + res_t[j];
+            enc[t * HE + j] = (int16_t)relu16(v);
         }
     }
 #if CACHE_KEYS
     for (t = 0; t < H; ++t) {
-        pairs_s8(enc + t * HE, HE);
+        pairs_s16(enc + t * HE, HE);
         FC(key, HE, D, keys + t * D);
     }
 #endif
@@ -642,14 +628,14 @@ int flapinv_infer_s8_fast(const float *window, float *out)
         pairs_s16(y_buf, FLAPINV_O);
         FC(demb, FLAPINV_O, FLAPINV_DE, tmp);
         for (j = 0; j < FLAPINV_DE; ++j) {
-            ed[j] = (int8_t)dsp_ssat(tmp[j] + FLAPINV_ZP_DEMB, 8);
+            ed[j] = (int16_t)sat16s(tmp[j]);
         }
         attend();
         /* the three output partials are summed in another order than the reference (exact) */
-        pairs_s8(ed, FLAPINV_DE);
+        pairs_s16(ed, FLAPINV_DE);
         FC(dec_ih_e, FLAPINV_DE, 3 * D, gx);
         FC(out_e, FLAPINV_DE, FLAPINV_O, y_acc);
-        pairs_s8(ctx, HE);
+        pairs_s16(ctx, HE);
         FC_ADD(dec_ih_c, HE, 3 * D, gx);
         FC_ADD(out_c, HE, FLAPINV_O, y_acc);
         pairs_s16(h_dec, D);

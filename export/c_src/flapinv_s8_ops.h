@@ -129,7 +129,7 @@ static inline int32_t div_round(int32_t n, int32_t d)
     return n < 0 ? -q : q;
 }
 
-/* Raw forces -> int16 model input (float32 steps in the golden model's order; -ffp-contract=off). */
+/* Raw forces -> int16 model input, |x| <= FLAPINV_QMAX_X (float32 steps in the golden model's order; -ffp-contract=off). */
 static inline void quantize_input(const float *window, int16_t *xq)
 {
     int t, c;
@@ -138,11 +138,11 @@ static inline void quantize_input(const float *window, int16_t *xq)
             float v = window[t * FLAPINV_F + c] * flapinv_s8_in_mul[c];
             v = v + flapinv_s8_in_add[c];
             v = v + 0.5f;
-            if (!(v >= -32767.0f)) {
-                v = -32767.0f;
+            if (!(v >= -(float)FLAPINV_QMAX_X)) {
+                v = -(float)FLAPINV_QMAX_X;
             }
-            if (v > 32767.0f) {
-                v = 32767.0f;
+            if (v > (float)FLAPINV_QMAX_X) {
+                v = (float)FLAPINV_QMAX_X;
             }
             xq[t * FLAPINV_F + c] = (int16_t)floorf(v);
         }
