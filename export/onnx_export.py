@@ -88,7 +88,10 @@ def make_session(path_or_bytes: Path | bytes, threads: int = 1, optimized: bool 
     thread, worker spinning off (no pool busy-waits on the other core after a run, against a
     control loop), quiet. Graph optimizations are off by default (the export's parity oracle runs
     the graph as written) and on with ``optimized`` (the control loop and the bridge, where
-    speed matters and the graph is the same)."""
+    speed matters and the graph is the same), except onnxruntime's QDQ fusion: on the int8 model's
+    int16 activations it does not keep the values of the QDQ graph (onnxruntime 1.32: the
+    controller's int8 quad hover wrench error 0.0033 with it, 0.0007 without;
+    docs/quantization.md §9)."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
@@ -98,6 +101,7 @@ def make_session(path_or_bytes: Path | bytes, threads: int = 1, optimized: bool 
     opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
     if not optimized:
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+    opts.add_session_config_entry("session.disable_quant_qdq", "1")
     opts.log_severity_level = 3
     src = path_or_bytes if isinstance(path_or_bytes, bytes) else str(path_or_bytes)
     return ort.InferenceSession(src, sess_options=opts, providers=["CPUExecutionProvider"])

@@ -149,3 +149,6 @@ def test_onnx_int8_quantizes_matmuls_and_reports_float_ops(onnx_model, method: s
     out = onnx_export.run_session(onnx_export.make_session(q.SerializeToString()), windows)
     ref = reference_predict(model, fnorm, tnorm, windows)
     assert np.isfinite(out).all() and np.abs(out - ref).mean() < 0.5 * np.abs(ref - ref.mean(0)).mean()
+    # the control loop's optimized session computes the QDQ graph's values (no QDQ fusion)
+    fast = onnx_export.run_session(onnx_export.make_session(q.SerializeToString(), optimized=True), windows)
+    assert np.abs(fast - out).max() <= 1e-5
