@@ -36,7 +36,7 @@ from flapinv.errors import FlapinvError
 
 PATHS = ("ref", "fast")
 TARGETS = ("cortex-m4", "cortex-m7")
-LUT_BYTES = 2 * 513 * 2 + 257 * 4  # sigmoid and tanh (int16, 513 entries), exp (int32, 257)
+LUT_BYTES = 2 * 2049 * 2 + 257 * 4  # sigmoid and tanh (int16, 2049 entries), exp (int32, 257)
 
 
 def row_bytes(n_in: int) -> int:

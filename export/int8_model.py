@@ -9,7 +9,7 @@ Scheme (Jacob et al. 2018 / TFLite and its 16x8 mode, see docs/quantization.md �
   saturated to [−2^28, 2^28 − 1], the range of one Arm SSAT #29) with m ∈ [2^30, 2^31) and
   s ∈ [1, 62], one (m, s) per row. For s ≥ 33 (every row but degenerate ones) it equals the
   32-bit form ((⌊acc·m / 2^32⌋ >> (s − 33)) + 1) >> 1 the fast C kernel uses;
-- gate pre-activations are int16 Q3.12, gate outputs and hidden states Q0.15, from 513-entry
+- gate pre-activations are int16 Q3.12, gate outputs and hidden states Q0.15, from 2049-entry
   sigmoid/tanh tables with linear interpolation; softmax uses an exp table in Q0.20 and a
   Q0.20 reciprocal, the attention weights enter the context sum in Q0.15.
 
@@ -40,8 +40,8 @@ Q15 = 2.0 ** -15
 Q20 = 2.0 ** -20
 RQ_LIMIT = 1 << 28
 ACC_LIMIT = (1 << 31) - 1
-LUT_SIZE = 513
-LUT_SHIFT = 7
+LUT_SHIFT = 5
+LUT_SIZE = (1 << (16 - LUT_SHIFT)) + 1  # 2049 points, step 1/128 over the Q3.12 range [−8, 8]
 EXP_SIZE = 257
 MAX_ABS = {"s16": 32767, "mag": 46341}
 
@@ -152,13 +152,13 @@ class QScale:
 
 
 def sigmoid_table() -> np.ndarray:
-    """σ on the Q3.12 grid [−8, 8] (513 points) in Q0.15."""
+    """σ on the Q3.12 grid [−8, 8] (LUT_SIZE points) in Q0.15."""
     x = (np.arange(LUT_SIZE) * (1 << LUT_SHIFT) - 32768) / 4096.0
     return np.clip(np.round(32768.0 / (1.0 + np.exp(-x))), 0, 32767).astype(np.int16)
 
 
 def tanh_table() -> np.ndarray:
-    """tanh on the Q3.12 grid [−8, 8] (513 points) in Q0.15."""
+    """tanh on the Q3.12 grid [−8, 8] (LUT_SIZE points) in Q0.15."""
     x = (np.arange(LUT_SIZE) * (1 << LUT_SHIFT) - 32768) / 4096.0
     return np.clip(np.round(np.tanh(x) * 32768.0), -32767, 32767).astype(np.int16)
 

@@ -202,8 +202,8 @@ def test_lookup_tables_approximate_sigmoid_and_tanh() -> None:
     real = x / 4096.0
     sig = golden.lut(sigmoid_table(), x) / 32768.0
     th = golden.lut(tanh_table(), x) / 32768.0
-    assert np.abs(sig - 1 / (1 + np.exp(-real))).max() < 5e-5
-    assert np.abs(th - np.tanh(real)).max() < 2e-4
+    assert np.abs(sig - 1 / (1 + np.exp(-real))).max() < 3.5e-5  # about 1 LSB of Q0.15
+    assert np.abs(th - np.tanh(real)).max() < 3.5e-5
     assert (np.diff(sig) >= 0).all() and (np.diff(th) >= 0).all()
 
 

@@ -80,14 +80,16 @@ static inline int32_t sat(int32_t v, int32_t lo, int32_t hi)
     return v < lo ? lo : (v > hi ? hi : v);
 }
 
-/* sigmoid/tanh of a Q3.12 value from a 513-entry Q0.15 table with linear interpolation. */
+/* sigmoid/tanh of a Q3.12 value from a 2049-entry Q0.15 table (step 2^FLAPINV_LUT_SHIFT in Q3.12)
+ * with linear interpolation (int8_model.LUT_SHIFT). */
+#define FLAPINV_LUT_SHIFT 5
 static inline int32_t lut(const int16_t *table, int32_t x)
 {
     int32_t u = x + 32768;
-    int32_t idx = u >> 7;
-    int32_t frac = u & 127;
+    int32_t idx = u >> FLAPINV_LUT_SHIFT;
+    int32_t frac = u & ((1 << FLAPINV_LUT_SHIFT) - 1);
     int32_t lo = table[idx];
-    return lo + (((table[idx + 1] - lo) * frac + 64) >> 7);
+    return lo + (((table[idx + 1] - lo) * frac + (1 << (FLAPINV_LUT_SHIFT - 1))) >> FLAPINV_LUT_SHIFT);
 }
 
 /* exp of a Q.12 value in [-16, 0] -> Q0.20. */
