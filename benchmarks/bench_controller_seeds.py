@@ -5,7 +5,9 @@ For each seed the controller's model (default: the MCU preset on bench-air-contr
 the force round trip (``flapinv evaluate --round-trip``) and exported (``flapinv-export --int8``);
 then every (vehicle, scenario) is flown in closed loop by the learned policy — the PyTorch model
 (run through onnxruntime after an in-memory export checked against PyTorch) calibrated on the
-steady templates, the same model uncalibrated, and the exported int8 ONNX model calibrated — and
+steady templates, the same model uncalibrated, the exported int8 ONNX model calibrated and the C
+int8 kernel's arithmetic calibrated (``export/golden.py``, bit-identical to the exported C; rebuilt
+from the run as the export builds it) — and
 once by each baseline (they do not depend on the seed). Prints and writes mean ± spread (sample
 standard deviation) over seeds with the done-criteria verdicts of each row, per-seed numbers, a
 JSON and a figure. Finished runs and exports are reused.
@@ -28,7 +30,39 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "bench-air-control-seq2seq-asl-embedded.toml"
 SCENARIOS = ("hover", "step-roll", "step-pitch", "gust")
 VEHICLES = ("pair", "quad")
-LEARNED = {"learned": ("run", "templates"), "learned, raw": ("run", "none"), "learned int8": ("int8", "templates")}
+LEARNED = {"learned": ("run", "templates"), "learned, raw": ("run", "none"), "learned int8": ("int8", "templates"),
+           "learned C int8": ("c_int8", "templates")}
+
+
+def c_int8_model(run: Path, export: Path):
+    """The C int8 kernel of ``run`` as a controller model: the integer model rebuilt exactly as
+    ``flapinv-export --int8`` builds it (same calibration windows), run by the golden model."""
+    import numpy as np
+
+    from flapinv.controller.inverse import OnnxInverse
+    from flapinv.export.deploy_model import capture_taps, deploy
+    from flapinv.export.frontend import model_windows
+    from flapinv.export.golden import run_int8
+    from flapinv.export.int8_model import build_int_model
+    from flapinv.export.pipeline import DEFAULT_CALIBRATION, DEFAULT_METHOD
+    from flapinv.export.source import load_source, open_source_dataset
+    from flapinv.export.windows import calibration_windows
+
+    src = load_source(run)
+    calib = calibration_windows(src.cfg, open_source_dataset(src, None), src.data["split"]["train"],
+                                DEFAULT_CALIBRATION)
+    deployed = deploy(src.model, src.features_normalizer, src.targets_normalizer)
+    im = build_int_model(deployed, capture_taps(deployed, calib.x), DEFAULT_METHOD)
+
+    class CInt8(OnnxInverse):
+        def load(self) -> None:
+            pass
+
+        def predict(self, windows):
+            x = np.ascontiguousarray(windows[:, ::-1, :] if self._reverse else windows, dtype=np.float32)
+            return run_int8(im, model_windows(deployed, x, self._reverse))[:, 0, :].astype(np.float64)
+
+    return CInt8(export / "model_int8.onnx")
 
 
 def prepared(config: Path, seed: int, out: Path) -> tuple[Path, Path]:
@@ -120,7 +154,7 @@ def main() -> int:
     models, evals = {}, {}
     for seed in args.seeds:
         run, int8 = prepared(args.config, seed, args.out)
-        models[seed] = {"run": open_model(run), "int8": open_model(int8)}
+        models[seed] = {"run": open_model(run), "int8": open_model(int8), "c_int8": c_int8_model(run, int8.parent)}
         for m in models[seed].values():
             m.load()
         ev = json.loads((run / "eval" / "test.json").read_text())
