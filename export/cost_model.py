@@ -285,30 +285,30 @@ FEATURES = {"ref": ("fc_calls", "fc_rows", "fc_macs") + _ELEMENTWISE,
 # do: the integer work does not depend on their values. Refit after changing the kernels.
 COEFFICIENTS: dict[tuple[str, str], dict[str, float]] = {
     ("ref", "cortex-m4"): {
-        "fc_calls": 6.161, "fc_rows": 0, "fc_macs": 5.036, "enc_units": 406.5, "enc_emb": 42.18, "dec_units": 557,
-        "att_scores": 68.35, "att_context": 0.33, "att_keys": 333, "asl_proj_shared": 83.74,
-        "asl_proj_per_bin": 84.11, "asl_bins": 485.5, "asl_samples": 48.42, "inputs": 70.83, "fixed": 0
+        "fc_calls": 6.182, "fc_rows": 0, "fc_macs": 5.036, "enc_units": 406.5, "enc_emb": 42.17, "dec_units": 557,
+        "att_scores": 68.35, "att_context": 0.3342, "att_keys": 332.9, "asl_proj_shared": 83.74,
+        "asl_proj_per_bin": 84.12, "asl_bins": 485.4, "asl_samples": 48.42, "inputs": 70.86, "fixed": 0
     },
     ("fast", "cortex-m4"): {
-        "fc_calls": 72.67, "fc_passes": 42.43, "fc_pass_words": 16.99, "fc_rest_rows": 0, "fc_rest_words": 12.05,
-        "enc_units": 91.98, "enc_emb": 3, "dec_units": 57.02, "att_scores": 22.52, "att_context": 7.405,
-        "att_keys": 21.87, "asl_proj_shared": 33.38, "asl_proj_per_bin": 51.47, "asl_bins": 84.07,
-        "asl_samples": 17.1, "inputs": 47.15, "fixed": 3302
+        "fc_calls": 72.67, "fc_passes": 42.45, "fc_pass_words": 16.99, "fc_rest_rows": 0, "fc_rest_words": 12.05,
+        "enc_units": 91.94, "enc_emb": 2.997, "dec_units": 57.12, "att_scores": 22.52, "att_context": 7.408,
+        "att_keys": 21.83, "asl_proj_shared": 33.39, "asl_proj_per_bin": 51.48, "asl_bins": 83.98,
+        "asl_samples": 17.08, "inputs": 47.18, "fixed": 3296
     },
     ("ref", "cortex-m7"): {
-        "fc_calls": 25.44, "fc_rows": 0, "fc_macs": 5.059, "enc_units": 384, "enc_emb": 36.01, "dec_units": 487.9,
-        "att_scores": 65.16, "att_context": 0, "att_keys": 335.8, "asl_proj_shared": 80.55, "asl_proj_per_bin": 82.38,
-        "asl_bins": 439.7, "asl_samples": 35.71, "inputs": 46.95, "fixed": 0
+        "fc_calls": 25.46, "fc_rows": 0, "fc_macs": 5.059, "enc_units": 384, "enc_emb": 36, "dec_units": 487.9,
+        "att_scores": 65.16, "att_context": 0, "att_keys": 335.7, "asl_proj_shared": 80.56, "asl_proj_per_bin": 82.39,
+        "asl_bins": 439.6, "asl_samples": 35.7, "inputs": 46.97, "fixed": 0
     },
     ("fast", "cortex-m7"): {
-        "fc_calls": 77.61, "fc_passes": 30.71, "fc_pass_words": 17.15, "fc_rest_rows": 0, "fc_rest_words": 11.26,
-        "enc_units": 117, "enc_emb": 10.85, "dec_units": 135, "att_scores": 25.26, "att_context": 6.346,
-        "att_keys": 3.706, "asl_proj_shared": 33.64, "asl_proj_per_bin": 52.72, "asl_bins": 63.35,
-        "asl_samples": 32.08, "inputs": 42.99, "fixed": 3114
+        "fc_calls": 77.62, "fc_passes": 30.73, "fc_pass_words": 17.15, "fc_rest_rows": 0, "fc_rest_words": 11.26,
+        "enc_units": 116.9, "enc_emb": 10.85, "dec_units": 135.1, "att_scores": 25.26, "att_context": 6.349,
+        "att_keys": 3.669, "asl_proj_shared": 33.65, "asl_proj_per_bin": 52.73, "asl_bins": 63.26,
+        "asl_samples": 32.06, "inputs": 43.02, "fixed": 3107
     },
 }
-FIT_ERROR: dict[tuple[str, str], float] = {("ref", "cortex-m4"): 0.0144, ("fast", "cortex-m4"): 0.018,
-                                            ("ref", "cortex-m7"): 0.0145, ("fast", "cortex-m7"): 0.0211}
+FIT_ERROR: dict[tuple[str, str], float] = {("ref", "cortex-m4"): 0.0144, ("fast", "cortex-m4"): 0.0181,
+                                            ("ref", "cortex-m7"): 0.0145, ("fast", "cortex-m7"): 0.021}
 # Instructions per front-end FIR MAC: not fitted (the streaming front end is timed apart from the
 # inference by the firmware); a float multiply-add with two loads, about 4 instructions.
 FRONTEND_INSN_PER_MAC = 4.0
