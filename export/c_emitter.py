@@ -28,7 +28,7 @@ import numpy as np
 from flapinv.errors import FlapinvError
 from flapinv.export.cost_model import ModelDims
 from flapinv.export.deploy_model import DeployedSeq2Seq
-from flapinv.export.int8_model import IntModel, c_unsupported, padded_rows
+from flapinv.export.int8_model import LUT_SHIFT, IntModel, c_unsupported, padded_rows
 
 KERNEL_FILES = ("README.md", "flapinv.h", "flapinv_f32.c", "flapinv_ring.c")
 KERNEL_S8 = "flapinv_s8.c"
@@ -184,6 +184,7 @@ def model_header(model: DeployedSeq2Seq, info: dict[str, Any], arrays: list[CArr
         lines.append("")
         for key, tensor in (("X", "x"), ("PROJ", "proj")):
             lines.append(f"#define FLAPINV_QMAX_{key} ({im.limits.get(tensor, 32767)})")
+        lines.append(f"#define FLAPINV_LUT_SHIFT {LUT_SHIFT}")
         for key, name in (("SKIP", "skip"), ("ENC_H", "enc_h"), ("SOFTMAX", "softmax"), ("CTX", "ctx")):
             s = im.scales.get(name)
             lines.append(f"#define FLAPINV_{key}_MULT ((int32_t){s.mult if s else 0})")

@@ -80,9 +80,8 @@ static inline int32_t sat(int32_t v, int32_t lo, int32_t hi)
     return v < lo ? lo : (v > hi ? hi : v);
 }
 
-/* sigmoid/tanh of a Q3.12 value from a 2049-entry Q0.15 table (step 2^FLAPINV_LUT_SHIFT in Q3.12)
- * with linear interpolation (int8_model.LUT_SHIFT). */
-#define FLAPINV_LUT_SHIFT 5
+/* sigmoid/tanh of a Q3.12 value from a Q0.15 table with one entry every 2^FLAPINV_LUT_SHIFT
+ * (flapinv_model.h: int8_model.LUT_SHIFT), with linear interpolation. */
 static inline int32_t lut(const int16_t *table, int32_t x)
 {
     int32_t u = x + 32768;
@@ -131,7 +130,8 @@ static inline int32_t div_round(int32_t n, int32_t d)
     return n < 0 ? -q : q;
 }
 
-/* Raw forces -> int16 model input, |x| <= FLAPINV_QMAX_X (float32 steps in the golden model's order; -ffp-contract=off). */
+/* Raw forces -> int16 model input, |x| <= FLAPINV_QMAX_X (float32 steps in the golden model's
+ * order; -ffp-contract=off). */
 static inline void quantize_input(const float *window, int16_t *xq)
 {
     int t, c;
