@@ -80,14 +80,15 @@ static inline int32_t sat(int32_t v, int32_t lo, int32_t hi)
     return v < lo ? lo : (v > hi ? hi : v);
 }
 
-/* sigmoid/tanh of a Q3.12 value from a 513-entry Q0.15 table with linear interpolation. */
+/* sigmoid/tanh of a Q3.12 value from a Q0.15 table with one entry every 2^FLAPINV_LUT_SHIFT
+ * (flapinv_model.h: int8_model.LUT_SHIFT), with linear interpolation. */
 static inline int32_t lut(const int16_t *table, int32_t x)
 {
     int32_t u = x + 32768;
-    int32_t idx = u >> 7;
-    int32_t frac = u & 127;
+    int32_t idx = u >> FLAPINV_LUT_SHIFT;
+    int32_t frac = u & ((1 << FLAPINV_LUT_SHIFT) - 1);
     int32_t lo = table[idx];
-    return lo + (((table[idx + 1] - lo) * frac + 64) >> 7);
+    return lo + (((table[idx + 1] - lo) * frac + (1 << (FLAPINV_LUT_SHIFT - 1))) >> FLAPINV_LUT_SHIFT);
 }
 
 /* exp of a Q.12 value in [-16, 0] -> Q0.20. */
@@ -129,8 +130,9 @@ static inline int32_t div_round(int32_t n, int32_t d)
     return n < 0 ? -q : q;
 }
 
-/* Raw forces -> int8 model input (float32 steps in the golden model's order; -ffp-contract=off). */
-static inline void quantize_input(const float *window, int8_t *xq)
+/* Raw forces -> int16 model input, |x| <= FLAPINV_QMAX_X (float32 steps in the golden model's
+ * order; -ffp-contract=off). */
+static inline void quantize_input(const float *window, int16_t *xq)
 {
     int t, c;
     for (t = 0; t < FLAPINV_H; ++t) {
@@ -138,13 +140,13 @@ static inline void quantize_input(const float *window, int8_t *xq)
             float v = window[t * FLAPINV_F + c] * flapinv_s8_in_mul[c];
             v = v + flapinv_s8_in_add[c];
             v = v + 0.5f;
-            if (!(v >= -128.0f)) {
-                v = -128.0f;
+            if (!(v >= -(float)FLAPINV_QMAX_X)) {
+                v = -(float)FLAPINV_QMAX_X;
             }
-            if (v > 127.0f) {
-                v = 127.0f;
+            if (v > (float)FLAPINV_QMAX_X) {
+                v = (float)FLAPINV_QMAX_X;
             }
-            xq[t * FLAPINV_F + c] = (int8_t)floorf(v);
+            xq[t * FLAPINV_F + c] = (int16_t)floorf(v);
         }
     }
 }
