@@ -55,11 +55,16 @@ def bench_allocation(vehicle_name: str, solves: int, seed: int = 0) -> None:
         alloc.solve(cmd)
     st = alloc.stats()
     t = np.asarray(alloc.solve_times) * 1e6
-    sat = sum(1 for h, g, lb, ub in qps if np.any(np.abs(np.clip(np.linalg.solve(h, -g), lb, ub)
-                                                          - np.linalg.solve(h, -g)) > 0))
-    print(f"allocation {vehicle_name:5s} Python/CasADi DAQP (checked, all levels): "
-          f"p50 {np.percentile(t, 50):7.1f} µs  "
-          f"p99 {np.percentile(t, 99):7.1f} µs  ({solves} solves, {sat} saturated, {st['fallbacks']} fallbacks)")
+    sat = sum(
+        1
+        for h, g, lb, ub in qps
+        if np.any(np.abs(np.clip(np.linalg.solve(h, -g), lb, ub) - np.linalg.solve(h, -g)) > 0)
+    )
+    print(
+        f"allocation {vehicle_name:5s} Python/CasADi DAQP (checked, all levels): "
+        f"p50 {np.percentile(t, 50):7.1f} µs  "
+        f"p99 {np.percentile(t, 99):7.1f} µs  ({solves} solves, {sat} saturated, {st['fallbacks']} fallbacks)"
+    )
     if shutil.which("gcc") is None:
         print(f"allocation {vehicle_name:5s} generated C: skipped (no gcc)")
         return
@@ -67,9 +72,11 @@ def bench_allocation(vehicle_name: str, solves: int, seed: int = 0) -> None:
         x_c, ns = time_c(qps, Path(work))
     fn = qp_function(problem.n_vars)
     x_py = np.array([np.asarray(fn(*q)).ravel() for q in qps])
-    print(f"allocation {vehicle_name:5s} generated C DAQP (level-0 QP only):       "
-          f"p50 {np.percentile(ns, 50) / 1e3:7.2f} µs  "
-          f"p99 {np.percentile(ns, 99) / 1e3:7.2f} µs  (max |C − Python| {np.abs(x_c - x_py).max():.1e})")
+    print(
+        f"allocation {vehicle_name:5s} generated C DAQP (level-0 QP only):       "
+        f"p50 {np.percentile(ns, 50) / 1e3:7.2f} µs  "
+        f"p99 {np.percentile(ns, 99) / 1e3:7.2f} µs  (max |C − Python| {np.abs(x_c - x_py).max():.1e})"
+    )
 
 
 def bench_simulation(model_path: Path | None, repeats: int, backend: str) -> None:
@@ -84,14 +91,17 @@ def bench_simulation(model_path: Path | None, repeats: int, backend: str) -> Non
                 continue
             speeds, walls = [], []
             for _ in range(repeats):
-                m = run(SimOptions(scenario=scenario, controller=controller),
-                        model if controller == "learned" else None)
+                m = run(
+                    SimOptions(scenario=scenario, controller=controller), model if controller == "learned" else None
+                )
                 speeds.append(m.metrics["speed"]["x_real_time"])
                 walls.append(m.metrics["speed"]["loop_wall_s"])
             sim_s = m.metrics["speed"]["simulated_s"]
-            print(f"simulate {scenario:9s} {controller:12s} {statistics.median(speeds):6.1f}× real time "
-                  f"({sim_s:.2f} s simulated in {statistics.median(walls):.2f} s; runs "
-                  f"{', '.join(f'{s:.1f}' for s in speeds)}×; policy p50 {m.metrics['policy']['time_ms_p50']:.2f} ms)")
+            print(
+                f"simulate {scenario:9s} {controller:12s} {statistics.median(speeds):6.1f}× real time "
+                f"({sim_s:.2f} s simulated in {statistics.median(walls):.2f} s; runs "
+                f"{', '.join(f'{s:.1f}' for s in speeds)}×; policy p50 {m.metrics['policy']['time_ms_p50']:.2f} ms)"
+            )
 
 
 def main() -> None:

@@ -30,8 +30,12 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "bench-air-control-seq2seq-asl-embedded.toml"
 SCENARIOS = ("hover", "step-roll", "step-pitch", "gust")
 VEHICLES = ("pair", "quad")
-LEARNED = {"learned": ("run", "templates"), "learned, raw": ("run", "none"), "learned int8": ("int8", "templates"),
-           "learned C int8": ("c_int8", "templates")}
+LEARNED = {
+    "learned": ("run", "templates"),
+    "learned, raw": ("run", "none"),
+    "learned int8": ("int8", "templates"),
+    "learned C int8": ("c_int8", "templates"),
+}
 
 
 def c_int8_model(run: Path, export: Path):
@@ -49,8 +53,9 @@ def c_int8_model(run: Path, export: Path):
     from flapinv.export.windows import calibration_windows
 
     src = load_source(run)
-    calib = calibration_windows(src.cfg, open_source_dataset(src, None), src.data["split"]["train"],
-                                DEFAULT_CALIBRATION)
+    calib = calibration_windows(
+        src.cfg, open_source_dataset(src, None), src.data["split"]["train"], DEFAULT_CALIBRATION
+    )
     deployed = deploy(src.model, src.features_normalizer, src.targets_normalizer)
     im = build_int_model(deployed, capture_taps(deployed, calib.x), DEFAULT_METHOD)
 
@@ -80,8 +85,12 @@ def prepared(config: Path, seed: int, out: Path) -> tuple[Path, Path]:
 def fly(model, vehicle: str, scenario: str, controller: str, calibration: str = "templates") -> dict:
     from flapinv.controller.sim.simulate import SimOptions, run
 
-    m = run(SimOptions(scenario=scenario, controller=controller, vehicle=vehicle, seed=0, wing_spread=0.05,
-                       calibration=calibration), model if controller == "learned" else None).metrics
+    m = run(
+        SimOptions(
+            scenario=scenario, controller=controller, vehicle=vehicle, seed=0, wing_spread=0.05, calibration=calibration
+        ),
+        model if controller == "learned" else None,
+    ).metrics
     return {"wrench": m["wrench"]["tracking_error"], "attitude": m["attitude"]["angle_rms_deg"]}
 
 
@@ -90,8 +99,12 @@ def spread(values: list[float]) -> tuple[float, float]:
 
 
 def table(rows: dict, seeds: list[int]) -> list[str]:
-    lines = ["| vehicle | scenario | QS inversion | lookup table | " + " | ".join(LEARNED) +
-             " | learned ≤ QS and ≤ 1.5× table (both metrics) |", "|---|---|---|---|" + "---|" * (len(LEARNED) + 1)]
+    lines = [
+        "| vehicle | scenario | QS inversion | lookup table | "
+        + " | ".join(LEARNED)
+        + " | learned ≤ QS and ≤ 1.5× table (both metrics) |",
+        "|---|---|---|---|" + "---|" * (len(LEARNED) + 1),
+    ]
     for key, r in rows.items():
         vehicle, scenario = key.split("/")
         cells = [f"{r[b]['wrench']:.3f} / {r[b]['attitude']:.2f}°" for b in ("qs-inversion", "lookup")]
@@ -99,13 +112,16 @@ def table(rows: dict, seeds: list[int]) -> list[str]:
         for name in LEARNED:
             w, a = (spread([s[name][k] for s in r["seeds"]]) for k in ("wrench", "attitude"))
             cells.append(f"{w[0]:.3f} ± {w[1]:.3f} / {a[0]:.2f} ± {a[1]:.2f}°")
-            ok = all(v[0] <= min(r["qs-inversion"][k], 1.5 * r["lookup"][k])
-                     for v, k in ((w, "wrench"), (a, "attitude")))
+            ok = all(
+                v[0] <= min(r["qs-inversion"][k], 1.5 * r["lookup"][k]) for v, k in ((w, "wrench"), (a, "attitude"))
+            )
             verdicts.append(f"{name}: {'yes' if ok else 'no'}")
         lines.append(f"| {vehicle} | {scenario} | " + " | ".join(cells) + " | " + ", ".join(verdicts) + " |")
     lines.append("")
-    lines.append(f"Each cell: wrench tracking error / attitude RMS; learned columns mean ± sample standard deviation "
-                 f"over seeds {', '.join(map(str, seeds))}.")
+    lines.append(
+        f"Each cell: wrench tracking error / attitude RMS; learned columns mean ± sample standard deviation "
+        f"over seeds {', '.join(map(str, seeds))}."
+    )
     return lines
 
 
@@ -119,8 +135,10 @@ def figure(rows: dict, path: Path) -> None:
     keys = list(rows)
     names = ["qs-inversion", "lookup", *LEARNED]
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
-    for ax, metric, label in ((axes[0], "wrench", "wrench tracking error (–)"),
-                              (axes[1], "attitude", "attitude RMS (deg)")):
+    for ax, metric, label in (
+        (axes[0], "wrench", "wrench tracking error (–)"),
+        (axes[1], "attitude", "attitude RMS (deg)"),
+    ):
         width = 0.8 / len(names)
         for j, name in enumerate(names):
             if name in LEARNED:
@@ -166,12 +184,19 @@ def main() -> int:
             r = {b: fly(None, vehicle, scenario, b) for b in ("qs-inversion", "lookup")}
             r["seeds"] = []
             for seed in args.seeds:
-                r["seeds"].append({name: fly(models[seed][kind], vehicle, scenario, "learned", cal)
-                                   for name, (kind, cal) in LEARNED.items()})
+                r["seeds"].append(
+                    {
+                        name: fly(models[seed][kind], vehicle, scenario, "learned", cal)
+                        for name, (kind, cal) in LEARNED.items()
+                    }
+                )
             rows[f"{vehicle}/{scenario}"] = r
-            print(f"{vehicle}/{scenario}: " + ", ".join(
-                f"{n} {spread([s[n]['wrench'] for s in r['seeds']])[0]:.3f}" for n in LEARNED) +
-                f"; qs {r['qs-inversion']['wrench']:.3f}, table {r['lookup']['wrench']:.3f}", flush=True)
+            print(
+                f"{vehicle}/{scenario}: "
+                + ", ".join(f"{n} {spread([s[n]['wrench'] for s in r['seeds']])[0]:.3f}" for n in LEARNED)
+                + f"; qs {r['qs-inversion']['wrench']:.3f}, table {r['lookup']['wrench']:.3f}",
+                flush=True,
+            )
     command = "python benchmarks/bench_controller_seeds.py --seeds " + " ".join(map(str, args.seeds))
     if args.config != CONFIG:
         command += f" --config {args.config} --out {args.out}"
@@ -179,27 +204,35 @@ def main() -> int:
         command += f" --results {args.results}"
     hover = [s["learned"]["wrench"] for s in rows["pair/hover"]["seeds"]]
     m, sd = spread(hover)
-    lines = [f"# Learned controller over {len(args.seeds)} training seeds (`{args.config.name}`, quick preset)", "",
-             f"Command: `{command}` ({time.perf_counter() - t0:.0f} s on this machine).", "",
-             *table(rows, args.seeds), "",
-             f"Pair hover wrench error of the calibrated learned policy: {m:.4f} ± {sd:.4f} "
-             f"(spread {100 * sd / m:.1f} % of the mean).", "",
-             "| seed | test median MAE [rad] | round-trip lift error [mN] (mean over events) | force error "
-             "| moment error |",
-             "|---|---|---|---|---|"]
+    lines = [
+        f"# Learned controller over {len(args.seeds)} training seeds (`{args.config.name}`, quick preset)",
+        "",
+        f"Command: `{command}` ({time.perf_counter() - t0:.0f} s on this machine).",
+        "",
+        *table(rows, args.seeds),
+        "",
+        f"Pair hover wrench error of the calibrated learned policy: {m:.4f} ± {sd:.4f} "
+        f"(spread {100 * sd / m:.1f} % of the mean).",
+        "",
+        "| seed | test median MAE [rad] | round-trip lift error [mN] (mean over events) | force error | moment error |",
+        "|---|---|---|---|---|",
+    ]
     for seed, ev in evals.items():
         rt = ev["round_trip"] or {}
         lift = rt.get("lift_error_mN", {}).get("mean", float("nan"))
-        lines.append(f"| {seed} | {ev['mae_median']:.4f} | {lift:.3f} | "
-                     f"{100 * rt.get('force_error_rel', {}).get('mean', float('nan')):.1f} % | "
-                     f"{100 * rt.get('moment_error_rel', {}).get('mean', float('nan')):.1f} % |")
+        lines.append(
+            f"| {seed} | {ev['mae_median']:.4f} | {lift:.3f} | "
+            f"{100 * rt.get('force_error_rel', {}).get('mean', float('nan')):.1f} % | "
+            f"{100 * rt.get('moment_error_rel', {}).get('mean', float('nan')):.1f} % |"
+        )
     text = "\n".join(lines) + "\n"
     print(text)
     for folder in filter(None, (args.out, args.results)):
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "seeds.md").write_text(text)
-        (folder / "seeds.json").write_text(json.dumps({"command": command, "rows": rows, "evaluations": evals},
-                                                      indent=2) + "\n")
+        (folder / "seeds.json").write_text(
+            json.dumps({"command": command, "rows": rows, "evaluations": evals}, indent=2) + "\n"
+        )
         figure(rows, folder / "seeds.png")
     return 0
 

@@ -22,8 +22,10 @@ from seeded_runs import flapinv, seeded_run
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "bench-air-seq2seq-asl.toml"
-PRESETS = {"embedded (2 ms)": ROOT / "configs" / "bench-air-seq2seq-asl-embedded.toml",
-           "embedded-10ms": ROOT / "configs" / "bench-air-seq2seq-asl-embedded-10ms.toml"}
+PRESETS = {
+    "embedded (2 ms)": ROOT / "configs" / "bench-air-seq2seq-asl-embedded.toml",
+    "embedded-10ms": ROOT / "configs" / "bench-air-seq2seq-asl-embedded-10ms.toml",
+}
 
 
 def trained(config: Path, seed: int, out: Path) -> Path:
@@ -55,10 +57,12 @@ def main() -> int:
         rows[name] = per_seed
         med = [r["preset"]["median"] for r in per_seed]
         ref = [r["paper"]["median"] for r in per_seed]
-        print(f"{name}: test median MAE per seed {', '.join(f'{m:.4f}' for m in med)} -> mean "
-              f"{statistics.mean(med):.4f} ± {statistics.stdev(med):.4f}; paper configuration at the same instants "
-              f"{', '.join(f'{m:.4f}' for m in ref)} -> {statistics.mean(ref):.4f} ± {statistics.stdev(ref):.4f}; "
-              f"ratio {statistics.mean(med) / statistics.mean(ref):.3f}")
+        print(
+            f"{name}: test median MAE per seed {', '.join(f'{m:.4f}' for m in med)} -> mean "
+            f"{statistics.mean(med):.4f} ± {statistics.stdev(med):.4f}; paper configuration at the same instants "
+            f"{', '.join(f'{m:.4f}' for m in ref)} -> {statistics.mean(ref):.4f} ± {statistics.stdev(ref):.4f}; "
+            f"ratio {statistics.mean(med) / statistics.mean(ref):.3f}"
+        )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "seeds.json").write_text(json.dumps(rows, indent=2) + "\n")
     print("command: python benchmarks/bench_embedded_seeds.py --seeds " + " ".join(map(str, args.seeds)))

@@ -90,8 +90,13 @@ def matvec_throughput(build: Path, cflags: list[str], rows: int, cols: int) -> d
         fn = getattr(lib, f"mv_{kind}")
         fn.restype = ctypes.c_float if kind == "f32" else ctypes.c_int32
         reps = max(1, int(2e8 // (rows * cols)))
-        args = (w.ctypes.data_as(ctypes.c_void_p), x.ctypes.data_as(ctypes.c_void_p),
-                y.ctypes.data_as(ctypes.c_void_p), rows, cols)
+        args = (
+            w.ctypes.data_as(ctypes.c_void_p),
+            x.ctypes.data_as(ctypes.c_void_p),
+            y.ctypes.data_as(ctypes.c_void_p),
+            rows,
+            cols,
+        )
         fn(*args, 10)
         t0 = time.perf_counter()
         fn(*args, reps)
@@ -140,22 +145,37 @@ def main(argv: list[str] | None = None) -> int:
         for mode in ("f32", "s8"):
             if kernel.has(mode):
                 rows[f"C {mode.replace('s8', 'int8').replace('f32', 'fp32')}"] = timed(
-                    lambda m=mode: kernel.infer_one(m, x), args.repeats)
+                    lambda m=mode: kernel.infer_one(m, x), args.repeats
+                )
         he = deployed.config.enc_hidden_size
         peak = matvec_throughput(Path(tmp), list(extra), 3 * he, he)
-    print(f"# flapinv export latency, batch 1, 1 thread, {args.repeats} runs; model {src.cfg.model_name} "
-          f"H={shape[0]} F={shape[1]} hid={he}; {macs['total']:,} MACs (C kernels {macs['c_total']:,})")
-    print(f"# measured matrix-vector throughput [{3 * he}x{he}], C {' '.join(cflags)}: "
-          f"BLAS sgemv fp32 {peak['blas_f32'] / 1e9:.2f} GMAC/s (plain C fp32 loop {peak['f32'] / 1e9:.2f}), "
-          f"C int8 loop {peak['s8'] / 1e9:.2f} GMAC/s")
+    print(
+        f"# flapinv export latency, batch 1, 1 thread, {args.repeats} runs; model {src.cfg.model_name} "
+        f"H={shape[0]} F={shape[1]} hid={he}; {macs['total']:,} MACs (C kernels {macs['c_total']:,})"
+    )
+    print(
+        f"# measured matrix-vector throughput [{3 * he}x{he}], C {' '.join(cflags)}: "
+        f"BLAS sgemv fp32 {peak['blas_f32'] / 1e9:.2f} GMAC/s (plain C fp32 loop {peak['f32'] / 1e9:.2f}), "
+        f"C int8 loop {peak['s8'] / 1e9:.2f} GMAC/s"
+    )
     print(f"{'path':32s} {'p50 ms':>9s} {'p99 ms':>9s} {'GMAC/s':>8s} {'of matvec':>9s}")
     for label, r in rows.items():
         n = macs["c_total"] if label.startswith("C ") else macs["total"]
         rate = n / (r["p50_ms"] / 1e3)
         ref = peak["s8"] if "int8" in label else peak["blas_f32"]
         print(f"{label:32s} {r['p50_ms']:9.3f} {r['p99_ms']:9.3f} {rate / 1e9:8.2f} {100 * rate / ref:8.1f}%")
-    cmd = " ".join(shlex.quote(a) for a in [sys.executable, "benchmarks/bench_export.py", str(args.export_dir),
-                                             "--repeats", str(args.repeats), "--cflags", args.cflags])
+    cmd = " ".join(
+        shlex.quote(a)
+        for a in [
+            sys.executable,
+            "benchmarks/bench_export.py",
+            str(args.export_dir),
+            "--repeats",
+            str(args.repeats),
+            "--cflags",
+            args.cflags,
+        ]
+    )
     print(f"# reproduce: {cmd}")
     return 0
 

@@ -57,12 +57,16 @@ def main() -> None:
                 for path in PATHS:
                     img = build_firmware(args.export_dir, target, Path(tmp) / f"{target}-{path}", path)
                     if not img.fits_machine:
-                        print(f"{target:10s} {path:5s} {'(does not fit the QEMU machine)':>25s} "
-                              f"{img.sizes['flash']:>10,} {img.sizes['ram']:>9,}")
+                        print(
+                            f"{target:10s} {path:5s} {'(does not fit the QEMU machine)':>25s} "
+                            f"{img.sizes['flash']:>10,} {img.sizes['ram']:>9,}"
+                        )
                         continue
                     insn = int(run_firmware(img, windows, args.timeout).instructions.max())
-                    print(f"{target:10s} {path:5s} {insn:>14,} {insn / macs:>10.2f} {img.sizes['flash']:>10,} "
-                          f"{img.sizes['ram']:>9,}")
+                    print(
+                        f"{target:10s} {path:5s} {insn:>14,} {insn / macs:>10.2f} {img.sizes['flash']:>10,} "
+                        f"{img.sizes['ram']:>9,}"
+                    )
         else:
             print("(arm-none-eabi-gcc or qemu-system-arm missing: no Cortex-M rows)")
         lib = c_harness.build_shared(args.export_dir / "c", Path(tmp) / "libflapinv.so")

@@ -48,14 +48,19 @@ def main() -> None:
         speed = statistics.median(r["x_real_time"] for r in runs)
         ok = all(r["ok"] for r in runs)
         print(f"| {fx.name} | {runs[0]['simulated_s']:.2f} | {speed:.1f} | {'match' if ok else 'DIFFERS'} |")
-    s = replay(args.fixture, ReplayOptions(lockstep=False, rate=1.0, model=args.model,
-                                           duration_s=args.realtime_duration))
+    s = replay(
+        args.fixture, ReplayOptions(lockstep=False, rate=1.0, model=args.model, duration_s=args.realtime_duration)
+    )
     lat = s["latency_ms"]
-    print(f"\nreal time, {args.fixture.name}, model {s['model']}: {s['simulated_s']:.1f} s, "
-          f"{s['bridge']['setpoints']} setpoints, {lat['n']} answered, missing {s['missing_commands']}, "
-          f"deadline misses {s['deadline_misses']}, queue drops {s['bridge']['queue_drops']}")
-    print(f"latency setpoint → last wing command: p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms, "
-          f"max {lat['max']:.2f} ms")
+    print(
+        f"\nreal time, {args.fixture.name}, model {s['model']}: {s['simulated_s']:.1f} s, "
+        f"{s['bridge']['setpoints']} setpoints, {lat['n']} answered, missing {s['missing_commands']}, "
+        f"deadline misses {s['deadline_misses']}, queue drops {s['bridge']['queue_drops']}"
+    )
+    print(
+        f"latency setpoint → last wing command: p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms, "
+        f"max {lat['max']:.2f} ms"
+    )
     if args.model is None:
         print(f"golden (wing commands by setpoint): {len(s['golden']['differences'])} differences")
 

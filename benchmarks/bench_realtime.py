@@ -73,15 +73,21 @@ def floor_probe(period_s: float, duration_s: float) -> np.ndarray:
         src.write_text(PROBE_C)
         subprocess.run(["gcc", "-O2", str(src), "-o", str(exe)], check=True)
         n = max(int(round(duration_s / period_s)), 10)
-        out = subprocess.run([str(exe), str(int(round(period_s * 1e9))), str(n)], check=True,
-                             capture_output=True).stdout
+        out = subprocess.run(
+            [str(exe), str(int(round(period_s * 1e9))), str(n)], check=True, capture_output=True
+        ).stdout
     return np.frombuffer(out, dtype=np.float64)
 
 
 def stats(values: np.ndarray) -> dict[str, float]:
     v = np.asarray(values, dtype=np.float64)
-    return {"n": int(v.size), "p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)),
-            "p99.9": float(np.percentile(v, 99.9)), "max": float(v.max())}
+    return {
+        "n": int(v.size),
+        "p50": float(np.percentile(v, 50)),
+        "p99": float(np.percentile(v, 99)),
+        "p99.9": float(np.percentile(v, 99.9)),
+        "max": float(v.max()),
+    }
 
 
 def start_load(n: int) -> list[subprocess.Popen]:
@@ -92,49 +98,76 @@ def start_load(n: int) -> list[subprocess.Popen]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--fixture", type=Path, default=ROOT / "hil_fixtures" / "hover")
-    ap.add_argument("--model", type=Path, action="append", default=None,
-                    help="run directory, export folder or .onnx (repeatable; default: the fixture's model)")
+    ap.add_argument(
+        "--model",
+        type=Path,
+        action="append",
+        default=None,
+        help="run directory, export folder or .onnx (repeatable; default: the fixture's model)",
+    )
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of fixture replayed per model")
-    ap.add_argument("--floor-duration", type=float, default=None,
-                    help="seconds of the floor probe (default --duration)")
+    ap.add_argument(
+        "--floor-duration", type=float, default=None, help="seconds of the floor probe (default --duration)"
+    )
     ap.add_argument("--load", type=int, default=0, help="CPU-bound processes running during the measurements")
     ap.add_argument("--profile", action="store_true", help="per-stage timings from the bridge process")
     ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     args = ap.parse_args()
     fixture = open_fixture(args.fixture)
     period = 1.0 / float(fixture.meta["bridge"]["setpoint_hz"])
-    print(f"# {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
-          f"load average at start {os.getloadavg()[0]:.2f} (other jobs on this machine count)")
+    print(
+        f"# {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
+        f"load average at start {os.getloadavg()[0]:.2f} (other jobs on this machine count)"
+    )
     print(f"# reproduce: python benchmarks/bench_realtime.py {' '.join(shlex.quote(a) for a in sys.argv[1:])}")
     load = start_load(args.load)
     results: dict[str, object] = {"load_processes": args.load}
     try:
         floor = stats(floor_probe(period, args.floor_duration or args.duration))
         results["floor_ms"] = floor
-        print(f"\nfloor: C clock_nanosleep(TIMER_ABSTIME) every {period * 1e3:g} ms, {floor['n']} wake-ups, "
-              f"lateness p50 {floor['p50']:.3f} ms, p99 {floor['p99']:.3f} ms, p99.9 {floor['p99.9']:.3f} ms, "
-              f"max {floor['max']:.3f} ms")
-        print("\n| model | setpoints | p50 ms | p99 ms | p99.9 ms | max ms | late | lost | missing | golden "
-              "| p99 / floor p99 |")
+        print(
+            f"\nfloor: C clock_nanosleep(TIMER_ABSTIME) every {period * 1e3:g} ms, {floor['n']} wake-ups, "
+            f"lateness p50 {floor['p50']:.3f} ms, p99 {floor['p99']:.3f} ms, p99.9 {floor['p99.9']:.3f} ms, "
+            f"max {floor['max']:.3f} ms"
+        )
+        print(
+            "\n| model | setpoints | p50 ms | p99 ms | p99.9 ms | max ms | late | lost | missing | golden "
+            "| p99 / floor p99 |"
+        )
         print("|---|---|---|---|---|---|---|---|---|---|---|")
         runs = []
         for model in args.model or [None]:
-            s = replay(args.fixture, ReplayOptions(lockstep=False, rate=1.0, model=model, duration_s=args.duration,
-                                                   profile=args.profile))
+            s = replay(
+                args.fixture,
+                ReplayOptions(lockstep=False, rate=1.0, model=model, duration_s=args.duration, profile=args.profile),
+            )
             lat = stats(np.asarray(s["latencies_ms"])) if s.get("latencies_ms") else s["latency_ms"]
             golden = s.get("golden")
             own = model is None or Path(model).resolve() == fixture.model.resolve()
-            verdict = "–" if golden is None or not own else (
-                "match" if not golden["differences"] else f"{len(golden['differences'])} differences")
+            verdict = (
+                "–"
+                if golden is None or not own
+                else ("match" if not golden["differences"] else f"{len(golden['differences'])} differences")
+            )
             name = Path(s["model"]).name if model is not None else f"{fixture.root.name}/{fixture.meta['model']}"
-            print(f"| {name} | {s['bridge']['setpoints']} | {lat['p50']:.2f} | {lat['p99']:.2f} | "
-                  f"{lat.get('p99.9', float('nan')):.2f} | {lat['max']:.2f} | {s['deadline_misses']} | "
-                  f"{s.get('lost_setpoints', '–')} | {s['missing_commands']} | {verdict} | "
-                  f"{lat['p99'] / floor['p99']:.1f} |")
+            print(
+                f"| {name} | {s['bridge']['setpoints']} | {lat['p50']:.2f} | {lat['p99']:.2f} | "
+                f"{lat.get('p99.9', float('nan')):.2f} | {lat['max']:.2f} | {s['deadline_misses']} | "
+                f"{s.get('lost_setpoints', '–')} | {s['missing_commands']} | {verdict} | "
+                f"{lat['p99'] / floor['p99']:.1f} |"
+            )
             proc = s.get("bridge_process", {})
-            runs.append({"model": str(model or fixture.model), "latency_ms": lat, "late": s["deadline_misses"],
-                         "lost": s.get("lost_setpoints"), "missing": s["missing_commands"], "golden": verdict,
-                         "bridge_process": proc})
+            runs.append(
+                {
+                    "model": str(model or fixture.model),
+                    "latency_ms": lat,
+                    "late": s["deadline_misses"],
+                    "lost": s.get("lost_setpoints"),
+                    "missing": s["missing_commands"],
+                    "golden": verdict,
+                    "bridge_process": proc,
+                }
+            )
         results["runs"] = runs
     finally:
         for p in load:
@@ -143,10 +176,12 @@ def main() -> None:
     for r in runs:
         proc = r["bridge_process"]
         if proc:
-            print(f"\n{Path(r['model']).name}: allocator {proc['allocator']}, inference {proc['inference']}, "
-                  f"GC {proc['gc']['collections']} collections (longest {proc['gc']['max_ms']:.2f} ms), "
-                  f"bridge CPU {proc['process_cpu_s']:.2f} s in {proc['wall_s']:.1f} s wall, threads "
-                  + ", ".join(f"{k} {v:.2f} s" for k, v in proc["thread_cpu_s"].items()))
+            print(
+                f"\n{Path(r['model']).name}: allocator {proc['allocator']}, inference {proc['inference']}, "
+                f"GC {proc['gc']['collections']} collections (longest {proc['gc']['max_ms']:.2f} ms), "
+                f"bridge CPU {proc['process_cpu_s']:.2f} s in {proc['wall_s']:.1f} s wall, threads "
+                + ", ".join(f"{k} {v:.2f} s" for k, v in proc["thread_cpu_s"].items())
+            )
             for stage, st in proc.get("stages_us", {}).items():
                 if st.get("n"):
                     print(f"  {stage:10s} p50 {st['p50']:8.1f} µs  p99 {st['p99']:8.1f} µs  max {st['max']:8.1f} µs")

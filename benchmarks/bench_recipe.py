@@ -46,8 +46,13 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "decimate x10 + cosine + lr 0.006 (quick)": {**DEC, **COS, "learning_rate": 0.006},
     "decimate x10 + cosine + lr 0.006 + EMA 0.99": {**DEC, **COS, "learning_rate": 0.006, "ema_decay": 0.99},
     "decimate x10 + grad clip 1.0": {**DEC, "grad_clip_norm": 1.0},
-    "decimate x10 + load-cell augmentation": {**DEC, "augment_noise": 0.002, "augment_gain": 0.05,
-                                              "augment_offset": 0.002, "augment_ramp": 0.002},
+    "decimate x10 + load-cell augmentation": {
+        **DEC,
+        "augment_noise": 0.002,
+        "augment_gain": 0.05,
+        "augment_offset": 0.002,
+        "augment_ramp": 0.002,
+    },
 }
 SLUG = {name: i for i, name in enumerate(VARIANTS)}
 
@@ -82,8 +87,14 @@ def run_variant(name: str, seed: int, out: Path) -> float:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--variants", nargs="+", type=int, default=None, metavar="INDEX",
-                    help="row numbers of the table to run (default all)")
+    ap.add_argument(
+        "--variants",
+        nargs="+",
+        type=int,
+        default=None,
+        metavar="INDEX",
+        help="row numbers of the table to run (default all)",
+    )
     ap.add_argument("--out", type=Path, default=Path("out/recipe"))
     ap.add_argument("--results", type=Path, default=Path("benchmarks/results/recipe"))
     args = ap.parse_args()
@@ -91,25 +102,52 @@ def main() -> int:
     rows = []
     for name in names:
         maes = [run_variant(name, s, args.out) for s in SEEDS]
-        rows.append({"variant": name, "index": SLUG[name], "overrides": VARIANTS[name],
-                     "per_seed": dict(zip(map(str, SEEDS), maes, strict=True)),
-                     "mean": statistics.fmean(maes), "std": statistics.stdev(maes)})
-        print(f"{SLUG[name]:>2} {name:<46} " + " ".join(f"{m:.4f}" for m in maes)
-              + f"  mean {rows[-1]['mean']:.4f} ± {rows[-1]['std']:.4f}", flush=True)
+        rows.append(
+            {
+                "variant": name,
+                "index": SLUG[name],
+                "overrides": VARIANTS[name],
+                "per_seed": dict(zip(map(str, SEEDS), maes, strict=True)),
+                "mean": statistics.fmean(maes),
+                "std": statistics.stdev(maes),
+            }
+        )
+        print(
+            f"{SLUG[name]:>2} {name:<46} "
+            + " ".join(f"{m:.4f}" for m in maes)
+            + f"  mean {rows[-1]['mean']:.4f} ± {rows[-1]['std']:.4f}",
+            flush=True,
+        )
     base = next((r["mean"] for r in rows if r["index"] == 0), None)
-    command = "python benchmarks/bench_recipe.py" + (f" --variants {' '.join(map(str, args.variants))}"
-                                                     if args.variants else "")
-    lines = ["# Training-recipe ablation: bench-air, paper configuration, quick budget, 3 seeds", "",
-             "```", command, "```", "",
-             "| # | variant | " + " | ".join(f"seed {s}" for s in SEEDS) + " | mean ± sd | vs official |",
-             "|---|---|" + "---|" * len(SEEDS) + "---|---|"]
+    command = "python benchmarks/bench_recipe.py" + (
+        f" --variants {' '.join(map(str, args.variants))}" if args.variants else ""
+    )
+    lines = [
+        "# Training-recipe ablation: bench-air, paper configuration, quick budget, 3 seeds",
+        "",
+        "```",
+        command,
+        "```",
+        "",
+        "| # | variant | " + " | ".join(f"seed {s}" for s in SEEDS) + " | mean ± sd | vs official |",
+        "|---|---|" + "---|" * len(SEEDS) + "---|---|",
+    ]
     for r in rows:
         delta = "–" if base is None or r["index"] == 0 else f"{100 * (r['mean'] / base - 1):+.1f} %"
-        lines.append(f"| {r['index']} | {r['variant']} | " + " | ".join(f"{r['per_seed'][str(s)]:.4f}" for s in SEEDS)
-                     + f" | {r['mean']:.4f} ± {r['std']:.4f} | {delta} |")
-    lines += ["", "Test median MAE [rad] over the 24 test events of each seed's split (eval_stride 16); sd = "
-              "sample standard deviation over the 3 seeds. Seeded runs are deterministic on one machine, not "
-              "across CPUs.", "", "![recipe ablation](recipe.png)", ""]
+        lines.append(
+            f"| {r['index']} | {r['variant']} | "
+            + " | ".join(f"{r['per_seed'][str(s)]:.4f}" for s in SEEDS)
+            + f" | {r['mean']:.4f} ± {r['std']:.4f} | {delta} |"
+        )
+    lines += [
+        "",
+        "Test median MAE [rad] over the 24 test events of each seed's split (eval_stride 16); sd = "
+        "sample standard deviation over the 3 seeds. Seeded runs are deterministic on one machine, not "
+        "across CPUs.",
+        "",
+        "![recipe ablation](recipe.png)",
+        "",
+    ]
     args.results.mkdir(parents=True, exist_ok=True)
     write_text_atomic(args.results / "recipe.md", "\n".join(lines))
     rd.write_json(args.results / "recipe.json", {"command": command, "seeds": list(SEEDS), "rows": rows})

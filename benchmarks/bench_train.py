@@ -34,8 +34,10 @@ from flapinv.train.distributed import WORKER_MALLOC_ENV
 from flapinv.train.evaluate import measure_latency
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = (("bench-air", "configs/bench-air-seq2seq-asl.toml", 4, 5000.0),
-         ("oil-bayiz", "configs/oil-bayiz-seq2seq-asl.toml", 5, 25.0))
+CASES = (
+    ("bench-air", "configs/bench-air-seq2seq-asl.toml", 4, 5000.0),
+    ("oil-bayiz", "configs/oil-bayiz-seq2seq-asl.toml", 5, 25.0),
+)
 
 
 def throughput(model: torch.nn.Module, batch: int, h: int, f: int, batches: int) -> float:
@@ -58,8 +60,12 @@ def throughput(model: torch.nn.Module, batch: int, h: int, f: int, batches: int)
 
 TRAINER_BATCHES = {64: 16, 512: 6}  # batches per timed epoch
 # (label, processes, threads per process, glibc malloc keeps freed memory)
-TRAINER_MODES = (("1 process x 1 thread (default)", 1, 1, False), ("1 process x 2 threads", 1, 2, False),
-                 ("1 process x 1 thread, malloc env", 1, 1, True), ("--nproc 2 x 1 thread", 2, 1, True))
+TRAINER_MODES = (
+    ("1 process x 1 thread (default)", 1, 1, False),
+    ("1 process x 2 threads", 1, 2, False),
+    ("1 process x 1 thread, malloc env", 1, 1, True),
+    ("--nproc 2 x 1 thread", 2, 1, True),
+)
 
 
 def trainer_throughput(batch: int, nproc: int, threads: int, malloc_env: bool, work: Path) -> float:
@@ -75,16 +81,32 @@ def trainer_throughput(batch: int, nproc: int, threads: int, malloc_env: bool, w
     env = {k: v for k, v in os.environ.items() if k not in WORKER_MALLOC_ENV}
     if malloc_env:
         env.update(WORKER_MALLOC_ENV)
-    subprocess.run([str(Path(sys.executable).parent / "flapinv"), "--threads", str(threads), "train", str(config),
-                    "--out", str(run), "--no-progress", "--nproc", str(nproc)], check=True,
-                   stdout=subprocess.DEVNULL, env=env)
+    subprocess.run(
+        [
+            str(Path(sys.executable).parent / "flapinv"),
+            "--threads",
+            str(threads),
+            "train",
+            str(config),
+            "--out",
+            str(run),
+            "--no-progress",
+            "--nproc",
+            str(nproc),
+        ],
+        check=True,
+        stdout=subprocess.DEVNULL,
+        env=env,
+    )
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     return float(rows[-1]["train_windows_per_s"])
 
 
 def trainer_table() -> None:
-    print(f"\ntrainer on bench-air, paper configuration ({TRAINER_BATCHES} batches per epoch), "
-          "training windows/s of epoch 2:")
+    print(
+        f"\ntrainer on bench-air, paper configuration ({TRAINER_BATCHES} batches per epoch), "
+        "training windows/s of epoch 2:"
+    )
     print(f"{'batch':>5} {'mode':<32} {'win/s':>8} {'ratio':>6}")
     with tempfile.TemporaryDirectory() as tmp:
         for batch in TRAINER_BATCHES:
@@ -105,20 +127,25 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
-    print(f"{'dataset':<10} {'H':>4} {'params':>9} {'batch':>5} {'train win/s':>12} "
-          f"{'b1 p50 ms':>10} {'b1 p99 ms':>10}")
+    print(
+        f"{'dataset':<10} {'H':>4} {'params':>9} {'batch':>5} {'train win/s':>12} {'b1 p50 ms':>10} {'b1 p99 ms':>10}"
+    )
     for name, cfg_path, f, fs in CASES:
         cfg = load_config(ROOT / cfg_path)
         model = build_model(cfg.model_name, cfg.model_args, f, cfg.feature_win, cfg.target_win, fs)
         rate = throughput(model, cfg.batch_size, cfg.feature_win, f, args.batches)
         model.eval()
         lat = measure_latency(model, f, cfg.feature_win, repeats=args.repeats)
-        print(f"{name:<10} {cfg.feature_win:>4} {count_parameters(model):>9,} {cfg.batch_size:>5} "
-              f"{rate:>12.1f} {lat['p50_ms']:>10.3f} {lat['p99_ms']:>10.3f}")
+        print(
+            f"{name:<10} {cfg.feature_win:>4} {count_parameters(model):>9,} {cfg.batch_size:>5} "
+            f"{rate:>12.1f} {lat['p50_ms']:>10.3f} {lat['p99_ms']:>10.3f}"
+        )
     if args.trainer:
         trainer_table()
-    print(f"reproduce: python {Path(sys.argv[0]).as_posix()} --batches {args.batches} --repeats {args.repeats} "
-          f"--threads {args.threads}{' --trainer' if args.trainer else ''}")
+    print(
+        f"reproduce: python {Path(sys.argv[0]).as_posix()} --batches {args.batches} --repeats {args.repeats} "
+        f"--threads {args.threads}{' --trainer' if args.trainer else ''}"
+    )
     return 0
 
 

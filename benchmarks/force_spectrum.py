@@ -29,7 +29,7 @@ HUM_HZ = 50.0
 
 def window_spectra(forces: np.ndarray, starts: np.ndarray) -> np.ndarray:
     """|rfft|² of each de-meaned window [n, bins, channels]."""
-    w = np.stack([forces[s:s + WINDOW] for s in starts])
+    w = np.stack([forces[s : s + WINDOW] for s in starts])
     w = w - w.mean(axis=1, keepdims=True)
     return np.abs(np.fft.rfft(w, axis=1)) ** 2
 
@@ -56,13 +56,14 @@ def main() -> int:
         f0 = float(ev.params["freq_hz"])
         low = (freqs > 0) & (freqs <= 3 * f0 + ds.fs / WINDOW / 2)
         total = p[:, freqs > 0].sum(axis=(1, 2))
-        for name, mask in zip(share, (low, (freqs <= CUTOFF_HZ) & (freqs > 0) & ~low, freqs > CUTOFF_HZ),
-                              strict=True):
+        for name, mask in zip(share, (low, (freqs <= CUTOFF_HZ) & (freqs > 0) & ~low, freqs > CUTOFF_HZ), strict=True):
             share[name].extend(p[:, mask].sum(axis=(1, 2)) / total)
         rms = float(np.sqrt(np.mean((ev.forces - ev.forces.mean(axis=0)) ** 2)))
         hum_ratio.append(float(np.mean(ev.params["hum"])) / np.sqrt(2) / rms)
-    print(f"bench-air: {count} windows of {WINDOW} samples from {len(ds.events)} events, bin spacing "
-          f"{ds.fs / WINDOW:.2f} Hz, ASL cut-off {CUTOFF_HZ:g} Hz")
+    print(
+        f"bench-air: {count} windows of {WINDOW} samples from {len(ds.events)} events, bin spacing "
+        f"{ds.fs / WINDOW:.2f} Hz, ASL cut-off {CUTOFF_HZ:g} Hz"
+    )
     print(f"{'band':<22} {'median share':>12} {'p10':>8} {'p90':>8}")
     for name, values in share.items():
         v = np.asarray(values)

@@ -162,8 +162,13 @@ def daqp_solver(n_vars: int, n_rows: int) -> QPSolver:
         try:
             res = conic(**args)
         except RuntimeError as exc:
-            return {"x": np.full(n_vars, np.nan), "lam_x": np.zeros(n_vars), "lam_a": np.zeros(n_rows),
-                    "success": False, "status": f"exception: {str(exc).splitlines()[0]}"}
+            return {
+                "x": np.full(n_vars, np.nan),
+                "lam_x": np.zeros(n_vars),
+                "lam_a": np.zeros(n_rows),
+                "success": False,
+                "status": f"exception: {str(exc).splitlines()[0]}",
+            }
         stats = conic.stats()
         return {
             "x": np.asarray(res["x"]).ravel(),
@@ -258,8 +263,13 @@ class Allocator:
         self._levels = [
             _Level(all_rows, (), solver_factory(m, 0), np.zeros(m), np.zeros(0)),
             _Level(PRIMARY_AXES, (), solver_factory(m, 0), np.zeros(m), np.zeros(0)),
-            _Level(SECONDARY_AXES, PRIMARY_AXES, solver_factory(m, len(PRIMARY_AXES)), np.zeros(m),
-                   np.zeros(len(PRIMARY_AXES))),
+            _Level(
+                SECONDARY_AXES,
+                PRIMARY_AXES,
+                solver_factory(m, len(PRIMARY_AXES)),
+                np.zeros(m),
+                np.zeros(len(PRIMARY_AXES)),
+            ),
         ]
         self._a = {lv.constrained: self._b[list(lv.constrained)] for lv in self._levels}
         self._none = np.zeros(0)
@@ -278,8 +288,9 @@ class Allocator:
         from flapinv.controller.codegen import CAllocStep
 
         levels = [self._terms(lv.rows) for lv in self._levels]
-        return CAllocStep(levels, self._a[PRIMARY_AXES], self._lb, self._ub, self._r2, self._pref_g, self.tol,
-                          self.saturation_tol)
+        return CAllocStep(
+            levels, self._a[PRIMARY_AXES], self._lb, self._ub, self._r2, self._pref_g, self.tol, self.saturation_tol
+        )
 
     def reset(self, u: Array) -> None:
         """Set the previous answer (the change penalty's reference), e.g. to the hover trim."""
@@ -308,8 +319,17 @@ class Allocator:
         g = bw2 @ (c0 - v_scaled[idx]) - self._r2 * xp - self._pref_g
         return h, g
 
-    def _check(self, res: QPResult, h: Array, g: Array, a: Array, lba: Array, uba: Array,
-               reference: Array | None, h_max: float | None = None) -> str:
+    def _check(
+        self,
+        res: QPResult,
+        h: Array,
+        g: Array,
+        a: Array,
+        lba: Array,
+        uba: Array,
+        reference: Array | None,
+        h_max: float | None = None,
+    ) -> str:
         """Empty string if the answer is trustworthy, else the first reason it is not
         (``h_max`` = max|H|, computed here if not given)."""
         x, lam_x, lam_a = res["x"], res["lam_x"], res["lam_a"]
@@ -336,8 +356,9 @@ class Allocator:
                 return "objective worse than the clipped pseudo-inverse"
         return ""
 
-    def _solve_level(self, level: _Level, v_scaled: Array, xp: Array, x0: Array,
-                     hold: Array | None) -> tuple[Array | None, str]:
+    def _solve_level(
+        self, level: _Level, v_scaled: Array, xp: Array, x0: Array, hold: Array | None
+    ) -> tuple[Array | None, str]:
         h, g = self._quadratic(level.rows, v_scaled, xp)
         a = self._a[level.constrained]
         if hold is not None:  # the constrained level: hold the primary wrench
@@ -345,8 +366,9 @@ class Allocator:
             uba = hold + self.tol["constraint"] / 4.0
         else:
             lba = uba = self._none
-        res = level.solver(h=h, g=g, a=a, lbx=self._lb, ubx=self._ub, lba=lba, uba=uba, x0=x0,
-                           lam_x0=level.lam_x, lam_a0=level.lam_a)
+        res = level.solver(
+            h=h, g=g, a=a, lbx=self._lb, ubx=self._ub, lba=lba, uba=uba, x0=x0, lam_x0=level.lam_x, lam_a0=level.lam_a
+        )
         _, _, _, _, h_inv, h_max = self._terms(level.rows)
         reference = None if level.constrained else np.clip(h_inv @ -g, self._lb, self._ub)
         reason = self._check(res, h, g, a, lba, uba, reference, h_max)
@@ -360,8 +382,9 @@ class Allocator:
         :class:`FlapinvError` for a non-finite command."""
         v = np.asarray(command, dtype=np.float64).reshape(-1)
         if v.shape != (4,) or not np.isfinite(v).all():
-            raise FlapinvError(f"allocation: wrench command {v.tolist()} must be 4 finite numbers "
-                               "(thrust N, roll/pitch/yaw N·m)")
+            raise FlapinvError(
+                f"allocation: wrench command {v.tolist()} must be 4 finite numbers (thrust N, roll/pitch/yaw N·m)"
+            )
         t0 = time.perf_counter()
         vs = v / self.problem.axis_scale
         xp = self.previous
@@ -426,9 +449,13 @@ class Allocator:
         }
 
 
-def vehicle_problem(vehicle: VehicleParams, characterization: WingCharacterization,
-                    max_offset: float = math.radians(10.0), change_penalty: float = 1e-3,
-                    preference_penalty: float = 1e-4) -> AllocationProblem:
+def vehicle_problem(
+    vehicle: VehicleParams,
+    characterization: WingCharacterization,
+    max_offset: float = math.radians(10.0),
+    change_penalty: float = 1e-3,
+    preference_penalty: float = 1e-4,
+) -> AllocationProblem:
     """The vehicle's allocation problem over u = (lift L_1…L_N in N, stroke offset φ0_1…φ0_N in rad).
 
     Effectiveness, offset, bounds and the hover trim come from
@@ -444,7 +471,14 @@ def vehicle_problem(vehicle: VehicleParams, characterization: WingCharacterizati
     floor = vehicle.weight * 0.010
     actuated = np.concatenate([[True], authority[1:] >= UNACTUATED_FRACTION * floor])
     scale = np.array([vehicle.weight, *np.where(actuated[1:], authority[1:], floor)])
-    return AllocationProblem(effectiveness=b, offset=eff.offset, lower=lower, upper=upper, axis_scale=scale,
-                             axis_weights=actuated.astype(np.float64),
-                             change_penalty=change_penalty, preferred=eff.trim,
-                             preference_penalty=preference_penalty)
+    return AllocationProblem(
+        effectiveness=b,
+        offset=eff.offset,
+        lower=lower,
+        upper=upper,
+        axis_scale=scale,
+        axis_weights=actuated.astype(np.float64),
+        change_penalty=change_penalty,
+        preferred=eff.trim,
+        preference_penalty=preference_penalty,
+    )

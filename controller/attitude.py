@@ -49,12 +49,14 @@ def quat_multiply(a: Array, b: Array) -> Array:
     """Hamilton product of quaternions (w, x, y, z)."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
-    return np.array([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ])
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
 
 
 def euler_to_quat(roll: float, pitch: float, yaw: float) -> Array:
@@ -62,12 +64,14 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> Array:
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array([
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ])
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
 
 
 def rotation_quat(v: Array) -> Array:
@@ -88,8 +92,9 @@ def attitude_error(q: Array, q_ref: Array) -> Array:
 class AttitudeController:
     """PID attitude + altitude loops of one vehicle, updated every ``period`` seconds."""
 
-    def __init__(self, vehicle: VehicleParams, period: float, gains: AttitudeGains | None = None,
-                 actuated: Array | None = None) -> None:
+    def __init__(
+        self, vehicle: VehicleParams, period: float, gains: AttitudeGains | None = None, actuated: Array | None = None
+    ) -> None:
         self.vehicle = vehicle
         self.period = period
         self.gains = g = gains or AttitudeGains()
@@ -108,8 +113,18 @@ class AttitudeController:
         self.prefilter = 1.0 - math.exp(-w * period)
         self.q_filtered: Array | None = None
 
-    def command(self, q: Array, rates: Array, velocity: Array, position: Array, q_ref: Array,
-                rates_ref: Array, z_ref: float, hold: bool = False, saturated: bool = False) -> Array:
+    def command(
+        self,
+        q: Array,
+        rates: Array,
+        velocity: Array,
+        position: Array,
+        q_ref: Array,
+        rates_ref: Array,
+        z_ref: float,
+        hold: bool = False,
+        saturated: bool = False,
+    ) -> Array:
         """(thrust N, roll, pitch, yaw N·m) for the wingbeat-mean state; ``hold`` freezes the
         integrators and commands hover (body held during spin-up); ``saturated`` (the previous
         allocation hit a bound) freezes the integrators (anti-windup)."""

@@ -69,15 +69,24 @@ class QuasiSteadyInversion:
 
     name = "qs-inversion"
 
-    def __init__(self, vehicle: VehicleParams, amplitude_bounds: tuple[float, float],
-                 wing: WingUnitParams | None = None, design_aoa: float = math.radians(45.0)) -> None:
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        amplitude_bounds: tuple[float, float],
+        wing: WingUnitParams | None = None,
+        design_aoa: float = math.radians(45.0),
+    ) -> None:
         model = build_wing_model(wing or WingUnitParams(), vehicle.rig)
         c_l, _ = force_coefficients(np.asarray(design_aoa), vehicle.rig.coefficients)
         omega = 2.0 * math.pi * vehicle.flap_hz
         self.bw_k = float(vehicle.bw_k)
         self.lift_per_half_amp2 = (
-            0.5 * vehicle.rig.rho * float(c_l) * model.planform.integrals().int_x2c
-            * omega**2 * berman_wang_rate_factor(self.bw_k)
+            0.5
+            * vehicle.rig.rho
+            * float(c_l)
+            * model.planform.integrals().int_x2c
+            * omega**2
+            * berman_wang_rate_factor(self.bw_k)
         )
         self.bounds = amplitude_bounds
 
@@ -89,5 +98,4 @@ class QuasiSteadyInversion:
         raw = np.array([self.amplitude(float(lift)) for lift in np.asarray(lifts, dtype=np.float64)])
         amps = np.clip(raw, *self.bounds)
         strokes = np.stack([amps, np.full(len(raw), self.bw_k), np.asarray(offsets, dtype=np.float64)], axis=1)
-        return StrokeCommand(strokes=strokes, t_beat=t_beat, clipped=amps != raw,
-                             fallback=np.zeros(len(raw), bool))
+        return StrokeCommand(strokes=strokes, t_beat=t_beat, clipped=amps != raw, fallback=np.zeros(len(raw), bool))

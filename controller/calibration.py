@@ -47,14 +47,17 @@ class AmplitudeCalibration:
         is not finite or does not vary with the amplitude (then it cannot be inverted)."""
         truth, predicted, offsets = (np.asarray(a, dtype=np.float64) for a in (truth, predicted, offsets))
         if not (np.isfinite(predicted).all() and np.isfinite(offsets).all()):
-            raise FlapinvError("learned inverse: the model answers non-finite angles on the steady templates; "
-                               "retrain it or fly with --calibration none")
+            raise FlapinvError(
+                "learned inverse: the model answers non-finite angles on the steady templates; "
+                "retrain it or fly with --calibration none"
+            )
         fitted = np.asarray(isotonic_regression(predicted, increasing=True).x, dtype=np.float64)
         if fitted[-1] - fitted[0] <= MIN_SPREAD_RAD:
             raise FlapinvError(
                 "learned inverse: the model's stroke amplitude does not change over the steady templates "
                 f"({math.degrees(predicted.min()):.2f}–{math.degrees(predicted.max()):.2f}°), so it cannot be "
-                "calibrated; retrain it or fly with --calibration none")
+                "calibrated; retrain it or fly with --calibration none"
+            )
         return cls(truth=truth, predicted=predicted, offsets=offsets, fitted=fitted)
 
     def _knots(self) -> tuple[Array, Array]:

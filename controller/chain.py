@@ -64,8 +64,9 @@ class ControlChain:
     windows: ForceWindows
     policy: StrokePolicy
 
-    def allocate_and_command(self, wrench: Array, t_beat: float,
-                             trim: Array | None = None) -> tuple[AllocationResult, StrokeCommand]:
+    def allocate_and_command(
+        self, wrench: Array, t_beat: float, trim: Array | None = None
+    ) -> tuple[AllocationResult, StrokeCommand]:
         """Allocate the wrench command (thrust N, roll, pitch, yaw N·m) and turn the per-wing
         targets (lift × ``trim``, offsets) into the stroke command of the wingbeat at ``t_beat``."""
         alloc = self.allocator.solve(np.asarray(wrench, dtype=np.float64))
@@ -74,10 +75,15 @@ class ControlChain:
         return alloc, self.policy.command(lifts, alloc.u[n:], t_beat)
 
 
-def make_policy(name: str, model: TorchInverse | OnnxInverse | None, windows: ForceWindows,
-                table: LookupTable, qs: QuasiSteadyInversion,
-                predictor: Callable[[Array], Array] | None = None,
-                calibration: str = "templates") -> StrokePolicy:
+def make_policy(
+    name: str,
+    model: TorchInverse | OnnxInverse | None,
+    windows: ForceWindows,
+    table: LookupTable,
+    qs: QuasiSteadyInversion,
+    predictor: Callable[[Array], Array] | None = None,
+    calibration: str = "templates",
+) -> StrokePolicy:
     """The stroke policy ``name`` (the learned one needs ``model``; ``predictor`` replaces its
     prediction function, e.g. by one that fails; ``calibration`` see :class:`LearnedInverse`)."""
     if name == "learned":
@@ -97,10 +103,16 @@ def training_ranges(model: TorchInverse | OnnxInverse | None) -> TrainingRanges:
     return model.info.ranges if model is not None else TrainingRanges.from_provenance(None)
 
 
-def build_chain(vehicle: str, controller: str, characterization: WingCharacterization,
-                model: TorchInverse | OnnxInverse | None = None, predictor: Callable[[Array], Array] | None = None,
-                calibration: str = "templates", source: str = "wing characterization",
-                fix: str = "regenerate it with flapinv characterize") -> ControlChain:
+def build_chain(
+    vehicle: str,
+    controller: str,
+    characterization: WingCharacterization,
+    model: TorchInverse | OnnxInverse | None = None,
+    predictor: Callable[[Array], Array] | None = None,
+    calibration: str = "templates",
+    source: str = "wing characterization",
+    fix: str = "regenerate it with flapinv characterize",
+) -> ControlChain:
     """The chain of the vehicle preset ``vehicle`` with the policy ``controller``; ``model`` (loaded)
     must have the vehicle's force channels, units and rate, and sets the training envelope, which
     ``characterization`` (read from ``source``; ``fix`` says how to make a matching one) must have

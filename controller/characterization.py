@@ -36,8 +36,16 @@ Array = np.ndarray
 FORMAT = "flapinv-wing-characterization/1"
 FILE_NAME = "characterization.json"
 WING_FIELDS = tuple(f.name for f in dataclasses.fields(WingUnitParams))
-SPEC = {"format": str, "flap_hz": float, "bw_k": float, "wing": {name: float for name in WING_FIELDS},
-        "amplitudes": [float], "unit_wrench": [[float]], "mean_cells": [[float]], "cell_waveforms": [[[float]]]}
+SPEC = {
+    "format": str,
+    "flap_hz": float,
+    "bw_k": float,
+    "wing": {name: float for name in WING_FIELDS},
+    "amplitudes": [float],
+    "unit_wrench": [[float]],
+    "mean_cells": [[float]],
+    "cell_waveforms": [[[float]]],
+}
 
 
 @dataclass(frozen=True)
@@ -132,8 +140,13 @@ class WingCharacterization:
 
     def to_json(self) -> str:
         """The ``flapinv-wing-characterization/1`` document (see the module docstring)."""
-        doc = {"format": FORMAT, "flap_hz": self.flap_hz, "bw_k": self.bw_k, "wing": dataclasses.asdict(self.wing),
-               **{name: getattr(self, name).tolist() for name in ARRAYS}}
+        doc = {
+            "format": FORMAT,
+            "flap_hz": self.flap_hz,
+            "bw_k": self.bw_k,
+            "wing": dataclasses.asdict(self.wing),
+            **{name: getattr(self, name).tolist() for name in ARRAYS},
+        }
         return json.dumps(doc, separators=(",", ":")) + "\n"
 
 
@@ -171,43 +184,53 @@ def read_characterization(path: Path, fix: str) -> WingCharacterization:
     shapes = {"amplitudes": (g,), "unit_wrench": (g, 6), "mean_cells": (g, 4), "cell_waveforms": (g, n_phase, 4)}
     for name, shape in shapes.items():
         if arrays[name].shape != shape:
-            raise FlapinvError(f"{where}: field '{name}' must have shape {list(shape)} (G = {g} amplitudes, "
-                               f"P = {n_phase} phases), not {list(arrays[name].shape)}; {fix}")
+            raise FlapinvError(
+                f"{where}: field '{name}' must have shape {list(shape)} (G = {g} amplitudes, "
+                f"P = {n_phase} phases), not {list(arrays[name].shape)}; {fix}"
+            )
     if g < 2 or n_phase < 2:
         raise FlapinvError(f"{where}: field 'amplitudes' needs at least 2 amplitudes and 2 phases; {fix}")
     lifts = arrays["unit_wrench"][:, 2]
     if np.any(np.diff(arrays["amplitudes"]) <= 0) or np.any(np.diff(lifts) <= 0):
-        raise FlapinvError(f"{where}: field 'unit_wrench' mean lift must grow with 'amplitudes' (both strictly "
-                           f"increasing); {fix}")
-    return WingCharacterization(flap_hz=float(doc["flap_hz"]), bw_k=float(doc["bw_k"]),
-                                wing=WingUnitParams(**{k: float(doc["wing"][k]) for k in WING_FIELDS}), **arrays)
+        raise FlapinvError(
+            f"{where}: field 'unit_wrench' mean lift must grow with 'amplitudes' (both strictly increasing); {fix}"
+        )
+    return WingCharacterization(
+        flap_hz=float(doc["flap_hz"]),
+        bw_k=float(doc["bw_k"]),
+        wing=WingUnitParams(**{k: float(doc["wing"][k]) for k in WING_FIELDS}),
+        **arrays,
+    )
 
 
-def check_matches(characterization: WingCharacterization, vehicle: VehicleParams, ranges: TrainingRanges,
-                  source: str, fix: str) -> None:
+def check_matches(
+    characterization: WingCharacterization, vehicle: VehicleParams, ranges: TrainingRanges, source: str, fix: str
+) -> None:
     """Raise unless ``characterization`` (read from ``source``) was swept for ``vehicle``'s flapping
     frequency and K, its nominal wing, and the model's training amplitude range ``ranges``."""
     c = characterization
     if (c.flap_hz, c.bw_k) != (float(vehicle.flap_hz), float(vehicle.bw_k)):
-        raise FlapinvError(f"{source}: field 'flap_hz'/'bw_k' is {c.flap_hz} Hz, K={c.bw_k}, but vehicle "
-                           f"{vehicle.name!r} flaps at {vehicle.flap_hz} Hz, K={vehicle.bw_k}; {fix}")
+        raise FlapinvError(
+            f"{source}: field 'flap_hz'/'bw_k' is {c.flap_hz} Hz, K={c.bw_k}, but vehicle "
+            f"{vehicle.name!r} flaps at {vehicle.flap_hz} Hz, K={vehicle.bw_k}; {fix}"
+        )
     if c.wing != WingUnitParams():
         raise FlapinvError(f"{source}: field 'wing' is not this version's nominal wing; {fix}")
     amps = (float(c.amplitudes[0]), float(c.amplitudes[-1]))
     if amps != tuple(float(a) for a in ranges.stroke_amplitude):
         lo, hi = ranges.stroke_amplitude
-        raise FlapinvError(f"{source}: field 'amplitudes' spans {math.degrees(amps[0]):.6g}–"
-                           f"{math.degrees(amps[1]):.6g}°, but the model was trained on "
-                           f"{math.degrees(lo):.6g}–{math.degrees(hi):.6g}°; {fix}")
+        raise FlapinvError(
+            f"{source}: field 'amplitudes' spans {math.degrees(amps[0]):.6g}–"
+            f"{math.degrees(amps[1]):.6g}°, but the model was trained on "
+            f"{math.degrees(lo):.6g}–{math.degrees(hi):.6g}°; {fix}"
+        )
     ranges.check_flapping(c.flap_hz, c.bw_k)
 
 
 def hover_check(vehicle: VehicleParams, characterization: WingCharacterization) -> None:
     """Raise if the vehicle cannot hover inside the envelope (mean lift per wing for the weight)."""
     lo, hi = characterization.lift_range
-    need = vehicle.weight / vehicle.n_wings / max(
-        1e-9, float(np.mean([m.matrix[2, 2] for m in vehicle.mounts]))
-    )
+    need = vehicle.weight / vehicle.n_wings / max(1e-9, float(np.mean([m.matrix[2, 2] for m in vehicle.mounts])))
     if not lo < need < hi:
         raise FlapinvError(
             f"vehicle {vehicle.name!r}: hover needs {need * 1e3:.2f} mN per wing but the wings reach "

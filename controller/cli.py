@@ -31,37 +31,70 @@ DEFAULT_OUT = Path("sim")
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``simulate`` subcommand to the ``flapinv`` parser."""
     p = sub.add_parser("simulate", help="fly the controller chain in closed loop against the physics plant")
-    p.add_argument("--scenario", default="hover",
-                   help="hover, step-roll, step-pitch, yaw-turn, gust; a comma list or 'all' (default hover)")
-    p.add_argument("--controller", default=None,
-                   help="learned, qs-inversion, lookup; a comma list or 'all' "
-                        "(default: learned with --model, else lookup)")
-    p.add_argument("--model", type=Path, default=None,
-                   help="run directory (flapinv train) or export folder / .onnx (flapinv-export)")
-    p.add_argument("--backend", default="onnxruntime", choices=["onnxruntime", "torch"],
-                   help="for a run directory: onnxruntime (in-memory export, checked) or torch")
+    p.add_argument(
+        "--scenario",
+        default="hover",
+        help="hover, step-roll, step-pitch, yaw-turn, gust; a comma list or 'all' (default hover)",
+    )
+    p.add_argument(
+        "--controller",
+        default=None,
+        help="learned, qs-inversion, lookup; a comma list or 'all' (default: learned with --model, else lookup)",
+    )
+    p.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="run directory (flapinv train) or export folder / .onnx (flapinv-export)",
+    )
+    p.add_argument(
+        "--backend",
+        default="onnxruntime",
+        choices=["onnxruntime", "torch"],
+        help="for a run directory: onnxruntime (in-memory export, checked) or torch",
+    )
     p.add_argument("--vehicle", default="pair", help="pair (default) or quad")
-    p.add_argument("--duration", type=finite_float(0.0, 600.0, low_open=True, unit="s"), default=None,
-                   help="seconds (default: the scenario's)")
+    p.add_argument(
+        "--duration",
+        type=finite_float(0.0, 600.0, low_open=True, unit="s"),
+        default=None,
+        help="seconds (default: the scenario's)",
+    )
     p.add_argument("--out", type=output_dir, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     p.add_argument("--seed", type=non_negative_int, default=0, help="draws the plant's wing spread (default 0)")
-    p.add_argument("--wing-spread", type=finite_float(0.0, 0.5), default=0.05,
-                   help="relative wing parameter spread (default 0.05)")
+    p.add_argument(
+        "--wing-spread", type=finite_float(0.0, 0.5), default=0.05, help="relative wing parameter spread (default 0.05)"
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--threads", type=positive_int, default=1, help="torch intra-op threads (default 1)")
-    p.add_argument("--calibration", choices=CALIBRATIONS, default="templates",
-                   help="learned policy: calibrate the model's stroke amplitude on the steady templates "
-                        "(templates, default) or fly its raw answer (none)")
+    p.add_argument(
+        "--calibration",
+        choices=CALIBRATIONS,
+        default="templates",
+        help="learned policy: calibrate the model's stroke amplitude on the steady templates "
+        "(templates, default) or fly its raw answer (none)",
+    )
     p.set_defaults(func=cmd_simulate)
 
-    c = sub.add_parser("characterize", help="sweep the vehicle's wing through the physics and write the "
-                       "characterization the bridge reads")
-    c.add_argument("--model", type=Path, default=None,
-                   help="run directory, export folder or .onnx whose training ranges the sweep covers "
-                        "(default: the bench-air defaults, for the lookup-table bridge)")
+    c = sub.add_parser(
+        "characterize",
+        help="sweep the vehicle's wing through the physics and write the characterization the bridge reads",
+    )
+    c.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="run directory, export folder or .onnx whose training ranges the sweep covers "
+        "(default: the bench-air defaults, for the lookup-table bridge)",
+    )
     c.add_argument("--vehicle", default="pair", help="pair (default) or quad")
-    c.add_argument("-o", "--out", type=output_file, default=None,
-                   help="output file (default: characterization.json beside the model; required without --model)")
+    c.add_argument(
+        "-o",
+        "--out",
+        type=output_file,
+        default=None,
+        help="output file (default: characterization.json beside the model; required without --model)",
+    )
     c.set_defaults(func=cmd_characterize)
 
 
@@ -102,24 +135,36 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     combos = [(s, c) for s in scenarios for c in controllers]
     results = []
     for scenario, controller in combos:
-        opts = SimOptions(scenario=scenario, controller=controller, vehicle=args.vehicle, duration=args.duration,
-                          seed=args.seed, wing_spread=args.wing_spread, calibration=args.calibration)
+        opts = SimOptions(
+            scenario=scenario,
+            controller=controller,
+            vehicle=args.vehicle,
+            duration=args.duration,
+            seed=args.seed,
+            wing_spread=args.wing_spread,
+            calibration=args.calibration,
+        )
         res = run(opts, model if controller == "learned" else None)
         out = args.out if len(combos) == 1 else args.out / f"{scenario}-{controller}"
         write_outputs(res, out, plots=not args.no_plots)
         m = res.metrics
-        print(f"{scenario:10s} {controller:12s} wrench error {m['wrench']['tracking_error']:.3f}  attitude RMS "
-              f"{m['attitude']['angle_rms_deg']:.2f}°  alloc fallbacks {m['allocation']['fallbacks']}  "
-              f"policy NaN fallbacks {m['policy']['nan_fallbacks']}  {m['speed']['x_real_time']:.1f}× real time "
-              f"-> {out}")
+        print(
+            f"{scenario:10s} {controller:12s} wrench error {m['wrench']['tracking_error']:.3f}  attitude RMS "
+            f"{m['attitude']['angle_rms_deg']:.2f}°  alloc fallbacks {m['allocation']['fallbacks']}  "
+            f"policy NaN fallbacks {m['policy']['nan_fallbacks']}  {m['speed']['x_real_time']:.1f}× real time "
+            f"-> {out}"
+        )
         results.append(m)
     if len(combos) > 1:
         command = "flapinv simulate " + _argv(args)
-        note = "" if model is None else \
-            f"Model: `{model.info.source}` ({model.info.kind}, backend {model.backend_used})."
+        note = (
+            "" if model is None else f"Model: `{model.info.source}` ({model.info.kind}, backend {model.backend_used})."
+        )
         write_text_atomic(args.out / "comparison.md", comparison_markdown(results, command, note))
-        write_text_atomic(args.out / "comparison.json", json.dumps({"command": command, "runs": results},
-                                                                    indent=2, sort_keys=True) + "\n")
+        write_text_atomic(
+            args.out / "comparison.json",
+            json.dumps({"command": command, "runs": results}, indent=2, sort_keys=True) + "\n",
+        )
         print(f"wrote {args.out / 'comparison.md'}")
     return 0
 
@@ -133,8 +178,10 @@ def cmd_characterize(args: argparse.Namespace) -> int:
 
     vehicle = vehicle_by_name(args.vehicle)
     if args.out is None and args.model is None:
-        raise FlapinvError("-o/--out: missing, and there is no --model folder to write characterization.json into; "
-                           "give the output file")
+        raise FlapinvError(
+            "-o/--out: missing, and there is no --model folder to write characterization.json into; "
+            "give the output file"
+        )
     model = None
     if args.model is not None:
         model = open_model(args.model)
@@ -143,8 +190,10 @@ def cmd_characterize(args: argparse.Namespace) -> int:
     wing = vehicle_characterization(vehicle, training_ranges(model))
     write_characterization(out, wing)
     lo, hi = wing.lift_range
-    print(f"wrote {out}: {len(wing.amplitudes)} amplitudes, lift {lo * 1e3:.3f}–{hi * 1e3:.3f} mN per wing at "
-          f"{wing.flap_hz:g} Hz, K={wing.bw_k:g} (vehicle {vehicle.name})")
+    print(
+        f"wrote {out}: {len(wing.amplitudes)} amplitudes, lift {lo * 1e3:.3f}–{hi * 1e3:.3f} mN per wing at "
+        f"{wing.flap_hz:g} Hz, K={wing.bw_k:g} (vehicle {vehicle.name})"
+    )
     return 0
 
 
@@ -157,8 +206,12 @@ def _argv(args: argparse.Namespace) -> str:
         parts.append(f"--backend {args.backend}")
         if args.calibration != "templates":
             parts.append(f"--calibration {args.calibration}")
-    parts += [f"--vehicle {args.vehicle}", f"--seed {args.seed}", f"--wing-spread {args.wing_spread:g}",
-              f"--out {shlex.quote(str(args.out))}"]
+    parts += [
+        f"--vehicle {args.vehicle}",
+        f"--seed {args.seed}",
+        f"--wing-spread {args.wing_spread:g}",
+        f"--out {shlex.quote(str(args.out))}",
+    ]
     if args.duration is not None:
         parts.append(f"--duration {args.duration:g}")
     return " ".join(parts)

@@ -82,8 +82,12 @@ int main(int argc, char **argv) {
 
 def qp_function(n_vars: int, name: str = "flapinv_alloc_qp") -> ca.Function:
     """The level-0 box QP as a CasADi Function (H, g, lbx, ubx) → x."""
-    conic = ca.conic(f"{name}_daqp", "daqp", {"h": ca.Sparsity.dense(n_vars, n_vars),
-                                               "a": ca.Sparsity.dense(0, n_vars)}, {"error_on_fail": False})
+    conic = ca.conic(
+        f"{name}_daqp",
+        "daqp",
+        {"h": ca.Sparsity.dense(n_vars, n_vars), "a": ca.Sparsity.dense(0, n_vars)},
+        {"error_on_fail": False},
+    )
     h, g = ca.MX.sym("h", n_vars, n_vars), ca.MX.sym("g", n_vars)
     lbx, ubx = ca.MX.sym("lbx", n_vars), ca.MX.sym("ubx", n_vars)
     sol = conic(h=h, g=g, lbx=lbx, ubx=ubx)
@@ -103,14 +107,23 @@ def generate(n_vars: int, out_dir: Path, name: str = "flapinv_alloc_qp") -> Path
 def checked_qp_function(n_vars: int, n_rows: int, name: str) -> ca.Function:
     """A QP of ``n_rows`` general constraints as a CasADi Function (h, g, a, lba, uba, lbx, ubx) →
     (x, lam_x, lam_a): the answer and the multipliers the allocator's checks need."""
-    conic = ca.conic(f"{name}_daqp", "daqp", {"h": ca.Sparsity.dense(n_vars, n_vars),
-                                               "a": ca.Sparsity.dense(n_rows, n_vars)}, {"error_on_fail": False})
+    conic = ca.conic(
+        f"{name}_daqp",
+        "daqp",
+        {"h": ca.Sparsity.dense(n_vars, n_vars), "a": ca.Sparsity.dense(n_rows, n_vars)},
+        {"error_on_fail": False},
+    )
     h, g, a = ca.MX.sym("h", n_vars, n_vars), ca.MX.sym("g", n_vars), ca.MX.sym("a", n_rows, n_vars)
     lba, uba = ca.MX.sym("lba", n_rows), ca.MX.sym("uba", n_rows)
     lbx, ubx = ca.MX.sym("lbx", n_vars), ca.MX.sym("ubx", n_vars)
     sol = conic(h=h, g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
-    return ca.Function(name, [h, g, a, lba, uba, lbx, ubx], [sol["x"], sol["lam_x"], sol["lam_a"]],
-                       ["h", "g", "a", "lba", "uba", "lbx", "ubx"], ["x", "lam_x", "lam_a"])
+    return ca.Function(
+        name,
+        [h, g, a, lba, uba, lbx, ubx],
+        [sol["x"], sol["lam_x"], sol["lam_a"]],
+        ["h", "g", "a", "lba", "uba", "lbx", "ubx"],
+        ["x", "lam_x", "lam_a"],
+    )
 
 
 def solver_name(n_vars: int, n_rows: int) -> str:
@@ -257,9 +270,15 @@ int STEP(const flapinv_alloc_problem *p, const double *vs, const double *xp, dou
 }
 """
 
-STEP_REASONS = {1: "solver status not optimal", 2: "non-finite solution", 3: "bound violation",
-                4: "constraint violation", 5: "KKT residual", 6: "objective worse than the clipped pseudo-inverse",
-                9: "generated solver needs more work memory"}
+STEP_REASONS = {
+    1: "solver status not optimal",
+    2: "non-finite solution",
+    3: "bound violation",
+    4: "constraint violation",
+    5: "KKT residual",
+    6: "objective worse than the clipped pseudo-inverse",
+    9: "generated solver needs more work memory",
+}
 
 
 def step_name(n_vars: int) -> str:
@@ -280,11 +299,19 @@ def load_library(n_vars: int) -> ctypes.PyDLL:
         gen.generate(tmp + os.sep)
         src = Path(tmp) / "flapinv_alloc.c"
         step = Path(tmp) / "flapinv_alloc_step.c"
-        step.write_text(STEP_C.replace("NVARS", str(n_vars)).replace("QP0", solver_name(n_vars, 0))
-                        .replace("QP3", solver_name(n_vars, 3)).replace("STEP", step_name(n_vars)))
+        step.write_text(
+            STEP_C.replace("NVARS", str(n_vars))
+            .replace("QP0", solver_name(n_vars, 0))
+            .replace("QP3", solver_name(n_vars, 3))
+            .replace("STEP", step_name(n_vars))
+        )
         # the library links (rpath) against this interpreter's CasADi/DAQP: key the cache on that too
-        digest = hashlib.sha256(src.read_bytes() + step.read_bytes() + str(Path(ca.__file__).parent).encode()
-                                + " ".join(OWN_C_FLAGS).encode()).hexdigest()[:16]
+        digest = hashlib.sha256(
+            src.read_bytes()
+            + step.read_bytes()
+            + str(Path(ca.__file__).parent).encode()
+            + " ".join(OWN_C_FLAGS).encode()
+        ).hexdigest()[:16]
         lib = cache_dir() / f"flapinv_alloc_{digest}.so"
         if not lib.exists():
             lib.parent.mkdir(parents=True, exist_ok=True)
@@ -308,8 +335,20 @@ def _compile(generated: list[Path], own: list[Path], out: Path, shared: bool = F
         _run(["gcc", *flags, *pic, *includes, "-c", str(src), "-o", str(obj)])
         objects.append(str(obj))
     try:
-        _run(["gcc", *(["-shared"] if shared else []), *objects, "-L", str(root), "-ldaqp", f"-Wl,-rpath,{root}",
-              "-lm", "-o", str(out)])
+        _run(
+            [
+                "gcc",
+                *(["-shared"] if shared else []),
+                *objects,
+                "-L",
+                str(root),
+                "-ldaqp",
+                f"-Wl,-rpath,{root}",
+                "-lm",
+                "-o",
+                str(out),
+            ]
+        )
     finally:
         for name in objects:
             Path(name).unlink(missing_ok=True)
@@ -342,7 +381,7 @@ def time_c(problems: list[tuple[Array, Array, Array, Array]], work: Path, reps: 
         raise FlapinvError(f"allocator harness failed with exit code {done.returncode}: {done.stderr.strip()}")
     raw = np.fromfile(outp, dtype=np.float64)
     n = len(problems)
-    return raw[: n * m].reshape(n, m), raw[n * m:]
+    return raw[: n * m].reshape(n, m), raw[n * m :]
 
 
 class CQPSolver:
@@ -375,8 +414,17 @@ class CQPSolver:
         getattr(lib, f"{name}_incref")()
         self._mem = int(getattr(lib, f"{name}_checkout")())
 
-    def __call__(self, h: Array, g: Array, lbx: Array, ubx: Array, a: Array | None = None, lba: Array | None = None,
-                 uba: Array | None = None, **_warm: Array) -> QPResult:
+    def __call__(
+        self,
+        h: Array,
+        g: Array,
+        lbx: Array,
+        ubx: Array,
+        a: Array | None = None,
+        lba: Array | None = None,
+        uba: Array | None = None,
+        **_warm: Array,
+    ) -> QPResult:
         r = self.n_rows
         bh, bg, ba, bl, bu, bx, by = self._in
         bh[:] = np.asarray(h, dtype=np.float64).ravel(order="F")
@@ -386,18 +434,38 @@ class CQPSolver:
             bl[:], bu[:] = lba, uba
         rc = self._fn(self._arg, self._res, self._iw_p, self._w_p, self._mem)
         x, lam_x, lam_a = self._out
-        return {"x": x.copy(), "lam_x": lam_x.copy(), "lam_a": lam_a[:r].copy(), "success": rc == 0,
-                "status": "optimal" if rc == 0 else f"DAQP not optimal (generated solver returned {rc})"}
+        return {
+            "x": x.copy(),
+            "lam_x": lam_x.copy(),
+            "lam_a": lam_a[:r].copy(),
+            "success": rc == 0,
+            "status": "optimal" if rc == 0 else f"DAQP not optimal (generated solver returned {rc})",
+        }
 
 
 _P = ctypes.c_void_p
 
 
 class _Problem(ctypes.Structure):
-    _fields_ = [("lb", _P), ("ub", _P), ("r2", _P), ("pref_g", _P), ("a", _P), ("h", _P * 3), ("bw2", _P * 3),
-                ("c0", _P * 3), ("hinv", _P * 3), ("rows", _P * 3), ("nr", ctypes.c_longlong * 3),
-                ("hmax", ctypes.c_double * 3), ("tol_bound", ctypes.c_double), ("tol_constraint", ctypes.c_double),
-                ("tol_kkt", ctypes.c_double), ("tol_objective", ctypes.c_double), ("sat_tol", ctypes.c_double)]
+    _fields_ = [
+        ("lb", _P),
+        ("ub", _P),
+        ("r2", _P),
+        ("pref_g", _P),
+        ("a", _P),
+        ("h", _P * 3),
+        ("bw2", _P * 3),
+        ("c0", _P * 3),
+        ("hinv", _P * 3),
+        ("rows", _P * 3),
+        ("nr", ctypes.c_longlong * 3),
+        ("hmax", ctypes.c_double * 3),
+        ("tol_bound", ctypes.c_double),
+        ("tol_constraint", ctypes.c_double),
+        ("tol_kkt", ctypes.c_double),
+        ("tol_objective", ctypes.c_double),
+        ("sat_tol", ctypes.c_double),
+    ]
 
 
 class CAllocStep:
@@ -406,8 +474,17 @@ class CAllocStep:
     bounds, change and preference terms and tolerances as in
     :class:`flapinv.controller.allocation.Allocator`. ``solve(vs, xp)`` → (x, levels, reason code)."""
 
-    def __init__(self, levels: list[LevelTerms], a: Array, lb: Array, ub: Array, r2: Array, pref_g: Array,
-                 tol: dict[str, float], sat_tol: float) -> None:
+    def __init__(
+        self,
+        levels: list[LevelTerms],
+        a: Array,
+        lb: Array,
+        ub: Array,
+        r2: Array,
+        pref_g: Array,
+        tol: dict[str, float],
+        sat_tol: float,
+    ) -> None:
         m = len(lb)
         self._fn = getattr(load_library(m), step_name(m))
         self._fn.restype = ctypes.c_int
@@ -424,8 +501,13 @@ class CAllocStep:
         self._keep, self._prob = keep, prob
         self._vs, self._xp, self._x = np.zeros(4), np.zeros(m), np.zeros(m)
         self._levels = ctypes.c_int(0)
-        self._args = (ctypes.byref(prob), _P(self._vs.ctypes.data), _P(self._xp.ctypes.data),
-                      _P(self._x.ctypes.data), ctypes.byref(self._levels))
+        self._args = (
+            ctypes.byref(prob),
+            _P(self._vs.ctypes.data),
+            _P(self._xp.ctypes.data),
+            _P(self._x.ctypes.data),
+            ctypes.byref(self._levels),
+        )
 
     def solve(self, vs: Array, xp: Array) -> tuple[Array, int, int]:
         self._vs[:], self._xp[:] = vs, xp

@@ -60,8 +60,9 @@ def _mean_tilt(vehicle: VehicleParams) -> float:
     return float(np.mean([m.matrix[2, 2] for m in vehicle.mounts]))
 
 
-def vehicle_effectiveness(vehicle: VehicleParams, characterization: WingCharacterization,
-                          max_offset: float = math.radians(10.0)) -> Effectiveness:
+def vehicle_effectiveness(
+    vehicle: VehicleParams, characterization: WingCharacterization, max_offset: float = math.radians(10.0)
+) -> Effectiveness:
     """The effectiveness of ``vehicle`` with every wing as ``characterization`` (see the module docstring)."""
     w0, w1, _ = characterization.affine_wrench()
     n = vehicle.n_wings

@@ -176,13 +176,24 @@ class TorchInverse:
         buf = io.BytesIO()
         sink = io.StringIO()
         try:
-            with warnings.catch_warnings(), torch.inference_mode(), contextlib.redirect_stdout(sink), \
-                    contextlib.redirect_stderr(sink):
+            with (
+                warnings.catch_warnings(),
+                torch.inference_mode(),
+                contextlib.redirect_stdout(sink),
+                contextlib.redirect_stderr(sink),
+            ):
                 warnings.simplefilter("ignore")
                 # torch's stub names only paths; the TorchScript exporter writes any binary file object
-                torch.onnx.export(net, (probe,), buf, dynamo=False, opset_version=17,  # type: ignore[arg-type]
-                                  input_names=["x"], output_names=["y"],
-                                  dynamic_axes={"x": {0: "batch"}, "y": {0: "batch"}})
+                torch.onnx.export(
+                    net,
+                    (probe,),
+                    buf,  # type: ignore[arg-type]
+                    dynamo=False,
+                    opset_version=17,
+                    input_names=["x"],
+                    output_names=["y"],
+                    dynamic_axes={"x": {0: "batch"}, "y": {0: "batch"}},
+                )
             session = make_session(buf.getvalue(), optimized=True)
             got = session.run(["y"], {"x": probe.numpy()})[0]
         except Exception:  # any exporter/runtime failure: PyTorch runs the model instead
@@ -228,14 +239,24 @@ class TorchInverse:
         key = x.tobytes() + bytes(f"{x.dtype}{x.shape}", "ascii")
         hit = self.cache.get(key)
         if hit is None:
-            hit = self._torch_predict(x) if self._session is None else \
-                self._session_output(self._session.run(["y"], {"x": self._session_input(x)})[0])
+            hit = (
+                self._torch_predict(x)
+                if self._session is None
+                else self._session_output(self._session.run(["y"], {"x": self._session_input(x)})[0])
+            )
             self.cache.put(key, hit)
         return hit.copy()
 
 
-CONTRACT_SPEC = {"force_channels": [str], "force_units": [str], "fs_hz": float, "feature_win": int,
-                 "target_lag": int, "reverse_input": bool, "training_ranges?": dict}
+CONTRACT_SPEC = {
+    "force_channels": [str],
+    "force_units": [str],
+    "fs_hz": float,
+    "feature_win": int,
+    "target_lag": int,
+    "reverse_input": bool,
+    "training_ranges?": dict,
+}
 """The fields of the export's ``flapinv.contract`` this loader uses."""
 
 
@@ -258,19 +279,25 @@ class OnnxInverse:
             raise FlapinvError(f"{path}: not a readable ONNX model ({type(exc).__name__}); {fix}") from None
         meta = {p.key: p.value for p in model.metadata_props}
         if CONTRACT_KEY not in meta:
-            raise FlapinvError(f"{path}: no {CONTRACT_KEY} metadata (not a flapinv-export ONNX model, or one "
-                               "exported before the contract existed); export the run again with flapinv-export")
+            raise FlapinvError(
+                f"{path}: no {CONTRACT_KEY} metadata (not a flapinv-export ONNX model, or one "
+                "exported before the contract existed); export the run again with flapinv-export"
+            )
         c = schema.parse_json(meta[CONTRACT_KEY], str(path), f"metadata {CONTRACT_KEY}", fix, CONTRACT_SPEC)
         names, units = tuple(c["force_channels"]), tuple(c["force_units"])
         fs, lag = float(c["fs_hz"]), int(c["target_lag"])
         if not (fs > 0 and lag >= 0 and c["feature_win"] >= 1 and len(units) == len(names)):
-            raise FlapinvError(f"{path}: metadata {CONTRACT_KEY} needs fs_hz > 0, target_lag >= 0, feature_win >= 1 "
-                               f"and one unit per channel; {fix}")
+            raise FlapinvError(
+                f"{path}: metadata {CONTRACT_KEY} needs fs_hz > 0, target_lag >= 0, feature_win >= 1 "
+                f"and one unit per channel; {fix}"
+            )
         inputs = [i for i in model.graph.input if i.name == INPUT_NAME]
         dims = [d.dim_value for d in inputs[0].type.tensor_type.shape.dim] if inputs else []
         if dims != [1, c["feature_win"], len(names)]:
-            raise FlapinvError(f"{path}: input '{INPUT_NAME}' must be [1, {c['feature_win']}, {len(names)}] as its "
-                               f"metadata says, not {dims}; {fix}")
+            raise FlapinvError(
+                f"{path}: input '{INPUT_NAME}' must be [1, {c['feature_win']}, {len(names)}] as its "
+                f"metadata says, not {dims}; {fix}"
+            )
         self.info = ModelInfo(
             kind="onnx",
             source=str(path),
@@ -298,8 +325,10 @@ class OnnxInverse:
             shape_out = tuple(int(d) for d in session.get_outputs()[0].shape)
         except Exception as exc:  # onnxruntime's own errors: an invalid graph or a symbolic output shape
             first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
-            raise FlapinvError(f"{self._path}: onnxruntime cannot run this model ({first}); give a model.onnx "
-                               "written by flapinv-export") from None
+            raise FlapinvError(
+                f"{self._path}: onnxruntime cannot run this model ({first}); give a model.onnx "
+                "written by flapinv-export"
+            ) from None
         shape_in = (1, self.info.feature_win, len(self.info.force_channels))
         self._x = np.zeros(shape_in, dtype=np.float32)
         self._y = np.zeros(shape_out, dtype=np.float32)
@@ -349,8 +378,10 @@ def open_model(path: Path, backend: str = "onnxruntime") -> TorchInverse | OnnxI
         return TorchInverse(path, backend)
     if path.is_dir() and (path / "model_fp32.onnx").exists():
         return OnnxInverse(path / "model_fp32.onnx")
-    raise FlapinvError(f"{path}: neither a run directory (config.json + {rd.WEIGHTS}) nor an export folder "
-                       "(model_fp32.onnx) nor an .onnx file; give the --out of flapinv train or flapinv-export")
+    raise FlapinvError(
+        f"{path}: neither a run directory (config.json + {rd.WEIGHTS}) nor an export folder "
+        "(model_fp32.onnx) nor an .onnx file; give the --out of flapinv train or flapinv-export"
+    )
 
 
 def check_channels(info: ModelInfo, channels: tuple[str, ...], units: tuple[str, ...], fs: float) -> None:
@@ -372,8 +403,14 @@ class LearnedInverse:
     PHASES = tuple(k / 8 for k in range(8))
     """Wingbeat phases of the decoded predictions: the whole wingbeat, equally spaced."""
 
-    def __init__(self, model: TorchInverse | OnnxInverse, windows: ForceWindows, fallback: LookupTable,
-                 predictor: Callable[[Array], Array] | None = None, calibration: str = "templates") -> None:
+    def __init__(
+        self,
+        model: TorchInverse | OnnxInverse,
+        windows: ForceWindows,
+        fallback: LookupTable,
+        predictor: Callable[[Array], Array] | None = None,
+        calibration: str = "templates",
+    ) -> None:
         if calibration not in CALIBRATIONS:
             raise FlapinvError(f"calibration {calibration!r}: choose one of {', '.join(CALIBRATIONS)}")
         self.model = model
@@ -426,5 +463,6 @@ class LearnedInverse:
             strokes[bad] = table[bad]
             self.nan_fallbacks += int(bad.sum())
         self.clipped += int(clipped.sum())
-        return StrokeCommand(strokes=strokes, t_beat=t_beat, phases=self.phases, predicted=pred,
-                             fallback=bad, clipped=clipped)
+        return StrokeCommand(
+            strokes=strokes, t_beat=t_beat, phases=self.phases, predicted=pred, fallback=bad, clipped=clipped
+        )

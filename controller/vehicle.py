@@ -255,8 +255,9 @@ class VehicleParams:
         return dataclasses.replace(self, wings=wings)
 
 
-def flapping_counter_torque(flap_hz: float, amplitude: float, wing: WingUnitParams | None = None,
-                             rig: bench_air.BenchAirConfig | None = None) -> float:
+def flapping_counter_torque(
+    flap_hz: float, amplitude: float, wing: WingUnitParams | None = None, rig: bench_air.BenchAirConfig | None = None
+) -> float:
     """Quasi-steady flapping counter-torque of one wing about its stroke axis (N·m·s/rad).
 
     A body rate Ω about the stroke axis adds to φ̇, so the drag torque ½ρC_D∫x³c dx·φ̇|φ̇| changes
@@ -267,8 +268,7 @@ def flapping_counter_torque(flap_hz: float, amplitude: float, wing: WingUnitPara
     w = wing or WingUnitParams()
     model = build_wing_model(w, rig)
     _, c_d = force_coefficients(np.asarray(math.radians(45.0)), rig.coefficients)
-    return float(rig.rho * c_d * model.planform.integrals().int_x3c * 2.0 * amplitude * flap_hz
-                 * w.circulation_scale)
+    return float(rig.rho * c_d * model.planform.integrals().int_x3c * 2.0 * amplitude * flap_hz * w.circulation_scale)
 
 
 def _damping(n_wings: int, flap_hz: float, tilt_share: float = 0.5) -> tuple[float, float, float]:

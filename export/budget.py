@@ -44,29 +44,38 @@ def macs(model: DeployedSeq2Seq) -> dict[str, Any]:
     stages["encoder_residual"] = h * f_in * hout
     stages["decoder_init"] = c.enc_num_layers * dirs * he * d + f_in * c.dec_output_size
     stages["attention_keys"] = h * hout * heads * d
-    per_step = (c.dec_output_size * c.dec_embedding_size + d * heads * d + h * heads * d + h * heads * hout
-                + (heads * hout * hout if heads > 1 else 0) + 3 * d * (c.dec_embedding_size + hout + d)
-                + (d + hout + c.dec_embedding_size) * c.dec_output_size)
+    per_step = (
+        c.dec_output_size * c.dec_embedding_size
+        + d * heads * d
+        + h * heads * d
+        + h * heads * hout
+        + (heads * hout * hout if heads > 1 else 0)
+        + 3 * d * (c.dec_embedding_size + hout + d)
+        + (d + hout + c.dec_embedding_size) * c.dec_output_size
+    )
     stages["decoder_steps"] = t_out * per_step
     total = sum(stages.values())
-    return {"stages": stages, "total": total,
-            "c_total": total + (t_out - 1) * stages["attention_keys"]}
+    return {"stages": stages, "total": total, "c_total": total + (t_out - 1) * stages["attention_keys"]}
 
 
 def ram_bytes(model: DeployedSeq2Seq) -> dict[str, int]:
     """Static RAM of the C kernels' buffers (activations and states), per path."""
     c = model.config
     h, f = model.model_win, model.n_features
-    he, d, e, de, o = c.enc_hidden_size, c.dec_hidden_size, c.enc_embedding_size, c.dec_embedding_size, \
-        c.dec_output_size
+    he, d, e, de, o = (
+        c.enc_hidden_size,
+        c.dec_hidden_size,
+        c.enc_embedding_size,
+        c.dec_embedding_size,
+        c.dec_output_size,
+    )
     g = max(he, d)
     nf = model.asl.n_bins if model.asl is not None else 0
     p = model.asl.hidden_size if model.asl is not None else 0
     tmax = max(h, 2 * nf, e, he, d, de, o)
     ring = 4 * h * f + (4 * model.frontend.taps * f if model.frontend is not None else 0)
     f32 = 4 * (h * f + h * he + he + d + e + 6 * g + he + d + h + he + o + de + (de + he + d))
-    s8 = (h * f + h * he + 2 * he + 2 * d + e + 4 * 6 * g + 4 * tmax + 4 * 2 * d + 4 * h + 4 * he + he
-          + 2 * o + de)
+    s8 = h * f + h * he + 2 * he + 2 * d + e + 4 * 6 * g + 4 * tmax + 4 * 2 * d + 4 * h + 4 * he + he + 2 * o + de
     if nf:
         f32 += 4 * (h * f + 2 * nf + nf * p + nf)
         s8 += h * f + h + 2 * 2 * nf * 2 + nf * p

@@ -33,8 +33,12 @@ from flapinv.export.int8_model import LUT_SHIFT, IntModel, c_unsupported, padded
 KERNEL_FILES = ("README.md", "flapinv.h", "flapinv_f32.c", "flapinv_ring.c")
 KERNEL_S8 = "flapinv_s8.c"
 KERNEL_S8_FAST = ("flapinv_s8_fast.c", "flapinv_s8_ops.h")  # optimized int8 path and shared helpers
-CTYPES = {np.dtype(np.float32): "float", np.dtype(np.int8): "int8_t", np.dtype(np.int16): "int16_t",
-          np.dtype(np.int32): "int32_t"}
+CTYPES = {
+    np.dtype(np.float32): "float",
+    np.dtype(np.int8): "int8_t",
+    np.dtype(np.int16): "int16_t",
+    np.dtype(np.int32): "int32_t",
+}
 
 
 @dataclass
@@ -60,7 +64,7 @@ def _fmt(v: Any, ctype: str) -> str:
 
 def _definition(arr: CArray, per_line: int = 12) -> str:
     vals = [_fmt(v, arr.ctype) for v in arr.values.ravel()]
-    lines = [", ".join(vals[i:i + per_line]) for i in range(0, len(vals), per_line)]
+    lines = [", ".join(vals[i : i + per_line]) for i in range(0, len(vals), per_line)]
     body = ",\n    ".join(lines)
     return f"const {arr.ctype} {arr.name}[{len(vals)}] = {{\n    {body}\n}};\n"
 
@@ -85,8 +89,10 @@ def input_range(forces: np.ndarray | None, n_channels: int) -> tuple[np.ndarray,
     lo, hi = np.min(forces, axis=0).astype(np.float64), np.max(forces, axis=0).astype(np.float64)
     span = hi - lo
     margin = np.where(span > 0, span, np.maximum(np.abs(hi), 1.0))
-    return (np.clip(lo - margin, -FLT_MAX, FLT_MAX).astype(np.float32),
-            np.clip(hi + margin, -FLT_MAX, FLT_MAX).astype(np.float32))
+    return (
+        np.clip(lo - margin, -FLT_MAX, FLT_MAX).astype(np.float32),
+        np.clip(hi + margin, -FLT_MAX, FLT_MAX).astype(np.float32),
+    )
 
 
 def range_arrays(in_range: tuple[np.ndarray, np.ndarray]) -> list[CArray]:
@@ -100,9 +106,13 @@ def f32_arrays(model: DeployedSeq2Seq) -> list[CArray]:
 
     p = "flapinv_f32_"
     fir = model.frontend.fir if model.frontend is not None else np.ones(1, np.float32)
-    out = [CArray("flapinv_fir", _f32(fir)), CArray(p + "in_scale", _f32(model.in_scale)),
-           CArray(p + "in_shift", _f32(model.in_shift)), CArray(p + "out_scale", _f32(model.out_scale)),
-           CArray(p + "out_shift", _f32(model.out_shift))]
+    out = [
+        CArray("flapinv_fir", _f32(fir)),
+        CArray(p + "in_scale", _f32(model.in_scale)),
+        CArray(p + "in_shift", _f32(model.in_shift)),
+        CArray(p + "out_scale", _f32(model.out_scale)),
+        CArray(p + "out_shift", _f32(model.out_shift)),
+    ]
     asl = model.asl
     if asl is not None:
         nf, hid = asl.n_bins, asl.hidden_size
@@ -115,63 +125,112 @@ def f32_arrays(model: DeployedSeq2Seq) -> list[CArray]:
         if asl.config.use_freqs:
             freqs = asl.bin_frequencies.double().numpy()
             b = np.broadcast_to(b, (nf, hid)) + np.broadcast_to(w[..., 3], (nf, hid)) * freqs[:, None]
-        out += [CArray(p + "dft", _f32(asl.dft_forward.T)), CArray(p + "idft", _f32(asl.dft_inverse.T)),
-                CArray(p + "proj_w", _f32(w[..., :3])), CArray(p + "proj_b", _f32(b)),
-                CArray(p + "gate_w", _f32(asl.gate_fc.weight)), CArray(p + "gate_b", _f32(asl.gate_fc.bias))]
+        out += [
+            CArray(p + "dft", _f32(asl.dft_forward.T)),
+            CArray(p + "idft", _f32(asl.dft_inverse.T)),
+            CArray(p + "proj_w", _f32(w[..., :3])),
+            CArray(p + "proj_b", _f32(b)),
+            CArray(p + "gate_w", _f32(asl.gate_fc.weight)),
+            CArray(p + "gate_b", _f32(asl.gate_fc.bias)),
+        ]
     gru, cell, att = model.encoder, model.decoder, model.attention
-    for name, lin in (("emb", model.enc_embedding), ("res", model.enc_residual), ("h0", model.enc_to_dec),
-                      ("key", att.key_proj), ("y0", model.dec_init), ("demb", model.dec_embedding),
-                      ("out", model.dec_output)):
+    for name, lin in (
+        ("emb", model.enc_embedding),
+        ("res", model.enc_residual),
+        ("h0", model.enc_to_dec),
+        ("key", att.key_proj),
+        ("y0", model.dec_init),
+        ("demb", model.dec_embedding),
+        ("out", model.dec_output),
+    ):
         out += [CArray(f"{p}{name}_w", _f32(lin.weight)), CArray(f"{p}{name}_b", _f32(lin.bias))]
-    out += [CArray(p + "enc_wih", _f32(gru.weight_ih_l0)), CArray(p + "enc_bih", _f32(gru.bias_ih_l0)),
-            CArray(p + "enc_whh", _f32(gru.weight_hh_l0)), CArray(p + "enc_bhh", _f32(gru.bias_hh_l0)),
-            CArray(p + "query_w", _f32(att.query_proj.weight)), CArray(p + "att_v", _f32(att.v[0])),
-            CArray(p + "dec_wih", _f32(cell.weight_ih)), CArray(p + "dec_bih", _f32(cell.bias_ih)),
-            CArray(p + "dec_whh", _f32(cell.weight_hh)), CArray(p + "dec_bhh", _f32(cell.bias_hh))]
+    out += [
+        CArray(p + "enc_wih", _f32(gru.weight_ih_l0)),
+        CArray(p + "enc_bih", _f32(gru.bias_ih_l0)),
+        CArray(p + "enc_whh", _f32(gru.weight_hh_l0)),
+        CArray(p + "enc_bhh", _f32(gru.bias_hh_l0)),
+        CArray(p + "query_w", _f32(att.query_proj.weight)),
+        CArray(p + "att_v", _f32(att.v[0])),
+        CArray(p + "dec_wih", _f32(cell.weight_ih)),
+        CArray(p + "dec_bih", _f32(cell.bias_ih)),
+        CArray(p + "dec_whh", _f32(cell.weight_hh)),
+        CArray(p + "dec_bhh", _f32(cell.bias_hh)),
+    ]
     return out
 
 
 def s8_arrays(im: IntModel) -> list[CArray]:
     """The integer constants in the layouts ``flapinv_s8.c`` indexes."""
     p = "flapinv_s8_"
-    out = [CArray(p + "in_mul", im.in_mul.astype(np.float32)), CArray(p + "in_add", im.in_add.astype(np.float32)),
-           CArray(p + "out_mul", im.out_mul.astype(np.float32)), CArray(p + "out_add", im.out_add.astype(np.float32))]
+    out = [
+        CArray(p + "in_mul", im.in_mul.astype(np.float32)),
+        CArray(p + "in_add", im.in_add.astype(np.float32)),
+        CArray(p + "out_mul", im.out_mul.astype(np.float32)),
+        CArray(p + "out_add", im.out_add.astype(np.float32)),
+    ]
     for name, q in im.fc.items():
-        out += [CArray(f"{p}{name}_w", padded_rows(q.w)), CArray(f"{p}{name}_b", q.bias.astype(np.int32)),
-                CArray(f"{p}{name}_m", q.mult.astype(np.int32)), CArray(f"{p}{name}_s", q.shift.astype(np.int8))]
+        out += [
+            CArray(f"{p}{name}_w", padded_rows(q.w)),
+            CArray(f"{p}{name}_b", q.bias.astype(np.int32)),
+            CArray(f"{p}{name}_m", q.mult.astype(np.int32)),
+            CArray(f"{p}{name}_s", q.shift.astype(np.int8)),
+        ]
     if im.flags["asl"]:
         pr = im.proj
         nb = im.dims["NF"] if im.flags["per_bin_weights"] else 1
         nbb = im.dims["NF"] if im.flags["per_bin_bias"] else 1
-        out += [CArray(p + "proj_w_mag", pr["w_mag"][:nb].astype(np.int8)),
-                CArray(p + "proj_w_cs", pr["w_cs"][:nb].astype(np.int8)),
-                CArray(p + "proj_b", pr["bias"][:nbb].astype(np.int32)),
-                CArray(p + "proj_m_mag", pr["mult_mag"][:nb].astype(np.int32)),
-                CArray(p + "proj_s_mag", pr["shift_mag"][:nb].astype(np.int8)),
-                CArray(p + "proj_m_cs", pr["mult_cs"][:nb].astype(np.int32)),
-                CArray(p + "proj_s_cs", pr["shift_cs"][:nb].astype(np.int8))]
-    out += [CArray(p + "att_v", im.v.astype(np.int8)), CArray(p + "sigmoid_table", im.tables["sigmoid"]),
-            CArray(p + "tanh_table", im.tables["tanh"]), CArray(p + "exp_table", im.tables["exp"])]
+        out += [
+            CArray(p + "proj_w_mag", pr["w_mag"][:nb].astype(np.int8)),
+            CArray(p + "proj_w_cs", pr["w_cs"][:nb].astype(np.int8)),
+            CArray(p + "proj_b", pr["bias"][:nbb].astype(np.int32)),
+            CArray(p + "proj_m_mag", pr["mult_mag"][:nb].astype(np.int32)),
+            CArray(p + "proj_s_mag", pr["shift_mag"][:nb].astype(np.int8)),
+            CArray(p + "proj_m_cs", pr["mult_cs"][:nb].astype(np.int32)),
+            CArray(p + "proj_s_cs", pr["shift_cs"][:nb].astype(np.int8)),
+        ]
+    out += [
+        CArray(p + "att_v", im.v.astype(np.int8)),
+        CArray(p + "sigmoid_table", im.tables["sigmoid"]),
+        CArray(p + "tanh_table", im.tables["tanh"]),
+        CArray(p + "exp_table", im.tables["exp"]),
+    ]
     return out
 
 
 # ModelDims.layer_flags() key → the kernel's FLAPINV_* compile-time flag
-C_FLAG_NAMES = {"asl": "HAS_ASL", "gate": "ASL_GATE", "skip": "ASL_SKIP", "per_bin_weights": "PROJ_PER_BIN_W",
-                "per_bin_bias": "PROJ_PER_BIN_B"}
+C_FLAG_NAMES = {
+    "asl": "HAS_ASL",
+    "gate": "ASL_GATE",
+    "skip": "ASL_SKIP",
+    "per_bin_weights": "PROJ_PER_BIN_W",
+    "per_bin_bias": "PROJ_PER_BIN_B",
+}
 
 
 def _dims(shape: ModelDims, model: DeployedSeq2Seq) -> dict[str, int]:
     """The ``FLAPINV_*`` dimension macros: the raw window and front end, then the layer sizes."""
     fe = model.frontend
-    return {"RAW_H": model.feature_win, "DECIMATE": fe.factor if fe is not None else 1,
-            "TAPS": fe.taps if fe is not None else 1, **shape.sizes(), "GMAX": shape.GMAX, "TMAX": shape.TMAX}
+    return {
+        "RAW_H": model.feature_win,
+        "DECIMATE": fe.factor if fe is not None else 1,
+        "TAPS": fe.taps if fe is not None else 1,
+        **shape.sizes(),
+        "GMAX": shape.GMAX,
+        "TMAX": shape.TMAX,
+    }
 
 
-def model_header(model: DeployedSeq2Seq, info: dict[str, Any], arrays: list[CArray],
-                 im: IntModel | None) -> str:
+def model_header(model: DeployedSeq2Seq, info: dict[str, Any], arrays: list[CArray], im: IntModel | None) -> str:
     """Text of ``flapinv_model.h``."""
-    lines = ["/* Generated by flapinv-export: model dimensions, constants and weight declarations. */",
-             "#ifndef FLAPINV_MODEL_H_", "#define FLAPINV_MODEL_H_", "", "#include <stdint.h>", "", "/*"]
+    lines = [
+        "/* Generated by flapinv-export: model dimensions, constants and weight declarations. */",
+        "#ifndef FLAPINV_MODEL_H_",
+        "#define FLAPINV_MODEL_H_",
+        "",
+        "#include <stdint.h>",
+        "",
+        "/*",
+    ]
     lines += [f" * {k}: {v}" for k, v in info.items()]
     lines += [" */", ""]
     shape = ModelDims.from_deployed(model)
@@ -197,12 +256,17 @@ def model_header(model: DeployedSeq2Seq, info: dict[str, Any], arrays: list[CArr
 
 def weights_source(arrays: list[CArray], what: str) -> str:
     """Text of a ``flapinv_weights_*.c`` file."""
-    head = f"/* Generated by flapinv-export: {what} constants. */\n#include \"flapinv_model.h\"\n\n"
+    head = f'/* Generated by flapinv-export: {what} constants. */\n#include "flapinv_model.h"\n\n'
     return head + "\n".join(_definition(a) for a in arrays)
 
 
-def emit_c(out_dir: Path, model: DeployedSeq2Seq, info: dict[str, Any], im: IntModel | None,
-           in_range: tuple[np.ndarray, np.ndarray] | None = None) -> list[Path]:
+def emit_c(
+    out_dir: Path,
+    model: DeployedSeq2Seq,
+    info: dict[str, Any],
+    im: IntModel | None,
+    in_range: tuple[np.ndarray, np.ndarray] | None = None,
+) -> list[Path]:
     """Write the C artifacts into ``out_dir`` (created); returns the written paths. ``in_range``:
     the calibrated input range (:func:`input_range`; default: any finite value)."""
     bad = c_unsupported(model)
@@ -217,8 +281,10 @@ def emit_c(out_dir: Path, model: DeployedSeq2Seq, info: dict[str, Any], im: IntM
         with resources.as_file(src / name) as path:
             shutil.copyfile(path, out_dir / name)
         written.append(out_dir / name)
-    files = {"flapinv_model.h": model_header(model, info, f32 + s8, im),
-             "flapinv_weights_f32.c": weights_source(f32, "fp32 weight")}
+    files = {
+        "flapinv_model.h": model_header(model, info, f32 + s8, im),
+        "flapinv_weights_f32.c": weights_source(f32, "fp32 weight"),
+    }
     if im is not None:
         files["flapinv_weights_s8.c"] = weights_source(s8, "int8 weight, bias, multiplier and table")
     for name, text in files.items():

@@ -40,8 +40,9 @@ def run_tool(cmd: list[str], what: str) -> subprocess.CompletedProcess:
         lines = (proc.stderr or proc.stdout).strip().splitlines()
         errors = [ln for ln in lines if "error" in ln] or lines
         first = errors[0].strip() if errors else f"exit {proc.returncode}"
-        raise FlapinvError(f"{what} failed: {first}; the export's C does not build as written by flapinv-export "
-                           "(re-export the run)")
+        raise FlapinvError(
+            f"{what} failed: {first}; the export's C does not build as written by flapinv-export (re-export the run)"
+        )
     return proc
 
 
@@ -51,8 +52,10 @@ def sources(c_dir: Path) -> list[str]:
 
 def build_shared(c_dir: Path, lib: Path, cc: str = "gcc", extra: tuple[str, ...] = ()) -> Path:
     """Compile every ``.c`` of ``c_dir`` into a shared library for ctypes."""
-    run_tool([cc, *HOST_FLAGS, *extra, "-fPIC", "-shared", "-I", str(c_dir), *sources(c_dir), "-o", str(lib),
-              "-lm"], f"host C build of {c_dir}")
+    run_tool(
+        [cc, *HOST_FLAGS, *extra, "-fPIC", "-shared", "-I", str(c_dir), *sources(c_dir), "-o", str(lib), "-lm"],
+        f"host C build of {c_dir}",
+    )
     return lib
 
 
@@ -60,19 +63,23 @@ def build_harness(c_dir: Path, exe: Path, cc: str = "gcc", extra: tuple[str, ...
     """Compile the kernel with the file-based test harness into an executable."""
     harness = resources.files("flapinv.export") / "c_src" / "harness" / "harness_main.c"
     with resources.as_file(harness) as main:
-        run_tool([cc, *HOST_FLAGS, *extra, "-I", str(c_dir), *sources(c_dir), str(main), "-o", str(exe), "-lm"],
-                 f"C harness build of {c_dir}")
+        run_tool(
+            [cc, *HOST_FLAGS, *extra, "-I", str(c_dir), *sources(c_dir), str(main), "-o", str(exe), "-lm"],
+            f"C harness build of {c_dir}",
+        )
     return exe
 
 
-def run_harness(exe: Path, mode: str, windows: np.ndarray, out_shape: tuple[int, int],
-                env: dict[str, str] | None = None) -> np.ndarray:
+def run_harness(
+    exe: Path, mode: str, windows: np.ndarray, out_shape: tuple[int, int], env: dict[str, str] | None = None
+) -> np.ndarray:
     """Run ``windows`` [N, H, F] through the harness executable in ``mode`` (f32, s8, ring)."""
     with tempfile.TemporaryDirectory(prefix="flapinv-harness-") as tmp:
         src, dst = Path(tmp) / "in.bin", Path(tmp) / "out.bin"
         src.write_bytes(np.ascontiguousarray(windows, dtype=np.float32).tobytes())
-        proc = subprocess.run([str(exe), mode, str(src), str(dst), str(len(windows))], capture_output=True,
-                              text=True, env=env)
+        proc = subprocess.run(
+            [str(exe), mode, str(src), str(dst), str(len(windows))], capture_output=True, text=True, env=env
+        )
         if proc.returncode != 0:
             raise FlapinvError(f"C harness {mode} exited {proc.returncode}: {proc.stderr.strip()[:500]}")
         return np.frombuffer(dst.read_bytes(), dtype=np.float32).reshape(len(windows), *out_shape)
@@ -116,8 +123,11 @@ class CKernel:
     def infer(self, mode: str, windows: np.ndarray) -> np.ndarray:
         """Windows [N, H, F] → [N, T, O]."""
         w = np.ascontiguousarray(windows, dtype=np.float32)
-        return np.stack([self.infer_one(mode, w[i]) for i in range(len(w))]) if len(w) else \
-            np.zeros((0, *self.out_shape), np.float32)
+        return (
+            np.stack([self.infer_one(mode, w[i]) for i in range(len(w))])
+            if len(w)
+            else np.zeros((0, *self.out_shape), np.float32)
+        )
 
 
 def compile_arm(c_dir: Path, obj_dir: Path) -> dict[str, int]:

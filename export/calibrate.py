@@ -23,8 +23,9 @@ from flapinv.export.quantize import CALIBRATION_METHODS, PERCENTILE
 def _entropy_range(values: np.ndarray) -> tuple[float, float]:
     from onnxruntime.quantization.calibrate import HistogramCollector
 
-    collector = HistogramCollector(method="entropy", symmetric=False, num_bins=2048, num_quantized_bins=128,
-                                   percentile=PERCENTILE, scenario="same")
+    collector = HistogramCollector(
+        method="entropy", symmetric=False, num_bins=2048, num_quantized_bins=128, percentile=PERCENTILE, scenario="same"
+    )
     with contextlib.redirect_stdout(io.StringIO()):
         collector.collect({"t": [values.astype(np.float32).ravel()]})
         lo, hi = collector.compute_collection_result()["t"][:2]

@@ -47,8 +47,23 @@ def row_bytes(n_in: int) -> int:
     return (n_in + 3) & ~3
 
 
-HEADER_KEYS = ("H", "F", "T", "E", "HE", "D", "DE", "O", "NF", "P", "HAS_ASL", "ASL_GATE", "ASL_SKIP",
-               "PROJ_PER_BIN_W", "PROJ_PER_BIN_B")
+HEADER_KEYS = (
+    "H",
+    "F",
+    "T",
+    "E",
+    "HE",
+    "D",
+    "DE",
+    "O",
+    "NF",
+    "P",
+    "HAS_ASL",
+    "ASL_GATE",
+    "ASL_SKIP",
+    "PROJ_PER_BIN_W",
+    "PROJ_PER_BIN_B",
+)
 
 
 @dataclass(frozen=True)
@@ -86,8 +101,13 @@ class ModelDims:
 
     def layer_flags(self) -> dict[str, bool]:
         """Which optional ASL parts the kernel runs: ``asl``, ``gate``, ``skip``, per-bin weights/bias."""
-        return {"asl": self.asl, "gate": self.gate, "skip": self.skip, "per_bin_weights": self.per_bin_w,
-                "per_bin_bias": self.per_bin_b}
+        return {
+            "asl": self.asl,
+            "gate": self.gate,
+            "skip": self.skip,
+            "per_bin_weights": self.per_bin_w,
+            "per_bin_bias": self.per_bin_b,
+        }
 
     @classmethod
     def from_deployed(cls, model: Any, frontend_macs: int | None = None) -> ModelDims:
@@ -100,21 +120,37 @@ class ModelDims:
         fe = getattr(model, "frontend", None)
         if frontend_macs is None:
             frontend_macs = fir_macs(h, int(fe.taps), model.n_features) if fe is not None else 0
-        return cls(H=h, F=model.n_features, T=model.target_win, E=c.enc_embedding_size, HE=c.enc_hidden_size,
-                   D=c.dec_hidden_size, DE=c.dec_embedding_size, O=c.dec_output_size,
-                   NF=asl.n_bins if asl is not None else 0, P=asl.hidden_size if asl is not None else 0,
-                   asl=asl is not None, gate=bool(asl is not None and asl.config.gate),
-                   skip=bool(asl is not None and asl.config.skip),
-                   per_bin_w=bool(asl is not None and asl.config.per_freq_layer),
-                   per_bin_b=bool(asl is not None and (asl.config.per_freq_layer or asl.config.use_freqs)),
-                   frontend_macs=int(frontend_macs))
+        return cls(
+            H=h,
+            F=model.n_features,
+            T=model.target_win,
+            E=c.enc_embedding_size,
+            HE=c.enc_hidden_size,
+            D=c.dec_hidden_size,
+            DE=c.dec_embedding_size,
+            O=c.dec_output_size,
+            NF=asl.n_bins if asl is not None else 0,
+            P=asl.hidden_size if asl is not None else 0,
+            asl=asl is not None,
+            gate=bool(asl is not None and asl.config.gate),
+            skip=bool(asl is not None and asl.config.skip),
+            per_bin_w=bool(asl is not None and asl.config.per_freq_layer),
+            per_bin_b=bool(asl is not None and (asl.config.per_freq_layer or asl.config.use_freqs)),
+            frontend_macs=int(frontend_macs),
+        )
 
     @classmethod
     def from_int_model(cls, int_model: IntModel, frontend_macs: int = 0) -> ModelDims:
         f = int_model.flags
-        return cls(**int_model.dims, asl=bool(f["asl"]), gate=bool(f["gate"]), skip=bool(f["skip"]),
-                   per_bin_w=bool(f["per_bin_weights"]), per_bin_b=bool(f["per_bin_bias"]),
-                   frontend_macs=frontend_macs)
+        return cls(
+            **int_model.dims,
+            asl=bool(f["asl"]),
+            gate=bool(f["gate"]),
+            skip=bool(f["skip"]),
+            per_bin_w=bool(f["per_bin_weights"]),
+            per_bin_b=bool(f["per_bin_bias"]),
+            frontend_macs=frontend_macs,
+        )
 
     @classmethod
     def from_header(cls, path: Path) -> ModelDims:
@@ -130,9 +166,24 @@ class ModelDims:
             raise FlapinvError(f"{path}: model header defines no FLAPINV_{missing[0]}; {fix}")
         h, f = v["H"], v["F"]
         fe = fir_macs(h, v.get("TAPS", 1), f) if v.get("DECIMATE", 1) > 1 else 0
-        return cls(H=h, F=f, T=v["T"], E=v["E"], HE=v["HE"], D=v["D"], DE=v["DE"], O=v["O"], NF=v["NF"],
-                   P=v["P"], asl=bool(v["HAS_ASL"]), gate=bool(v["ASL_GATE"]), skip=bool(v["ASL_SKIP"]),
-                   per_bin_w=bool(v["PROJ_PER_BIN_W"]), per_bin_b=bool(v["PROJ_PER_BIN_B"]), frontend_macs=fe)
+        return cls(
+            H=h,
+            F=f,
+            T=v["T"],
+            E=v["E"],
+            HE=v["HE"],
+            D=v["D"],
+            DE=v["DE"],
+            O=v["O"],
+            NF=v["NF"],
+            P=v["P"],
+            asl=bool(v["HAS_ASL"]),
+            gate=bool(v["ASL_GATE"]),
+            skip=bool(v["ASL_SKIP"]),
+            per_bin_w=bool(v["PROJ_PER_BIN_W"]),
+            per_bin_b=bool(v["PROJ_PER_BIN_B"]),
+            frontend_macs=fe,
+        )
 
     @classmethod
     def from_config(cls, cfg: Any, n_features: int, fs: float, frontend_macs: int | None = None) -> ModelDims:
@@ -144,8 +195,14 @@ class ModelDims:
         from flapinv.models.registry import build_model
 
         raw = cfg if isinstance(cfg, dict) else asdict(cfg)
-        model = build_model(raw.get("model_name", "seq2seq"), raw.get("model_args", {}), n_features,
-                            int(raw["feature_win"]), int(raw.get("target_win", 1)), float(fs)).eval()
+        model = build_model(
+            raw.get("model_name", "seq2seq"),
+            raw.get("model_args", {}),
+            n_features,
+            int(raw["feature_win"]),
+            int(raw.get("target_win", 1)),
+            float(fs),
+        ).eval()
         ident = [np.zeros((2, n_features)), np.ones((2, n_features))]
         feats = Normalizer("zscore").fit(ident)
         targets = Normalizer("zscore").fit([np.zeros((2, 3)), np.ones((2, 3))])
@@ -174,15 +231,28 @@ def fc_layers(d: ModelDims) -> list[FcLayer]:
     keys_fast = h
     out = []
     if d.asl:
-        out += [FcLayer("dft", h, 2 * d.NF, d.F, d.F), FcLayer("gate", d.NF * d.P, d.NF, d.F, d.F),
-                FcLayer("idft", 2 * d.NF, h, d.F, d.F)]
-    out += [FcLayer("emb", d.F, d.E, h, h), FcLayer("enc_ih", d.E, 3 * d.HE, h, h),
-            FcLayer("enc_hh", d.HE, 3 * d.HE, h, h), FcLayer("res", d.F, d.HE, h, h),
-            FcLayer("h0", d.HE, d.D, 1, 1), FcLayer("y0", d.F, d.O, 1, 1),
-            FcLayer("key", d.HE, d.D, t * h, keys_fast), FcLayer("query", d.D, d.D, t, t),
-            FcLayer("demb", d.O, d.DE, t, t), FcLayer("dec_ih_e", d.DE, 3 * d.D, t, t),
-            FcLayer("dec_ih_c", d.HE, 3 * d.D, t, t), FcLayer("dec_hh", d.D, 3 * d.D, t, t),
-            FcLayer("out_h", d.D, d.O, t, t), FcLayer("out_c", d.HE, d.O, t, t), FcLayer("out_e", d.DE, d.O, t, t)]
+        out += [
+            FcLayer("dft", h, 2 * d.NF, d.F, d.F),
+            FcLayer("gate", d.NF * d.P, d.NF, d.F, d.F),
+            FcLayer("idft", 2 * d.NF, h, d.F, d.F),
+        ]
+    out += [
+        FcLayer("emb", d.F, d.E, h, h),
+        FcLayer("enc_ih", d.E, 3 * d.HE, h, h),
+        FcLayer("enc_hh", d.HE, 3 * d.HE, h, h),
+        FcLayer("res", d.F, d.HE, h, h),
+        FcLayer("h0", d.HE, d.D, 1, 1),
+        FcLayer("y0", d.F, d.O, 1, 1),
+        FcLayer("key", d.HE, d.D, t * h, keys_fast),
+        FcLayer("query", d.D, d.D, t, t),
+        FcLayer("demb", d.O, d.DE, t, t),
+        FcLayer("dec_ih_e", d.DE, 3 * d.D, t, t),
+        FcLayer("dec_ih_c", d.HE, 3 * d.D, t, t),
+        FcLayer("dec_hh", d.D, 3 * d.D, t, t),
+        FcLayer("out_h", d.D, d.O, t, t),
+        FcLayer("out_c", d.HE, d.O, t, t),
+        FcLayer("out_e", d.DE, d.O, t, t),
+    ]
     return out
 
 
@@ -195,9 +265,13 @@ def macs(d: ModelDims) -> dict[str, Any]:
     layers["attention_context"] = d.T * d.H * d.HE
     total_fast = sum(layers.values())
     total_ref = total_fast + (d.T - 1) * d.H * d.HE * d.D
-    out: dict[str, Any] = {"layers": layers, "frontend_fir": d.frontend_macs,
-                           "model": total_fast, "total_fast": total_fast + d.frontend_macs,
-                           "total_ref": total_ref + d.frontend_macs}
+    out: dict[str, Any] = {
+        "layers": layers,
+        "frontend_fir": d.frontend_macs,
+        "model": total_fast,
+        "total_fast": total_fast + d.frontend_macs,
+        "total_ref": total_ref + d.frontend_macs,
+    }
     return out
 
 
@@ -214,18 +288,54 @@ def const_bytes(d: ModelDims) -> dict[str, int]:
         bias += 4 * nbb * d.P
         rq += 10 * nb * d.P
     boundary = 4 * (2 * d.F + 2 * d.O)
-    return {"int8_weights": w8, "int32_biases": bias, "requant_mult_shift": rq, "lookup_tables": LUT_BYTES,
-            "float_boundary": boundary, "total": w8 + bias + rq + LUT_BYTES + boundary}
+    return {
+        "int8_weights": w8,
+        "int32_biases": bias,
+        "requant_mult_shift": rq,
+        "lookup_tables": LUT_BYTES,
+        "float_boundary": boundary,
+        "total": w8 + bias + rq + LUT_BYTES + boundary,
+    }
 
 
 def ram_bytes(d: ModelDims) -> dict[str, int]:
     """Static RAM of the int8 kernels' buffers (sum of their arrays), per path."""
     h, f, he, dd, nf, p = d.H, d.F, d.HE, d.D, d.NF, d.P
-    ref = (2 * h * f + 2 * h * he + 2 * he + 2 * dd + 2 * d.E + 2 * 12 * d.GMAX + 4 * d.TMAX + 4 * dd + 4 * dd
-           + 4 * h + 4 * he + 2 * he + 2 * d.O + 2 * d.DE)
+    ref = (
+        2 * h * f
+        + 2 * h * he
+        + 2 * he
+        + 2 * dd
+        + 2 * d.E
+        + 2 * 12 * d.GMAX
+        + 4 * d.TMAX
+        + 4 * dd
+        + 4 * dd
+        + 4 * h
+        + 4 * he
+        + 2 * he
+        + 2 * d.O
+        + 2 * d.DE
+    )
     xs_n = max(f, d.E, he, dd, d.DE, d.O, max(h, nf * p, 2 * nf) if d.asl else 1)
-    fast = (2 * h * f + 2 * h * he + 2 * he + 2 * dd + 2 * d.E + 2 * 12 * d.GMAX + 4 * d.TMAX + 4 * he + 4 * dd
-            + 4 * h + 2 * he + 2 * d.O + 4 * d.O + 2 * d.DE + 2 * row_bytes(xs_n) + (4 * h * dd if d.T > 1 else 4 * dd))
+    fast = (
+        2 * h * f
+        + 2 * h * he
+        + 2 * he
+        + 2 * dd
+        + 2 * d.E
+        + 2 * 12 * d.GMAX
+        + 4 * d.TMAX
+        + 4 * he
+        + 4 * dd
+        + 4 * h
+        + 2 * he
+        + 2 * d.O
+        + 4 * d.O
+        + 2 * d.DE
+        + 2 * row_bytes(xs_n)
+        + (4 * h * dd if d.T > 1 else 4 * dd)
+    )
     if d.asl:
         ref += 2 * h * f + 2 * h + 8 * nf + 2 * nf * p
         fast += 2 * h * f + 16 * nf + 2 * nf * p
@@ -233,6 +343,7 @@ def ram_bytes(d: ModelDims) -> dict[str, int]:
 
 
 # --- instruction model -------------------------------------------------------------------------
+
 
 def features(d: ModelDims, path: str) -> dict[str, float]:
     """Counted work items of one control tick for ``path`` (the regressors of the instruction model).
@@ -275,10 +386,24 @@ def features(d: ModelDims, path: str) -> dict[str, float]:
     return x
 
 
-_ELEMENTWISE = ("enc_units", "enc_emb", "dec_units", "att_scores", "att_context", "att_keys", "asl_proj_shared",
-                "asl_proj_per_bin", "asl_bins", "asl_samples", "inputs", "fixed")
-FEATURES = {"ref": ("fc_calls", "fc_rows", "fc_macs") + _ELEMENTWISE,
-            "fast": ("fc_calls", "fc_passes", "fc_pass_words", "fc_rest_rows", "fc_rest_words") + _ELEMENTWISE}
+_ELEMENTWISE = (
+    "enc_units",
+    "enc_emb",
+    "dec_units",
+    "att_scores",
+    "att_context",
+    "att_keys",
+    "asl_proj_shared",
+    "asl_proj_per_bin",
+    "asl_bins",
+    "asl_samples",
+    "inputs",
+    "fixed",
+)
+FEATURES = {
+    "ref": ("fc_calls", "fc_rows", "fc_macs") + _ELEMENTWISE,
+    "fast": ("fc_calls", "fc_passes", "fc_pass_words", "fc_rest_rows", "fc_rest_words") + _ELEMENTWISE,
+}
 
 # Instructions per work item, per (path, target). Obtained once with
 # `python -m flapinv.export.cost_model fit --work DIR` (fit(): non-negative least squares on the
@@ -288,30 +413,84 @@ FEATURES = {"ref": ("fc_calls", "fc_rows", "fc_macs") + _ELEMENTWISE,
 # do: the integer work does not depend on their values. Refit after changing the kernels.
 COEFFICIENTS: dict[tuple[str, str], dict[str, float]] = {
     ("ref", "cortex-m4"): {
-        "fc_calls": 6.182, "fc_rows": 0, "fc_macs": 5.036, "enc_units": 406.5, "enc_emb": 42.17, "dec_units": 557,
-        "att_scores": 68.35, "att_context": 0.3342, "att_keys": 332.9, "asl_proj_shared": 83.74,
-        "asl_proj_per_bin": 84.12, "asl_bins": 485.4, "asl_samples": 48.42, "inputs": 70.86, "fixed": 0
+        "fc_calls": 6.182,
+        "fc_rows": 0,
+        "fc_macs": 5.036,
+        "enc_units": 406.5,
+        "enc_emb": 42.17,
+        "dec_units": 557,
+        "att_scores": 68.35,
+        "att_context": 0.3342,
+        "att_keys": 332.9,
+        "asl_proj_shared": 83.74,
+        "asl_proj_per_bin": 84.12,
+        "asl_bins": 485.4,
+        "asl_samples": 48.42,
+        "inputs": 70.86,
+        "fixed": 0,
     },
     ("fast", "cortex-m4"): {
-        "fc_calls": 72.67, "fc_passes": 42.45, "fc_pass_words": 16.99, "fc_rest_rows": 0, "fc_rest_words": 12.05,
-        "enc_units": 91.94, "enc_emb": 2.997, "dec_units": 57.12, "att_scores": 22.52, "att_context": 7.408,
-        "att_keys": 21.83, "asl_proj_shared": 33.39, "asl_proj_per_bin": 51.48, "asl_bins": 83.98,
-        "asl_samples": 17.08, "inputs": 47.18, "fixed": 3296
+        "fc_calls": 72.67,
+        "fc_passes": 42.45,
+        "fc_pass_words": 16.99,
+        "fc_rest_rows": 0,
+        "fc_rest_words": 12.05,
+        "enc_units": 91.94,
+        "enc_emb": 2.997,
+        "dec_units": 57.12,
+        "att_scores": 22.52,
+        "att_context": 7.408,
+        "att_keys": 21.83,
+        "asl_proj_shared": 33.39,
+        "asl_proj_per_bin": 51.48,
+        "asl_bins": 83.98,
+        "asl_samples": 17.08,
+        "inputs": 47.18,
+        "fixed": 3296,
     },
     ("ref", "cortex-m7"): {
-        "fc_calls": 25.46, "fc_rows": 0, "fc_macs": 5.059, "enc_units": 384, "enc_emb": 36, "dec_units": 487.9,
-        "att_scores": 65.16, "att_context": 0, "att_keys": 335.7, "asl_proj_shared": 80.56, "asl_proj_per_bin": 82.39,
-        "asl_bins": 439.6, "asl_samples": 35.7, "inputs": 46.97, "fixed": 0
+        "fc_calls": 25.46,
+        "fc_rows": 0,
+        "fc_macs": 5.059,
+        "enc_units": 384,
+        "enc_emb": 36,
+        "dec_units": 487.9,
+        "att_scores": 65.16,
+        "att_context": 0,
+        "att_keys": 335.7,
+        "asl_proj_shared": 80.56,
+        "asl_proj_per_bin": 82.39,
+        "asl_bins": 439.6,
+        "asl_samples": 35.7,
+        "inputs": 46.97,
+        "fixed": 0,
     },
     ("fast", "cortex-m7"): {
-        "fc_calls": 77.62, "fc_passes": 30.73, "fc_pass_words": 17.15, "fc_rest_rows": 0, "fc_rest_words": 11.26,
-        "enc_units": 116.9, "enc_emb": 10.85, "dec_units": 135.1, "att_scores": 25.26, "att_context": 6.349,
-        "att_keys": 3.669, "asl_proj_shared": 33.65, "asl_proj_per_bin": 52.73, "asl_bins": 63.26,
-        "asl_samples": 32.06, "inputs": 43.02, "fixed": 3107
+        "fc_calls": 77.62,
+        "fc_passes": 30.73,
+        "fc_pass_words": 17.15,
+        "fc_rest_rows": 0,
+        "fc_rest_words": 11.26,
+        "enc_units": 116.9,
+        "enc_emb": 10.85,
+        "dec_units": 135.1,
+        "att_scores": 25.26,
+        "att_context": 6.349,
+        "att_keys": 3.669,
+        "asl_proj_shared": 33.65,
+        "asl_proj_per_bin": 52.73,
+        "asl_bins": 63.26,
+        "asl_samples": 32.06,
+        "inputs": 43.02,
+        "fixed": 3107,
     },
 }
-FIT_ERROR: dict[tuple[str, str], float] = {("ref", "cortex-m4"): 0.0144, ("fast", "cortex-m4"): 0.0181,
-                                            ("ref", "cortex-m7"): 0.0145, ("fast", "cortex-m7"): 0.021}
+FIT_ERROR: dict[tuple[str, str], float] = {
+    ("ref", "cortex-m4"): 0.0144,
+    ("fast", "cortex-m4"): 0.0181,
+    ("ref", "cortex-m7"): 0.0145,
+    ("fast", "cortex-m7"): 0.021,
+}
 # Instructions per front-end FIR MAC: not fitted (the streaming front end is timed apart from the
 # inference by the firmware); a float multiply-add with two loads, about 4 instructions.
 FRONTEND_INSN_PER_MAC = 4.0
@@ -337,8 +516,13 @@ def estimate(d: ModelDims, budgets: dict[str, Any] | None = None) -> dict[str, A
 
         budgets = load_budgets()
     m = macs(d)
-    out: dict[str, Any] = {"dims": asdict(d), "macs": m, "const_bytes": const_bytes(d), "ram_bytes": ram_bytes(d),
-                           "targets": {}}
+    out: dict[str, Any] = {
+        "dims": asdict(d),
+        "macs": m,
+        "const_bytes": const_bytes(d),
+        "ram_bytes": ram_bytes(d),
+        "targets": {},
+    }
     for target in TARGETS:
         b = budgets["targets"][target]
         for path in PATHS:
@@ -346,16 +530,26 @@ def estimate(d: ModelDims, budgets: dict[str, Any] | None = None) -> dict[str, A
                 continue
             insn = predict_instructions(d, path, target)
             out["targets"].setdefault(target, {})[path] = {
-                "instructions": insn, "instructions_per_mac": insn / max(m[f"total_{path}"] - d.frontend_macs, 1),
-                "ms": 1e3 * insn * b["cpi"] / b["clock_hz"]}
+                "instructions": insn,
+                "instructions_per_mac": insn / max(m[f"total_{path}"] - d.frontend_macs, 1),
+                "ms": 1e3 * insn * b["cpi"] / b["clock_hz"],
+            }
     return out
 
 
 # --- measuring and fitting ---------------------------------------------------------------------
 
-def build_untrained_export(out_dir: Path, model_args: dict[str, Any], feature_win: int, n_features: int = 4,
-                           target_win: int = 1, fs: float = 1000.0, seed: int = 0,
-                           n_windows: int = 8) -> tuple[Any, Any, np.ndarray]:
+
+def build_untrained_export(
+    out_dir: Path,
+    model_args: dict[str, Any],
+    feature_win: int,
+    n_features: int = 4,
+    target_win: int = 1,
+    fs: float = 1000.0,
+    seed: int = 0,
+    n_windows: int = 8,
+) -> tuple[Any, Any, np.ndarray]:
     """An untrained Seq2Seq exported to ``out_dir/c`` (int8 and fp32 C), for instruction counts.
 
     The integer work of the kernels does not depend on the weights' values, so an untrained
@@ -378,8 +572,9 @@ def build_untrained_export(out_dir: Path, model_args: dict[str, Any], feature_wi
     t = np.arange(feature_win)[None, :, None] / fs
     n = max(n_windows, 16)
     phase = rng.uniform(0, 2 * np.pi, (n, 1, n_features))
-    windows = (3.0 + 2.0 * np.sin(2 * np.pi * 0.1 * fs * t + phase)
-               + 0.5 * rng.normal(size=(n, feature_win, n_features))).astype(np.float32)
+    windows = (
+        3.0 + 2.0 * np.sin(2 * np.pi * 0.1 * fs * t + phase) + 0.5 * rng.normal(size=(n, feature_win, n_features))
+    ).astype(np.float32)
     int_model = build_int_model(deployed, capture_taps(deployed, windows[:16]), "minmax")
     c_emitter.emit_c(Path(out_dir) / "c", deployed, {"reverse_input": True}, int_model)
     return deployed, int_model, windows[:n_windows]
@@ -403,15 +598,22 @@ def fit_configs(n: int = 40, seed: int = 1) -> list[tuple[dict[str, Any], int, f
     out = []
     for i in range(n):
         he, d = (int(v) for v in rng.choice([4, 6, 8, 12, 16, 20, 24, 32, 40, 48, 64], 2))
-        args: dict[str, Any] = {"enc_embedding_size": int(rng.integers(3, 17)), "enc_hidden_size": he,
-                                "dec_embedding_size": int(rng.integers(3, 17)), "dec_hidden_size": d}
+        args: dict[str, Any] = {
+            "enc_embedding_size": int(rng.integers(3, 17)),
+            "enc_hidden_size": he,
+            "dec_embedding_size": int(rng.integers(3, 17)),
+            "dec_hidden_size": d,
+        }
         win = int(rng.integers(12, 101))
         fs = float(rng.choice([500.0, 1000.0, 5000.0]))
         if i % 4 == 3:
             args["use_asl"] = False
         else:
-            asl = {"freq_threshold": float(rng.uniform(0.03, 0.5)) * fs, "gate": bool(rng.random() > 0.2),
-                   "skip": bool(rng.random() > 0.2)}
+            asl = {
+                "freq_threshold": float(rng.uniform(0.03, 0.5)) * fs,
+                "gate": bool(rng.random() > 0.2),
+                "skip": bool(rng.random() > 0.2),
+            }
             if i % 8 == 2:
                 asl["per_freq_layer"] = True
             args["asl"] = asl
@@ -451,8 +653,11 @@ def _fit_main(work: Path) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, rows in samples.items():
         coef, err = fit(rows, key[0])
-        out[f"{key[0]}/{key[1]}"] = {"coefficients": coef, "max_rel_error": err,
-                                     "samples": [dict(asdict(d), instructions=v) for d, v in rows]}
+        out[f"{key[0]}/{key[1]}"] = {
+            "coefficients": coef,
+            "max_rel_error": err,
+            "samples": [dict(asdict(d), instructions=v) for d, v in rows],
+        }
     return out
 
 
@@ -465,8 +670,11 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--preset", default=None)
     e.add_argument("--features", type=int, default=4, help="force channels of the dataset (default 4)")
     e.add_argument("--fs", type=float, required=True, help="sampling rate of the dataset [Hz]")
-    ms = sub.add_parser("measure", help="export an untrained model of a config and count its instructions on "
-                                        "QEMU, both int8 kernels, against the prediction")
+    ms = sub.add_parser(
+        "measure",
+        help="export an untrained model of a config and count its instructions on "
+        "QEMU, both int8 kernels, against the prediction",
+    )
     ms.add_argument("config", type=Path)
     ms.add_argument("--preset", default=None)
     ms.add_argument("--features", type=int, default=4, help="force channels of the dataset (default 4)")
@@ -484,15 +692,18 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "estimate":
             print(json.dumps(estimate(dims), indent=1))
             return 0
-        _, int_model, windows = build_untrained_export(args.work, cfg.model_args, cfg.feature_win, args.features,
-                                                cfg.target_win, args.fs, n_windows=1)
+        _, int_model, windows = build_untrained_export(
+            args.work, cfg.model_args, cfg.feature_win, args.features, cfg.target_win, args.fs, n_windows=1
+        )
         total = macs(dims)
         for target in args.target or TARGETS:
             for path in PATHS:
                 insn = int(measure(args.work, windows, target, path, args.work / "fw").max())
                 per_mac = insn / (total[f"total_{path}"] - dims.frontend_macs)
-                print(f"{target} {path}: {insn:,} instructions ({per_mac:.2f} per MAC), "
-                      f"cost model {predict_instructions(dims, path, target):,}")
+                print(
+                    f"{target} {path}: {insn:,} instructions ({per_mac:.2f} per MAC), "
+                    f"cost model {predict_instructions(dims, path, target):,}"
+                )
     else:
         print(json.dumps(_fit_main(args.work), indent=1))
     return 0

@@ -77,8 +77,10 @@ def check_deployable(model: nn.Module) -> Seq2Seq:
         if c.complexify:
             raise FlapinvError("model_args.asl.complexify = true has no export path; retrain with complexify = false")
         if c.phase_encoding != "sincos":
-            raise FlapinvError(f"model_args.asl.phase_encoding = {c.phase_encoding!r} needs atan2, which ONNX "
-                               "lacks; retrain with phase_encoding = \"sincos\"")
+            raise FlapinvError(
+                f"model_args.asl.phase_encoding = {c.phase_encoding!r} needs atan2, which ONNX "
+                'lacks; retrain with phase_encoding = "sincos"'
+            )
     return model
 
 
@@ -133,8 +135,15 @@ class PlainASL(nn.Module):
         if self.config.skip:
             out = out + x
         if taps is not None:
-            taps.update(asl_spectrum=torch.cat([re, im], dim=-1), asl_mag=mag, asl_hidden=hidden,
-                        asl_logits=logits, asl_weights=weights, asl_y=y, asl_out=out)
+            taps.update(
+                asl_spectrum=torch.cat([re, im], dim=-1),
+                asl_mag=mag,
+                asl_hidden=hidden,
+                asl_logits=logits,
+                asl_weights=weights,
+                asl_y=y,
+                asl_out=out,
+            )
         return out
 
 
@@ -166,8 +175,10 @@ class DeployedSeq2Seq(nn.Module):
         self.frontend = copy.deepcopy(frontend) if frontend is not None else None
         for role, norm in (("features", features), ("targets", targets)):
             if norm.per_event or norm.shift is None or norm.scale is None:
-                raise FlapinvError(f"normalizers.json {role}: per-event normalization cannot be folded into "
-                                   "a deployed model; retrain with a global normalizer")
+                raise FlapinvError(
+                    f"normalizers.json {role}: per-event normalization cannot be folded into "
+                    "a deployed model; retrain with a global normalizer"
+                )
         model = copy.deepcopy(seq2seq).eval()
         c = model.config
         self.config = c
@@ -241,9 +252,18 @@ class DeployedSeq2Seq(nn.Module):
             embeds.append(e)
         out = torch.stack(outputs, dim=1)
         if taps is not None:
-            taps.update(input_norm=xn, model_input=x, enc_embedding=emb, gru_out=gru_out, enc_out=enc_out,
-                        dec_h0=h_dec0, y0=y0, dec_y=out,
-                        dec_context=torch.stack(contexts, dim=1), dec_embed=torch.stack(embeds, dim=1))
+            taps.update(
+                input_norm=xn,
+                model_input=x,
+                enc_embedding=emb,
+                gru_out=gru_out,
+                enc_out=enc_out,
+                dec_h0=h_dec0,
+                y0=y0,
+                dec_y=out,
+                dec_context=torch.stack(contexts, dim=1),
+                dec_embed=torch.stack(embeds, dim=1),
+            )
         return out * self.out_scale + self.out_shift
 
 
@@ -253,8 +273,9 @@ def deploy(model: torch.nn.Module, features: Normalizer, targets: Normalizer) ->
     return DeployedSeq2Seq(model, features, targets).eval()
 
 
-def reference_predict(model: torch.nn.Module, features: Normalizer, targets: Normalizer,
-                      windows: np.ndarray, batch_size: int = 256) -> np.ndarray:
+def reference_predict(
+    model: torch.nn.Module, features: Normalizer, targets: Normalizer, windows: np.ndarray, batch_size: int = 256
+) -> np.ndarray:
     """The *training* model on raw windows [N, H, F] → radians [N, T, 3] (the parity reference).
 
     Normalizes in float64 exactly as training/evaluation does.
@@ -262,7 +283,7 @@ def reference_predict(model: torch.nn.Module, features: Normalizer, targets: Nor
     outs = []
     with torch.inference_mode():
         for s in range(0, len(windows), batch_size):
-            xn = features.transform(windows[s:s + batch_size]).astype(np.float32)
+            xn = features.transform(windows[s : s + batch_size]).astype(np.float32)
             out = model(torch.from_numpy(xn)).numpy()
             outs.append(targets.inverse_transform(out.reshape(-1, out.shape[-1])).reshape(out.shape))
     return np.concatenate(outs).astype(np.float32)
@@ -273,7 +294,7 @@ def run_deployed(model: DeployedSeq2Seq, windows: np.ndarray, batch_size: int = 
     outs = []
     with torch.inference_mode():
         for s in range(0, len(windows), batch_size):
-            outs.append(model(torch.from_numpy(np.ascontiguousarray(windows[s:s + batch_size]))).numpy())
+            outs.append(model(torch.from_numpy(np.ascontiguousarray(windows[s : s + batch_size]))).numpy())
     return np.concatenate(outs)
 
 
@@ -283,7 +304,7 @@ def capture_taps(model: DeployedSeq2Seq, windows: np.ndarray, batch_size: int = 
     with torch.inference_mode():
         for s in range(0, len(windows), batch_size):
             taps: Taps = {}
-            model(torch.from_numpy(np.ascontiguousarray(windows[s:s + batch_size])), taps)
+            model(torch.from_numpy(np.ascontiguousarray(windows[s : s + batch_size])), taps)
             for k, v in taps.items():
                 parts.setdefault(k, []).append(v.numpy())
     return {k: np.concatenate(v) for k, v in parts.items()}
@@ -294,12 +315,18 @@ def describe(model: DeployedSeq2Seq) -> dict[str, Any]:
     c = model.config
     fe = model.frontend
     return {
-        "feature_win": model.feature_win, "target_win": model.target_win, "n_features": model.n_features,
-        "model_win": model.model_win, "decimate": fe.factor if fe is not None else 1,
+        "feature_win": model.feature_win,
+        "target_win": model.target_win,
+        "n_features": model.n_features,
+        "model_win": model.model_win,
+        "decimate": fe.factor if fe is not None else 1,
         "decimate_taps": fe.taps if fe is not None else 1,
         "asl_bins": model.asl.n_bins if model.asl is not None else 0,
-        "enc_hidden_size": c.enc_hidden_size, "enc_embedding_size": c.enc_embedding_size,
-        "dec_hidden_size": c.dec_hidden_size, "dec_embedding_size": c.dec_embedding_size,
-        "enc_num_layers": c.enc_num_layers, "enc_bidirectional": c.enc_bidirectional,
+        "enc_hidden_size": c.enc_hidden_size,
+        "enc_embedding_size": c.enc_embedding_size,
+        "dec_hidden_size": c.dec_hidden_size,
+        "dec_embedding_size": c.dec_embedding_size,
+        "enc_num_layers": c.enc_num_layers,
+        "enc_bidirectional": c.enc_bidirectional,
         "attention_heads": c.attention_heads,
     }

@@ -33,8 +33,10 @@ def rq_scale(acc: np.ndarray, s: QScale) -> np.ndarray:
 
 def matmul_exact(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Exact integer product of integer-valued arrays (|sums| < 2^53) via float64."""
-    out = torch.matmul(torch.from_numpy(np.ascontiguousarray(a, dtype=np.float64)),
-                       torch.from_numpy(np.ascontiguousarray(b, dtype=np.float64)))
+    out = torch.matmul(
+        torch.from_numpy(np.ascontiguousarray(a, dtype=np.float64)),
+        torch.from_numpy(np.ascontiguousarray(b, dtype=np.float64)),
+    )
     return out.numpy().astype(I64)
 
 
@@ -102,8 +104,8 @@ def gru_gates(im: IntModel, gx: np.ndarray, gh: np.ndarray, h: np.ndarray) -> np
     n_h = h.shape[-1]
     sig, tanh = im.tables["sigmoid"], im.tables["tanh"]
     r = lut(sig, sat(gx[..., :n_h] + gh[..., :n_h], -32768, 32767))
-    z = lut(sig, sat(gx[..., n_h:2 * n_h] + gh[..., n_h:2 * n_h], -32768, 32767))
-    n = lut(tanh, sat(gx[..., 2 * n_h:] + mulq15(r, sat(gh[..., 2 * n_h:], -32768, 32767)), -32768, 32767))
+    z = lut(sig, sat(gx[..., n_h : 2 * n_h] + gh[..., n_h : 2 * n_h], -32768, 32767))
+    n = lut(tanh, sat(gx[..., 2 * n_h :] + mulq15(r, sat(gh[..., 2 * n_h :], -32768, 32767)), -32768, 32767))
     return sat(n + mulq15(z, h - n), -32767, 32767)
 
 
@@ -152,7 +154,7 @@ def run_int8(im: IntModel, windows: np.ndarray, chunk: int = 256) -> np.ndarray:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        outs = [_run_chunk(im, windows[s:s + chunk]) for s in range(0, len(windows), chunk)]
+        outs = [_run_chunk(im, windows[s : s + chunk]) for s in range(0, len(windows), chunk)]
     finally:
         torch.set_num_threads(threads)
     return np.concatenate(outs)

@@ -35,9 +35,9 @@ from flapinv.export import calibrate as cal
 from flapinv.export.cost_model import ModelDims
 from flapinv.export.deploy_model import DeployedSeq2Seq, dft_bases
 
-Q12 = 2.0 ** -12
-Q15 = 2.0 ** -15
-Q20 = 2.0 ** -20
+Q12 = 2.0**-12
+Q15 = 2.0**-15
+Q20 = 2.0**-20
 RQ_LIMIT = 1 << 28
 ACC_LIMIT = (1 << 31) - 1
 LUT_SHIFT = 5
@@ -50,7 +50,7 @@ def quantize_multiplier(real: float) -> tuple[int, int]:
     """``real`` ≈ m·2^−s with m ∈ [2^30, 2^31), s ∈ [1, 62]; tiny multipliers become (0, 1)."""
     if not math.isfinite(real) or real < 0:
         raise FlapinvError(f"int8 export: requantization multiplier {real!r} is not a finite positive number")
-    if real < 2.0 ** -32:
+    if real < 2.0**-32:
         return 0, 1
     frac, exp = math.frexp(real)
     m = int(round(frac * (1 << 31)))
@@ -59,8 +59,10 @@ def quantize_multiplier(real: float) -> tuple[int, int]:
         m //= 2
         s -= 1
     if s < 1:
-        raise FlapinvError(f"int8 export: requantization multiplier {real:.3g} ≥ 2^30; the calibrated ranges "
-                           "are degenerate (calibrate on more windows)")
+        raise FlapinvError(
+            f"int8 export: requantization multiplier {real:.3g} ≥ 2^30; the calibrated ranges "
+            "are degenerate (calibrate on more windows)"
+        )
     return m, min(s, 62)
 
 
@@ -104,8 +106,10 @@ def _row_scales(w: np.ndarray) -> np.ndarray:
 def _check_bound(name: str, w8: np.ndarray, bias: np.ndarray, in_max: int) -> None:
     bound = np.abs(w8.astype(np.int64)).sum(axis=-1) * in_max + np.abs(bias.astype(np.int64))
     if bound.max() > ACC_LIMIT:
-        raise FlapinvError(f"int8 export: the int32 accumulator of {name} could overflow (bound "
-                           f"{int(bound.max())}); this layer is too wide for the int8 kernel")
+        raise FlapinvError(
+            f"int8 export: the int32 accumulator of {name} could overflow (bound "
+            f"{int(bound.max())}); this layer is too wide for the int8 kernel"
+        )
 
 
 def headroom(r: float, layers: list[tuple[np.ndarray, np.ndarray | None]]) -> int:
@@ -123,8 +127,9 @@ def headroom(r: float, layers: list[tuple[np.ndarray, np.ndarray | None]]) -> in
     return q
 
 
-def quant_fc(name: str, w: np.ndarray, b: np.ndarray | None, in_scale: float, out_scale: float,
-             in_max: int = MAX_ABS["s16"]) -> QFC:
+def quant_fc(
+    name: str, w: np.ndarray, b: np.ndarray | None, in_scale: float, out_scale: float, in_max: int = MAX_ABS["s16"]
+) -> QFC:
     """Quantize float ``w`` [out, in] (+ ``b``) for int16 inputs of ``in_scale`` (symmetric, |x| ≤
     ``in_max``) to ``out_scale``."""
     w = np.asarray(w, dtype=np.float64)
@@ -135,8 +140,13 @@ def quant_fc(name: str, w: np.ndarray, b: np.ndarray | None, in_scale: float, ou
     bias = bias.astype(np.int64)
     _check_bound(name, w8, bias, in_max)
     ms = [quantize_multiplier(float(a / out_scale)) for a in acc_scale]
-    return QFC(name, w8, bias.astype(np.int32), np.array([m for m, _ in ms], dtype=np.int32),
-               np.array([s for _, s in ms], dtype=np.int32))
+    return QFC(
+        name,
+        w8,
+        bias.astype(np.int32),
+        np.array([m for m, _ in ms], dtype=np.int32),
+        np.array([s for _, s in ms], dtype=np.int32),
+    )
 
 
 @dataclass
@@ -203,9 +213,14 @@ class IntModel:
             rq += pr["mult_mag"][:nb].nbytes + pr["mult_cs"][:nb].nbytes + 2 * pr["shift_mag"][:nb].size
         tables = sum(t.nbytes for t in self.tables.values())
         boundary = 4 * (self.in_mul.size + self.in_add.size + self.out_mul.size + self.out_add.size)
-        return {"int8_weights": int(w8), "int32_biases": int(bias), "requant_mult_shift": int(rq),
-                "lookup_tables": int(tables), "float_boundary": int(boundary),
-                "total": int(w8 + bias + rq + tables + boundary)}
+        return {
+            "int8_weights": int(w8),
+            "int32_biases": int(bias),
+            "requant_mult_shift": int(rq),
+            "lookup_tables": int(tables),
+            "float_boundary": int(boundary),
+            "total": int(w8 + bias + rq + tables + boundary),
+        }
 
 
 def c_unsupported(model: DeployedSeq2Seq) -> list[str]:
@@ -247,16 +262,20 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
     if bad:
         raise FlapinvError(f"C export: {', '.join(bad)} is not supported by the C kernel; retrain without it")
     if model.model_win >= 2048:
-        raise FlapinvError(f"C export: a model window of {model.model_win} steps (feature_win after decimation) ≥ 2048 "
-                           "overflows the int8 softmax sum; "
-                           "use a shorter window")
+        raise FlapinvError(
+            f"C export: a model window of {model.model_win} steps (feature_win after decimation) ≥ 2048 "
+            "overflows the int8 softmax sum; "
+            "use a shorter window"
+        )
     c = model.config
     hid_e, hid_d = c.enc_hidden_size, c.dec_hidden_size
     shape = ModelDims.from_deployed(model)
     dims, flags = shape.sizes(), shape.layer_flags()
     first: list[tuple[np.ndarray, np.ndarray | None]] = (  # the layers that read the input window
-        [(dft_bases(model.model_win, model.asl.n_bins)[0].T, None)] if model.asl is not None else
-        [(_np(lin.weight), _np(lin.bias)) for lin in (model.enc_embedding, model.enc_residual, model.dec_init)])
+        [(dft_bases(model.model_win, model.asl.n_bins)[0].T, None)]
+        if model.asl is not None
+        else [(_np(lin.weight), _np(lin.bias)) for lin in (model.enc_embedding, model.enc_residual, model.dec_init)]
+    )
     r_x = _range(taps, "input_norm", method)
     limits = {"x": headroom(r_x, first)}
     act: dict[str, float] = {"x": r_x / limits["x"] if r_x > 0 else 1.0}
@@ -286,14 +305,14 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
     sa = act[a_name]
     act["emb"] = se = _act(taps, "enc_embedding", method)
     la = limits.get(a_name, MAX_ABS["s16"])
-    fc["emb"] = quant_fc("encoder embedding", _np(model.enc_embedding.weight), _np(model.enc_embedding.bias), sa, se,
-                         la)
+    fc["emb"] = quant_fc(
+        "encoder embedding", _np(model.enc_embedding.weight), _np(model.enc_embedding.bias), sa, se, la
+    )
     gru = model.encoder
     fc["enc_ih"] = quant_fc("encoder GRU input", _np(gru.weight_ih_l0), _np(gru.bias_ih_l0), se, Q12)
     fc["enc_hh"] = quant_fc("encoder GRU recurrent", _np(gru.weight_hh_l0), _np(gru.bias_hh_l0), Q15, Q12)
     act["enc"] = so = _act(taps, "enc_out", method)
-    fc["res"] = quant_fc("encoder residual", _np(model.enc_residual.weight), _np(model.enc_residual.bias), sa, so,
-                         la)
+    fc["res"] = quant_fc("encoder residual", _np(model.enc_residual.weight), _np(model.enc_residual.bias), sa, so, la)
     scales["enc_h"] = QScale.of(Q15 / so)
     fc["h0"] = quant_fc("decoder init state", _np(model.enc_to_dec.weight), _np(model.enc_to_dec.bias), Q15, Q12)
     att = model.attention
@@ -303,16 +322,17 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
     sv = float(np.abs(v).max()) / 127.0 or 1.0
     v8 = np.clip(np.round(v / sv), -127, 127).astype(np.int8)
     if 2 * int(np.abs(v8.astype(np.int64)).sum()) * MAX_ABS["s16"] > ACC_LIMIT:
-        raise FlapinvError("int8 export: attention score differences could overflow int32; dec_hidden_size "
-                           "is too large for the int8 kernel")
+        raise FlapinvError(
+            "int8 export: attention score differences could overflow int32; dec_hidden_size "
+            "is too large for the int8 kernel"
+        )
     scales["softmax"] = QScale.of(sv * Q15 / Q12)
     act["ctx"] = sc = _act(taps, "dec_context", method)
     scales["ctx"] = QScale.of(so * Q15 / sc)
     act["y"] = sy = cal.int16_scale(np.concatenate([taps["y0"].ravel(), taps["dec_y"].ravel()]))
     fc["y0"] = quant_fc("decoder init output", _np(model.dec_init.weight), _np(model.dec_init.bias), sa, sy, la)
     act["demb"] = sde = _act(taps, "dec_embed", method)
-    fc["demb"] = quant_fc("decoder embedding", _np(model.dec_embedding.weight), _np(model.dec_embedding.bias),
-                          sy, sde)
+    fc["demb"] = quant_fc("decoder embedding", _np(model.dec_embedding.weight), _np(model.dec_embedding.bias), sy, sde)
     cell = model.decoder
     wih, de = _np(cell.weight_ih), dims["DE"]
     fc["dec_ih_e"] = quant_fc("decoder GRU input (embedding)", wih[:, :de], _np(cell.bias_ih), sde, Q12)
@@ -320,8 +340,8 @@ def build_int_model(model: DeployedSeq2Seq, taps: dict[str, np.ndarray], method:
     fc["dec_hh"] = quant_fc("decoder GRU recurrent", _np(cell.weight_hh), _np(cell.bias_hh), Q15, Q12)
     wo = _np(model.dec_output.weight)
     fc["out_h"] = quant_fc("decoder output (state)", wo[:, :hid_d], _np(model.dec_output.bias), Q15, sy)
-    fc["out_c"] = quant_fc("decoder output (context)", wo[:, hid_d:hid_d + hid_e], None, sc, sy)
-    fc["out_e"] = quant_fc("decoder output (embedding)", wo[:, hid_d + hid_e:], None, sde, sy)
+    fc["out_c"] = quant_fc("decoder output (context)", wo[:, hid_d : hid_d + hid_e], None, sc, sy)
+    fc["out_e"] = quant_fc("decoder output (embedding)", wo[:, hid_d + hid_e :], None, sde, sy)
     out_mul = (model.out_scale.double().numpy() * sy).astype(np.float32)
     out_add = model.out_shift.double().numpy().astype(np.float32)
     tables = {"sigmoid": sigmoid_table(), "tanh": tanh_table(), "exp": exp_table()}
@@ -354,8 +374,9 @@ def _quant_projection(asl: Any, s_spec: float, sp: float, nf: int, hid: int) -> 
     wcs8 = np.clip(np.round(wcs / scs[..., None]), -127, 127).astype(np.int8)
     bias = np.round(b / sp).astype(np.int64)
     if np.abs(bias).max() >= RQ_LIMIT:
-        raise FlapinvError("int8 export: the ASL projection bias is out of range for its calibrated scale; "
-                           "calibrate on more windows")
+        raise FlapinvError(
+            "int8 export: the ASL projection bias is out of range for its calibrated scale; calibrate on more windows"
+        )
     zero = np.zeros(bias.shape, np.int64)
     _check_bound("ASL projection |X|", wm8[..., None], zero, MAX_ABS["mag"])
     _check_bound("ASL projection cos/sin", wcs8, zero, MAX_ABS["s16"])
@@ -363,7 +384,9 @@ def _quant_projection(asl: Any, s_spec: float, sp: float, nf: int, hid: int) -> 
     mc = [quantize_multiplier(float(x)) for x in (scs * Q15 / sp).ravel()]
     shape = (nf, hid)
     return {
-        "w_mag": wm8, "w_cs": wcs8, "bias": bias.astype(np.int32),
+        "w_mag": wm8,
+        "w_cs": wcs8,
+        "bias": bias.astype(np.int32),
         "mult_mag": np.array([m for m, _ in mm], np.int32).reshape(shape),
         "shift_mag": np.array([s for _, s in mm], np.int32).reshape(shape),
         "mult_cs": np.array([m for m, _ in mc], np.int32).reshape(shape),

@@ -74,14 +74,24 @@ def export_fp32(model: DeployedSeq2Seq, metadata: dict[str, str]) -> onnx.ModelP
     """The deployment form as an ONNX model with input ``forces`` [1, H, F] and output ``kinematics``."""
     example = torch.zeros(1, model.feature_win, model.n_features)
     with _quiet():
-        program = torch.onnx.export(model, (example,), dynamo=True, opset_version=OPSET, verbose=False,
-                                    optimize=True, input_names=[INPUT_NAME], output_names=[OUTPUT_NAME],
-                                    external_data=False)
+        program = torch.onnx.export(
+            model,
+            (example,),
+            dynamo=True,
+            opset_version=OPSET,
+            verbose=False,
+            optimize=True,
+            input_names=[INPUT_NAME],
+            output_names=[OUTPUT_NAME],
+            external_data=False,
+        )
     if program is None:
         raise FlapinvError("ONNX export returned no program (torch.onnx.export with dynamo=True); please report")
     proto = program.model_proto
-    doc = ("flapinv Seq2Seq(+ASL) deployment form: raw forces in sensor units (window in model order, see "
-           "metadata flapinv.window_order) -> kinematics in radians.")
+    doc = (
+        "flapinv Seq2Seq(+ASL) deployment form: raw forces in sensor units (window in model order, see "
+        "metadata flapinv.window_order) -> kinematics in radians."
+    )
     return finalize(proto, metadata, doc)
 
 
@@ -116,8 +126,9 @@ def make_session(path_or_bytes: Path | bytes, threads: int = 1, optimized: bool 
 
 def run_session(session: InferenceSession, windows: np.ndarray) -> np.ndarray:
     """Batch-1 onnxruntime inference over windows [N, H, F] → [N, T, 3]."""
-    outs = [session.run([OUTPUT_NAME], {INPUT_NAME: windows[i:i + 1].astype(np.float32)})[0]
-            for i in range(len(windows))]
+    outs = [
+        session.run([OUTPUT_NAME], {INPUT_NAME: windows[i : i + 1].astype(np.float32)})[0] for i in range(len(windows))
+    ]
     return np.concatenate(outs)
 
 

@@ -35,8 +35,12 @@ DEFAULT_METHOD = "minmax"
 FP32_ONNX = "model_fp32.onnx"
 INT8_ONNX = "model_int8.onnx"
 C_DIR = "c"
-TOLERANCES = {"onnx_fp32_max_abs_err": 1e-5, "c_fp32_max_abs_err": 1e-4, "int8_median_mae_rel": 0.05,
-              "deploy_max_abs_err": 1e-5}
+TOLERANCES = {
+    "onnx_fp32_max_abs_err": 1e-5,
+    "c_fp32_max_abs_err": 1e-4,
+    "int8_median_mae_rel": 0.05,
+    "deploy_max_abs_err": 1e-5,
+}
 
 
 @dataclass
@@ -53,15 +57,17 @@ class ExportOptions:
         if self.calibration < 1:
             raise FlapinvError(f"--calibration {self.calibration}: needs at least 1 training window")
         if self.calibration_method not in quantize.CALIBRATION_METHODS:
-            raise FlapinvError(f"--calibration-method {self.calibration_method!r}: choose "
-                               f"{', '.join(quantize.CALIBRATION_METHODS)}")
+            raise FlapinvError(
+                f"--calibration-method {self.calibration_method!r}: choose {', '.join(quantize.CALIBRATION_METHODS)}"
+            )
 
 
 def _check_out_dir(out: Path, run: Path, force: bool) -> None:
     out_r, run_r = out.resolve(), run.resolve()
     if out_r == run_r or out_r in run_r.parents:
-        raise FlapinvError(f"-o {out}: the output folder must not contain the run directory {run}; "
-                           "choose a folder outside it")
+        raise FlapinvError(
+            f"-o {out}: the output folder must not contain the run directory {run}; choose a folder outside it"
+        )
     if out.exists() and not force:
         raise FlapinvError(f"-o {out}: already exists; pass --force to replace it")
 
@@ -97,17 +103,20 @@ def contract(src: ExportSource) -> dict[str, Any]:
 def _metadata(src: ExportSource, digest: str) -> dict[str, str]:
     cfg, data = src.cfg, src.data
     units = ", ".join(f"{c} [{u}]" for c, u in zip(data["force_channels"], data["force_units"]))
-    order = ("row 0 = newest sample F(t+H-1), row H-1 = oldest F(t) (reverse_input=true)" if cfg.reverse_input
-             else "row 0 = oldest sample F(t), row H-1 = newest F(t+H-1) (reverse_input=false)")
+    order = (
+        "row 0 = newest sample F(t+H-1), row H-1 = oldest F(t) (reverse_input=true)"
+        if cfg.reverse_input
+        else "row 0 = oldest sample F(t), row H-1 = newest F(t+H-1) (reverse_input=false)"
+    )
     kin = data.get("kinematic_channels") or ["stroke", "elevation", "pitch"]
     return {
         onnx_export.CONTRACT_KEY: json.dumps(contract(src), sort_keys=True),
         "flapinv.input": f"{onnx_export.INPUT_NAME} [1, {cfg.feature_win}, {len(data['force_channels'])}] float32, "
-                         "raw forces in sensor units (normalization folded in)",
+        "raw forces in sensor units (normalization folded in)",
         "flapinv.input_channels": units,
         "flapinv.window_order": order,
         "flapinv.output": f"{onnx_export.OUTPUT_NAME} [1, {cfg.target_win}, 3] float32 radians ({', '.join(kin)}); "
-                          f"step j = K(t + {cfg.intersect} - 1 + j)",
+        f"step j = K(t + {cfg.intersect} - 1 + j)",
         "flapinv.output_units": "rad",
         "flapinv.fs_hz": repr(float(data["fs"])),
         "flapinv.dataset": str(data["name"]),
@@ -120,9 +129,14 @@ def _metadata(src: ExportSource, digest: str) -> dict[str, str]:
 
 
 def _c_info(src: ExportSource, meta: dict[str, str]) -> dict[str, Any]:
-    return {"input": meta["flapinv.input_channels"], "window order": meta["flapinv.window_order"],
-            "output": meta["flapinv.output"], "sampling rate [Hz]": meta["flapinv.fs_hz"],
-            "source run sha256": meta["flapinv.source_run_sha256"], "reverse_input": src.cfg.reverse_input}
+    return {
+        "input": meta["flapinv.input_channels"],
+        "window order": meta["flapinv.window_order"],
+        "output": meta["flapinv.output"],
+        "sampling rate [Hz]": meta["flapinv.fs_hz"],
+        "source run sha256": meta["flapinv.source_run_sha256"],
+        "reverse_input": src.cfg.reverse_input,
+    }
 
 
 def _progress(step: str, t0: float) -> None:
@@ -138,20 +152,22 @@ def _build(tmp: Path, src: ExportSource, ds: Dataset, opts: ExportOptions) -> di
     deployed = deploy(src.model, src.features_normalizer, src.targets_normalizer)
     unsupported = c_unsupported(deployed)
     if unsupported:
-        raise FlapinvError(f"C export: {', '.join(unsupported)} is not supported by the C kernel; "
-                           "retrain without it")
+        raise FlapinvError(f"C export: {', '.join(unsupported)} is not supported by the C kernel; retrain without it")
     meta = _metadata(src, run_digest["sha256"])
     test = split_windows(cfg, ds, src.data["split"]["test"], cfg.eval_stride)
     _progress(f"PyTorch reference on {len(test.x)} test windows", t0)
     ref = reference_predict(src.model, src.features_normalizer, src.targets_normalizer, test.x)
     _progress("deployment form and ONNX fp32 parity", t0)
-    rows: dict[str, Any] = {"pytorch_fp32": parity.parity_row(ref, ref, test),
-                            "pytorch_deploy_form": parity.parity_row(run_deployed(deployed, test.x), ref, test)}
+    rows: dict[str, Any] = {
+        "pytorch_fp32": parity.parity_row(ref, ref, test),
+        "pytorch_deploy_form": parity.parity_row(run_deployed(deployed, test.x), ref, test),
+    }
 
     fp32 = onnx_export.export_fp32(deployed, meta)
     onnx_export.save(fp32, tmp / FP32_ONNX)
     rows["onnx_fp32"] = parity.parity_row(
-        onnx_export.run_session(onnx_export.make_session(tmp / FP32_ONNX), test.x), ref, test)
+        onnx_export.run_session(onnx_export.make_session(tmp / FP32_ONNX), test.x), ref, test
+    )
 
     calib: WindowSet | None = None
     int_model = None
@@ -164,7 +180,8 @@ def _build(tmp: Path, src: ExportSource, ds: Dataset, opts: ExportOptions) -> di
         onnx_export.save(int8, tmp / INT8_ONNX)
         extra["file_bytes"][INT8_ONNX] = (tmp / INT8_ONNX).stat().st_size
         rows["onnx_int8"] = parity.parity_row(
-            onnx_export.run_session(onnx_export.make_session(tmp / INT8_ONNX), test.x), ref, test)
+            onnx_export.run_session(onnx_export.make_session(tmp / INT8_ONNX), test.x), ref, test
+        )
         extra["onnx_int8_ops"] = quantize.float_ops(int8)
         _progress("int8: integer model and its golden outputs", t0)
         int_model = build_int_model(deployed, capture_taps(deployed, calib.x), opts.calibration_method)
@@ -179,24 +196,49 @@ def _build(tmp: Path, src: ExportSource, ds: Dataset, opts: ExportOptions) -> di
     extra["c"] = _check_c(c_dir, deployed, test, ref, rows, golden, cfg.reverse_input)
     extra["c"]["input_range"] = {"lo": in_range[0].tolist(), "hi": in_range[1].tolist()}
     return report.build_report(
-        src=src, ds=ds, opts=opts, run_digest=run_digest, rows=rows, test=test, calib=calib,
-        n_params=count_parameters(src.model), shapes=describe(deployed), macs=budget.macs(deployed),
-        ram=budget.ram_bytes(deployed), int_model=int_model,
+        src=src,
+        ds=ds,
+        opts=opts,
+        run_digest=run_digest,
+        rows=rows,
+        test=test,
+        calib=calib,
+        n_params=count_parameters(src.model),
+        shapes=describe(deployed),
+        macs=budget.macs(deployed),
+        ram=budget.ram_bytes(deployed),
+        int_model=int_model,
         fp32_c_bytes=c_emitter.array_bytes(c_emitter.f32_arrays(deployed)),
-        extra=extra, tolerances=TOLERANCES, onnx_ops=onnx_export.op_histogram(fp32))
+        extra=extra,
+        tolerances=TOLERANCES,
+        onnx_ops=onnx_export.op_histogram(fp32),
+    )
 
 
-def _check_c(c_dir: Path, deployed: Any, test: WindowSet, ref: np.ndarray, rows: dict[str, Any],
-             golden: np.ndarray | None, reverse_input: bool) -> dict[str, Any]:
+def _check_c(
+    c_dir: Path,
+    deployed: Any,
+    test: WindowSet,
+    ref: np.ndarray,
+    rows: dict[str, Any],
+    golden: np.ndarray | None,
+    reverse_input: bool,
+) -> dict[str, Any]:
     """Compile the C for the host (and Cortex-M4F), run it on the test windows, fill the parity rows."""
-    info: dict[str, Any] = {"host_compiler": c_harness.have_compiler("gcc"),
-                            "arm_compiler": c_harness.have_compiler(c_harness.ARM_CC)}
+    info: dict[str, Any] = {
+        "host_compiler": c_harness.have_compiler("gcc"),
+        "arm_compiler": c_harness.have_compiler(c_harness.ARM_CC),
+    }
     if info["host_compiler"]:
         with tempfile.TemporaryDirectory(prefix="flapinv-c-") as build:
+
             def load(name: str, *flags: str) -> c_harness.CKernel:
                 lib = c_harness.build_shared(c_dir, Path(build) / name, extra=(*c_harness.FAST_FLAGS, *flags))
-                return c_harness.CKernel(lib, (deployed.model_win, deployed.n_features),
-                                         (deployed.target_win, deployed.config.dec_output_size))
+                return c_harness.CKernel(
+                    lib,
+                    (deployed.model_win, deployed.n_features),
+                    (deployed.target_win, deployed.config.dec_output_size),
+                )
 
             kernel = load("libflapinv.so")
             x = model_windows(deployed, test.x, reverse_input)

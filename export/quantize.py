@@ -34,8 +34,18 @@ from flapinv.errors import FlapinvError
 from flapinv.export.onnx_export import INPUT_NAME, finalize
 
 CALIBRATION_METHODS: tuple[str, ...] = ("minmax", "percentile", "entropy")
-QUANTIZED_OP_TYPES: tuple[str, ...] = ("MatMul", "Gemm", "Relu", "Reshape", "Transpose", "Squeeze", "Unsqueeze",
-                                       "Slice", "Split", "Gather")
+QUANTIZED_OP_TYPES: tuple[str, ...] = (
+    "MatMul",
+    "Gemm",
+    "Relu",
+    "Reshape",
+    "Transpose",
+    "Squeeze",
+    "Unsqueeze",
+    "Slice",
+    "Split",
+    "Gather",
+)
 PERCENTILE = 99.999
 
 
@@ -50,7 +60,7 @@ class _WindowReader:
         if self.pos >= len(self.windows):
             return None
         self.pos += 1
-        return {INPUT_NAME: self.windows[self.pos - 1:self.pos]}
+        return {INPUT_NAME: self.windows[self.pos - 1 : self.pos]}
 
     def rewind(self) -> None:
         self.pos = 0
@@ -59,12 +69,16 @@ class _WindowReader:
 def _method(name: str) -> Any:
     from onnxruntime.quantization import CalibrationMethod
 
-    return {"minmax": CalibrationMethod.MinMax, "percentile": CalibrationMethod.Percentile,
-            "entropy": CalibrationMethod.Entropy}[name]
+    return {
+        "minmax": CalibrationMethod.MinMax,
+        "percentile": CalibrationMethod.Percentile,
+        "entropy": CalibrationMethod.Entropy,
+    }[name]
 
 
-def quantize_int8(fp32: onnx.ModelProto, calibration: np.ndarray, method: str,
-                  metadata: dict[str, str]) -> onnx.ModelProto:
+def quantize_int8(
+    fp32: onnx.ModelProto, calibration: np.ndarray, method: str, metadata: dict[str, str]
+) -> onnx.ModelProto:
     """Static QDQ: int16 activations per tensor, symmetric; int8 weights per channel, symmetric."""
     from onnxruntime.quantization import QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
@@ -84,16 +98,26 @@ def quantize_int8(fp32: onnx.ModelProto, calibration: np.ndarray, method: str,
             logging.getLogger().setLevel(logging.ERROR)
             try:
                 quant_pre_process(str(src), str(pre), skip_optimization=True)
-                quantize_static(str(pre), str(out), _WindowReader(calibration), quant_format=QuantFormat.QDQ,
-                                op_types_to_quantize=list(QUANTIZED_OP_TYPES), per_channel=True,
-                                reduce_range=False, activation_type=QuantType.QInt16,
-                                weight_type=QuantType.QInt8, calibrate_method=_method(method),
-                                extra_options=extra)
+                quantize_static(
+                    str(pre),
+                    str(out),
+                    _WindowReader(calibration),
+                    quant_format=QuantFormat.QDQ,
+                    op_types_to_quantize=list(QUANTIZED_OP_TYPES),
+                    per_channel=True,
+                    reduce_range=False,
+                    activation_type=QuantType.QInt16,
+                    weight_type=QuantType.QInt8,
+                    calibrate_method=_method(method),
+                    extra_options=extra,
+                )
             finally:
                 logging.getLogger().setLevel(level)
         model = onnx.load(str(out))
-    doc = (f"flapinv Seq2Seq(+ASL) QDQ, int8 weights and int16 activations ({method} calibration on "
-           f"{len(calibration)} training windows); same input/output contract as the fp32 model.")
+    doc = (
+        f"flapinv Seq2Seq(+ASL) QDQ, int8 weights and int16 activations ({method} calibration on "
+        f"{len(calibration)} training windows); same input/output contract as the fp32 model."
+    )
     return finalize(model, metadata, doc)
 
 
@@ -128,6 +152,9 @@ def float_ops(model: onnx.ModelProto) -> dict[str, Any]:
         elif node.op_type == "DequantizeLinear" and node.input[0] in inits:
             name = onnx.TensorProto.DataType.Name(inits[node.input[0]].data_type).lower()
             stored["weights"][name] = stored["weights"].get(name, 0) + 1
-    return {"quantized": dict(sorted(quantized.items())), **stored,
-            "float": {k: len(v) for k, v in sorted(floating.items())},
-            "float_nodes": {k: sorted(v) for k, v in sorted(floating.items())}}
+    return {
+        "quantized": dict(sorted(quantized.items())),
+        **stored,
+        "float": {k: len(v) for k, v in sorted(floating.items())},
+        "float_nodes": {k: sorted(v) for k, v in sorted(floating.items())},
+    }

@@ -34,11 +34,15 @@ def load_source(run_dir: Path) -> ExportSource:
         raise FlapinvError(f"{run}: run directory not found; give the --out folder of 'flapinv train'")
     cfg = rd.read_config(run)
     if cfg.model_name not in MODEL_REGISTRY:
-        raise FlapinvError(f"{run / rd.CONFIG}: unknown architecture model_name={cfg.model_name!r}; "
-                           f"flapinv-export supports {', '.join(EXPORTABLE_MODELS)}")
+        raise FlapinvError(
+            f"{run / rd.CONFIG}: unknown architecture model_name={cfg.model_name!r}; "
+            f"flapinv-export supports {', '.join(EXPORTABLE_MODELS)}"
+        )
     if cfg.model_name not in EXPORTABLE_MODELS:
-        raise FlapinvError(f"{run / rd.CONFIG}: model_name={cfg.model_name!r} has no export path yet; "
-                           f"flapinv-export supports {', '.join(EXPORTABLE_MODELS)}")
+        raise FlapinvError(
+            f"{run / rd.CONFIG}: model_name={cfg.model_name!r} has no export path yet; "
+            f"flapinv-export supports {', '.join(EXPORTABLE_MODELS)}"
+        )
     return open_run(run)
 
 
@@ -50,8 +54,10 @@ def open_source_dataset(src: ExportSource, data: str | None) -> Dataset:
         raise FlapinvError(f"cannot open datasets ({exc}); install flapinv completely") from None
     ds = open_dataset(data or src.cfg.dataset, seed=src.cfg.data_seed)
     if rd.dataset_fingerprint(ds) != src.data["fingerprint"]:
-        raise FlapinvError(f"{src.run_dir / rd.DATA}: the run was trained on other data (fingerprint mismatch); "
-                           "pass the dataset it was trained on with --data")
+        raise FlapinvError(
+            f"{src.run_dir / rd.DATA}: the run was trained on other data (fingerprint mismatch); "
+            "pass the dataset it was trained on with --data"
+        )
     return ds
 
 

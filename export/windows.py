@@ -36,12 +36,17 @@ class WindowSet:
 
 
 def _windowed(cfg: TrainConfig, ds: Dataset, events: list[int], stride: int) -> WindowedEvents:
-    return WindowedEvents([ds.events[i] for i in events], feature_win=cfg.feature_win, target_win=cfg.target_win,
-                          intersect=cfg.intersect, stride=stride, reverse_input=cfg.reverse_input)
+    return WindowedEvents(
+        [ds.events[i] for i in events],
+        feature_win=cfg.feature_win,
+        target_win=cfg.target_win,
+        intersect=cfg.intersect,
+        stride=stride,
+        reverse_input=cfg.reverse_input,
+    )
 
 
-def split_windows(cfg: TrainConfig, ds: Dataset, events: list[int], stride: int,
-                  limit: int | None = None) -> WindowSet:
+def split_windows(cfg: TrainConfig, ds: Dataset, events: list[int], stride: int, limit: int | None = None) -> WindowSet:
     """All windows of ``events`` at ``stride`` (evenly thinned to ``limit`` if given)."""
     if not events:
         raise FlapinvError("data.json: the split has no events; re-run training with a larger split")

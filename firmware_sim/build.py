@@ -80,8 +80,11 @@ def check_export(export_dir: Path, path_kind: str) -> Path:
     needed = REQUIRED_C + (INT8_C if path_kind == "int8" else ())
     missing = [n for n in needed if not (c_dir / n).is_file()]
     if missing:
-        hint = ("re-export with 'flapinv-export --int8'" if set(missing) <= set(INT8_C)
-                else "give an OUT_DIR written by 'flapinv-export'")
+        hint = (
+            "re-export with 'flapinv-export --int8'"
+            if set(missing) <= set(INT8_C)
+            else "give an OUT_DIR written by 'flapinv-export'"
+        )
         raise FlapinvError(f"{export_dir}: no C artifacts for the {path_kind} path (missing c/{missing[0]}); {hint}")
     from flapinv.export.cost_model import ModelDims
 
@@ -114,16 +117,28 @@ def resolve_s8_kernel(c_dir: Path, target: str, s8_kernel: str = "auto") -> str:
     return s8_kernel
 
 
-def _defines(path_kind: str, control_hz: float, budget: dict[str, Any], host: bool,
-             s8_kernel: str = "ref") -> list[str]:
+def _defines(
+    path_kind: str, control_hz: float, budget: dict[str, Any], host: bool, s8_kernel: str = "ref"
+) -> list[str]:
     cpi_milli = int(round(float(budget.get("cpi", 1.0)) * 1000))
-    return [f"-DFW_INT8={1 if path_kind == 'int8' else 0}", f"-DFW_CONTROL_HZ={int(round(control_hz))}",
-            f"-DFW_CLOCK_HZ={int(budget['clock_hz'])}", f"-DFW_CPI_MILLI={cpi_milli}", f"-DFW_HOST={int(host)}",
-            f"-DFLAPINV_S8_FAST={1 if s8_kernel == 'fast' else 0}"]
+    return [
+        f"-DFW_INT8={1 if path_kind == 'int8' else 0}",
+        f"-DFW_CONTROL_HZ={int(round(control_hz))}",
+        f"-DFW_CLOCK_HZ={int(budget['clock_hz'])}",
+        f"-DFW_CPI_MILLI={cpi_milli}",
+        f"-DFW_HOST={int(host)}",
+        f"-DFLAPINV_S8_FAST={1 if s8_kernel == 'fast' else 0}",
+    ]
 
 
-def build_firmware(export_dir: Path, target: str, out_dir: Path, path_kind: str = "int8",
-                   control_hz: float | None = None, s8_kernel: str = "auto") -> FirmwareImage:
+def build_firmware(
+    export_dir: Path,
+    target: str,
+    out_dir: Path,
+    path_kind: str = "int8",
+    control_hz: float | None = None,
+    s8_kernel: str = "auto",
+) -> FirmwareImage:
     """Compile and link the firmware for ``target`` into ``out_dir``; returns the image with its figures.
 
     ``s8_kernel`` picks the int8 kernel compiled in (see :func:`resolve_s8_kernel`)."""
@@ -144,8 +159,16 @@ def build_firmware(export_dir: Path, target: str, out_dir: Path, path_kind: str 
         raise
 
 
-def _build_into(out: Path, export_dir: Path, target: str, path_kind: str, budget: dict[str, Any], c_dir: Path,
-                kind: str, rate: float) -> FirmwareImage:
+def _build_into(
+    out: Path,
+    export_dir: Path,
+    target: str,
+    path_kind: str,
+    budget: dict[str, Any],
+    c_dir: Path,
+    kind: str,
+    rate: float,
+) -> FirmwareImage:
     """The compile and link steps of :func:`build_firmware` into the existing folder ``out``."""
     fw = package_dir()
     kernel = sorted(str(p) for p in c_dir.glob("*.c"))
@@ -155,39 +178,83 @@ def _build_into(out: Path, export_dir: Path, target: str, path_kind: str, budget
         if cc is None:
             raise FlapinvError("--target host: no C compiler (gcc) found; install gcc")
         exe = out / "firmware-host"
-        run_tool([cc, *COMMON_FLAGS, *_defines(path_kind, rate, budget, True, kind), *includes, *kernel,
-                  str(fw / "src" / "fw_main.c"), str(fw / "src" / "hal_host.c"), "-o", str(exe), "-lm"],
-                 f"host firmware build of {export_dir}")
+        run_tool(
+            [
+                cc,
+                *COMMON_FLAGS,
+                *_defines(path_kind, rate, budget, True, kind),
+                *includes,
+                *kernel,
+                str(fw / "src" / "fw_main.c"),
+                str(fw / "src" / "hal_host.c"),
+                "-o",
+                str(exe),
+                "-lm",
+            ],
+            f"host firmware build of {export_dir}",
+        )
         return FirmwareImage(exe, target, path_kind, Path(export_dir), rate, budget, s8_kernel=kind)
     if not have_arm_toolchain():
-        raise FlapinvError(f"--target {target}: {ARM_CC} not found; install gcc-arm-none-eabi and "
-                           "libnewlib-arm-none-eabi")
+        raise FlapinvError(
+            f"--target {target}: {ARM_CC} not found; install gcc-arm-none-eabi and libnewlib-arm-none-eabi"
+        )
     elf = out / f"firmware-{target}-{path_kind}.elf"
     for old in out.glob("*.su"):
         old.unlink()
     for old in out.glob("*.ci"):
         old.unlink()
-    sources = [*kernel, str(fw / "src" / "fw_main.c"), str(fw / "src" / "hal_cortexm.c"),
-               str(fw / "targets" / "startup_cortexm.c")]
+    sources = [
+        *kernel,
+        str(fw / "src" / "fw_main.c"),
+        str(fw / "src" / "hal_cortexm.c"),
+        str(fw / "targets" / "startup_cortexm.c"),
+    ]
     objs = []
     for src in sources:
         obj = out / (Path(src).stem + ".o")
-        run_tool([ARM_CC, *COMMON_FLAGS, *budget["cflags"], "-fstack-usage", "-fcallgraph-info=su",
-                  *_defines(path_kind, rate, budget, False, kind), *includes, "-c", src, "-o", str(obj)],
-                 f"{target} build of {Path(src).name}")
+        run_tool(
+            [
+                ARM_CC,
+                *COMMON_FLAGS,
+                *budget["cflags"],
+                "-fstack-usage",
+                "-fcallgraph-info=su",
+                *_defines(path_kind, rate, budget, False, kind),
+                *includes,
+                "-c",
+                src,
+                "-o",
+                str(obj),
+            ],
+            f"{target} build of {Path(src).name}",
+        )
         objs.append(str(obj))
-    link = [ARM_CC, *budget["cflags"], "-nostartfiles", "-nostdlib", "-Wl,--gc-sections",
-            f"-Wl,--defsym=FW_STACK_SIZE={STACK_RESERVE}", "-L", str(fw / "targets"), *objs, "-lm", "-lc", "-lgcc"]
-    proc = subprocess.run([*link, "-T", str(fw / "targets" / budget["linker_script"]), "-o", str(elf)],
-                          capture_output=True, text=True)
+    link = [
+        ARM_CC,
+        *budget["cflags"],
+        "-nostartfiles",
+        "-nostdlib",
+        "-Wl,--gc-sections",
+        f"-Wl,--defsym=FW_STACK_SIZE={STACK_RESERVE}",
+        "-L",
+        str(fw / "targets"),
+        *objs,
+        "-lm",
+        "-lc",
+        "-lgcc",
+    ]
+    proc = subprocess.run(
+        [*link, "-T", str(fw / "targets" / budget["linker_script"]), "-o", str(elf)], capture_output=True, text=True
+    )
     fits_machine = proc.returncode == 0
     if not fits_machine:
         if "overflowed" not in proc.stderr:
             first = proc.stderr.strip().splitlines()
             raise FlapinvError(f"{target} link of {export_dir} failed: {first[0] if first else 'unknown error'}")
         run_tool([*link, "-T", str(fw / "targets" / "measure.ld"), "-o", str(elf)], f"{target} measuring link")
-    img = FirmwareImage(elf, target, path_kind, Path(export_dir), rate, budget, fits_machine=fits_machine,
-                        s8_kernel=kind)
+    img = FirmwareImage(
+        elf, target, path_kind, Path(export_dir), rate, budget, fits_machine=fits_machine, s8_kernel=kind
+    )
     img.sizes = elf_sizes(elf)
     img.stack = worst_case_stack(out)
     return img
@@ -206,9 +273,15 @@ def elf_sizes(elf: Path) -> dict[str, int]:
             sec[parts[0]] = int(parts[1])
     flash = sum(sec.get(k, 0) for k in (".isr_vector", ".text", ".rodata", ".ARM.exidx", ".data"))
     ram = sum(sec.get(k, 0) for k in (".data", ".bss", ".stack"))
-    return {"text": sec.get(".text", 0) + sec.get(".isr_vector", 0), "rodata": sec.get(".rodata", 0),
-            "data": sec.get(".data", 0), "bss": sec.get(".bss", 0), "stack_reserved": sec.get(".stack", 0),
-            "flash": flash, "ram": ram}
+    return {
+        "text": sec.get(".text", 0) + sec.get(".isr_vector", 0),
+        "rodata": sec.get(".rodata", 0),
+        "data": sec.get(".data", 0),
+        "bss": sec.get(".bss", 0),
+        "stack_reserved": sec.get(".stack", 0),
+        "flash": flash,
+        "ram": ram,
+    }
 
 
 _NODE = re.compile(r'node: \{ title: "([^"]+)" label: "[^"]*?\\n[^"]*?\\n(\d+) bytes \(([^)]*)\)')
@@ -254,6 +327,12 @@ def worst_case_stack(obj_dir: Path, root: str = "reset_c") -> dict[str, Any]:
 
     main_bytes, chain = depth(root, ())
     isr_bytes = frames.get("SysTick_Handler", 0) + EXCEPTION_FRAME_FP
-    return {"worst_case_bytes": main_bytes + isr_bytes, "main_path_bytes": main_bytes, "interrupt_bytes": isr_bytes,
-            "deepest_path": list(chain), "largest_frame": max(frames.items(), key=lambda kv: kv[1], default=("", 0)),
-            "unaccounted": sorted(unaccounted), "bounded": not cyclic and not (dynamic & set(chain))}
+    return {
+        "worst_case_bytes": main_bytes + isr_bytes,
+        "main_path_bytes": main_bytes,
+        "interrupt_bytes": isr_bytes,
+        "deepest_path": list(chain),
+        "largest_frame": max(frames.items(), key=lambda kv: kv[1], default=("", 0)),
+        "unaccounted": sorted(unaccounted),
+        "bounded": not cyclic and not (dynamic & set(chain)),
+    }

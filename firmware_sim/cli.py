@@ -32,11 +32,16 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("export_dir", type=Path, metavar="EXPORT_DIR", help="OUT_DIR written by flapinv-export")
     p.add_argument("--target", required=True, help=f"one of {', '.join(TARGETS)}")
     p.add_argument("--path", default="int8", choices=PATHS, help="inference path compiled in (default int8)")
-    p.add_argument("--control-hz", type=CONTROL_HZ, default=None,
-                   help="control rate of the loop (default: budgets.toml, 50 Hz)")
-    p.add_argument("--s8-kernel", default="auto", choices=S8_KERNELS,
-                   help="int8 kernel: auto (the DSP-optimized one on Cortex-M4F/M7, the reference on the host), "
-                        "fast or ref (default auto)")
+    p.add_argument(
+        "--control-hz", type=CONTROL_HZ, default=None, help="control rate of the loop (default: budgets.toml, 50 Hz)"
+    )
+    p.add_argument(
+        "--s8-kernel",
+        default="auto",
+        choices=S8_KERNELS,
+        help="int8 kernel: auto (the DSP-optimized one on Cortex-M4F/M7, the reference on the host), "
+        "fast or ref (default auto)",
+    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -45,38 +50,54 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = fw.add_subparsers(dest="firmware_command", required=True, metavar="ACTION")
     b = sub.add_parser("build", help="compile and link; print flash, RAM and worst-case stack against the budget")
     _common(b)
-    b.add_argument("-o", "--out", type=output_dir, default=None,
-                   help="build folder (default EXPORT_DIR-firmware/TARGET-PATH, beside the export)")
+    b.add_argument(
+        "-o",
+        "--out",
+        type=output_dir,
+        default=None,
+        help="build folder (default EXPORT_DIR-firmware/TARGET-PATH, beside the export)",
+    )
     b.set_defaults(func=cmd_build)
     r = sub.add_parser("run", help="feed recorded test windows; report parity, instructions, ms, memory, misses")
     _common(r)
     r.add_argument("--events", type=_events, default="test", help="'test' (all test windows, default) or N windows")
-    r.add_argument("--timeout", type=finite_float(0.0, low_open=True, unit="s"), default=600.0,
-                   help="seconds each firmware run may take (default 600)")
+    r.add_argument(
+        "--timeout",
+        type=finite_float(0.0, low_open=True, unit="s"),
+        default=600.0,
+        help="seconds each firmware run may take (default 600)",
+    )
     r.add_argument("--json", type=output_file, default=None, help="also write the report as JSON here")
-    r.add_argument("--check-budget", action="store_true",
-                   help="exit 2 when the latency budget is exceeded (flash/RAM overflow always exits 2)")
+    r.add_argument(
+        "--check-budget",
+        action="store_true",
+        help="exit 2 when the latency budget is exceeded (flash/RAM overflow always exits 2)",
+    )
     r.set_defaults(func=cmd_run)
 
 
 def cmd_build(args: argparse.Namespace) -> int:
     export = Path(args.export_dir)
-    out = args.out or check_output_path(export.parent / f"{export.name}-firmware" / f"{args.target}-{args.path}",
-                                        "dir", "-o (default)")
+    out = args.out or check_output_path(
+        export.parent / f"{export.name}-firmware" / f"{args.target}-{args.path}", "dir", "-o (default)"
+    )
     img = build_firmware(args.export_dir, args.target, out, args.path, args.control_hz, args.s8_kernel)
     print(f"built {img.path}" + (f" ({img.s8_kernel} int8 kernel)" if img.path_kind == "int8" else ""))
     if img.target != "host":
         s, st = img.sizes, img.stack
-        print(f"  flash {s['flash']:,} B of {img.budget['flash_bytes']:,}  RAM {s['ram']:,} B of "
-              f"{img.budget['ram_bytes']:,}  worst-case stack {st['worst_case_bytes']:,} B of {s['stack_reserved']:,}")
+        print(
+            f"  flash {s['flash']:,} B of {img.budget['flash_bytes']:,}  RAM {s['ram']:,} B of "
+            f"{img.budget['ram_bytes']:,}  worst-case stack {st['worst_case_bytes']:,} B of {s['stack_reserved']:,}"
+        )
         check_budget(img.target, memory_items(img))
         print("  memory budget: fits")
     return 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    rep = firmware_report(args.export_dir, args.target, args.path, args.events, args.control_hz, args.timeout,
-                          s8_kernel=args.s8_kernel)
+    rep = firmware_report(
+        args.export_dir, args.target, args.path, args.events, args.control_hz, args.timeout, s8_kernel=args.s8_kernel
+    )
     print(format_report(rep))
     if args.json:
         write_text_atomic(args.json, json.dumps(rep, indent=1, default=str) + "\n")

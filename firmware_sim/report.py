@@ -33,8 +33,10 @@ class BudgetItem:
 
     def message(self, target: str) -> str:
         excess = self.need - self.limit
-        return (f"{target} budget '{self.name}': needs {self.need:,.0f} {self.unit}, budget {self.limit:,.0f} "
-                f"{self.unit}, excess {excess:,.0f} {self.unit} ({100 * excess / self.limit:.0f} % over)")
+        return (
+            f"{target} budget '{self.name}': needs {self.need:,.0f} {self.unit}, budget {self.limit:,.0f} "
+            f"{self.unit}, excess {excess:,.0f} {self.unit} ({100 * excess / self.limit:.0f} % over)"
+        )
 
 
 class BudgetError(FlapinvError):
@@ -46,8 +48,10 @@ def memory_items(img: FirmwareImage) -> list[BudgetItem]:
     if img.target == "host":
         return []
     b = img.budget
-    items = [BudgetItem("flash", img.sizes["flash"], b["flash_bytes"], "bytes"),
-             BudgetItem("ram", img.sizes["ram"], b["ram_bytes"], "bytes")]
+    items = [
+        BudgetItem("flash", img.sizes["flash"], b["flash_bytes"], "bytes"),
+        BudgetItem("ram", img.sizes["ram"], b["ram_bytes"], "bytes"),
+    ]
     if img.stack:
         items.append(BudgetItem("stack", img.stack["worst_case_bytes"], img.sizes["stack_reserved"], "bytes"))
     return items
@@ -57,9 +61,12 @@ def latency_item(img: FirmwareImage, instructions: float) -> BudgetItem:
     """Cycles of one inference (instructions x CPI) against the model's share of the control period."""
     b = img.budget
     period = b["clock_hz"] / img.control_hz
-    return BudgetItem(f"inference cycles <= {100 * b['control']['model_share']:.0f} % of the "
-                      f"{img.control_hz:g} Hz control period", instructions * b["cpi"],
-                      period * b["control"]["model_share"], "cycles")
+    return BudgetItem(
+        f"inference cycles <= {100 * b['control']['model_share']:.0f} % of the {img.control_hz:g} Hz control period",
+        instructions * b["cpi"],
+        period * b["control"]["model_share"],
+        "cycles",
+    )
 
 
 def check_budget(target: str, items: list[BudgetItem]) -> None:
@@ -70,8 +77,11 @@ def check_budget(target: str, items: list[BudgetItem]) -> None:
 
 
 # The fields of an export's report.json that firmware runs read (flapinv.schema spec language).
-REPORT_SPEC = {"source_run": {"path": str}, "dataset": {"test_windows_sha256?": str},
-               "options?": {"calibration?": int, "calibration_method?": str}}
+REPORT_SPEC = {
+    "source_run": {"path": str},
+    "dataset": {"test_windows_sha256?": str},
+    "options?": {"calibration?": int, "calibration_method?": str},
+}
 
 
 def recorded_windows(export_dir: Path, events: str | int) -> tuple[np.ndarray, Any, Any, dict[str, Any]]:
@@ -84,8 +94,9 @@ def recorded_windows(export_dir: Path, events: str | int) -> tuple[np.ndarray, A
     from flapinv.export.windows import split_windows
 
     rep_path = Path(export_dir) / "report.json"
-    rep = schema.read_json(rep_path, "export report", "give an OUT_DIR of flapinv-export (or re-export the run)",
-                           REPORT_SPEC)
+    rep = schema.read_json(
+        rep_path, "export report", "give an OUT_DIR of flapinv-export (or re-export the run)", REPORT_SPEC
+    )
     run_dir = Path(rep["source_run"]["path"])
     src = load_source(run_dir)
     ds = open_source_dataset(src, None)
@@ -121,8 +132,12 @@ def reference_outputs(src: Any, ds: Any, rep: dict[str, Any], windows: np.ndarra
 
 def _parity(a: np.ndarray, b: np.ndarray) -> dict[str, Any]:
     same = np.all(a.reshape(len(a), -1).view(np.uint32) == b.reshape(len(b), -1).view(np.uint32), axis=1)
-    return {"bit_identical": bool(same.all()), "identical_windows": int(same.sum()), "windows": len(a),
-            "max_abs_err_rad": float(np.max(np.abs(a.astype(np.float64) - b))) if len(a) else 0.0}
+    return {
+        "bit_identical": bool(same.all()),
+        "identical_windows": int(same.sum()),
+        "windows": len(a),
+        "max_abs_err_rad": float(np.max(np.abs(a.astype(np.float64) - b))) if len(a) else 0.0,
+    }
 
 
 def timing(img: FirmwareImage, run: FirmwareRun, raw_rows: int = 0) -> dict[str, Any]:
@@ -135,11 +150,17 @@ def timing(img: FirmwareImage, run: FirmwareRun, raw_rows: int = 0) -> dict[str,
     insn = run.instructions
     worst = int(insn.max())
     cycles = worst * b["cpi"]
-    out = {"instructions_per_inference_max": worst, "instructions_per_inference_min": int(insn.min()),
-           "instructions_per_inference_mean": float(insn.mean()), "cpi": b["cpi"], "cpi_source": b["cpi_source"],
-           "cycles_per_inference_est": cycles, "clock_hz": b["clock_hz"],
-           "ms_per_inference_est": 1e3 * cycles / b["clock_hz"],
-           "icount": "QEMU -icount: exact guest instruction count, includes the SysTick wrap interrupts"}
+    out = {
+        "instructions_per_inference_max": worst,
+        "instructions_per_inference_min": int(insn.min()),
+        "instructions_per_inference_mean": float(insn.mean()),
+        "cpi": b["cpi"],
+        "cpi_source": b["cpi_source"],
+        "cycles_per_inference_est": cycles,
+        "clock_hz": b["clock_hz"],
+        "ms_per_inference_est": 1e3 * cycles / b["clock_hz"],
+        "icount": "QEMU -icount: exact guest instruction count, includes the SysTick wrap interrupts",
+    }
     if run.frontend_instructions is not None and len(run.frontend_instructions) and raw_rows:
         # streaming front end: every raw sample of a window pushed once (ring copy, FIR when decimating)
         out["frontend_instructions_per_window_max"] = int(run.frontend_instructions.max())
@@ -147,9 +168,17 @@ def timing(img: FirmwareImage, run: FirmwareRun, raw_rows: int = 0) -> dict[str,
     return out
 
 
-def firmware_report(export_dir: Path, target: str, path_kind: str = "int8", events: str | int = "test",
-                    control_hz: float | None = None, timeout_s: float = 300.0, work_dir: Path | None = None,
-                    golden: bool = True, s8_kernel: str = "auto") -> dict[str, Any]:
+def firmware_report(
+    export_dir: Path,
+    target: str,
+    path_kind: str = "int8",
+    events: str | int = "test",
+    control_hz: float | None = None,
+    timeout_s: float = 300.0,
+    work_dir: Path | None = None,
+    golden: bool = True,
+    s8_kernel: str = "auto",
+) -> dict[str, Any]:
     """Build and run the firmware for ``target`` (and the host build as parity oracle) on test windows.
 
     ``s8_kernel`` (int8 path): ``auto`` (fast on Cortex-M4F/M7), ``fast`` or ``ref``; the host
@@ -160,12 +189,23 @@ def firmware_report(export_dir: Path, target: str, path_kind: str = "int8", even
         check_budget(target, memory_items(img))
         windows, src, ds, rep = recorded_windows(export_dir, events)
         run = run_firmware(img, windows, timeout_s)
-        host = run if target == "host" else run_firmware(
-            build_firmware(export_dir, "host", root / "host", path_kind, control_hz, img.s8_kernel), windows,
-            timeout_s)
-    out: dict[str, Any] = {"export": str(export_dir), "target": target, "path": path_kind,
-                           "device": img.budget["description"], "windows": len(windows),
-                           "control_hz": img.control_hz}
+        host = (
+            run
+            if target == "host"
+            else run_firmware(
+                build_firmware(export_dir, "host", root / "host", path_kind, control_hz, img.s8_kernel),
+                windows,
+                timeout_s,
+            )
+        )
+    out: dict[str, Any] = {
+        "export": str(export_dir),
+        "target": target,
+        "path": path_kind,
+        "device": img.budget["description"],
+        "windows": len(windows),
+        "control_hz": img.control_hz,
+    }
     if path_kind == "int8":
         out["s8_kernel"] = img.s8_kernel
     out["parity_vs_host"] = _parity(run.outputs, host.outputs)
@@ -178,19 +218,25 @@ def firmware_report(export_dir: Path, target: str, path_kind: str = "int8", even
     out["timing"] = timing(img, run, raw_rows=windows.shape[1])
     if path_kind == "int8" and "instructions_per_inference_max" in out["timing"]:
         out["timing"].update(_per_mac(img, out["timing"]["instructions_per_inference_max"]))
-    out["deadline"] = {"misses": run.summary["misses"], "skipped_ticks": run.summary["skipped_ticks"],
-                       "period_cycles": run.summary["period_cycles"], "worst_cycles": run.summary["worst_cycles"]}
+    out["deadline"] = {
+        "misses": run.summary["misses"],
+        "skipped_ticks": run.summary["skipped_ticks"],
+        "period_cycles": run.summary["period_cycles"],
+        "worst_cycles": run.summary["worst_cycles"],
+    }
     out["bad_input"] = {"nonfinite": run.summary["bad_nonfinite"], "out_of_range": run.summary["bad_range"]}
     if target != "host":
-        out["memory"] = dict(img.sizes, **{"flash_budget": img.budget["flash_bytes"],
-                                           "ram_budget": img.budget["ram_bytes"]})
+        out["memory"] = dict(
+            img.sizes, **{"flash_budget": img.budget["flash_bytes"], "ram_budget": img.budget["ram_bytes"]}
+        )
         out["stack"] = dict(img.stack, measured_high_water_bytes=run.summary["stack_high_water"])
         items = memory_items(img) + [latency_item(img, out["timing"]["instructions_per_inference_max"])]
         for it in items:
             if it.name == "stack":
                 it.need = max(it.need, run.summary["stack_high_water"])
-        out["budget"] = [{"name": it.name, "need": it.need, "limit": it.limit, "unit": it.unit, "ok": it.ok}
-                         for it in items]
+        out["budget"] = [
+            {"name": it.name, "need": it.need, "limit": it.limit, "unit": it.unit, "ok": it.ok} for it in items
+        ]
         out["fits_budget"] = all(it.ok for it in items)
         aim = img.budget["control"].get("inference_ms_aim")
         if aim is not None:
@@ -218,56 +264,83 @@ def _per_mac(img: FirmwareImage, instructions: int) -> dict[str, Any]:
 def format_report(rep: dict[str, Any]) -> str:
     """Human-readable summary of :func:`firmware_report`."""
     kernel = f", {rep['s8_kernel']} kernel" if "s8_kernel" in rep else ""
-    lines = [f"firmware {rep['path']}{kernel} on {rep['target']} ({rep['device']}), {rep['windows']} windows, "
-             f"control {rep['control_hz']:g} Hz"]
+    lines = [
+        f"firmware {rep['path']}{kernel} on {rep['target']} ({rep['device']}), {rep['windows']} windows, "
+        f"control {rep['control_hz']:g} Hz"
+    ]
     p = rep["parity_vs_host"]
-    same = "bit-identical" if p["bit_identical"] else ("DIFFERS" if rep["path"] == "int8" else
-                                                          "not bit-identical (fp32: libm/FPU rounding may differ)")
-    lines.append(f"  parity vs host build: {same} "
-                 f"({p['identical_windows']}/{p['windows']} windows, max|err| {p['max_abs_err_rad']:.3g} rad)")
+    same = (
+        "bit-identical"
+        if p["bit_identical"]
+        else ("DIFFERS" if rep["path"] == "int8" else "not bit-identical (fp32: libm/FPU rounding may differ)")
+    )
+    lines.append(
+        f"  parity vs host build: {same} "
+        f"({p['identical_windows']}/{p['windows']} windows, max|err| {p['max_abs_err_rad']:.3g} rad)"
+    )
     if "parity_vs_golden" in rep:
         g = rep["parity_vs_golden"]
-        lines.append(f"  parity vs golden model: {'ok' if g['ok'] else 'FAILED'} ({g['expected']}; "
-                     f"{g['identical_windows']}/{g['windows']} identical, max|err| {g['max_abs_err_rad']:.3g} rad)")
+        lines.append(
+            f"  parity vs golden model: {'ok' if g['ok'] else 'FAILED'} ({g['expected']}; "
+            f"{g['identical_windows']}/{g['windows']} identical, max|err| {g['max_abs_err_rad']:.3g} rad)"
+        )
     t = rep["timing"]
     if "instructions_per_inference_max" in t:
-        lines.append(f"  instructions/inference: {t['instructions_per_inference_max']:,} (max; min "
-                     f"{t['instructions_per_inference_min']:,}), exact (QEMU -icount)")
+        lines.append(
+            f"  instructions/inference: {t['instructions_per_inference_max']:,} (max; min "
+            f"{t['instructions_per_inference_min']:,}), exact (QEMU -icount)"
+        )
         if "instructions_per_mac" in t:
-            pred = (f"; cost model predicts {t['instructions_predicted']:,}" if "instructions_predicted" in t
-                    else "")
-            lines.append(f"  {t['instructions_per_mac']:.2f} instructions per MAC ({t['macs_per_inference']:,} "
-                         f"MACs{pred})")
-        lines.append(f"  estimated {t['cycles_per_inference_est']:,.0f} cycles = {t['ms_per_inference_est']:.3f} ms at "
-                     f"{t['clock_hz'] / 1e6:g} MHz with CPI {t['cpi']} (assumption; source in budgets.toml)")
+            pred = f"; cost model predicts {t['instructions_predicted']:,}" if "instructions_predicted" in t else ""
+            lines.append(
+                f"  {t['instructions_per_mac']:.2f} instructions per MAC ({t['macs_per_inference']:,} MACs{pred})"
+            )
+        lines.append(
+            f"  estimated {t['cycles_per_inference_est']:,.0f} cycles = {t['ms_per_inference_est']:.3f} ms at "
+            f"{t['clock_hz'] / 1e6:g} MHz with CPI {t['cpi']} (assumption; source in budgets.toml)"
+        )
         if "frontend_instructions_per_raw_sample" in t:
-            lines.append(f"  streaming front end: {t['frontend_instructions_per_raw_sample']:.1f} instructions per raw "
-                         "sample (ring, and the FIR when decimating), outside the inference")
+            lines.append(
+                f"  streaming front end: {t['frontend_instructions_per_raw_sample']:.1f} instructions per raw "
+                "sample (ring, and the FIR when decimating), outside the inference"
+            )
     else:
-        lines.append(f"  host latency: median {t['host_latency_us_median']:.1f} us, "
-                     f"max {t['host_latency_us_max']:.1f} us")
+        lines.append(
+            f"  host latency: median {t['host_latency_us_median']:.1f} us, max {t['host_latency_us_max']:.1f} us"
+        )
     d = rep["deadline"]
-    lines.append(f"  deadline misses: {d['misses']} ({d['skipped_ticks']} ticks skipped), "
-                 f"period {d['period_cycles']:,} cycles, worst tick {d['worst_cycles']:,} cycles")
+    lines.append(
+        f"  deadline misses: {d['misses']} ({d['skipped_ticks']} ticks skipped), "
+        f"period {d['period_cycles']:,} cycles, worst tick {d['worst_cycles']:,} cycles"
+    )
     bad = rep.get("bad_input", {})
     if any(bad.values()):
-        lines.append(f"  bad input windows (refused, last output held): {bad['nonfinite']} not finite, "
-                     f"{bad['out_of_range']} outside the calibrated range")
+        lines.append(
+            f"  bad input windows (refused, last output held): {bad['nonfinite']} not finite, "
+            f"{bad['out_of_range']} outside the calibrated range"
+        )
     if "memory" in rep:
         m, s = rep["memory"], rep["stack"]
-        lines.append(f"  flash {m['flash']:,} B of {m['flash_budget']:,} (code {m['text']:,}, "
-                     f"constants {m['rodata']:,}); RAM {m['ram']:,} B of {m['ram_budget']:,} "
-                     f"(.bss {m['bss']:,}, .data {m['data']:,}, stack {m['stack_reserved']:,})")
-        lines.append(f"  stack: worst case {s['worst_case_bytes']:,} B static (-fstack-usage call graph incl. "
-                     f"interrupt; {len(s['unaccounted'])} library functions without frame data), "
-                     f"measured high water {s['measured_high_water_bytes']:,} B (painted stack)")
+        lines.append(
+            f"  flash {m['flash']:,} B of {m['flash_budget']:,} (code {m['text']:,}, "
+            f"constants {m['rodata']:,}); RAM {m['ram']:,} B of {m['ram_budget']:,} "
+            f"(.bss {m['bss']:,}, .data {m['data']:,}, stack {m['stack_reserved']:,})"
+        )
+        lines.append(
+            f"  stack: worst case {s['worst_case_bytes']:,} B static (-fstack-usage call graph incl. "
+            f"interrupt; {len(s['unaccounted'])} library functions without frame data), "
+            f"measured high water {s['measured_high_water_bytes']:,} B (painted stack)"
+        )
         verdict = "FITS" if rep["fits_budget"] else "DOES NOT FIT"
         lines.append(f"  budget: {verdict}")
         for it in rep["budget"]:
-            lines.append(f"    {'ok ' if it['ok'] else 'OVER'} {it['name']}: {it['need']:,.0f} / {it['limit']:,.0f} "
-                         f"{it['unit']}")
+            lines.append(
+                f"    {'ok ' if it['ok'] else 'OVER'} {it['name']}: {it['need']:,.0f} / {it['limit']:,.0f} {it['unit']}"
+            )
         if "inference_ms_aim" in rep and "ms_per_inference_est" in t:
             ok = t["ms_per_inference_est"] <= rep["inference_ms_aim"]
-            lines.append(f"    {'ok ' if ok else 'over'} aim {rep['inference_ms_aim']:g} ms per inference "
-                         f"(estimate {t['ms_per_inference_est']:.3f} ms)")
+            lines.append(
+                f"    {'ok ' if ok else 'over'} aim {rep['inference_ms_aim']:g} ms per inference "
+                f"(estimate {t['ms_per_inference_est']:.3f} ms)"
+            )
     return "\n".join(lines)

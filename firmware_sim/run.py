@@ -20,13 +20,28 @@ from flapinv.errors import FlapinvError
 from flapinv.firmware_sim.build import QEMU, FirmwareImage, have_qemu
 
 FW_MAGIC = 0x464C4150
-FW_SUMMARY_FIELDS: tuple[str, ...] = ("magic", "ticks_count", "ticks_empty", "ticks_cal1", "ticks_cal2", "misses",
-                                      "skipped_ticks", "worst_cycles", "period_cycles", "stack_high_water",
-                                      "bad_nonfinite", "bad_range")
+FW_SUMMARY_FIELDS: tuple[str, ...] = (
+    "magic",
+    "ticks_count",
+    "ticks_empty",
+    "ticks_cal1",
+    "ticks_cal2",
+    "misses",
+    "skipped_ticks",
+    "worst_cycles",
+    "period_cycles",
+    "stack_high_water",
+    "bad_nonfinite",
+    "bad_range",
+)
 CAL_N1, CAL_N2 = 1000, 101000  # spin-loop iterations of fw_main.c (2 instructions each)
 ICOUNT_SHIFT = 8  # 256 ns of virtual time per instruction: many SysTick ticks per instruction
-EXIT_MEANING = {2: "could not open its files (semihosting)", 3: "faulted (HardFault/MemManage/BusFault/UsageFault)",
-                4: "the ring buffer did not yield a window", 5: "could not write its results"}
+EXIT_MEANING = {
+    2: "could not open its files (semihosting)",
+    3: "faulted (HardFault/MemManage/BusFault/UsageFault)",
+    4: "the ring buffer did not yield a window",
+    5: "could not write its results",
+}
 
 
 @dataclass
@@ -48,9 +63,22 @@ class FirmwareRun:
 
 def qemu_command(image: FirmwareImage) -> list[str]:
     """qemu-system-arm for the image's machine: no display or serial, semihosting, exact instruction clock."""
-    return [QEMU, "-M", image.budget["qemu_machine"], "-nographic", "-monitor", "none", "-serial", "none",
-            "-semihosting-config", "enable=on,target=native", "-icount", f"shift={ICOUNT_SHIFT}", "-kernel",
-            str(image.path.resolve())]
+    return [
+        QEMU,
+        "-M",
+        image.budget["qemu_machine"],
+        "-nographic",
+        "-monitor",
+        "none",
+        "-serial",
+        "none",
+        "-semihosting-config",
+        "enable=on,target=native",
+        "-icount",
+        f"shift={ICOUNT_SHIFT}",
+        "-kernel",
+        str(image.path.resolve()),
+    ]
 
 
 def instructions_from_ticks(ticks: np.ndarray, summary: dict[str, int]) -> np.ndarray:
@@ -66,8 +94,10 @@ def instructions_from_ticks(ticks: np.ndarray, summary: dict[str, int]) -> np.nd
 def run_firmware(image: FirmwareImage, windows: np.ndarray, timeout_s: float = 120.0) -> FirmwareRun:
     """Stream raw ``windows`` [N, RAW_H, F] float32 through the firmware; one control tick per window."""
     if not image.fits_machine:
-        raise FlapinvError(f"{image.path.name}: the image overflows the {image.budget.get('qemu_machine')} memory map "
-                           "and cannot run; see 'flapinv firmware build' for the excess")
+        raise FlapinvError(
+            f"{image.path.name}: the image overflows the {image.budget.get('qemu_machine')} memory map "
+            "and cannot run; see 'flapinv firmware build' for the excess"
+        )
     if image.target != "host" and not have_qemu():
         raise FlapinvError(f"--target {image.target}: {QEMU} not found; install the Debian package qemu-system-arm")
     windows = np.ascontiguousarray(windows, dtype=np.float32)
@@ -79,8 +109,10 @@ def run_firmware(image: FirmwareImage, windows: np.ndarray, timeout_s: float = 1
         try:
             proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=timeout_s)
         except subprocess.TimeoutExpired:
-            raise FlapinvError(f"{image.target} firmware {image.path.name} did not finish within {timeout_s:g} s "
-                               "(hung or far too slow for this many windows; try --events N)") from None
+            raise FlapinvError(
+                f"{image.target} firmware {image.path.name} did not finish within {timeout_s:g} s "
+                "(hung or far too slow for this many windows; try --events N)"
+            ) from None
         wall = time.perf_counter() - t0
         if proc.returncode != 0:
             why = EXIT_MEANING.get(proc.returncode, (proc.stderr.strip().splitlines() or ["no message"])[0])

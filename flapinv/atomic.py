@@ -98,8 +98,9 @@ def remove_stale_temp_dirs(path: str | os.PathLike) -> list[Path]:
     tmp_pattern, old_pattern = temp_dir_pattern(target), old_dir_pattern(target)
     done = []
     try:
-        entries = [e for e in os.scandir(target.parent)
-                   if tmp_pattern.fullmatch(e.name) or old_pattern.fullmatch(e.name)]
+        entries = [
+            e for e in os.scandir(target.parent) if tmp_pattern.fullmatch(e.name) or old_pattern.fullmatch(e.name)
+        ]
     except OSError:
         return []
     for entry in sorted(entries, key=lambda e: e.name):
@@ -178,8 +179,9 @@ def check_output_path(path: str | os.PathLike, kind: str, what: str) -> Path:
     while not (probe.exists() or probe.is_symlink()) and probe != probe.parent:
         probe = probe.parent
     if probe != p and not probe.is_dir():
-        raise FlapinvError(f"{name}: {probe} is a file, not a folder, so nothing can be made below it; "
-                           "choose another path")
+        raise FlapinvError(
+            f"{name}: {probe} is a file, not a folder, so nothing can be made below it; choose another path"
+        )
     targets = [p.parent if probe == p else probe] + ([p] if probe == p and kind == "dir" else [])
     for t in targets:
         if not os.access(t if str(t) else ".", os.W_OK | os.X_OK):
@@ -205,8 +207,11 @@ def remove_stale_temp_files(folder: str | os.PathLike[str], older_than_s: float 
         return []
     for entry in entries:
         try:
-            if (ATOMIC_FILE_TEMP.fullmatch(entry.name) and entry.is_file(follow_symlinks=False)
-                    and now - entry.stat(follow_symlinks=False).st_mtime > older_than_s):
+            if (
+                ATOMIC_FILE_TEMP.fullmatch(entry.name)
+                and entry.is_file(follow_symlinks=False)
+                and now - entry.stat(follow_symlinks=False).st_mtime > older_than_s
+            ):
                 os.unlink(entry.path)
                 removed.append(Path(entry.path))
         except OSError:

@@ -23,8 +23,14 @@ from typing import Any
 from flapinv.errors import FlapinvError
 
 Spec = Any
-_NAMES = {str: "a string", int: "a whole number", float: "a finite number", bool: "true or false",
-          dict: "an object", list: "a list"}
+_NAMES = {
+    str: "a string",
+    int: "a whole number",
+    float: "a finite number",
+    bool: "true or false",
+    dict: "an object",
+    list: "a list",
+}
 
 
 def read_text(path: str | Path, what: str, fix: str) -> str:

@@ -27,8 +27,9 @@ def characterize_command(vehicle: str, model_path: Path | None, out: Path) -> st
     return f"flapinv characterize --vehicle {vehicle}{model} -o {shlex.quote(str(out))}"
 
 
-def build_bridge(model_path: Path | None, vehicle: str, config: BridgeConfig,
-                 characterization: Path | None = None) -> BridgeCore:
+def build_bridge(
+    model_path: Path | None, vehicle: str, config: BridgeConfig, characterization: Path | None = None
+) -> BridgeCore:
     """A bridge with the learned policy of ``model_path`` (the lookup table without one) and the wing
     ``characterization`` file (default: beside the model; required without one); the first
     inference runs here, out of the control loop."""
@@ -40,13 +41,21 @@ def build_bridge(model_path: Path | None, vehicle: str, config: BridgeConfig,
     if characterization is None:
         if model_path is None:
             command = characterize_command(vehicle, None, Path("FILE"))
-            raise FlapinvError("the lookup-table bridge (no --model) needs a wing characterization: pass "
-                               f"--characterization FILE; write one with: {command}")
+            raise FlapinvError(
+                "the lookup-table bridge (no --model) needs a wing characterization: pass "
+                f"--characterization FILE; write one with: {command}"
+            )
         characterization = default_path(Path(model_path))
     fix = f"write it with: {characterize_command(vehicle, model_path, characterization)}"
     wing = read_characterization(characterization, fix)
-    chain = build_chain(vehicle, "learned" if model is not None else "lookup", wing, model,
-                        source=f"{characterization}: wing characterization", fix=fix)
+    chain = build_chain(
+        vehicle,
+        "learned" if model is not None else "lookup",
+        wing,
+        model,
+        source=f"{characterization}: wing characterization",
+        fix=fix,
+    )
     if model is not None:  # first inference allocates; keep it out of the control loop
         model.predict(np.zeros((1, model.info.feature_win, len(model.info.force_channels))))
     ident, name = model_id(model_path)

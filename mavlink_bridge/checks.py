@@ -97,8 +97,11 @@ def attitude_setpoint(msg: Any) -> tuple[Array, Array, float | None]:
         raise Rejected(f"{kind}.type_mask: attitude ignored (bit 128); the bridge needs an attitude")
     q_ref = _unit_quaternion(kind, "q", {f"q[{i}]": v for i, v in enumerate(msg.q)})
     rates = {}
-    for name, bit in (("body_roll_rate", IGNORE_ROLL_RATE), ("body_pitch_rate", IGNORE_PITCH_RATE),
-                      ("body_yaw_rate", IGNORE_YAW_RATE)):
+    for name, bit in (
+        ("body_roll_rate", IGNORE_ROLL_RATE),
+        ("body_pitch_rate", IGNORE_PITCH_RATE),
+        ("body_yaw_rate", IGNORE_YAW_RATE),
+    ):
         rates[name] = 0.0 if mask & bit else getattr(msg, name)
     _finite(kind, rates, MAX_RATE, "rad/s")
     thrust = None
@@ -156,6 +159,9 @@ class BootClock:
         implied = now_us - time_boot_ms * 1000.0
         if not self._agrees(implied):
             raise Rejected("SYSTEM_TIME.time_boot_ms: disagrees with the autopilot clock")
-        stale = self.offset is not None and len(self.recent) >= self.MIN_SAMPLES and \
-            abs(self.offset - statistics.median(self.recent)) > self.tolerance_us
+        stale = (
+            self.offset is not None
+            and len(self.recent) >= self.MIN_SAMPLES
+            and abs(self.offset - statistics.median(self.recent)) > self.tolerance_us
+        )
         self.offset = implied if self.offset is None or stale else min(self.offset, implied)

@@ -61,13 +61,23 @@ def replay_rate(text: str) -> float | str:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``bridge``, ``autopilot-sim`` and ``hil``."""
     br = sub.add_parser("bridge", help="MAVLink bridge: autopilot setpoints → controller chain → wing commands")
-    br.add_argument("--autopilot", default=DEFAULT_AUTOPILOT, type=mavlink_url,
-                    help=f"pymavlink URL of the autopilot link (default {DEFAULT_AUTOPILOT}: talk first)")
-    br.add_argument("--model", type=Path, default=None, help="run directory, export folder or .onnx (default: lookup table)")
+    br.add_argument(
+        "--autopilot",
+        default=DEFAULT_AUTOPILOT,
+        type=mavlink_url,
+        help=f"pymavlink URL of the autopilot link (default {DEFAULT_AUTOPILOT}: talk first)",
+    )
+    br.add_argument(
+        "--model", type=Path, default=None, help="run directory, export folder or .onnx (default: lookup table)"
+    )
     br.add_argument("--vehicle", default="pair")
-    br.add_argument("--characterization", type=Path, default=None,
-                    help="wing characterization file (flapinv characterize; default: characterization.json "
-                         "beside the model, required without --model)")
+    br.add_argument(
+        "--characterization",
+        type=Path,
+        default=None,
+        help="wing characterization file (flapinv characterize; default: characterization.json "
+        "beside the model, required without --model)",
+    )
     br.add_argument("--duration", type=SECONDS, default=None, help="seconds to run (default: until Ctrl-C)")
     br.add_argument("--heartbeat-timeout", type=SECONDS, default=2.0, help="s without a heartbeat → failsafe")
     br.add_argument("--setpoint-timeout", type=SECONDS, default=0.25, help="s without a setpoint → failsafe")
@@ -75,8 +85,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     br.set_defaults(func=cmd_bridge)
 
     ap = sub.add_parser("autopilot-sim", help="simulated FW-MAV autopilot (plant in the loop) on a MAVLink link")
-    ap.add_argument("--bridge", default=DEFAULT_BRIDGE, type=mavlink_url,
-                    help=f"pymavlink URL (default {DEFAULT_BRIDGE}: listen)")
+    ap.add_argument(
+        "--bridge", default=DEFAULT_BRIDGE, type=mavlink_url, help=f"pymavlink URL (default {DEFAULT_BRIDGE}: listen)"
+    )
     _autopilot_args(ap)
     ap.add_argument("--tlog", type=output_file, default=None, help="write the session (both directions) as a tlog")
     ap.add_argument("--summary", type=output_file, default=None, help="write the summary JSON here")
@@ -91,12 +102,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     rec.set_defaults(func=cmd_record)
     rep = hsub.add_parser("replay", help="replay a fixture through the bridge and compare with its golden outputs")
     rep.add_argument("fixture", type=Path)
-    rep.add_argument("--rate", default=None, type=replay_rate,
-                     help="1, 10, … × real time, or max (lockstep only; its default)")
-    rep.add_argument("--lockstep", action="store_true", help="simulated clock, deterministic (default: real time "
-                     "over UDP on 127.0.0.1)")
-    rep.add_argument("--inject", default=None, metavar="SPEC", type=inject_spec,
-                     help="faults: drop=P,jitter=MS,reorder=P,duplicate=P,corrupt=P,heartbeat-loss=T:D,blackout=T:D")
+    rep.add_argument(
+        "--rate", default=None, type=replay_rate, help="1, 10, … × real time, or max (lockstep only; its default)"
+    )
+    rep.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="simulated clock, deterministic (default: real time over UDP on 127.0.0.1)",
+    )
+    rep.add_argument(
+        "--inject",
+        default=None,
+        metavar="SPEC",
+        type=inject_spec,
+        help="faults: drop=P,jitter=MS,reorder=P,duplicate=P,corrupt=P,heartbeat-loss=T:D,blackout=T:D",
+    )
     rep.add_argument("--seek", type=finite_float(0.0, unit="s"), default=0.0, help="start at this fixture time (s)")
     rep.add_argument("--duration", type=SECONDS, default=None, help="replay this many seconds")
     rep.add_argument("--types", default=None, help="comma list of message types to deliver (default all)")
@@ -108,21 +128,38 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _autopilot_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="hover", help="hover, step-roll, step-pitch, yaw-turn, gust")
-    p.add_argument("--mode", default="attitude", help="attitude (SET_ATTITUDE_TARGET) or wrench (FLAPINV_WRENCH_SETPOINT)")
-    p.add_argument("--duration", type=finite_float(0.0, 600.0, low_open=True, unit="s"), default=None,
-                   help="seconds after the release (default: the scenario's)")
+    p.add_argument(
+        "--mode", default="attitude", help="attitude (SET_ATTITUDE_TARGET) or wrench (FLAPINV_WRENCH_SETPOINT)"
+    )
+    p.add_argument(
+        "--duration",
+        type=finite_float(0.0, 600.0, low_open=True, unit="s"),
+        default=None,
+        help="seconds after the release (default: the scenario's)",
+    )
     p.add_argument("--rate", type=RATE_HZ, default=50.0, help="setpoint rate, Hz (default 50)")
     p.add_argument("--vehicle", default="pair")
     p.add_argument("--seed", type=non_negative_int, default=0)
-    p.add_argument("--wing-spread", type=finite_float(0.0, 0.5), default=0.0,
-                   help="manufacturing spread of the plant's wings, share of each parameter (default 0)")
+    p.add_argument(
+        "--wing-spread",
+        type=finite_float(0.0, 0.5),
+        default=0.0,
+        help="manufacturing spread of the plant's wings, share of each parameter (default 0)",
+    )
 
 
 def _autopilot_config(args: argparse.Namespace) -> AutopilotConfig:
     from flapinv.mavlink_bridge.hil.autopilot import AutopilotConfig
 
-    return AutopilotConfig(scenario=args.scenario, mode=args.mode, vehicle=args.vehicle, duration=args.duration,
-                           setpoint_hz=args.rate, seed=args.seed, wing_spread=args.wing_spread)
+    return AutopilotConfig(
+        scenario=args.scenario,
+        mode=args.mode,
+        vehicle=args.vehicle,
+        duration=args.duration,
+        setpoint_hz=args.rate,
+        seed=args.seed,
+        wing_spread=args.wing_spread,
+    )
 
 
 def _command() -> str:
@@ -134,8 +171,11 @@ def cmd_bridge(args: argparse.Namespace) -> int:
     from flapinv.mavlink_bridge.core import BridgeConfig
     from flapinv.mavlink_bridge.link import BridgeLink
 
-    cfg = BridgeConfig(heartbeat_timeout_s=args.heartbeat_timeout, setpoint_timeout_s=args.setpoint_timeout,
-                       setpoint_hz=args.setpoint_rate)
+    cfg = BridgeConfig(
+        heartbeat_timeout_s=args.heartbeat_timeout,
+        setpoint_timeout_s=args.setpoint_timeout,
+        setpoint_hz=args.setpoint_rate,
+    )
     core = build_bridge(args.model, args.vehicle, cfg, args.characterization)
     link = BridgeLink(core, args.autopilot).start()
     print(f"bridge: {args.autopilot}, model {core.model_name}, vehicle {args.vehicle}", flush=True)
@@ -182,8 +222,10 @@ def cmd_record(args: argparse.Namespace) -> int:
 
     meta = record_fixture(args.out, args.model, _autopilot_config(args), command=_command())
     s = meta["autopilot_summary"]
-    print(f"wrote {args.out}: {meta['records']} tlog records, {meta['outputs']} bridge outputs; "
-          f"attitude RMS {s.get('attitude_rms_deg')} deg, deadline misses {s['counts'].get('deadline_misses', 0)}")
+    print(
+        f"wrote {args.out}: {meta['records']} tlog records, {meta['outputs']} bridge outputs; "
+        f"attitude RMS {s.get('attitude_rms_deg')} deg, deadline misses {s['counts'].get('deadline_misses', 0)}"
+    )
     return 0
 
 
@@ -194,8 +236,16 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.rate is None and not args.lockstep:
         rate = 1.0
     types = tuple(t.strip() for t in args.types.split(",") if t.strip()) if args.types else None
-    opts = ReplayOptions(lockstep=args.lockstep, rate=rate, inject=args.inject, seek_s=args.seek,
-                         duration_s=args.duration, types=types, model=args.model, seed=args.seed)
+    opts = ReplayOptions(
+        lockstep=args.lockstep,
+        rate=rate,
+        inject=args.inject,
+        seek_s=args.seek,
+        duration_s=args.duration,
+        types=types,
+        model=args.model,
+        seed=args.seed,
+    )
     summary = replay(args.fixture, opts)
     if args.summary:
         write_text_atomic(args.summary, json.dumps(summary, indent=2, sort_keys=True) + "\n")
@@ -212,9 +262,11 @@ def format_rejects(stats: dict) -> str:
 def status_line(core: Any) -> str:
     """One line of the running bridge's state and counters."""
     s = core.stats
-    return (f"bridge: state {['waiting', 'active', 'failsafe'][core.state]}, setpoints {s.setpoints}, "
-            f"commands {s.commands}, bad frames {s.bad_frames}, ignored {s.ignored}, "
-            f"{format_rejects(s.as_dict())}, failsafes {s.failsafe_events}")
+    return (
+        f"bridge: state {['waiting', 'active', 'failsafe'][core.state]}, setpoints {s.setpoints}, "
+        f"commands {s.commands}, bad frames {s.bad_frames}, ignored {s.ignored}, "
+        f"{format_rejects(s.as_dict())}, failsafes {s.failsafe_events}"
+    )
 
 
 def format_summary(s: dict) -> str:

@@ -58,8 +58,11 @@ from flapinv.mavlink_bridge import checks, dialect
 Array = np.ndarray
 # Enum values from the generated dialect (flapinv.xml and the common.xml it includes), short names.
 MAV = dialect.load()
-WAITING, ACTIVE, FAILSAFE = (MAV.FLAPINV_BRIDGE_STATE_WAITING, MAV.FLAPINV_BRIDGE_STATE_ACTIVE,
-                             MAV.FLAPINV_BRIDGE_STATE_FAILSAFE)
+WAITING, ACTIVE, FAILSAFE = (
+    MAV.FLAPINV_BRIDGE_STATE_WAITING,
+    MAV.FLAPINV_BRIDGE_STATE_ACTIVE,
+    MAV.FLAPINV_BRIDGE_STATE_FAILSAFE,
+)
 STATE_NAMES = {WAITING: "waiting", ACTIVE: "active", FAILSAFE: "failsafe"}
 HIL_MODE = MAV.MAV_MODE_FLAG_HIL_ENABLED | MAV.MAV_MODE_FLAG_SAFETY_ARMED
 F_POLICY_FALLBACK = MAV.FLAPINV_WING_FLAGS_POLICY_FALLBACK
@@ -98,8 +101,15 @@ class BridgeConfig:
             value = getattr(self, name)
             if not (isinstance(value, int) and 0 <= value <= 255):
                 raise FlapinvError(f"bridge config: {name} = {value!r} must be a MAVLink id in 0..255")
-        for name in ("heartbeat_timeout_s", "setpoint_timeout_s", "state_timeout_s", "failsafe_lift",
-                     "setpoint_hz", "status_hz", "clock_tolerance_s"):
+        for name in (
+            "heartbeat_timeout_s",
+            "setpoint_timeout_s",
+            "state_timeout_s",
+            "failsafe_lift",
+            "setpoint_hz",
+            "status_hz",
+            "clock_tolerance_s",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise FlapinvError(f"bridge config: {name} = {value!r} must be a finite number > 0")
@@ -162,8 +172,9 @@ class BridgeCore:
     """One bridge (see the module docstring): ``chain`` of the vehicle, ``config``, and the
     ``model_name``/``model_id`` it reports."""
 
-    def __init__(self, chain: ControlChain, config: BridgeConfig | None = None, model_name: str = "",
-                 model_ident: int = 0) -> None:
+    def __init__(
+        self, chain: ControlChain, config: BridgeConfig | None = None, model_name: str = "", model_ident: int = 0
+    ) -> None:
         self.chain = chain
         self.config = cfg = config or BridgeConfig()
         self.mod = dialect.load()
@@ -192,8 +203,9 @@ class BridgeCore:
 
     def _attitude_controller(self) -> AttitudeController:
         """A fresh attitude loop (zero integrators) updated at the setpoint rate."""
-        return AttitudeController(self.chain.vehicle, 1.0 / self.config.setpoint_hz,
-                                  actuated=self.chain.problem.actuated)
+        return AttitudeController(
+            self.chain.vehicle, 1.0 / self.config.setpoint_hz, actuated=self.chain.problem.actuated
+        )
 
     # --- time -------------------------------------------------------------------------------
     @property
@@ -294,8 +306,9 @@ class BridgeCore:
             return
         _, q, rates = att
         _, pos, vel = posn
-        wrench = self.attitude.command(q, rates, vel, pos, q_ref, rates_ref, float(pos[2]),
-                                       saturated=self.last_saturated)
+        wrench = self.attitude.command(
+            q, rates, vel, pos, q_ref, rates_ref, float(pos[2]), saturated=self.last_saturated
+        )
         weight = self.chain.vehicle.weight
         wrench[0] = weight if thrust is None else 2.0 * weight * min(max(thrust, 0.0), 1.0)
         self._control(wrench, msg.time_boot_ms, now_us)
@@ -333,8 +346,9 @@ class BridgeCore:
         self._emit_command(stroke, alloc.u[:n], flags, k, setpoint_ms, now_us)
         self.last_step_us = 0 if self.config.lockstep else int((time.perf_counter() - t0) * 1e6)
 
-    def _emit_command(self, stroke: StrokeCommand, lifts: Array, flags: Array, k: int, setpoint_ms: int,
-                      now_us: int) -> None:
+    def _emit_command(
+        self, stroke: StrokeCommand, lifts: Array, flags: Array, k: int, setpoint_ms: int, now_us: int
+    ) -> None:
         n = len(lifts)
         if stroke.fallback is not None:
             flags = flags | np.where(stroke.fallback, F_POLICY_FALLBACK, 0)
@@ -358,15 +372,37 @@ class BridgeCore:
             else:
                 stroke_at = stroke.predicted[w, pick, 0]
                 elev, pitch = stroke.predicted[w, pick, 1], stroke.predicted[w, pick, 2]
-            self._send(self.mod.MAVLink_flapinv_wing_kinematics_message(
-                t_us, self.beat_start_us(k), setpoint_ms, self.seq & 0xFFFFFFFF, w, int(flags[w]), f, amp, shape,
-                offset, float(lifts[w]), phases.tolist(), np.asarray(stroke_at).tolist(),
-                np.asarray(elev).tolist(), np.asarray(pitch).tolist()))
+            self._send(
+                self.mod.MAVLink_flapinv_wing_kinematics_message(
+                    t_us,
+                    self.beat_start_us(k),
+                    setpoint_ms,
+                    self.seq & 0xFFFFFFFF,
+                    w,
+                    int(flags[w]),
+                    f,
+                    amp,
+                    shape,
+                    offset,
+                    float(lifts[w]),
+                    phases.tolist(),
+                    np.asarray(stroke_at).tolist(),
+                    np.asarray(elev).tolist(),
+                    np.asarray(pitch).tolist(),
+                )
+            )
             if w < 4:
-                controls[4 * w:4 * w + 4] = [amp / np.pi, shape, offset / (np.pi / 2.0),
-                                             float(lifts[w]) / self.chain.vehicle.weight]
-        self._send(self.mav.hil_actuator_controls_encode(t_us, np.clip(controls, -1.0, 1.0).tolist(), HIL_MODE,
-                                                         1 if self.config.lockstep else 0))
+                controls[4 * w : 4 * w + 4] = [
+                    amp / np.pi,
+                    shape,
+                    offset / (np.pi / 2.0),
+                    float(lifts[w]) / self.chain.vehicle.weight,
+                ]
+        self._send(
+            self.mav.hil_actuator_controls_encode(
+                t_us, np.clip(controls, -1.0, 1.0).tolist(), HIL_MODE, 1 if self.config.lockstep else 0
+            )
+        )
         self.seq += 1
         self.stats.commands += 1
 
@@ -387,9 +423,12 @@ class BridgeCore:
 
     def _link_fresh(self, now_us: int) -> bool:
         cfg = self.config
-        return (self.last_heartbeat_us is not None and self.last_setpoint_us is not None
-                and now_us - self.last_heartbeat_us <= cfg.heartbeat_timeout_s * 1e6
-                and now_us - self.last_setpoint_us <= cfg.setpoint_timeout_s * 1e6)
+        return (
+            self.last_heartbeat_us is not None
+            and self.last_setpoint_us is not None
+            and now_us - self.last_heartbeat_us <= cfg.heartbeat_timeout_s * 1e6
+            and now_us - self.last_setpoint_us <= cfg.setpoint_timeout_s * 1e6
+        )
 
     def poll(self, now_us: int) -> None:
         """Timers at core time ``now_us``: heartbeat, status, failsafe entry and its commands."""
@@ -402,9 +441,15 @@ class BridgeCore:
                 self._failsafe_command(k, now_us)
         if now_us >= self.next_heartbeat_us:
             self.next_heartbeat_us = now_us + 1_000_000
-            self._send(self.mav.heartbeat_encode(MAV.MAV_TYPE_ONBOARD_CONTROLLER, MAV.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                 MAV.MAV_STATE_CRITICAL if self.state == FAILSAFE
-                                                 else MAV.MAV_STATE_ACTIVE))
+            self._send(
+                self.mav.heartbeat_encode(
+                    MAV.MAV_TYPE_ONBOARD_CONTROLLER,
+                    MAV.MAV_AUTOPILOT_INVALID,
+                    0,
+                    0,
+                    MAV.MAV_STATE_CRITICAL if self.state == FAILSAFE else MAV.MAV_STATE_ACTIVE,
+                )
+            )
         if now_us >= self.next_status_us:
             self.next_status_us = now_us + int(1e6 / self.config.status_hz)
             self._send(self.status_message(now_us))
@@ -426,10 +471,21 @@ class BridgeCore:
     def status_message(self, now_us: int) -> Any:
         s = self.stats
         return self.mod.MAVLink_flapinv_bridge_status_message(
-            self.boot_time_us(now_us), self.state, min(s.failsafe_events, 0xFFFF), s.commands, s.setpoints,
-            s.allocation_fallbacks, s.policy_fallbacks, s.bad_frames, s.ignored, s.queue_drops, self.model_ident,
-            min(self.last_step_us, 0xFFFFFFFF), self.model_name.encode("ascii", "replace"),
-            min(s.rejected, 0xFFFFFFFF))
+            self.boot_time_us(now_us),
+            self.state,
+            min(s.failsafe_events, 0xFFFF),
+            s.commands,
+            s.setpoints,
+            s.allocation_fallbacks,
+            s.policy_fallbacks,
+            s.bad_frames,
+            s.ignored,
+            s.queue_drops,
+            self.model_ident,
+            min(self.last_step_us, 0xFFFFFFFF),
+            self.model_name.encode("ascii", "replace"),
+            min(s.rejected, 0xFFFFFFFF),
+        )
 
     def _send(self, msg: Any) -> None:
         self.outbox.append(msg.pack(self.mav))

@@ -43,8 +43,10 @@ def check_url(url: str) -> str:
         socket.getaddrinfo(host, int(port), socket.AF_INET, kind)
     except (OSError, UnicodeError) as exc:
         reason = getattr(exc, "strerror", None) or str(exc)
-        raise FlapinvError(f"{url!r}: cannot open: host {host!r} does not resolve ({reason}); "
-                           "give an IPv4 address or a known host name") from None
+        raise FlapinvError(
+            f"{url!r}: cannot open: host {host!r} does not resolve ({reason}); "
+            "give an IPv4 address or a known host name"
+        ) from None
     return url
 
 
@@ -56,8 +58,9 @@ def connect(url: str, system: int, component: int) -> Any:
     from pymavlink import mavutil
 
     try:
-        return mavutil.mavlink_connection(url, source_system=system, source_component=component,
-                                          dialect=dialect.DIALECT, autoreconnect=False)
+        return mavutil.mavlink_connection(
+            url, source_system=system, source_component=component, dialect=dialect.DIALECT, autoreconnect=False
+        )
     except (OSError, ValueError) as exc:
         raise FlapinvError(f"{url}: cannot open the MAVLink connection ({exc})") from None
 
@@ -74,9 +77,15 @@ class Endpoint:
     """A reader thread feeding ``on_datagram(data, t_arrival)`` and a loop calling ``on_idle(now)``
     at least every ``poll_s``; ``clock`` gives seconds (monotonic)."""
 
-    def __init__(self, conn: Any, on_datagram: Callable[[bytes, float], None], on_idle: Callable[[float], None],
-                 clock: Callable[[], float] = time.monotonic, poll_s: float = 0.002,
-                 queue_size: int = QUEUE_SIZE) -> None:
+    def __init__(
+        self,
+        conn: Any,
+        on_datagram: Callable[[bytes, float], None],
+        on_idle: Callable[[float], None],
+        clock: Callable[[], float] = time.monotonic,
+        poll_s: float = 0.002,
+        queue_size: int = QUEUE_SIZE,
+    ) -> None:
         self.conn = conn
         self.on_datagram, self.on_idle, self.clock, self.poll_s = on_datagram, on_idle, clock, poll_s
         self.rx: queue.Queue[tuple[bytes, float]] = queue.Queue(maxsize=queue_size)
@@ -84,8 +93,10 @@ class Endpoint:
         self.received = 0
         self.errors: list[BaseException] = []
         self._stop = threading.Event()
-        self._threads = [threading.Thread(target=self._read, daemon=True, name="mav-reader"),
-                         threading.Thread(target=self._loop, daemon=True, name="mav-loop")]
+        self._threads = [
+            threading.Thread(target=self._read, daemon=True, name="mav-reader"),
+            threading.Thread(target=self._loop, daemon=True, name="mav-loop"),
+        ]
 
     def start(self) -> Endpoint:
         for th in self._threads:

@@ -71,8 +71,15 @@ def instrument(core: Any) -> dict[str, list[float]]:
     if hasattr(policy, "predictor"):
         policy.predictor = _timed(policy.predictor, t["inference"])
         windows = policy.windows
-        policy.windows = type("TimedWindows", (), {"characterization": windows.characterization, "fs": windows.fs,
-                                                   "windows": staticmethod(_timed(windows.windows, t["windows"]))})()
+        policy.windows = type(
+            "TimedWindows",
+            (),
+            {
+                "characterization": windows.characterization,
+                "fs": windows.fs,
+                "windows": staticmethod(_timed(windows.windows, t["windows"])),
+            },
+        )()
     core._emit_command = _timed(core._emit_command, t["packing"])
     core._control = _timed(core._control, t["control"])
     return t
@@ -100,8 +107,12 @@ def _percentiles(values: list[float]) -> dict[str, float | int]:
     if not values:
         return {"n": 0}
     a = np.asarray(values)
-    return {"n": int(a.size), "p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
-            "max": float(a.max())}
+    return {
+        "n": int(a.size),
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }
 
 
 def serve(spec: dict[str, Any]) -> dict[str, Any]:

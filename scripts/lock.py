@@ -43,8 +43,9 @@ def needed(root: str = "flapinv", extras: frozenset[str] = frozenset({"test"})) 
 
 
 def main() -> int:
-    frozen = subprocess.run([sys.executable, "-m", "pip", "freeze", "--exclude-editable"], check=True,
-                            capture_output=True, text=True).stdout.splitlines()
+    frozen = subprocess.run(
+        [sys.executable, "-m", "pip", "freeze", "--exclude-editable"], check=True, capture_output=True, text=True
+    ).stdout.splitlines()
     keep = needed()
     pins = []
     for line in frozen:

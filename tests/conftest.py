@@ -20,8 +20,9 @@ from flapinv.data.dataset import Dataset, Event
 torch.set_num_threads(1)
 
 
-def make_toy_dataset(n_events: int = 16, seed: int = 0, fs: float = 1000.0,
-                     lengths: tuple[int, int] = (180, 260)) -> Dataset:
+def make_toy_dataset(
+    n_events: int = 16, seed: int = 0, fs: float = 1000.0, lengths: tuple[int, int] = (180, 260)
+) -> Dataset:
     """Events of a sinusoidal stroke whose phase and amplitude are encoded in four force
     channels (a learnable forward map), with per-event frequency and amplitude; event lengths
     drawn from ``lengths`` (samples)."""
@@ -33,18 +34,27 @@ def make_toy_dataset(n_events: int = 16, seed: int = 0, fs: float = 1000.0,
         f, amp, ph = rng.uniform(8, 16), rng.uniform(0.4, 1.0), rng.uniform(0, 2 * np.pi)
         phase = 2 * np.pi * f * t + ph
         kin = np.stack([amp * np.sin(phase), 0.2 * amp * np.sin(2 * phase), 0.6 * np.cos(phase)], axis=1)
-        forces = np.stack([amp * np.sin(phase), amp * np.cos(phase), amp**2 * np.sin(2 * phase),
-                           0.05 * rng.standard_normal(n)], axis=1)
+        forces = np.stack(
+            [amp * np.sin(phase), amp * np.cos(phase), amp**2 * np.sin(2 * phase), 0.05 * rng.standard_normal(n)],
+            axis=1,
+        )
         events.append(Event(forces, kin, {"f": f, "amp": amp}))
-    return Dataset(name="toy", fs=fs, force_channels=["F1", "F2", "F3", "F4"], force_units=["N"] * 4,
-                   events=events, provenance={"source": "tests/conftest.py synthetic"})
+    return Dataset(
+        name="toy",
+        fs=fs,
+        force_channels=["F1", "F2", "F3", "F4"],
+        force_units=["N"] * 4,
+        events=events,
+        provenance={"source": "tests/conftest.py synthetic"},
+    )
 
 
 def flapinv(*args: str, env_extra: dict | None = None, cwd: Path | None = None) -> subprocess.CompletedProcess:
     """Run ``python -m flapinv ARGS`` in a subprocess (text output captured, 10 min limit)."""
     env = dict(os.environ, **(env_extra or {}))
-    return subprocess.run([sys.executable, "-m", "flapinv", *args], capture_output=True, text=True,
-                          env=env, cwd=cwd, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "flapinv", *args], capture_output=True, text=True, env=env, cwd=cwd, timeout=600
+    )
 
 
 def assert_one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> None:
@@ -72,8 +82,18 @@ def embedded_shape_config(data: Path, fs: float) -> dict:
     raw = tomllib.loads(EMBEDDED.read_text())
     args = copy.deepcopy(raw["model_args"])
     args["asl"]["freq_threshold"] = raw["model_args"]["asl"]["freq_threshold"] * fs / BENCH_AIR_FS
-    return dict(dataset=str(data), feature_win=raw["feature_win"], target_win=raw["target_win"], stride=4,
-                eval_stride=4, batch_size=32, n_epochs=2, patience=10, learning_rate=0.01, model_args=args)
+    return dict(
+        dataset=str(data),
+        feature_win=raw["feature_win"],
+        target_win=raw["target_win"],
+        stride=4,
+        eval_stride=4,
+        batch_size=32,
+        n_epochs=2,
+        patience=10,
+        learning_rate=0.01,
+        model_args=args,
+    )
 
 
 def embedded_toy_dataset() -> Dataset:

@@ -102,8 +102,7 @@ def test_default_gate_weights_are_in_the_silu_sigmoid_range() -> None:
 
 FLAG_NAMES = ("gate", "per_freq_layer", "complexify", "use_freqs", "cross_spectral_density", "phase_encoding")
 FLAG_COMBINATIONS = [
-    dict(zip(FLAG_NAMES, values))
-    for values in itertools.product(*([[True, False]] * 5), ["sincos", "angle"])
+    dict(zip(FLAG_NAMES, values)) for values in itertools.product(*([[True, False]] * 5), ["sincos", "angle"])
 ]
 
 
@@ -127,9 +126,7 @@ def test_gradients_reach_every_parameter(flags: dict) -> None:
 @pytest.mark.parametrize("phase_encoding", ["sincos", "angle"])
 @pytest.mark.parametrize("csd", [False, True])
 @pytest.mark.parametrize("complexify", [False, True])
-def test_all_zero_input_has_no_nan_in_output_or_gradients(
-    phase_encoding: str, csd: bool, complexify: bool
-) -> None:
+def test_all_zero_input_has_no_nan_in_output_or_gradients(phase_encoding: str, csd: bool, complexify: bool) -> None:
     asl = make_asl(
         h=33,
         phase_encoding=phase_encoding,

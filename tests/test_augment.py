@@ -57,9 +57,23 @@ def test_per_event_normalizers_and_negative_sizes_are_refused() -> None:
 
 
 def test_augmented_training_is_deterministic_and_changes_the_weights(toy_dataset, tmp_path: Path) -> None:
-    base = config_from_dict(dict(dataset="toy", feature_win=32, target_win=1, stride=8, batch_size=32, n_epochs=1,
-                                 model_args={"enc_embedding_size": 4, "enc_hidden_size": 8, "dec_embedding_size": 4,
-                                             "dec_hidden_size": 8, "asl": {"freq_threshold": 200.0}}))
+    base = config_from_dict(
+        dict(
+            dataset="toy",
+            feature_win=32,
+            target_win=1,
+            stride=8,
+            batch_size=32,
+            n_epochs=1,
+            model_args={
+                "enc_embedding_size": 4,
+                "enc_hidden_size": 8,
+                "dec_embedding_size": 4,
+                "dec_hidden_size": 8,
+                "asl": {"freq_threshold": 200.0},
+            },
+        )
+    )
     aug = dataclasses.replace(base, augment_offset=0.2, augment_ramp=0.1)
     weights = {}
     for name, cfg in (("a", aug), ("b", aug), ("plain", base)):

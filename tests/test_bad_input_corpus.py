@@ -79,8 +79,16 @@ dec_hidden_size = 8
 [model_args.asl]
 freq_threshold = 100.0
 """
-MIN_BY_CLASS = {"output-collision": 20, "output-readonly": 15, "json": 25, "onnx": 12, "number": 60,
-                "encoding": 5, "missing": 8, "choice": 15}
+MIN_BY_CLASS = {
+    "output-collision": 20,
+    "output-readonly": 15,
+    "json": 25,
+    "onnx": 12,
+    "number": 60,
+    "encoding": 5,
+    "missing": 8,
+    "choice": 15,
+}
 
 
 @dataclass
@@ -109,8 +117,10 @@ class Result:
 @contextlib.contextmanager
 def _captured() -> Iterator[tuple[io.TextIOBase, io.TextIOBase]]:
     """fd 1 and 2 (and sys.stdout/sys.stderr) into temporary files for the duration."""
-    with tempfile.TemporaryFile("w+", encoding="utf-8", errors="replace") as out, \
-            tempfile.TemporaryFile("w+", encoding="utf-8", errors="replace") as err:
+    with (
+        tempfile.TemporaryFile("w+", encoding="utf-8", errors="replace") as out,
+        tempfile.TemporaryFile("w+", encoding="utf-8", errors="replace") as err,
+    ):
         sys.stdout.flush()
         sys.stderr.flush()
         saved = os.dup(1), os.dup(2)
@@ -244,25 +254,39 @@ class World:
         self.run = w / "run"
         train(load_config(self.cfg), toy, self.run, progress=False)
         self.export = w / "export"
-        build_untrained_export(self.export, {"enc_embedding_size": 4, "enc_hidden_size": 8,
-                                             "dec_embedding_size": 4, "dec_hidden_size": 8,
-                                             "asl": {"freq_threshold": 100.0}}, 32, n_windows=2)
-        (self.export / "report.json").write_text(json.dumps({"source_run": {"path": str(self.run)},
-                                                             "dataset": {}}))
+        build_untrained_export(
+            self.export,
+            {
+                "enc_embedding_size": 4,
+                "enc_hidden_size": 8,
+                "dec_embedding_size": 4,
+                "dec_hidden_size": 8,
+                "asl": {"freq_threshold": 100.0},
+            },
+            32,
+            n_windows=2,
+        )
+        (self.export / "report.json").write_text(json.dumps({"source_run": {"path": str(self.run)}, "dataset": {}}))
         self.onnx = {}
         good_onnx = HOVER / "model.onnx"
-        for name, data in (("random", os.urandom(4096)), ("empty", b""),
-                           ("truncated", good_onnx.read_bytes()[:5000]), ("text", b"ir_version: 8\n")):
+        for name, data in (
+            ("random", os.urandom(4096)),
+            ("empty", b""),
+            ("truncated", good_onnx.read_bytes()[:5000]),
+            ("text", b"ir_version: 8\n"),
+        ):
             self.onnx[name] = w / "onnx" / f"{name}.onnx"
             self.onnx[name].parent.mkdir(exist_ok=True)
             self.onnx[name].write_bytes(data)
         self.onnx["foreign"] = w / "onnx" / "foreign.onnx"
         _tiny_onnx(self.onnx["foreign"])
         contract = json.loads(_metadata_of(good_onnx)["flapinv.contract"])
-        for name, value in (("bad-fs", json.dumps({**contract, "fs_hz": "fast"})),
-                            ("no-channels", json.dumps({k: v for k, v in contract.items() if k != "force_channels"})),
-                            ("nan-fs", json.dumps(contract).replace(json.dumps(contract["fs_hz"]), "NaN", 1)),
-                            ("not-json", "{fs_hz: 5000")):
+        for name, value in (
+            ("bad-fs", json.dumps({**contract, "fs_hz": "fast"})),
+            ("no-channels", json.dumps({k: v for k, v in contract.items() if k != "force_channels"})),
+            ("nan-fs", json.dumps(contract).replace(json.dumps(contract["fs_hz"]), "NaN", 1)),
+            ("not-json", "{fs_hz: 5000"),
+        ):
             self.onnx[name] = w / "onnx" / f"{name}.onnx"
             _onnx_with_metadata(self.onnx[name], good_onnx, **{"flapinv.contract": value})
         self.ro = w / "readonly"
@@ -284,8 +308,13 @@ class World:
         self.latin1_header = self._latin1_header()
         self.not_a_db = w / "notes.db"
         self.not_a_db.write_text("these are notes, not an SQLite database\n")
-        self.broken_c = self._variant(self.export, "export-broken-c", lambda e: (e / "c" / "flapinv_ring.c").write_text(
-            (e / "c" / "flapinv_ring.c").read_text() + "\nint broken(void) { return }\n"))
+        self.broken_c = self._variant(
+            self.export,
+            "export-broken-c",
+            lambda e: (e / "c" / "flapinv_ring.c").write_text(
+                (e / "c" / "flapinv_ring.c").read_text() + "\nint broken(void) { return }\n"
+            ),
+        )
 
     def _variant(self, base: Path, name: str, edit: Callable[[Path], None]) -> Path:
         out = self.root / "variants" / name
@@ -301,6 +330,7 @@ class World:
                 obj = json.loads((run / file).read_text())
                 fn(obj)
                 (run / file).write_text(json.dumps(obj))
+
             return edit
 
         def raw(file: str, data: bytes) -> Callable[[Path], None]:
@@ -335,12 +365,14 @@ class World:
                 obj["finished"] = False
                 fn(obj)
                 (run / "state" / "trainer.json").write_text(json.dumps(obj))
+
             return edit
 
         def metrics(data: bytes) -> Callable[[Path], None]:
             def edit(run: Path) -> None:
                 meta(lambda o: None)(run)
                 (run / "metrics.jsonl").write_bytes(data)
+
             return edit
 
         variants = {
@@ -352,8 +384,9 @@ class World:
             "metrics-epoch-string": (metrics(b'{"epoch": "one"}\n'), "epoch"),
             "metrics-latin1": (metrics('{"epoch": 1, "note": "caf\xe9"}\n'.encode("latin-1")), "UTF-8"),
         }
-        return {name: (self._variant(self.run, f"resume-{name}", edit), needle)
-                for name, (edit, needle) in variants.items()}
+        return {
+            name: (self._variant(self.run, f"resume-{name}", edit), needle) for name, (edit, needle) in variants.items()
+        }
 
     def _bad_exports(self) -> dict[str, tuple[Path, str]]:
         import json
@@ -365,13 +398,17 @@ class World:
             "report-list": (rep([1]), "report.json"),
             "report-no-source": (rep({"dataset": {}}), "source_run"),
             "report-path-number": (rep({"source_run": {"path": 7}, "dataset": {}}), "source_run.path"),
-            "report-calibration-string": (rep({"source_run": {"path": "x"}, "dataset": {},
-                                               "options": {"calibration": "many"}}), "options.calibration"),
+            "report-calibration-string": (
+                rep({"source_run": {"path": "x"}, "dataset": {}, "options": {"calibration": "many"}}),
+                "options.calibration",
+            ),
             "report-garbage": (lambda e: (e / "report.json").write_bytes(b"\xff\xfe{"), "report.json"),
             "report-missing": (lambda e: (e / "report.json").unlink(), "report.json"),
         }
-        return {name: (self._variant(self.export, f"export-{name}", edit), needle)
-                for name, (edit, needle) in variants.items()}
+        return {
+            name: (self._variant(self.export, f"export-{name}", edit), needle)
+            for name, (edit, needle) in variants.items()
+        }
 
     def _bad_fixtures(self) -> dict[str, tuple[Path, str]]:
         import json
@@ -431,6 +468,7 @@ class World:
         def edit(e: Path) -> None:
             h = e / "c" / "flapinv_model.h"
             h.write_bytes(h.read_bytes().replace(b"/* Generated", "/* G\xe9n\xe9r\xe9".encode("latin-1"), 1))
+
         return self._variant(self.export, "export-latin1-header", edit)
 
 
@@ -500,8 +538,12 @@ def build_cases(w: World) -> list[Case]:
     for bad, needle in w.bad_fixtures.values():
         add("json", ["hil", "replay", S(bad), "--lockstep"], needle)
     for bad, needle in w.bad_wings.values():  # wing characterizations, with and without a model
-        add("json", ["bridge", "--model", S(HOVER / "model.onnx"), "--characterization", S(bad), "--duration", "0.1"],
-            S(bad), needle)
+        add(
+            "json",
+            ["bridge", "--model", S(HOVER / "model.onnx"), "--characterization", S(bad), "--duration", "0.1"],
+            S(bad),
+            needle,
+        )
         add("json", ["bridge", "--characterization", S(bad), "--duration", "0.1"], S(bad), needle)
 
     # --- corrupt ONNX files given to --model
@@ -545,8 +587,10 @@ def build_cases(w: World) -> list[Case]:
         (["hil", "replay", S(HOVER), "--rate", "{}"], ("nan", "0", "-1", "fast")),
         (["hil", "replay", S(HOVER), "--duration", "{}"], ("nan", "0")),
         (["hil", "replay", S(HOVER), "--seed", "{}"], ("-1", "nan")),
-        (["hil", "record", "--model", S(HOVER / "model.onnx"), "--out", S(w.root / "never"), "--rate", "{}"],
-         ("nan", "0")),
+        (
+            ["hil", "record", "--model", S(HOVER / "model.onnx"), "--out", S(w.root / "never"), "--rate", "{}"],
+            ("nan", "0"),
+        ),
     ]
     for template, values in numeric:
         for v in values:
@@ -563,19 +607,44 @@ def build_cases(w: World) -> list[Case]:
     # --- encodings: non-UTF-8 TOML configs and C headers
     add("encoding", ["train", S(w.latin1), "--out", S(w.root / "never")], S(w.latin1), "UTF-8")
     add("encoding", ["sweep", S(w.latin1), "--trials", "1", "--out", S(w.root / "never")], S(w.latin1), "UTF-8")
-    add("encoding", ["benchmark", "--dataset", "toy", "--models", "lstm", "--configs", S(w.configs_latin1),
-                     "--out", S(w.root / "never"), "--results", S(w.root / "never-results")], "UTF-8")
+    add(
+        "encoding",
+        [
+            "benchmark",
+            "--dataset",
+            "toy",
+            "--models",
+            "lstm",
+            "--configs",
+            S(w.configs_latin1),
+            "--out",
+            S(w.root / "never"),
+            "--results",
+            S(w.root / "never-results"),
+        ],
+        "UTF-8",
+    )
     hdr = w.latin1_header
-    add("encoding", ["firmware", "build", S(hdr), "--target", "host", "-o", S(w.root / "never")], "flapinv_model.h",
-        "UTF-8")
+    add(
+        "encoding",
+        ["firmware", "build", S(hdr), "--target", "host", "-o", S(w.root / "never")],
+        "flapinv_model.h",
+        "UTF-8",
+    )
     add("encoding", ["firmware", "run", S(hdr), "--target", "host", "--events", "1"], "flapinv_model.h", "UTF-8")
 
     # --- work that fails after it started must leave nothing: a storage that is no database (no
     # FILE.lock left), C that does not compile (no empty build folder)
-    add("output-collision", ["sweep", cfg, "--trials", "1", "--storage", S(w.not_a_db), "--out", S(w.root / "never")],
-        S(w.not_a_db))
-    add("output-collision", ["firmware", "build", S(w.broken_c), "--target", "host", "-o", S(w.root / "never" / "fw")],
-        "failed")
+    add(
+        "output-collision",
+        ["sweep", cfg, "--trials", "1", "--storage", S(w.not_a_db), "--out", S(w.root / "never")],
+        S(w.not_a_db),
+    )
+    add(
+        "output-collision",
+        ["firmware", "build", S(w.broken_c), "--target", "host", "-o", S(w.root / "never" / "fw")],
+        "failed",
+    )
 
     # --- names that are not among the choices (beyond the issue's list)
     never = S(w.root / "never")
@@ -592,8 +661,22 @@ def build_cases(w: World) -> list[Case]:
         (["firmware", "build", export, "--target", "cortex-m0", "-o", never], "cortex-m0"),
         (["firmware", "build", export, "--target", "host", "--s8-kernel", "turbo", "-o", never], "turbo"),
         (["benchmark", "--dataset", "bench-air", "--models", "gpt", "--out", never, "--results", never], "gpt"),
-        (["ablate", "--dataset", "bench-air", "--variants", "nothing", "--configs", S(CONFIGS), "--out", never,
-          "--results", never], "nothing"),
+        (
+            [
+                "ablate",
+                "--dataset",
+                "bench-air",
+                "--variants",
+                "nothing",
+                "--configs",
+                S(CONFIGS),
+                "--out",
+                never,
+                "--results",
+                never,
+            ],
+            "nothing",
+        ),
         (["train", cfg, "--preset", "turbo", "--out", never], "turbo"),
         (["sweep", cfg, "--trials", "1", "--preset", "turbo", "--out", never], "turbo"),
         (["evaluate", run, "--split", "holdout"], "holdout"),
@@ -620,8 +703,12 @@ def build_cases(w: World) -> list[Case]:
     add("missing", ["hil", "replay", missing], missing)
     add("missing", ["hil", "replay", S(w.fixture_without_wing), "--lockstep"], "characterization.json")
     add("missing", ["bridge", "--duration", "0.1"], "--characterization", "flapinv characterize")
-    add("missing", ["bridge", "--model", S(w.lonely_model), "--duration", "0.1"],
-        S(w.lonely_model.parent / "characterization.json"), "flapinv characterize")
+    add(
+        "missing",
+        ["bridge", "--model", S(w.lonely_model), "--duration", "0.1"],
+        S(w.lonely_model.parent / "characterization.json"),
+        "flapinv characterize",
+    )
     add("missing", ["bridge", "--characterization", missing, "--duration", "0.1"], missing)
     add("missing", ["characterize", "--model", missing], missing)
     add("missing", ["characterize"], "-o/--out")
@@ -686,8 +773,11 @@ def _restore(w: World, before: dict, after: dict) -> None:
 
 def test_corpus_size_by_class(world: World) -> None:
     counts = Counter(c.cls for c in build_cases(world))
-    print("\nbad-input corpus by class: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
-          + f"; total {sum(counts.values())}")
+    print(
+        "\nbad-input corpus by class: "
+        + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+        + f"; total {sum(counts.values())}"
+    )
     for cls, least in MIN_BY_CLASS.items():
         assert counts[cls] >= least, (cls, counts[cls])
 
@@ -736,14 +826,25 @@ def test_console_scripts_behave_as_main(world: World) -> None:
     """A sample of the corpus through real processes (the console scripts' module entry points):
     the same exit code and single stderr line as in process, nothing written."""
     cases = build_cases(world)
-    sample = [next(c for c in cases if c.cls == cls and c.prog == prog)
-              for cls, prog in (("number", "flapinv"), ("json", "flapinv"), ("onnx", "flapinv"),
-                                ("output-collision", "flapinv-export"))]
+    sample = [
+        next(c for c in cases if c.cls == cls and c.prog == prog)
+        for cls, prog in (
+            ("number", "flapinv"),
+            ("json", "flapinv"),
+            ("onnx", "flapinv"),
+            ("output-collision", "flapinv-export"),
+        )
+    ]
     module = {"flapinv": "flapinv", "flapinv-export": "flapinv.export.cli"}
     before = snapshot(world.root)
     for case in sample:
-        proc = subprocess.run([sys.executable, "-m", module[case.prog], *case.argv], capture_output=True, text=True,
-                              cwd=world.cwd, timeout=300)
+        proc = subprocess.run(
+            [sys.executable, "-m", module[case.prog], *case.argv],
+            capture_output=True,
+            text=True,
+            cwd=world.cwd,
+            timeout=300,
+        )
         here = run_case(case, world.cwd)
         lines = proc.stderr.strip().splitlines()
         assert proc.returncode == 2 and len(lines) == 1 and "Traceback" not in proc.stderr, (case.name, proc.stderr)

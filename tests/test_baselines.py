@@ -165,8 +165,12 @@ def test_parameter_counts_match_the_official_models(dataset: str) -> None:
 def test_bench_air_counts_are_the_documented_values() -> None:
     counts = {name: count_parameters(make(name, f=4, h=512)) for name in BASELINE_REGISTRY}
     assert counts == {
-        "linear": 528, "nlinear": 528, "transformer": 4963, "autoformer": 2695,
-        "fedformer": 41575, "informer": 44403,
+        "linear": 528,
+        "nlinear": 528,
+        "transformer": 4963,
+        "autoformer": 2695,
+        "fedformer": 41575,
+        "informer": 44403,
     }
 
 

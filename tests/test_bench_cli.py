@@ -50,12 +50,14 @@ batch_size = [32, 64]
 
 
 def bench(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "flapinv.bench.cli", *args], capture_output=True, text=True,
-                          cwd=cwd, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "flapinv.bench.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300
+    )
 
 
-def in_process(capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch, cwd: Path,
-               *args: str) -> tuple[int, str]:
+def in_process(
+    capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch, cwd: Path, *args: str
+) -> tuple[int, str]:
     """Run the commands in this process (no interpreter start-up); returns (exit code, stderr)."""
     monkeypatch.chdir(cwd)
     capsys.readouterr()
@@ -93,8 +95,24 @@ def workdir(tmp_path: Path) -> Path:
 
 @pytest.mark.slow
 def test_benchmark_end_to_end_and_resumes(workdir: Path, capsys, monkeypatch) -> None:
-    args = ["benchmark", "--dataset", "toy", "--preset", "quick", "--data", "toy.npz", "--configs", "cfg",
-            "--models", "seq2seq-asl", "linear", "--results", "res", "--latency-repeats", "5"]
+    args = [
+        "benchmark",
+        "--dataset",
+        "toy",
+        "--preset",
+        "quick",
+        "--data",
+        "toy.npz",
+        "--configs",
+        "cfg",
+        "--models",
+        "seq2seq-asl",
+        "linear",
+        "--results",
+        "res",
+        "--latency-repeats",
+        "5",
+    ]
     proc = bench(*args, cwd=workdir)
     assert proc.returncode == 0, proc.stderr
     res = json.loads((workdir / "res" / "toy-quick.json").read_text())
@@ -125,16 +143,44 @@ def test_benchmark_end_to_end_and_resumes(workdir: Path, capsys, monkeypatch) ->
 
 @pytest.mark.slow
 def test_ablate_subset_writes_one_table(workdir: Path, capsys, monkeypatch) -> None:
-    proc = bench("ablate", "--dataset", "toy", "--data", "toy.npz", "--configs", "cfg", "--results", "res",
-                 "--variants", "gate-off", "phase-sincos", cwd=workdir)
+    proc = bench(
+        "ablate",
+        "--dataset",
+        "toy",
+        "--data",
+        "toy.npz",
+        "--configs",
+        "cfg",
+        "--results",
+        "res",
+        "--variants",
+        "gate-off",
+        "phase-sincos",
+        cwd=workdir,
+    )
     assert proc.returncode == 0, proc.stderr
     md = (workdir / "res" / "toy-quick-ablations.md").read_text()
     assert "gate-off" in md and "phase-sincos (sin/cos phase) = config" in md and "median MAE" in md
     rows = json.loads((workdir / "res" / "toy-quick-ablations.json").read_text())["variants"]
     assert [r["name"] for r in rows] == ["config", "phase-sincos", "gate-off"]
     assert rows[2]["model_args"]["asl"]["gate"] is False
-    assert_one_line_error(in_process(capsys, monkeypatch, workdir, "ablate", "--dataset", "toy", "--data", "toy.npz",
-                                     "--configs", "cfg", "--variants", "bogus"), "bogus")
+    assert_one_line_error(
+        in_process(
+            capsys,
+            monkeypatch,
+            workdir,
+            "ablate",
+            "--dataset",
+            "toy",
+            "--data",
+            "toy.npz",
+            "--configs",
+            "cfg",
+            "--variants",
+            "bogus",
+        ),
+        "bogus",
+    )
 
 
 @pytest.mark.slow
@@ -143,8 +189,9 @@ def test_two_sweep_workers_share_the_default_storage(workdir: Path, capsys, monk
 
     write_config(workdir / "sweep.toml", SEQ2SEQ + SWEEP)
     cmd = [sys.executable, "-m", "flapinv.bench.cli", "sweep", "sweep.toml", "--trials", "6", "--data", "toy.npz"]
-    workers = [subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-               for _ in range(2)]
+    workers = [
+        subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)
+    ]
     outs = [w.communicate(timeout=300) for w in workers]
     for w, (_, err) in zip(workers, outs):
         assert w.returncode == 0, err
@@ -199,16 +246,31 @@ decimate = [1, 4]
 
 
 @pytest.mark.slow
-def test_budgeted_sweep_rejects_before_training_and_writes_the_measured_front(workdir: Path, capsys,
-                                                                              monkeypatch) -> None:
+def test_budgeted_sweep_rejects_before_training_and_writes_the_measured_front(
+    workdir: Path, capsys, monkeypatch
+) -> None:
     from flapinv.bench.front import dominated
     from flapinv.firmware_sim.build import have_arm_toolchain, have_qemu
 
     if not (have_arm_toolchain() and have_qemu()):
         pytest.skip("arm-none-eabi-gcc and qemu-system-arm measure the front")
     write_config(workdir / "budget.toml", SEQ2SEQ + BUDGET_SWEEP)
-    code, err = in_process(capsys, monkeypatch, workdir, "sweep", "budget.toml", "--trials", "4", "--data",
-                           "toy.npz", "--grid", "--target", "cortex-m4", "--latency-ms", "4")
+    code, err = in_process(
+        capsys,
+        monkeypatch,
+        workdir,
+        "sweep",
+        "budget.toml",
+        "--trials",
+        "4",
+        "--data",
+        "toy.npz",
+        "--grid",
+        "--target",
+        "cortex-m4",
+        "--latency-ms",
+        "4",
+    )
     assert code == 0, err
     rep = json.loads((workdir / "out" / "sweep" / "budget-front.json").read_text())
     trained = {p["trial"]: p for p in rep["trials"]}
@@ -229,16 +291,37 @@ def test_budgeted_sweep_rejects_before_training_and_writes_the_measured_front(wo
     assert "rejected before training" in md and (workdir / "out" / "sweep" / "budget-front.png").stat().st_size > 1000
 
 
-def test_benchmark_closed_loop_flies_vehicle_models_and_names_why_others_cannot(tmp_path: Path, capsys,
-                                                                                monkeypatch) -> None:
+def test_benchmark_closed_loop_flies_vehicle_models_and_names_why_others_cannot(
+    tmp_path: Path, capsys, monkeypatch
+) -> None:
     save_dataset(make_toy_dataset(n_events=12, seed=1, fs=5000.0), tmp_path / "toy5k.npz")
     save_dataset(make_toy_dataset(), tmp_path / "toy1k.npz")
     (tmp_path / "cfg").mkdir()
     write_config(tmp_path / "cfg" / "toy-seq2seq-asl.toml", SEQ2SEQ)
     for data, flies in (("toy5k.npz", True), ("toy1k.npz", False)):
-        code, err = in_process(capsys, monkeypatch, tmp_path, "benchmark", "--dataset", "toy", "--preset", "quick",
-                               "--data", data, "--configs", "cfg", "--models", "seq2seq-asl", "--results",
-                               f"res-{data}", "--out", f"out-{data}", "--latency-repeats", "2", "--closed-loop")
+        code, err = in_process(
+            capsys,
+            monkeypatch,
+            tmp_path,
+            "benchmark",
+            "--dataset",
+            "toy",
+            "--preset",
+            "quick",
+            "--data",
+            data,
+            "--configs",
+            "cfg",
+            "--models",
+            "seq2seq-asl",
+            "--results",
+            f"res-{data}",
+            "--out",
+            f"out-{data}",
+            "--latency-repeats",
+            "2",
+            "--closed-loop",
+        )
         assert code == 0, err
         res = json.loads((tmp_path / f"res-{data}" / "toy-quick.json").read_text())
         rec = res["models"][0]
@@ -255,8 +338,24 @@ def test_benchmark_closed_loop_flies_vehicle_models_and_names_why_others_cannot(
 
 @pytest.mark.slow
 def test_benchmark_over_seeds_reports_spread_and_workers_share_the_grid(workdir: Path, capsys, monkeypatch) -> None:
-    args = ["benchmark", "--dataset", "toy", "--preset", "quick", "--data", "toy.npz", "--configs", "cfg",
-            "--models", "seq2seq-asl", "linear", "--results", "res", "--seeds", "2"]
+    args = [
+        "benchmark",
+        "--dataset",
+        "toy",
+        "--preset",
+        "quick",
+        "--data",
+        "toy.npz",
+        "--configs",
+        "cfg",
+        "--models",
+        "seq2seq-asl",
+        "linear",
+        "--results",
+        "res",
+        "--seeds",
+        "2",
+    ]
     code, err = in_process(capsys, monkeypatch, workdir, *args)
     assert code == 0, err
     res = json.loads((workdir / "res" / "toy-quick-seeds.json").read_text())
@@ -274,10 +373,23 @@ def test_benchmark_over_seeds_reports_spread_and_workers_share_the_grid(workdir:
     assert "± " in (workdir / "res" / "toy-quick-seeds.md").read_text()
 
     # Two workers on one Optuna storage: the grid is run once, the report is the same.
-    cmd = [sys.executable, "-m", "flapinv.bench.cli", *args[:-4], "--results", "res2", "--seeds", "2",
-           "--storage", "grid.db", "--out", "shared"]
-    workers = [subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-               for _ in range(2)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "flapinv.bench.cli",
+        *args[:-4],
+        "--results",
+        "res2",
+        "--seeds",
+        "2",
+        "--storage",
+        "grid.db",
+        "--out",
+        "shared",
+    ]
+    workers = [
+        subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)
+    ]
     outs = [w.communicate(timeout=300) for w in workers]
     assert all(w.returncode == 0 for w in workers), outs
     runs = sorted(p.name for p in (workdir / "shared" / "toy-quick-seeds").iterdir() if p.is_dir())

@@ -32,9 +32,10 @@ def test_wilcoxon_matches_scipy_on_per_event_arrays() -> None:
 def test_benchmark_comparison_pairs_events_by_id() -> None:
     rng = np.random.default_rng(2)
     ref, other = rng.uniform(0.01, 0.1, 9), rng.uniform(0.01, 0.1, 9)
-    models = [{"model": "seq2seq-asl", "per_event": [{"event": i, "mae": float(v)} for i, v in enumerate(ref)]},
-              {"model": "linear",
-               "per_event": [{"event": i, "mae": float(v)} for i, v in reversed(list(enumerate(other)))]}]
+    models = [
+        {"model": "seq2seq-asl", "per_event": [{"event": i, "mae": float(v)} for i, v in enumerate(ref)]},
+        {"model": "linear", "per_event": [{"event": i, "mae": float(v)} for i, v in reversed(list(enumerate(other)))]},
+    ]
     compare_to_reference(models, "seq2seq-asl")
     vs = models[1]["vs_reference"]
     assert vs["wilcoxon_p"] == pytest.approx(float(stats.wilcoxon(ref, other).pvalue))
@@ -49,10 +50,15 @@ def test_ranks_bold_best_underline_second() -> None:
     assert mark("0.1", "best") == "**0.1**" and mark("0.2", "second") == "<u>0.2</u>" and mark("x", "") == "x"
 
     def model(name: str, mean: float, median: float) -> dict:
-        return {"model": name, "mae_mean": mean, "mae_median": median,
-                "mae_per_angle_mean": {"stroke": mean, "elevation": mean, "pitch": mean},
-                "n_parameters": 1234, "latency_batch1": {"p50_ms": 0.5, "p99_ms": 0.9},
-                "vs_reference": {"wilcoxon_p": 0.031, "share_won": 0.75}}
+        return {
+            "model": name,
+            "mae_mean": mean,
+            "mae_median": median,
+            "mae_per_angle_mean": {"stroke": mean, "elevation": mean, "pitch": mean},
+            "n_parameters": 1234,
+            "latency_batch1": {"p50_ms": 0.5, "p99_ms": 0.9},
+            "vs_reference": {"wilcoxon_p": 0.031, "share_won": 0.75},
+        }
 
     table = benchmark_table([model("a", 0.2, 0.15), model("b", 0.1, 0.3), model("c", 0.3, 0.2)], "a")
     rows = {line.split(" | ")[0].strip("| "): line for line in table.splitlines()[2:]}

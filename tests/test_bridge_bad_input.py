@@ -48,12 +48,11 @@ WING = FIXTURES / "hover" / "characterization.json"  # the same nominal wing and
 NAN, INF = math.nan, math.inf
 F32_MAX, F32_TINY = 3.4028235e38, 1.1754944e-38
 FLOATS = (NAN, INF, -INF, 0.0, F32_MAX, -F32_MAX, F32_TINY)
-U32_MAX, I64_MIN, I64_MAX = 0xFFFFFFFF, -2**63, 2**63 - 1
+U32_MAX, I64_MIN, I64_MAX = 0xFFFFFFFF, -(2**63), 2**63 - 1
 BOOT_S = 10.0  # the test autopilot booted this long before the test: a zero time stamp is 10 s off
 CONFIG = BridgeConfig(heartbeat_timeout_s=1.0, setpoint_timeout_s=0.5, state_timeout_s=0.3)
 BASE_Q = tuple(np.array([0.98, 0.1, -0.1, 0.14]) / np.linalg.norm([0.98, 0.1, -0.1, 0.14]))
-STAMPED = ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "SET_ATTITUDE_TARGET", "FLAPINV_WRENCH_SETPOINT",
-           "SYSTEM_TIME")
+STAMPED = ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "SET_ATTITUDE_TARGET", "FLAPINV_WRENCH_SETPOINT", "SYSTEM_TIME")
 SETPOINTS = ("SET_ATTITUDE_TARGET", "FLAPINV_WRENCH_SETPOINT")
 
 
@@ -71,14 +70,39 @@ def good_fields(kind: str, ms: int) -> dict[str, Any]:
         "HEARTBEAT": dict(type=16, autopilot=0, base_mode=160, custom_mode=0, system_status=4, mavlink_version=3),
         "SYSTEM_TIME": dict(time_unix_usec=1_767_225_600_000_000, time_boot_ms=ms),
         "TIMESYNC": dict(tc1=0, ts1=123_456_789),
-        "ATTITUDE_QUATERNION": dict(time_boot_ms=ms, q1=BASE_Q[0], q2=BASE_Q[1], q3=BASE_Q[2], q4=BASE_Q[3],
-                                    rollspeed=0.01, pitchspeed=-0.02, yawspeed=0.005, repr_offset_q=[1.0, 0, 0, 0]),
+        "ATTITUDE_QUATERNION": dict(
+            time_boot_ms=ms,
+            q1=BASE_Q[0],
+            q2=BASE_Q[1],
+            q3=BASE_Q[2],
+            q4=BASE_Q[3],
+            rollspeed=0.01,
+            pitchspeed=-0.02,
+            yawspeed=0.005,
+            repr_offset_q=[1.0, 0, 0, 0],
+        ),
         "LOCAL_POSITION_NED": dict(time_boot_ms=ms, x=0.01, y=-0.02, z=-0.5, vx=0.001, vy=0.002, vz=-0.001),
-        "SET_ATTITUDE_TARGET": dict(time_boot_ms=ms, target_system=1, target_component=191, type_mask=0,
-                                    q=list(BASE_Q), body_roll_rate=0.01, body_pitch_rate=-0.01, body_yaw_rate=0.02,
-                                    thrust=0.5),
-        "FLAPINV_WRENCH_SETPOINT": dict(time_boot_ms=ms, target_system=1, target_component=191, flags=0,
-                                        thrust=weight, torque_x=1e-6, torque_y=-1e-6, torque_z=1e-7),
+        "SET_ATTITUDE_TARGET": dict(
+            time_boot_ms=ms,
+            target_system=1,
+            target_component=191,
+            type_mask=0,
+            q=list(BASE_Q),
+            body_roll_rate=0.01,
+            body_pitch_rate=-0.01,
+            body_yaw_rate=0.02,
+            thrust=0.5,
+        ),
+        "FLAPINV_WRENCH_SETPOINT": dict(
+            time_boot_ms=ms,
+            target_system=1,
+            target_component=191,
+            flags=0,
+            thrust=weight,
+            torque_x=1e-6,
+            torque_y=-1e-6,
+            torque_z=1e-7,
+        ),
     }[kind]
 
 
@@ -182,10 +206,21 @@ class Variant:
         return f
 
 
-LIMITS = {"rollspeed": checks.MAX_RATE, "pitchspeed": checks.MAX_RATE, "yawspeed": checks.MAX_RATE,
-          "body_roll_rate": checks.MAX_RATE, "body_pitch_rate": checks.MAX_RATE, "body_yaw_rate": checks.MAX_RATE,
-          "x": checks.MAX_POSITION, "y": checks.MAX_POSITION, "z": checks.MAX_POSITION,
-          "vx": checks.MAX_SPEED, "vy": checks.MAX_SPEED, "vz": checks.MAX_SPEED, "thrust": 1.0}
+LIMITS = {
+    "rollspeed": checks.MAX_RATE,
+    "pitchspeed": checks.MAX_RATE,
+    "yawspeed": checks.MAX_RATE,
+    "body_roll_rate": checks.MAX_RATE,
+    "body_pitch_rate": checks.MAX_RATE,
+    "body_yaw_rate": checks.MAX_RATE,
+    "x": checks.MAX_POSITION,
+    "y": checks.MAX_POSITION,
+    "z": checks.MAX_POSITION,
+    "vx": checks.MAX_SPEED,
+    "vy": checks.MAX_SPEED,
+    "vz": checks.MAX_SPEED,
+    "thrust": 1.0,
+}
 
 
 def expected(kind: str, field: str, value: Any, axis_scale: np.ndarray) -> str | None:
@@ -193,8 +228,10 @@ def expected(kind: str, field: str, value: Any, axis_scale: np.ndarray) -> str |
     where = f"{kind}.{field}"
     if field == "time_boot_ms":
         return f"{where}: disagrees with the autopilot clock"
-    quaternion = {"ATTITUDE_QUATERNION": ("q1", "q2", "q3", "q4"),
-                  "SET_ATTITUDE_TARGET": ("q[0]", "q[1]", "q[2]", "q[3]")}
+    quaternion = {
+        "ATTITUDE_QUATERNION": ("q1", "q2", "q3", "q4"),
+        "SET_ATTITUDE_TARGET": ("q[0]", "q[1]", "q[2]", "q[3]"),
+    }
     if field in quaternion.get(kind, ()):
         if not math.isfinite(value):
             return f"{where}: not finite"
@@ -231,17 +268,24 @@ def variants(axis_scale: np.ndarray) -> list[Variant]:
     out += [Variant("SYSTEM_TIME", "time_unix_usec", v, None) for v in (0, 2**64 - 1)]
     out += [Variant("TIMESYNC", "ts1", v, None) for v in (0, I64_MIN, I64_MAX)]
     out += [Variant("TIMESYNC", "tc1", v, None) for v in (1, I64_MIN, I64_MAX)]
-    for name, top in (("type", 255), ("autopilot", 255), ("base_mode", 255), ("custom_mode", U32_MAX),
-                      ("system_status", 255), ("mavlink_version", 255)):
+    for name, top in (
+        ("type", 255),
+        ("autopilot", 255),
+        ("base_mode", 255),
+        ("custom_mode", U32_MAX),
+        ("system_status", 255),
+        ("mavlink_version", 255),
+    ):
         out += [Variant("HEARTBEAT", name, v, None) for v in (0, top)]
     return out
 
 
 def ignored_masks() -> list[tuple[dict[str, Any], str]]:
     """SET_ATTITUDE_TARGET fields that its type_mask says to ignore: garbage there is accepted."""
-    return [({"type_mask": 64, "thrust": NAN}, "throttle ignored"),
-            ({"type_mask": 7, "body_roll_rate": NAN, "body_pitch_rate": INF, "body_yaw_rate": -F32_MAX},
-             "rates ignored")]
+    return [
+        ({"type_mask": 64, "thrust": NAN}, "throttle ignored"),
+        ({"type_mask": 7, "body_roll_rate": NAN, "body_pitch_rate": INF, "body_yaw_rate": -F32_MAX}, "rates ignored"),
+    ]
 
 
 def normalized(reason: str) -> str:
@@ -281,16 +325,20 @@ def test_bad_content_of_every_field_is_rejected_counted_and_good_setpoints_answe
     sent: dict[int, Variant] = {}
     good: list[int] = []
     for tick, var in enumerate(table):
+
         def extra(ms: int, var: Variant = var) -> None:
             sent[ms] = var
             ap.send(var.kind, var.fields(ms))
+
         sp = good_tick(ap, tick, extra)
         good.append(sp)
         assert answered(ap, sp), f"good setpoint after {var} not answered"
     for tick, (fields, _) in enumerate(ignored_masks()):
+
         def extra(ms: int, fields: dict[str, Any] = fields) -> None:
             sent[ms] = Variant("SET_ATTITUDE_TARGET", "type_mask", fields["type_mask"], None)
             ap.send("SET_ATTITUDE_TARGET", dict(good_fields("SET_ATTITUDE_TARGET", ms), **fields))
+
         assert answered(ap, good_tick(ap, tick, extra))
     ap.wait(lambda: False, 0.3)  # stragglers: timesync replies, status
 
@@ -334,8 +382,9 @@ def test_failsafe_is_entered_on_bad_setpoints_or_bad_state_and_left_on_good_ones
     ap.send_good("SYSTEM_TIME", ap.ms())
     for tick in range(4):
         assert answered(ap, good_tick(ap, tick))
-    bad_setpoints = [v for v in variants(core.chain.problem.axis_scale)
-                     if v.kind in SETPOINTS and v.expect not in (None, "ignored")]
+    bad_setpoints = [
+        v for v in variants(core.chain.problem.axis_scale) if v.kind in SETPOINTS and v.expect not in (None, "ignored")
+    ]
 
     def only_bad_setpoints(ms: int, i: int) -> None:
         ap.send_good("ATTITUDE_QUATERNION", ms)
@@ -352,8 +401,12 @@ def test_failsafe_is_entered_on_bad_setpoints_or_bad_state_and_left_on_good_ones
     assert core.state == ACTIVE and core.stats.recoveries == 1
 
     def only_bad_state(ms: int, i: int) -> None:
-        ap.send("ATTITUDE_QUATERNION", dict(good_fields("ATTITUDE_QUATERNION", ms), q1=0.0, q2=0.0, q3=0.0, q4=0.0)
-                if i % 2 else dict(good_fields("ATTITUDE_QUATERNION", ms), q3=NAN, rollspeed=INF))
+        ap.send(
+            "ATTITUDE_QUATERNION",
+            dict(good_fields("ATTITUDE_QUATERNION", ms), q1=0.0, q2=0.0, q3=0.0, q4=0.0)
+            if i % 2
+            else dict(good_fields("ATTITUDE_QUATERNION", ms), q3=NAN, rollspeed=INF),
+        )
         ap.send("LOCAL_POSITION_NED", dict(good_fields("LOCAL_POSITION_NED", ms), z=NAN))
         ap.send_good("SET_ATTITUDE_TARGET", ms)
 
@@ -375,9 +428,24 @@ def test_failsafe_is_entered_on_bad_setpoints_or_bad_state_and_left_on_good_ones
 def test_cli_bridge_survives_a_zero_quaternion_and_shows_the_counter(tmp_path: Path) -> None:
     """The issue's reproduction: rc 2 after one ATTITUDE_QUATERNION q = 0 and a setpoint."""
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "flapinv", "bridge", "--autopilot", f"udpin:127.0.0.1:{port}",
-                             "--duration", "120", "--characterization", str(WING)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "flapinv",
+            "bridge",
+            "--autopilot",
+            f"udpin:127.0.0.1:{port}",
+            "--duration",
+            "120",
+            "--characterization",
+            str(WING),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     ap = Autopilot(port)
     try:
         up = False
@@ -465,8 +533,17 @@ def test_a_failing_control_step_enters_the_failsafe_and_the_next_setpoint_recove
     assert core.state == ACTIVE and core.stats.recoveries == 1 and _answered_setpoints(core) == [40, 40]
 
 
-@pytest.mark.parametrize("change", [dict(setpoint_hz=NAN), dict(setpoint_hz=0.0), dict(heartbeat_timeout_s=-1.0),
-                                    dict(setpoint_timeout_s=INF), dict(status_hz=0), dict(system=256)])
+@pytest.mark.parametrize(
+    "change",
+    [
+        dict(setpoint_hz=NAN),
+        dict(setpoint_hz=0.0),
+        dict(heartbeat_timeout_s=-1.0),
+        dict(setpoint_timeout_s=INF),
+        dict(status_hz=0),
+        dict(system=256),
+    ],
+)
 def test_bridge_config_refuses_bad_numbers(change: dict[str, Any]) -> None:
     with pytest.raises(FlapinvError, match=f"bridge config: {next(iter(change))} = "):
         BridgeConfig(**change)
@@ -496,34 +573,37 @@ def run_main(argv: list[str]) -> tuple[int, str]:
 GUST = str(FIXTURES / "gust")
 
 
-@pytest.mark.parametrize("argv,option", [
-    (["bridge", "--setpoint-rate", "nan"], "--setpoint-rate"),
-    (["bridge", "--setpoint-rate", "0"], "--setpoint-rate"),
-    (["bridge", "--setpoint-rate", "inf"], "--setpoint-rate"),
-    (["bridge", "--setpoint-timeout", "-1"], "--setpoint-timeout"),
-    (["bridge", "--heartbeat-timeout", "-1"], "--heartbeat-timeout"),
-    (["bridge", "--heartbeat-timeout", "nan"], "--heartbeat-timeout"),
-    (["bridge", "--duration", "nan"], "--duration"),
-    (["bridge", "--autopilot", "udpout:nohost.invalid:1"], "--autopilot"),
-    (["bridge", "--autopilot", "udpout:127.0.0.1:0"], "--autopilot"),
-    (["bridge", "--autopilot", "udpout:127.0.0.1"], "--autopilot"),
-    (["hil", "replay", GUST, "--inject", "blackout=nan:1"], "--inject"),
-    (["hil", "replay", GUST, "--inject", "heartbeat-loss=0:inf"], "--inject"),
-    (["hil", "replay", GUST, "--inject", "jitter=nan"], "--inject"),
-    (["hil", "replay", GUST, "--seek", "nan"], "--seek"),
-    (["hil", "replay", GUST, "--seek", "-1"], "--seek"),
-    (["hil", "replay", GUST, "--duration", "inf"], "--duration"),
-    (["hil", "replay", GUST, "--rate", "0"], "--rate"),
-    (["hil", "replay", GUST, "--rate", "nan"], "--rate"),
-    (["hil", "replay", GUST, "--seed", "-1"], "--seed"),
-    (["autopilot-sim", "--rate", "0"], "--rate"),
-    (["autopilot-sim", "--rate", "-50"], "--rate"),
-    (["autopilot-sim", "--duration", "nan"], "--duration"),
-    (["autopilot-sim", "--seed", "-1"], "--seed"),
-    (["autopilot-sim", "--wing-spread", "nan"], "--wing-spread"),
-    (["autopilot-sim", "--bridge", "udpin:nohost.invalid:14550"], "--bridge"),
-    (["hil", "record", "--model", str(MODEL), "--out", "x", "--rate", "0"], "--rate"),
-])
+@pytest.mark.parametrize(
+    "argv,option",
+    [
+        (["bridge", "--setpoint-rate", "nan"], "--setpoint-rate"),
+        (["bridge", "--setpoint-rate", "0"], "--setpoint-rate"),
+        (["bridge", "--setpoint-rate", "inf"], "--setpoint-rate"),
+        (["bridge", "--setpoint-timeout", "-1"], "--setpoint-timeout"),
+        (["bridge", "--heartbeat-timeout", "-1"], "--heartbeat-timeout"),
+        (["bridge", "--heartbeat-timeout", "nan"], "--heartbeat-timeout"),
+        (["bridge", "--duration", "nan"], "--duration"),
+        (["bridge", "--autopilot", "udpout:nohost.invalid:1"], "--autopilot"),
+        (["bridge", "--autopilot", "udpout:127.0.0.1:0"], "--autopilot"),
+        (["bridge", "--autopilot", "udpout:127.0.0.1"], "--autopilot"),
+        (["hil", "replay", GUST, "--inject", "blackout=nan:1"], "--inject"),
+        (["hil", "replay", GUST, "--inject", "heartbeat-loss=0:inf"], "--inject"),
+        (["hil", "replay", GUST, "--inject", "jitter=nan"], "--inject"),
+        (["hil", "replay", GUST, "--seek", "nan"], "--seek"),
+        (["hil", "replay", GUST, "--seek", "-1"], "--seek"),
+        (["hil", "replay", GUST, "--duration", "inf"], "--duration"),
+        (["hil", "replay", GUST, "--rate", "0"], "--rate"),
+        (["hil", "replay", GUST, "--rate", "nan"], "--rate"),
+        (["hil", "replay", GUST, "--seed", "-1"], "--seed"),
+        (["autopilot-sim", "--rate", "0"], "--rate"),
+        (["autopilot-sim", "--rate", "-50"], "--rate"),
+        (["autopilot-sim", "--duration", "nan"], "--duration"),
+        (["autopilot-sim", "--seed", "-1"], "--seed"),
+        (["autopilot-sim", "--wing-spread", "nan"], "--wing-spread"),
+        (["autopilot-sim", "--bridge", "udpin:nohost.invalid:14550"], "--bridge"),
+        (["hil", "record", "--model", str(MODEL), "--out", "x", "--rate", "0"], "--rate"),
+    ],
+)
 def test_bad_options_are_refused_before_any_work(argv: list[str], option: str, tmp_path: Path) -> None:
     if argv[:2] == ["hil", "replay"]:
         argv = [*argv, "--summary", str(tmp_path / "summary.json")]
@@ -539,12 +619,16 @@ def test_bad_options_are_refused_before_any_work(argv: list[str], option: str, t
 
 
 # --- 3. hil record --out --------------------------------------------------------------------------
-@pytest.mark.parametrize("make,needle", [
-    (lambda p: p.write_bytes(b"the user's data\x00\xff"), "is a file"),
-    (lambda p: (p.mkdir(), (p / "notes.txt").write_text("keep me")), "is not a HIL fixture"),
-])
-def test_record_refuses_an_out_that_is_not_a_fixture_and_touches_nothing(make: Callable[[Path], Any], needle: str,
-                                                                         tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    "make,needle",
+    [
+        (lambda p: p.write_bytes(b"the user's data\x00\xff"), "is a file"),
+        (lambda p: (p.mkdir(), (p / "notes.txt").write_text("keep me")), "is not a HIL fixture"),
+    ],
+)
+def test_record_refuses_an_out_that_is_not_a_fixture_and_touches_nothing(
+    make: Callable[[Path], Any], needle: str, tmp_path: Path
+) -> None:
     out = tmp_path / "target"
     make(out)
     before = snapshot(tmp_path)

@@ -50,8 +50,9 @@ def test_data_plot_writes_png(toy_npz: Path, tmp_path: Path) -> None:
     proc = flapinv("data", "plot", str(toy_npz), "--event", "3", "-o", str(out))
     assert proc.returncode == 0, proc.stderr
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
-    assert_one_line_error(flapinv("data", "plot", str(toy_npz), "--event", "99", "-o", str(tmp_path / "x.png")),
-                          "--event 99")
+    assert_one_line_error(
+        flapinv("data", "plot", str(toy_npz), "--event", "99", "-o", str(tmp_path / "x.png")), "--event 99"
+    )
     assert not (tmp_path / "x.png").exists()
 
 
@@ -91,8 +92,11 @@ def test_train_evaluate_and_bad_run_dirs(toy_npz: Path, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("extra", "needle"),
-    [("bogus_key = 1\n", "unknown key 'bogus_key'"), ("n_epochs = 'many'\n", "'n_epochs'"),
-     ("feature_win = 100000\n", "feature_win")],
+    [
+        ("bogus_key = 1\n", "unknown key 'bogus_key'"),
+        ("n_epochs = 'many'\n", "'n_epochs'"),
+        ("feature_win = 100000\n", "feature_win"),
+    ],
 )
 def test_bad_configs_exit_2_and_write_nothing(toy_npz: Path, tmp_path: Path, extra: str, needle: str) -> None:
     cfg = tmp_path / "bad.toml"
@@ -113,8 +117,15 @@ def test_data_build_caches_by_parameters_and_seed(tmp_path: Path) -> None:
     other = flapinv("data", "build", "oil-bayiz", "--seed", "1", "--no-progress", env_extra=env)
     assert other.stdout.startswith("built oil-bayiz")
     assert len(list((tmp_path / "cache").glob("oil-bayiz-*.npz"))) == 2
-    fresh = flapinv("data", "build", "oil-bayiz", "--out", str(tmp_path / "out2"), "--no-progress",
-                    env_extra={"FLAPINV_DATA": str(tmp_path / "cache2")})
+    fresh = flapinv(
+        "data",
+        "build",
+        "oil-bayiz",
+        "--out",
+        str(tmp_path / "out2"),
+        "--no-progress",
+        env_extra={"FLAPINV_DATA": str(tmp_path / "cache2")},
+    )
     assert fresh.stdout.startswith("built oil-bayiz")
     first_bytes = (tmp_path / "out" / "oil-bayiz.npz").read_bytes()
     assert first_bytes == (tmp_path / "out2" / "oil-bayiz.npz").read_bytes()

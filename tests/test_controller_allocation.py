@@ -38,8 +38,13 @@ def test_unsaturated_command_gives_the_weighted_pseudo_inverse() -> None:
     b = rng.normal(size=(4, 6))
     weights = np.array([1.0, 2.0, 0.5, 1.5])
     prob = AllocationProblem(
-        effectiveness=b, offset=rng.normal(size=4) * 0.1, lower=np.full(6, -10.0), upper=np.full(6, 10.0),
-        axis_scale=np.ones(4), axis_weights=weights, change_penalty=1e-3,
+        effectiveness=b,
+        offset=rng.normal(size=4) * 0.1,
+        lower=np.full(6, -10.0),
+        upper=np.full(6, 10.0),
+        axis_scale=np.ones(4),
+        axis_weights=weights,
+        change_penalty=1e-3,
     )
     alloc = Allocator(prob)
     u_prev = rng.normal(size=6) * 0.3
@@ -59,9 +64,15 @@ def test_vanishing_change_penalty_tends_to_the_minimum_norm_pseudo_inverse() -> 
     rng = np.random.default_rng(1)
     b = rng.normal(size=(4, 6))
     weights = np.array([1.0, 3.0, 1.0, 0.3])
-    prob = AllocationProblem(effectiveness=b, offset=np.zeros(4), lower=np.full(6, -10.0),
-                             upper=np.full(6, 10.0), axis_scale=np.ones(4), axis_weights=weights,
-                             change_penalty=1e-6)
+    prob = AllocationProblem(
+        effectiveness=b,
+        offset=np.zeros(4),
+        lower=np.full(6, -10.0),
+        upper=np.full(6, 10.0),
+        axis_scale=np.ones(4),
+        axis_weights=weights,
+        change_penalty=1e-6,
+    )
     alloc = Allocator(prob)
     v = rng.normal(size=4)
     res = alloc.solve(v)
@@ -115,8 +126,9 @@ def test_daqp_matches_the_qpoases_oracle_on_saturated_commands() -> None:
     rng = np.random.default_rng(3)
     prob = quad_problem(gamma=1e-3)
     alloc = Allocator(prob)
-    oracle = ca.conic("oracle", "qpoases", {"h": ca.Sparsity.dense(4, 4), "a": ca.Sparsity.dense(0, 4)},
-                      {"printLevel": "none"})
+    oracle = ca.conic(
+        "oracle", "qpoases", {"h": ca.Sparsity.dense(4, 4), "a": ca.Sparsity.dense(0, 4)}, {"printLevel": "none"}
+    )
     for _ in range(30):
         v = np.array([4.0, 0.0, 0.0, 0.0]) + rng.normal(size=4) * np.array([1.0, 0.04, 0.04, 0.0])
         alloc.reset(np.full(4, 1.0))
@@ -131,16 +143,27 @@ def test_daqp_matches_the_qpoases_oracle_on_saturated_commands() -> None:
 def _lying_factory(x_value: float, success: bool = True):
     def factory(n_vars: int, n_rows: int):
         def solve(**kw):
-            return {"x": np.full(n_vars, x_value), "lam_x": np.zeros(n_vars), "lam_a": np.zeros(n_rows),
-                    "success": success, "status": "SOLVED" if success else "MAX_ITER"}
+            return {
+                "x": np.full(n_vars, x_value),
+                "lam_x": np.zeros(n_vars),
+                "lam_a": np.zeros(n_rows),
+                "success": success,
+                "status": "SOLVED" if success else "MAX_ITER",
+            }
+
         return solve
+
     return factory
 
 
 @pytest.mark.parametrize(
     ("x_value", "success", "reason"),
-    [(1.2, True, "bound violation"), (0.6, True, "KKT residual"), (0.7, False, "solver status MAX_ITER"),
-     (float("nan"), True, "non-finite solution")],
+    [
+        (1.2, True, "bound violation"),
+        (0.6, True, "KKT residual"),
+        (0.7, False, "solver status MAX_ITER"),
+        (float("nan"), True, "non-finite solution"),
+    ],
 )
 def test_an_untrustworthy_solver_answer_is_detected_and_replaced(x_value: float, success: bool, reason: str) -> None:
     prob = quad_problem()
@@ -164,6 +187,7 @@ def test_a_solver_reporting_success_with_a_worse_point_is_caught_by_the_objectiv
                 out["x"] = np.clip(out["x"] + 0.05, kw["lbx"], kw["ubx"])
                 out["lam_x"] = -(kw["h"] @ out["x"] + kw["g"])
             return out
+
         return solve
 
     alloc = Allocator(prob, solver_factory=factory, kkt_tol=1e9)
@@ -176,8 +200,13 @@ def test_non_finite_command_is_a_clear_error() -> None:
     with pytest.raises(FlapinvError, match="must be 4 finite numbers"):
         alloc.solve(np.array([4.0, np.nan, 0.0, 0.0]))
     with pytest.raises(FlapinvError):
-        AllocationProblem(effectiveness=np.ones((3, 2)), offset=np.zeros(4), lower=np.zeros(2),
-                          upper=np.ones(2), axis_scale=np.ones(4))
+        AllocationProblem(
+            effectiveness=np.ones((3, 2)),
+            offset=np.zeros(4),
+            lower=np.zeros(2),
+            upper=np.ones(2),
+            axis_scale=np.ones(4),
+        )
 
 
 @pytest.mark.skipif(__import__("shutil").which("gcc") is None, reason="needs gcc")

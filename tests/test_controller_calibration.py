@@ -43,8 +43,9 @@ def test_a_non_monotone_answer_gets_a_monotone_inverse() -> None:
     assert cal.amplitude(tie) == pytest.approx(0.5 * (AMPS[4] + AMPS[5]))
 
 
-@pytest.mark.parametrize("raw, match", [(np.full(9, 0.7), "does not change"),
-                                        (np.r_[np.full(8, 0.7), np.nan], "non-finite")])
+@pytest.mark.parametrize(
+    "raw, match", [(np.full(9, 0.7), "does not change"), (np.r_[np.full(8, 0.7), np.nan], "non-finite")]
+)
 def test_an_answer_that_cannot_be_inverted_is_a_clear_error(raw: np.ndarray, match: str) -> None:
     with pytest.raises(FlapinvError, match=match):
         AmplitudeCalibration.fit(AMPS, raw, np.zeros_like(AMPS))
@@ -60,9 +61,17 @@ class _Model:
     def __init__(self, chain, offsets: tuple[float, float]) -> None:
         from flapinv.controller.inverse import ModelInfo
 
-        self.info = ModelInfo(kind="test", source="test", force_channels=("F1", "F2", "F3", "F4"),
-                              force_units=("N",) * 4, fs=5000.0, feature_win=512, target_lag=0, dataset="t",
-                              ranges=TrainingRanges((30 * DEG, 60 * DEG), (5.0, 20.0), (0.01, 1.0), offsets))
+        self.info = ModelInfo(
+            kind="test",
+            source="test",
+            force_channels=("F1", "F2", "F3", "F4"),
+            force_units=("N",) * 4,
+            fs=5000.0,
+            feature_win=512,
+            target_lag=0,
+            dataset="t",
+            ranges=TrainingRanges((30 * DEG, 60 * DEG), (5.0, 20.0), (0.01, 1.0), offsets),
+        )
         self.characterization = chain.characterization
         self.bias = 0.02
         self.queue = [chain.characterization.lifts]

@@ -21,8 +21,14 @@ def synthetic_characterization(seed: int = 0) -> WingCharacterization:
     w1[2] = 1.0
     wrench = w0 + lifts[:, None] * w1
     g = lifts.size
-    return WingCharacterization(flap_hz=12.0, bw_k=0.5, amplitudes=np.linspace(0.5, 1.0, g), unit_wrench=wrench,
-                         mean_cells=np.zeros((g, 4)), cell_waveforms=np.zeros((g, 8, 4)))
+    return WingCharacterization(
+        flap_hz=12.0,
+        bw_k=0.5,
+        amplitudes=np.linspace(0.5, 1.0, g),
+        unit_wrench=wrench,
+        mean_cells=np.zeros((g, 4)),
+        cell_waveforms=np.zeros((g, 8, 4)),
+    )
 
 
 @pytest.mark.parametrize("vehicle", [pair_vehicle(), quad_vehicle()], ids=["pair", "quad"])
@@ -32,8 +38,7 @@ def test_effectiveness_is_the_jacobian_of_the_wrench_model_at_the_trim(vehicle: 
     m = 2 * vehicle.n_wings
     assert eff.matrix.shape == (4, m)
     trim = eff.trim
-    np.testing.assert_allclose(body_wrench(vehicle, wing, trim), eff.matrix @ trim + eff.offset, rtol=1e-12,
-                               atol=1e-15)
+    np.testing.assert_allclose(body_wrench(vehicle, wing, trim), eff.matrix @ trim + eff.offset, rtol=1e-12, atol=1e-15)
     steps = np.concatenate([np.full(vehicle.n_wings, 1e-6), np.full(vehicle.n_wings, 1e-5)])
     jac = np.empty((4, m))
     for j in range(m):

@@ -20,14 +20,31 @@ from flapinv.train.trainer import train
 
 from conftest import make_toy_dataset
 
-TINY = {"enc_embedding_size": 4, "enc_hidden_size": 8, "dec_embedding_size": 4, "dec_hidden_size": 8,
-        "asl": {"freq_threshold": 200.0}}
+TINY = {
+    "enc_embedding_size": 4,
+    "enc_hidden_size": 8,
+    "dec_embedding_size": 4,
+    "dec_hidden_size": 8,
+    "asl": {"freq_threshold": 200.0},
+}
 
 
 def _train(folder: Path, fs: float) -> Path:
     ds = make_toy_dataset(n_events=12, seed=1, fs=fs)
-    cfg = config_from_dict(dict(dataset="toy", feature_win=32, target_win=1, stride=8, eval_stride=8, batch_size=64,
-                                n_epochs=1, patience=5, model_args=TINY, learning_rate=0.01))
+    cfg = config_from_dict(
+        dict(
+            dataset="toy",
+            feature_win=32,
+            target_win=1,
+            stride=8,
+            eval_stride=8,
+            batch_size=64,
+            n_epochs=1,
+            patience=5,
+            model_args=TINY,
+            learning_rate=0.01,
+        )
+    )
     train(cfg, ds, folder, progress=False)
     return folder
 
@@ -139,8 +156,22 @@ def test_bad_input_is_one_line_and_exit_2(argv: list[str], message: str, capsys)
 
 def test_cli_comparison_writes_table_with_its_command(tiny_run: Path, tmp_path: Path) -> None:
     out = tmp_path / "cmp"
-    rc = _cli(["simulate", "--scenario", "hover", "--controller", "all", "--model", str(tiny_run),
-               "--duration", "0.2", "--out", str(out), "--no-plots"])
+    rc = _cli(
+        [
+            "simulate",
+            "--scenario",
+            "hover",
+            "--controller",
+            "all",
+            "--model",
+            str(tiny_run),
+            "--duration",
+            "0.2",
+            "--out",
+            str(out),
+            "--no-plots",
+        ]
+    )
     assert rc == 0
     table = (out / "comparison.md").read_text()
     assert "flapinv simulate --scenario hover --controller all" in table

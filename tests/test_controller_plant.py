@@ -44,24 +44,38 @@ def test_symbolic_loads_equal_the_numpy_quasi_steady_model() -> None:
     numpy_model = wm.wing.model
     for _ in range(20):
         v = rng.normal(size=7) * np.array([30, 60, 60, 3e3, 3e3, 3e3, 1e-3])
-        ref = numpy_model.loads(tuple(np.array([a]) for a in v[:3]), tuple(np.array([a]) for a in v[3:6]),
-                                np.array([v[6]]))
+        ref = numpy_model.loads(
+            tuple(np.array([a]) for a in v[:3]), tuple(np.array([a]) for a in v[3:6]), np.array([v[6]])
+        )
         got = np.asarray(fn(v)).ravel()
         np.testing.assert_allclose(got, np.concatenate(ref), rtol=1e-12, atol=1e-18)
 
 
 def _one_event_config() -> tuple[bench_air.BenchAirConfig, dict[str, np.ndarray], WingUnitParams]:
-    cfg = dataclasses.replace(bench_air.BenchAirConfig(n_events=1, min_length=10, max_length=10**6),
-                              wagner=False).without_sensor_errors()
+    cfg = dataclasses.replace(
+        bench_air.BenchAirConfig(n_events=1, min_length=10, max_length=10**6), wagner=False
+    ).without_sensor_errors()
     wing = WingUnitParams()
     p = bench_air.draw_parameters(cfg, 0)
     f, k, amp = 20.0, 0.5, math.radians(50.0)
     over = {
-        "freq_hz": f, "bw_k": k, "stroke_amplitude": amp, "servo_hz": wing.servo_hz, "servo_zeta": wing.servo_zeta,
-        "rod_mass": wing.rod_mass, "c_rot": theoretical_c_rot(cfg.pitch_axis) * wing.c_rot_scale, "c_rd": wing.c_rd,
-        "circulation_scale": wing.circulation_scale, "wake_amplitude": wing.wake_amplitude,
-        "wake_tau_s": wing.wake_tau_cycles / f, "k_psi": wing.k_psi, "zeta_psi": wing.zeta_psi, "psi0": wing.psi0,
-        "k_theta": wing.k_theta, "zeta_theta": wing.zeta_theta, "theta0": wing.theta0,
+        "freq_hz": f,
+        "bw_k": k,
+        "stroke_amplitude": amp,
+        "servo_hz": wing.servo_hz,
+        "servo_zeta": wing.servo_zeta,
+        "rod_mass": wing.rod_mass,
+        "c_rot": theoretical_c_rot(cfg.pitch_axis) * wing.c_rot_scale,
+        "c_rd": wing.c_rd,
+        "circulation_scale": wing.circulation_scale,
+        "wake_amplitude": wing.wake_amplitude,
+        "wake_tau_s": wing.wake_tau_cycles / f,
+        "k_psi": wing.k_psi,
+        "zeta_psi": wing.zeta_psi,
+        "psi0": wing.psi0,
+        "k_theta": wing.k_theta,
+        "zeta_theta": wing.zeta_theta,
+        "theta0": wing.theta0,
     }
     for key, value in over.items():
         p[key] = np.array([value])
@@ -75,9 +89,17 @@ def test_plant_rollout_reproduces_the_bench_air_integrator() -> None:
     cfg, p, wing = _one_event_config()
     res = bench_air.simulate(cfg, 0, params=p, record_truth=True)
     f = float(p["freq_hz"][0])
-    vehicle = VehicleParams(name="one", mass=1.0, inertia=(1.0, 1.0, 1.0), rate_damping=(0.0, 0.0, 0.0),
-                            flap_hz=f, bw_k=float(p["bw_k"][0]), wings=(wing,),
-                            mounts=(Mount("m", (0.0, 0.0, 0.0), unit_axes(0.0)),), rig=cfg)
+    vehicle = VehicleParams(
+        name="one",
+        mass=1.0,
+        inertia=(1.0, 1.0, 1.0),
+        rate_damping=(0.0, 0.0, 0.0),
+        flap_hz=f,
+        bw_k=float(p["bw_k"][0]),
+        wings=(wing,),
+        mounts=(Mount("m", (0.0, 0.0, 0.0), unit_axes(0.0)),),
+        rig=cfg,
+    )
     steps = int(round(1.0 / (f * cfg.dt)))
     plant = Plant(vehicle, steps_per_beat=steps, compile=False)
     command = np.array([[float(p["stroke_amplitude"][0]), float(p["bw_k"][0]), 0.0]])
@@ -109,8 +131,8 @@ def test_mirrored_pair_flaps_without_net_roll_or_yaw_and_lifts_the_sum() -> None
     cmd = np.array([[math.radians(40.0), 0.5, 0.0]] * 2)
     ctx = make_context(0.0, clamp=True, ramp_start=0.0, ramp_duration=1.0 / v.flap_hz)
     roll = plant.rollout(plant.initial_state(), stroke_input(cmd, cmd), ctx, 4)
-    last = roll.body_wrench[-plant.steps_per_beat:]
-    unit = roll.unit_wrench[-plant.steps_per_beat:]
+    last = roll.body_wrench[-plant.steps_per_beat :]
+    unit = roll.unit_wrench[-plant.steps_per_beat :]
     np.testing.assert_allclose(last[:, 3], 0.0, atol=1e-12)  # roll torque cancels at every instant
     np.testing.assert_allclose(last[:, 5], 0.0, atol=1e-12)  # yaw torque too
     assert last[:, 2].mean() == pytest.approx(unit[:, 0, 2].mean() + unit[:, 1, 2].mean(), rel=1e-12)
@@ -125,9 +147,10 @@ def test_free_body_rolls_toward_the_stronger_wing_and_euler_angles_follow() -> N
     plant = Plant(v, compile=False)
     cmd = np.array([[math.radians(45.0), 0.5, 0.0], [math.radians(35.0), 0.5, 0.0]])
     x = plant.initial_state()
-    roll = plant.rollout(x, stroke_input(cmd, cmd), make_context(0.0, clamp=True, ramp_start=0.0,
-                                                                   ramp_duration=1.0 / v.flap_hz), 3)
+    roll = plant.rollout(
+        x, stroke_input(cmd, cmd), make_context(0.0, clamp=True, ramp_start=0.0, ramp_duration=1.0 / v.flap_hz), 3
+    )
     roll = plant.rollout(roll.states[-1], stroke_input(cmd, cmd), make_context(3.0 / v.flap_hz), 2)
     b0 = plant.body_offset
-    euler = quaternion_to_euler(roll.states[:, b0:b0 + 4])
+    euler = quaternion_to_euler(roll.states[:, b0 : b0 + 4])
     assert euler[-1, 0] > math.radians(5.0)  # the left (stronger) wing lifts the left side: roll > 0

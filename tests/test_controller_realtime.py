@@ -37,6 +37,7 @@ class Compared:
             for key in ("x", "lam_x", "lam_a"):
                 self.worst = max(self.worst, float(np.max(np.abs(a[key] - b[key]), initial=0.0)))
             return a
+
         return solve
 
 
@@ -46,8 +47,14 @@ def _commands(weight: float, n: int, seed: int) -> list[np.ndarray]:
     out = []
     for k in range(n):
         spread = 0.8 if k % 5 == 0 else 0.1
-        out.append(np.array([weight * (1.0 + spread * rng.standard_normal()),
-                             *(rng.standard_normal(3) * weight * 0.01 * (4.0 if k % 7 == 0 else 0.3))]))
+        out.append(
+            np.array(
+                [
+                    weight * (1.0 + spread * rng.standard_normal()),
+                    *(rng.standard_normal(3) * weight * 0.01 * (4.0 if k % 7 == 0 else 0.3)),
+                ]
+            )
+        )
     return out
 
 
@@ -104,8 +111,11 @@ def test_batched_force_windows_equal_the_single_windows_bit_for_bit() -> None:
     for h in (28, 512):
         fw = ForceWindows(chain.characterization, chain.windows.fs, h)
         for k in range(40):
-            lifts = chain.characterization.lifts[rng.integers(0, len(chain.characterization.lifts), 2)] if k % 5 == 0 \
+            lifts = (
+                chain.characterization.lifts[rng.integers(0, len(chain.characterization.lifts), 2)]
+                if k % 5 == 0
                 else rng.uniform(lo * 0.9, hi * 1.1, 2)
+            )
             starts, t_beat = rng.uniform(0.0, 30.0, 2), float(rng.uniform(0.0, 30.0))
             single = np.stack([fw.window(float(lift), float(s), t_beat) for lift in lifts for s in starts])
             batch = fw.windows(lifts, starts, t_beat)
@@ -123,7 +133,7 @@ def test_bound_and_cached_onnx_runs_equal_plain_session_runs() -> None:
     rng = np.random.default_rng(4)
     windows = (rng.standard_normal((4, model.info.feature_win, 4)) * 0.01 + 0.02).astype(np.float32)
     x = windows[:, ::-1, :]
-    want = np.concatenate([plain.run(None, {name: np.ascontiguousarray(x[i:i + 1])})[0] for i in range(4)])
+    want = np.concatenate([plain.run(None, {name: np.ascontiguousarray(x[i : i + 1])})[0] for i in range(4)])
     first = model.predict(windows)
     again = model.predict(windows)
     np.testing.assert_array_equal(first, want[:, 0, :].astype(np.float64))

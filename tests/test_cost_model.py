@@ -20,22 +20,78 @@ from flapinv.firmware_sim.build import ARM_CC, ARM_SIZE, have_arm_toolchain, hav
 from flapinv.train.config import load_config
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-needs_qemu = pytest.mark.skipif(not (have_arm_toolchain() and have_qemu()),
-                                reason="arm-none-eabi-gcc or qemu-system-arm not installed")
+needs_qemu = pytest.mark.skipif(
+    not (have_arm_toolchain() and have_qemu()), reason="arm-none-eabi-gcc or qemu-system-arm not installed"
+)
 PREDICTION_TOLERANCE = 0.05  # relative, every (config, kernel, target) below
 
 # (model_args, feature_win, fs, target_win, n_features), none of them in cost_model.fit_configs().
 CHECKS = {
-    "window28_hidden8": ({"enc_embedding_size": 8, "enc_hidden_size": 8, "dec_embedding_size": 8,
-                         "dec_hidden_size": 8, "asl": {"freq_threshold": 500.0}}, 28, 5000.0, 1, 4),
-    "x10_hidden16": ({"enc_embedding_size": 10, "enc_hidden_size": 16, "dec_embedding_size": 10,
-                      "dec_hidden_size": 16, "asl": {"freq_threshold": 210.0}}, 51, 500.0, 1, 4),
-    "x10_hidden32": ({"enc_embedding_size": 10, "enc_hidden_size": 32, "dec_embedding_size": 10,
-                      "dec_hidden_size": 32, "asl": {"freq_threshold": 210.0}}, 51, 500.0, 1, 4),
-    "no_asl_64": ({"enc_embedding_size": 12, "enc_hidden_size": 24, "dec_embedding_size": 6,
-                   "dec_hidden_size": 20, "use_asl": False}, 64, 1000.0, 1, 4),
-    "six_channels_two_steps": ({"enc_embedding_size": 7, "enc_hidden_size": 20, "dec_embedding_size": 9,
-                                "dec_hidden_size": 16, "asl": {"freq_threshold": 150.0}}, 33, 1000.0, 2, 6),
+    "window28_hidden8": (
+        {
+            "enc_embedding_size": 8,
+            "enc_hidden_size": 8,
+            "dec_embedding_size": 8,
+            "dec_hidden_size": 8,
+            "asl": {"freq_threshold": 500.0},
+        },
+        28,
+        5000.0,
+        1,
+        4,
+    ),
+    "x10_hidden16": (
+        {
+            "enc_embedding_size": 10,
+            "enc_hidden_size": 16,
+            "dec_embedding_size": 10,
+            "dec_hidden_size": 16,
+            "asl": {"freq_threshold": 210.0},
+        },
+        51,
+        500.0,
+        1,
+        4,
+    ),
+    "x10_hidden32": (
+        {
+            "enc_embedding_size": 10,
+            "enc_hidden_size": 32,
+            "dec_embedding_size": 10,
+            "dec_hidden_size": 32,
+            "asl": {"freq_threshold": 210.0},
+        },
+        51,
+        500.0,
+        1,
+        4,
+    ),
+    "no_asl_64": (
+        {
+            "enc_embedding_size": 12,
+            "enc_hidden_size": 24,
+            "dec_embedding_size": 6,
+            "dec_hidden_size": 20,
+            "use_asl": False,
+        },
+        64,
+        1000.0,
+        1,
+        4,
+    ),
+    "six_channels_two_steps": (
+        {
+            "enc_embedding_size": 7,
+            "enc_hidden_size": 20,
+            "dec_embedding_size": 9,
+            "dec_hidden_size": 16,
+            "asl": {"freq_threshold": 150.0},
+        },
+        33,
+        1000.0,
+        2,
+        6,
+    ),
 }
 
 
@@ -44,8 +100,7 @@ def checks(tmp_path_factory) -> dict[str, tuple[Path, object, object, np.ndarray
     out = {}
     for name, (args, win, fs, t_out, n_features) in CHECKS.items():
         root = tmp_path_factory.mktemp(name)
-        deployed, im, windows = cost_model.build_untrained_export(root, args, win, n_features, t_out, fs,
-                                                                  n_windows=1)
+        deployed, im, windows = cost_model.build_untrained_export(root, args, win, n_features, t_out, fs, n_windows=1)
         out[name] = (root, deployed, im, windows)
     return out
 
@@ -78,8 +133,7 @@ def test_front_end_term_defaults_to_zero_and_adds_to_the_totals() -> None:
     assert m1["frontend_fir"] == fir == 51 * 80 * 4
     assert m1["total_fast"] - m0["total_fast"] == fir and m1["model"] == m0["model"]
     base = cost_model.predict_instructions(d, "fast", "cortex-m4")
-    with_fe = cost_model.predict_instructions(replace(d, frontend_macs=fir), "fast",
-                                              "cortex-m4", include_frontend=True)
+    with_fe = cost_model.predict_instructions(replace(d, frontend_macs=fir), "fast", "cortex-m4", include_frontend=True)
     assert with_fe - base == round(cost_model.FRONTEND_INSN_PER_MAC * fir)
 
 
@@ -103,11 +157,27 @@ def test_kernel_ram_equals_the_compiled_buffers(checks, tmp_path: Path) -> None:
 
 def _section_bytes(src: Path, kind: str, tmp: Path, *defines: str) -> int:
     obj = tmp / (src.stem + ".o")
-    subprocess.run([ARM_CC, *c_harness.ARM_FLAGS, "-fdata-sections", *defines, "-I", str(src.parent), "-c", str(src),
-                    "-o", str(obj)], check=True)
+    subprocess.run(
+        [
+            ARM_CC,
+            *c_harness.ARM_FLAGS,
+            "-fdata-sections",
+            *defines,
+            "-I",
+            str(src.parent),
+            "-c",
+            str(src),
+            "-o",
+            str(obj),
+        ],
+        check=True,
+    )
     out = subprocess.run([ARM_SIZE, "-A", str(obj)], capture_output=True, text=True, check=True).stdout
-    return sum(int(p[1]) for p in (line.split() for line in out.splitlines())
-               if len(p) >= 2 and (p[0] == kind or p[0].startswith(kind + ".")))
+    return sum(
+        int(p[1])
+        for p in (line.split() for line in out.splitlines())
+        if len(p) >= 2 and (p[0] == kind or p[0].startswith(kind + "."))
+    )
 
 
 def test_config_files_give_the_paper_and_embedded_dimensions() -> None:

@@ -29,8 +29,13 @@ from flapinv.models.registry import build_model
 needs_gcc = pytest.mark.skipif(not c_harness.have_compiler("gcc"), reason="no host C compiler")
 FS = 5000.0
 STOPBAND_DB = -40.0  # stated attenuation at and above the decimated Nyquist (default design)
-SMALL = {"enc_embedding_size": 6, "enc_hidden_size": 12, "dec_embedding_size": 5, "dec_hidden_size": 9,
-         "asl": {"freq_threshold": 150.0}}
+SMALL = {
+    "enc_embedding_size": 6,
+    "enc_hidden_size": 12,
+    "dec_embedding_size": 5,
+    "dec_hidden_size": 9,
+    "asl": {"freq_threshold": 150.0},
+}
 
 
 @pytest.mark.parametrize("factor", [2, 5, 10, 20])
@@ -102,8 +107,9 @@ def test_numpy_frontend_matches_the_torch_module(reverse_input: bool) -> None:
     x = rng.normal(2.0, 3.0, size=(7, 256, 4)).astype(np.float32)
     from flapinv.export.frontend import decimate_windows
 
-    np.testing.assert_allclose(decimate_windows(fe.fir.numpy(), 8, x, reverse_input),
-                               fe(torch.from_numpy(x)).numpy(), atol=2e-6)
+    np.testing.assert_allclose(
+        decimate_windows(fe.fir.numpy(), 8, x, reverse_input), fe(torch.from_numpy(x)).numpy(), atol=2e-6
+    )
 
 
 class DecimatedExport:
@@ -121,8 +127,12 @@ class DecimatedExport:
         self.deployed = deploy(self.model, self.fnorm, self.tnorm)
         t = np.arange(self.H_RAW)[None, :, None] / FS
         phase = rng.uniform(0, 2 * np.pi, (48, 1, self.F))
-        self.windows = (3.0 + 2.0 * np.sin(2 * np.pi * 60 * t + phase) + 0.5 * np.sin(2 * np.pi * 900 * t)
-                        + 0.3 * rng.normal(size=(48, self.H_RAW, self.F))).astype(np.float32)
+        self.windows = (
+            3.0
+            + 2.0 * np.sin(2 * np.pi * 60 * t + phase)
+            + 0.5 * np.sin(2 * np.pi * 900 * t)
+            + 0.3 * rng.normal(size=(48, self.H_RAW, self.F))
+        ).astype(np.float32)
         self.im = build_int_model(self.deployed, capture_taps(self.deployed, self.windows[:24]), "minmax")
         self.c_dir = root / "c"
         c_emitter.emit_c(self.c_dir, self.deployed, {"reverse_input": reverse_input}, self.im)
@@ -160,8 +170,9 @@ def test_c_paths_on_decimated_windows(dec_export: DecimatedExport) -> None:
 @pytest.mark.parametrize("reverse_input", [True, False])
 def test_c_streaming_front_end_equals_batch_and_numpy_bit_for_bit(tmp_path: Path, reverse_input: bool) -> None:
     d = DecimatedExport(tmp_path, reverse_input=reverse_input)
-    exe = c_harness.build_harness(d.c_dir, tmp_path / "harness",
-                                  extra=("-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"))
+    exe = c_harness.build_harness(
+        d.c_dir, tmp_path / "harness", extra=("-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all")
+    )
     x = d.windows[:8]
     # the harness feeds raw windows: batch C front end + int8 must equal golden on the numpy front end
     s8 = c_harness.run_harness(exe, "s8", x, (1, 3))
@@ -178,15 +189,22 @@ def test_decimating_run_trains_and_evaluates_at_instants_common_with_other_runs(
     from flapinv.train.evaluate import evaluate_run
     from flapinv.train.trainer import train
 
-    args = {"enc_embedding_size": 6, "enc_hidden_size": 8, "dec_embedding_size": 6, "dec_hidden_size": 8,
-            "asl": {"freq_threshold": 100.0}, "decimation": {"factor": 4}}
+    args = {
+        "enc_embedding_size": 6,
+        "enc_hidden_size": 8,
+        "dec_embedding_size": 6,
+        "dec_hidden_size": 8,
+        "asl": {"freq_threshold": 100.0},
+        "decimation": {"factor": 4},
+    }
     base = dict(dataset="toy", feature_win=64, stride=4, eval_stride=3, batch_size=32, n_epochs=1, model_args=args)
     train(config_from_dict(base), toy_dataset, tmp_path / "run", progress=False)
     for name, over in (("longer", {"feature_win": 120}), ("later", {"intersect": 7}), ("offgrid", {"intersect": 2})):
         rd.write_json(tmp_path / name / rd.CONFIG, config_from_dict({**base, **over}).to_dict())
     full = evaluate_run(tmp_path / "run", toy_dataset, latency_repeats=2)
-    common = evaluate_run(tmp_path / "run", toy_dataset, latency_repeats=2,
-                          common_with=[tmp_path / "longer", tmp_path / "later"])
+    common = evaluate_run(
+        tmp_path / "run", toy_dataset, latency_repeats=2, common_with=[tmp_path / "longer", tmp_path / "later"]
+    )
     assert full["instants"]["future"] == 64 and full["instants"]["past"] == 0
     assert common["instants"]["future"] == 120 and common["instants"]["past"] == 6
     lengths = {e["event"]: len(toy_dataset.events[e["event"]].forces) for e in full["per_event"]}

@@ -23,11 +23,16 @@ def _writer(path: Path, text: str) -> Command:
 
 
 def _stages(tmp: Path, inp: Path, fail: bool = False) -> list[Stage]:
-    second = (Command((sys.executable, "-c", "import sys; print('boom: the cause'); sys.exit(3)")),) if fail \
+    second = (
+        (Command((sys.executable, "-c", "import sys; print('boom: the cause'); sys.exit(3)")),)
+        if fail
         else (_writer(tmp / "b.txt", "b"),)
-    return [Stage("first", "writes a", (_writer(tmp / "a.txt", "a"),), inputs=(inp,), outputs=(tmp / "a.txt",)),
-            Stage("second", "writes b", second, outputs=(tmp / "b.txt",)),
-            Stage("third", "writes c", (_writer(tmp / "c.txt", "c"),), outputs=(tmp / "c.txt",))]
+    )
+    return [
+        Stage("first", "writes a", (_writer(tmp / "a.txt", "a"),), inputs=(inp,), outputs=(tmp / "a.txt",)),
+        Stage("second", "writes b", second, outputs=(tmp / "b.txt",)),
+        Stage("third", "writes c", (_writer(tmp / "c.txt", "c"),), outputs=(tmp / "c.txt",)),
+    ]
 
 
 def test_stages_are_cached_and_rerun_when_inputs_change(tmp_path: Path) -> None:
@@ -87,8 +92,11 @@ def _png(path: Path, seed: int) -> Path:
 def test_report_html_is_self_contained_and_every_image_loads_in_chromium(tmp_path: Path) -> None:
     for i in range(3):
         _png(tmp_path / f"f{i}.png", i)
-    blocks = [Block("heading", (1, "report")), Block("text", "a `code` and **bold** line"),
-              Block("table", (["a", "b"], [["1", "2"]]))]
+    blocks = [
+        Block("heading", (1, "report")),
+        Block("text", "a `code` and **bold** line"),
+        Block("table", (["a", "b"], [["1", "2"]])),
+    ]
     blocks += [Block("image", (f"f{i}.png", f"figure {i}")) for i in range(3)]
     md = to_markdown(blocks)
     assert "![figure 2](f2.png)" in md and "| a | b |" in md
@@ -108,12 +116,21 @@ def test_a_killed_stage_resumes_and_changed_inputs_start_over(tmp_path: Path) ->
     inp.write_text("x = 1")
     owned = tmp_path / "run"
     flag = tmp_path / "fail-once"
-    script = ("import pathlib, sys; r = pathlib.Path(sys.argv[1]); r.mkdir(exist_ok=True); "
-              "(r / 'argv.txt').write_text(' '.join(sys.argv[3:])); flag = pathlib.Path(sys.argv[2]); "
-              "sys.exit(0) if not flag.exists() else (flag.unlink(), sys.exit(1))")
-    stage = [Stage("train", "resumable", (Command((sys.executable, "-c", script, str(owned), str(flag)),
-                                                  resumable=True),),
-                   inputs=(inp,), outputs=(owned / "argv.txt",), clean=(owned,))]
+    script = (
+        "import pathlib, sys; r = pathlib.Path(sys.argv[1]); r.mkdir(exist_ok=True); "
+        "(r / 'argv.txt').write_text(' '.join(sys.argv[3:])); flag = pathlib.Path(sys.argv[2]); "
+        "sys.exit(0) if not flag.exists() else (flag.unlink(), sys.exit(1))"
+    )
+    stage = [
+        Stage(
+            "train",
+            "resumable",
+            (Command((sys.executable, "-c", script, str(owned), str(flag)), resumable=True),),
+            inputs=(inp,),
+            outputs=(owned / "argv.txt",),
+            clean=(owned,),
+        )
+    ]
     owned.mkdir()
     flag.write_text("")
     (owned / "old-epoch").write_text("")

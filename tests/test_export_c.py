@@ -39,8 +39,15 @@ H, F, T = 40, 4, 2
 class Built:
     """A random-init model exported to C and compiled for the host."""
 
-    def __init__(self, opts: dict, root: Path, seed: int = 0, method: str = "minmax",
-                 reverse_input: bool = True, compile_c: bool = True) -> None:
+    def __init__(
+        self,
+        opts: dict,
+        root: Path,
+        seed: int = 0,
+        method: str = "minmax",
+        reverse_input: bool = True,
+        compile_c: bool = True,
+    ) -> None:
         rng = np.random.default_rng(seed)
         self.fnorm = Normalizer("zscore").fit([rng.normal(3.0, 2.0, (200, F))])
         self.tnorm = Normalizer("zscore").fit([rng.normal(0.1, 0.5, (200, 3))])
@@ -49,8 +56,9 @@ class Built:
         self.deployed = deploy(self.model, self.fnorm, self.tnorm)
         t = np.arange(H)[None, :, None] / 1000.0
         phase = rng.uniform(0, 2 * np.pi, (64, 1, F))
-        self.windows = (3.0 + 2.0 * np.sin(2 * np.pi * 40 * t + phase)
-                        + 0.5 * rng.normal(size=(64, H, F))).astype(np.float32)
+        self.windows = (3.0 + 2.0 * np.sin(2 * np.pi * 40 * t + phase) + 0.5 * rng.normal(size=(64, H, F))).astype(
+            np.float32
+        )
         self.im = build_int_model(self.deployed, capture_taps(self.deployed, self.windows[:32]), method)
         if not compile_c:
             return
@@ -105,8 +113,13 @@ def _bad_windows(b: Built) -> dict[str, tuple[np.ndarray, int]]:
     """Windows the kernel must refuse, with the status it must return (1 not finite, 2 out of range)."""
     lo, hi = b.in_range
     cases: dict[str, tuple[np.ndarray, int]] = {}
-    for name, value, status in (("nan", np.nan, 1), ("+inf", np.inf, 1), ("-inf", -np.inf, 1),
-                                ("huge", 1e4 * float(hi.max()), 2), ("-huge", -3e38, 2)):
+    for name, value, status in (
+        ("nan", np.nan, 1),
+        ("+inf", np.inf, 1),
+        ("-inf", -np.inf, 1),
+        ("huge", 1e4 * float(hi.max()), 2),
+        ("-huge", -3e38, 2),
+    ):
         for where in ("first", "last"):
             w = b.windows[0].copy()
             w[0 if where == "first" else -1, F - 1] = value
@@ -163,8 +176,9 @@ def test_emitted_c_is_deterministic(built: Built, tmp_path: Path) -> None:
 @needs_gcc
 def test_sanitized_harness_runs_all_paths_and_the_ring_buffer(tmp_path: Path) -> None:
     b = Built(VARIANTS["paper"], tmp_path, seed=3)
-    exe = c_harness.build_harness(b.c_dir, tmp_path / "harness_san",
-                                  extra=("-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"))
+    exe = c_harness.build_harness(
+        b.c_dir, tmp_path / "harness_san", extra=("-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all")
+    )
     env = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0", "UBSAN_OPTIONS": "halt_on_error=1", "PATH": "/usr/bin"}
     x = b.windows[:6]
     for mode in ("f32", "s8"):
@@ -187,8 +201,10 @@ def test_clang_builds_the_kernel_warning_free_and_bit_identical_to_gcc(tmp_path:
         lib = c_harness.build_shared(b.c_dir, tmp_path / f"clang{len(extra)}.so", cc="clang", extra=extra)
         kernel = c_harness.CKernel(lib, (H, F), (T, 3))
         for path in ("f32", "s8"):
-            assert np.array_equal(kernel.infer(path, x).view(np.uint32), b.kernel.infer(path, x).view(np.uint32)), \
-                (path, extra)
+            assert np.array_equal(kernel.infer(path, x).view(np.uint32), b.kernel.infer(path, x).view(np.uint32)), (
+                path,
+                extra,
+            )
     assert np.array_equal(b.kernel.infer("s8", x), golden.run_int8(b.im, x))
 
 
@@ -273,7 +289,6 @@ def test_unsupported_c_options_are_rejected(tmp_path: Path) -> None:
     with pytest.raises(FlapinvError, match="enc_bidirectional"):
         c_emitter.emit_c(tmp_path / "c", deploy(model, fnorm, tnorm), {}, None)
     assert not (tmp_path / "c").exists()
-
 
 
 @pytest.mark.slow

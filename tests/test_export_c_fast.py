@@ -22,22 +22,62 @@ from flapinv.firmware_sim.build import build_firmware, have_arm_toolchain, have_
 from flapinv.firmware_sim.run import qemu_command, run_firmware
 
 needs_gcc = pytest.mark.skipif(not c_harness.have_compiler("gcc"), reason="no host C compiler")
-needs_qemu = pytest.mark.skipif(not (have_arm_toolchain() and have_qemu()),
-                                reason="arm-none-eabi-gcc or qemu-system-arm not installed")
+needs_qemu = pytest.mark.skipif(
+    not (have_arm_toolchain() and have_qemu()), reason="arm-none-eabi-gcc or qemu-system-arm not installed"
+)
 ARM_TARGETS = ("cortex-m4", "cortex-m7")
 KERNELS = ("ref", "fast")
 
 # (model_args, feature_win, fs, target_win); odd widths exercise padded rows and leftover rows.
 VARIANTS = {
-    "asl_h32": ({"enc_embedding_size": 10, "enc_hidden_size": 32, "dec_embedding_size": 10, "dec_hidden_size": 32,
-                 "asl": {"freq_threshold": 210.0}}, 51, 500.0, 1),
-    "per_bin_freqs_nyquist_t3": ({"enc_embedding_size": 6, "enc_hidden_size": 13, "dec_embedding_size": 7,
-                                  "dec_hidden_size": 11, "asl": {"per_freq_layer": True, "use_freqs": True,
-                                                                 "freq_threshold": 0}}, 37, 1000.0, 3),
-    "no_gate_no_skip_t2": ({"enc_embedding_size": 5, "enc_hidden_size": 12, "dec_embedding_size": 5,
-                            "dec_hidden_size": 9, "asl": {"gate": False, "skip": False}}, 41, 1000.0, 2),
-    "no_asl": ({"enc_embedding_size": 6, "enc_hidden_size": 14, "dec_embedding_size": 3, "dec_hidden_size": 10,
-                "use_asl": False}, 30, 1000.0, 1),
+    "asl_h32": (
+        {
+            "enc_embedding_size": 10,
+            "enc_hidden_size": 32,
+            "dec_embedding_size": 10,
+            "dec_hidden_size": 32,
+            "asl": {"freq_threshold": 210.0},
+        },
+        51,
+        500.0,
+        1,
+    ),
+    "per_bin_freqs_nyquist_t3": (
+        {
+            "enc_embedding_size": 6,
+            "enc_hidden_size": 13,
+            "dec_embedding_size": 7,
+            "dec_hidden_size": 11,
+            "asl": {"per_freq_layer": True, "use_freqs": True, "freq_threshold": 0},
+        },
+        37,
+        1000.0,
+        3,
+    ),
+    "no_gate_no_skip_t2": (
+        {
+            "enc_embedding_size": 5,
+            "enc_hidden_size": 12,
+            "dec_embedding_size": 5,
+            "dec_hidden_size": 9,
+            "asl": {"gate": False, "skip": False},
+        },
+        41,
+        1000.0,
+        2,
+    ),
+    "no_asl": (
+        {
+            "enc_embedding_size": 6,
+            "enc_hidden_size": 14,
+            "dec_embedding_size": 3,
+            "dec_hidden_size": 10,
+            "use_asl": False,
+        },
+        30,
+        1000.0,
+        1,
+    ),
 }
 # The issue's MCU-size model (x10 decimated bench-air window, hidden 32): <= 3 instructions/MAC on the M4F.
 H32 = "asl_h32"
@@ -50,8 +90,9 @@ class Export:
     def __init__(self, name: str, root: Path, n_windows: int = 6) -> None:
         args, win, fs, t_out = VARIANTS[name]
         self.root = root
-        self.deployed, self.im, w = cost_model.build_untrained_export(root, args, win, target_win=t_out, fs=fs,
-                                                                     n_windows=n_windows)
+        self.deployed, self.im, w = cost_model.build_untrained_export(
+            root, args, win, target_win=t_out, fs=fs, n_windows=n_windows
+        )
         wild = w[np.arange(4) % len(w)].copy()
         wild[0] *= 1e6
         wild[1] = np.nan
@@ -80,8 +121,9 @@ def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
 @needs_gcc
 @pytest.mark.parametrize("kernel", KERNELS)
 def test_host_kernels_are_bit_identical_to_golden(export: Export, kernel: str, tmp_path: Path) -> None:
-    lib = c_harness.build_shared(export.root / "c", tmp_path / f"lib-{kernel}.so",
-                                 extra=(f"-DFLAPINV_S8_FAST={int(kernel == 'fast')}",))
+    lib = c_harness.build_shared(
+        export.root / "c", tmp_path / f"lib-{kernel}.so", extra=(f"-DFLAPINV_S8_FAST={int(kernel == 'fast')}",)
+    )
     k = c_harness.CKernel(lib, export.windows.shape[1:], export.out_shape)
     assert _same_bits(k.infer("s8", export.windows), export.golden)
 
@@ -90,8 +132,11 @@ def test_host_kernels_are_bit_identical_to_golden(export: Export, kernel: str, t
 @needs_gcc
 def test_fast_path_is_clean_under_sanitizers(tmp_path: Path) -> None:
     e = Export("per_bin_freqs_nyquist_t3", tmp_path / "e", n_windows=3)
-    exe = c_harness.build_harness(e.root / "c", tmp_path / "harness", extra=(
-        "-DFLAPINV_S8_FAST=1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"))
+    exe = c_harness.build_harness(
+        e.root / "c",
+        tmp_path / "harness",
+        extra=("-DFLAPINV_S8_FAST=1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all"),
+    )
     env = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0", "UBSAN_OPTIONS": "halt_on_error=1", "PATH": "/usr/bin"}
     out = c_harness.run_harness(exe, "s8", e.windows, e.out_shape, env=env)
     assert _same_bits(out, e.golden)
@@ -100,7 +145,7 @@ def test_fast_path_is_clean_under_sanitizers(tmp_path: Path) -> None:
 def test_32_bit_requantization_equals_golden_rq_for_every_shift() -> None:
     """((floor(acc*m / 2^32) >> (s - 33)) + 1) >> 1, SSAT #29, is golden.rq for s >= 33."""
     rng = np.random.default_rng(0)
-    acc = np.concatenate([rng.integers(-2**31, 2**31, 4000), [-2**31, 2**31 - 1, -1, 0, 1]]).astype(np.int64)
+    acc = np.concatenate([rng.integers(-(2**31), 2**31, 4000), [-(2**31), 2**31 - 1, -1, 0, 1]]).astype(np.int64)
     for s in range(33, 63):
         m = rng.integers(2**30, 2**31, acc.size)
         hi = (acc * m) >> 32
@@ -110,7 +155,7 @@ def test_32_bit_requantization_equals_golden_rq_for_every_shift() -> None:
 
 def test_golden_requantization_saturates_to_the_ssat29_range() -> None:
     m, s = quantize_multiplier(0.5)
-    big = np.array([2**31 - 1, -2**31], dtype=np.int64)
+    big = np.array([2**31 - 1, -(2**31)], dtype=np.int64)
     assert golden.rq(big, m, s - 8).tolist() == [RQ_LIMIT - 1, -RQ_LIMIT]
 
 
@@ -194,7 +239,7 @@ def _rq_cases() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(5)
     acc, mult, shift = [], [], []
     for s in range(1, 63):
-        for a in (2**31 - 1, -2**31, 0, -1, 1, *rng.integers(-2**31, 2**31, 4), *rng.integers(-300, 300, 2)):
+        for a in (2**31 - 1, -(2**31), 0, -1, 1, *rng.integers(-(2**31), 2**31, 4), *rng.integers(-300, 300, 2)):
             acc.append(int(a))
             mult.append(int(rng.integers(2**30, 2**31)))
             shift.append(s)
@@ -214,23 +259,55 @@ def test_assembly_requantization_is_exact_for_every_shift(target: str, tmp_path:
         f"#define N_ROWS {len(acc)}\n"
         f"static const int32_t bias[N_ROWS] = {{{fmt(f'(int32_t){a}' for a in acc)}}};\n"
         f"static const int32_t mult[N_ROWS] = {{{fmt(str(m) for m in mult)}}};\n"
-        f"static const int8_t shift[N_ROWS] = {{{fmt(str(s) for s in shift)}}};\n")
+        f"static const int8_t shift[N_ROWS] = {{{fmt(str(s) for s in shift)}}};\n"
+    )
     (tmp_path / "rq_main.c").write_text(RQ_TEST_MAIN)
     fw = fw_build.package_dir()
     budget = fw_build.target_budget(target)
-    cflags = [*fw_build.COMMON_FLAGS, *budget["cflags"], "-DFLAPINV_S8_FAST=1", "-I", str(e_root / "c"),
-              "-I", str(fw / "src"), "-I", str(tmp_path)]
+    cflags = [
+        *fw_build.COMMON_FLAGS,
+        *budget["cflags"],
+        "-DFLAPINV_S8_FAST=1",
+        "-I",
+        str(e_root / "c"),
+        "-I",
+        str(fw / "src"),
+        "-I",
+        str(tmp_path),
+    ]
     objs = []
-    for src in (e_root / "c" / "flapinv_s8_fast.c", e_root / "c" / "flapinv_weights_s8.c", tmp_path / "rq_main.c",
-                fw / "src" / "hal_cortexm.c", fw / "targets" / "startup_cortexm.c"):
+    for src in (
+        e_root / "c" / "flapinv_s8_fast.c",
+        e_root / "c" / "flapinv_weights_s8.c",
+        tmp_path / "rq_main.c",
+        fw / "src" / "hal_cortexm.c",
+        fw / "targets" / "startup_cortexm.c",
+    ):
         obj = tmp_path / (src.stem + ".o")
         subprocess.run([fw_build.ARM_CC, *cflags, "-c", str(src), "-o", str(obj)], check=True)
         objs.append(str(obj))
     elf = tmp_path / "rq.elf"
-    subprocess.run([fw_build.ARM_CC, *budget["cflags"], "-nostartfiles", "-nostdlib", "-Wl,--gc-sections",
-                    f"-Wl,--defsym=FW_STACK_SIZE={fw_build.STACK_RESERVE}", "-L", str(fw / "targets"), *objs,
-                    "-lm", "-lc", "-lgcc", "-T", str(fw / "targets" / budget["linker_script"]), "-o", str(elf)],
-                   check=True)
+    subprocess.run(
+        [
+            fw_build.ARM_CC,
+            *budget["cflags"],
+            "-nostartfiles",
+            "-nostdlib",
+            "-Wl,--gc-sections",
+            f"-Wl,--defsym=FW_STACK_SIZE={fw_build.STACK_RESERVE}",
+            "-L",
+            str(fw / "targets"),
+            *objs,
+            "-lm",
+            "-lc",
+            "-lgcc",
+            "-T",
+            str(fw / "targets" / budget["linker_script"]),
+            "-o",
+            str(elf),
+        ],
+        check=True,
+    )
     img = fw_build.FirmwareImage(elf, target, "int8", e_root, 50.0, budget)
     proc = subprocess.run(qemu_command(img), cwd=tmp_path, capture_output=True, timeout=60)
     assert proc.returncode == 0, proc.stderr

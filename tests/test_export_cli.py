@@ -20,8 +20,13 @@ from flapinv.train.trainer import train
 
 pytestmark = pytest.mark.slow  # every test but one needs the module's trained run
 
-SMALL_MODEL = {"enc_embedding_size": 6, "enc_hidden_size": 12, "dec_embedding_size": 6, "dec_hidden_size": 12,
-               "asl": {"freq_threshold": 100.0}}
+SMALL_MODEL = {
+    "enc_embedding_size": 6,
+    "enc_hidden_size": 12,
+    "dec_embedding_size": 6,
+    "dec_hidden_size": 12,
+    "asl": {"freq_threshold": 100.0},
+}
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +34,20 @@ def run_dir(toy_dataset, tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("export_run")
     data = root / "toy.npz"
     save_dataset(toy_dataset, data)
-    cfg = config_from_dict(dict(dataset=str(data), feature_win=32, target_win=2, stride=4, eval_stride=4,
-                                batch_size=32, n_epochs=3, patience=10, learning_rate=0.01, model_args=SMALL_MODEL))
+    cfg = config_from_dict(
+        dict(
+            dataset=str(data),
+            feature_win=32,
+            target_win=2,
+            stride=4,
+            eval_stride=4,
+            batch_size=32,
+            n_epochs=3,
+            patience=10,
+            learning_rate=0.01,
+            model_args=SMALL_MODEL,
+        )
+    )
     train(cfg, toy_dataset, root / "run", progress=False)
     return root / "run"
 
@@ -48,13 +65,28 @@ def _sha(p: Path) -> str:
 
 def test_export_writes_every_artifact_and_passes_its_checks(exported: Path) -> None:
     rep = json.loads((exported / "report.json").read_text())
-    for name in ("model_fp32.onnx", "model_int8.onnx", "report.md", "SHA256SUMS", "c/flapinv.h", "c/flapinv_f32.c",
-                 "c/flapinv_s8.c", "c/flapinv_ring.c", "c/flapinv_model.h", "c/flapinv_weights_f32.c",
-                 "c/flapinv_weights_s8.c"):
+    for name in (
+        "model_fp32.onnx",
+        "model_int8.onnx",
+        "report.md",
+        "SHA256SUMS",
+        "c/flapinv.h",
+        "c/flapinv_f32.c",
+        "c/flapinv_s8.c",
+        "c/flapinv_ring.c",
+        "c/flapinv_model.h",
+        "c/flapinv_weights_f32.c",
+        "c/flapinv_weights_s8.c",
+    ):
         assert (exported / name).is_file(), name
     checks = rep["checks"]
-    for key in ("deploy_form_within_1e-5_rad", "onnx_fp32_within_1e-5_rad", "c_fp32_within_1e-4_rad",
-                "c_int8_bit_identical_to_golden", "c_int8_fast_bit_identical_to_golden"):
+    for key in (
+        "deploy_form_within_1e-5_rad",
+        "onnx_fp32_within_1e-5_rad",
+        "c_fp32_within_1e-4_rad",
+        "c_int8_bit_identical_to_golden",
+        "c_int8_fast_bit_identical_to_golden",
+    ):
         assert checks[key], key
     p = rep["parity"]
     assert set(p) >= {"pytorch_fp32", "onnx_fp32", "onnx_int8", "c_fp32", "c_int8", "c_int8_fast", "golden_int8"}
@@ -146,8 +178,7 @@ def _broken_copy(run_dir: Path, tmp_path: Path, how: str) -> Path:
 
 
 @pytest.mark.parametrize("how", ["missing_weights", "corrupt_weights", "unknown_architecture", "corrupt_config"])
-def test_bad_run_directory_is_a_one_line_error_without_output(run_dir: Path, tmp_path: Path, capsys,
-                                                              how: str) -> None:
+def test_bad_run_directory_is_a_one_line_error_without_output(run_dir: Path, tmp_path: Path, capsys, how: str) -> None:
     bad = _broken_copy(run_dir, tmp_path, how)
     outs = tmp_path / "outs"
     outs.mkdir()
@@ -157,8 +188,9 @@ def test_bad_run_directory_is_a_one_line_error_without_output(run_dir: Path, tmp
     assert list(outs.iterdir()) == []
 
 
-@pytest.mark.parametrize("args", [["--calibration", "8"], ["--calibration-method", "entropy"],
-                                  ["--int8", "--calibration", "0"]])
+@pytest.mark.parametrize(
+    "args", [["--calibration", "8"], ["--calibration-method", "entropy"], ["--int8", "--calibration", "0"]]
+)
 def test_unsupported_option_combinations(run_dir: Path, tmp_path: Path, capsys, args: list[str]) -> None:
     assert main([str(run_dir), "-o", str(tmp_path / "x"), *args]) == 2
     err = capsys.readouterr().err.strip()
@@ -173,8 +205,11 @@ def test_output_must_not_contain_the_run(run_dir: Path, capsys) -> None:
 
 
 def test_console_entry_point_runs_as_a_module(tmp_path: Path) -> None:
-    proc = subprocess.run([sys.executable, "-m", "flapinv.export.cli", str(tmp_path / "nope"), "-o",
-                           str(tmp_path / "out")], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "flapinv.export.cli", str(tmp_path / "nope"), "-o", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "run directory not found" in proc.stderr
     assert np.array_equal(sorted(p.name for p in tmp_path.iterdir()), [])

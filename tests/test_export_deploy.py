@@ -18,8 +18,13 @@ VARIANTS = {
     "paper": {},
     "per_bin_freqs_nyquist": {"asl": {"per_freq_layer": True, "use_freqs": True, "freq_threshold": 0}},
     "no_gate_no_skip_csd": {"asl": {"gate": False, "skip": False, "cross_spectral_density": True}},
-    "deep_bidir_heads": {"enc_num_layers": 2, "enc_bidirectional": True, "attention_heads": 3,
-                         "positional_encoding": True, "concat_asl": True},
+    "deep_bidir_heads": {
+        "enc_num_layers": 2,
+        "enc_bidirectional": True,
+        "attention_heads": 3,
+        "positional_encoding": True,
+        "concat_asl": True,
+    },
     "no_asl": {"use_asl": False},
 }
 

@@ -25,8 +25,10 @@ from flapinv.firmware_sim.run import run_firmware
 from conftest import embedded_shape_config, train_and_export
 
 pytestmark = [
-    pytest.mark.skipif(not have_arm_toolchain(), reason="arm-none-eabi-gcc/arm-none-eabi-size not installed "
-                       "(Debian gcc-arm-none-eabi, libnewlib-arm-none-eabi)"),
+    pytest.mark.skipif(
+        not have_arm_toolchain(),
+        reason="arm-none-eabi-gcc/arm-none-eabi-size not installed (Debian gcc-arm-none-eabi, libnewlib-arm-none-eabi)",
+    ),
     pytest.mark.skipif(not have_qemu(), reason="qemu-system-arm not installed (Debian qemu-system-arm)"),
     pytest.mark.slow,  # trains and exports, builds firmware and runs it in QEMU
 ]
@@ -85,8 +87,7 @@ def test_oversized_configuration_fails_the_latency_budget(oversized: Path, tmp_p
     assert f"excess {item.need - item.limit:,.0f} cycles" in msg
 
 
-def test_model_over_the_boards_ram_is_a_one_line_cli_error(embedded: Path, tmp_path: Path, capsys,
-                                                            monkeypatch) -> None:
+def test_model_over_the_boards_ram_is_a_one_line_cli_error(embedded: Path, tmp_path: Path, capsys, monkeypatch) -> None:
     small = copy.deepcopy(load_budgets())
     small["targets"]["cortex-m4"]["ram_bytes"] = 4096
     monkeypatch.setattr(fw_build, "load_budgets", lambda path=None: small)

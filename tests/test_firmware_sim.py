@@ -22,8 +22,10 @@ pytestmark = pytest.mark.slow  # every test needs the session's trained and expo
 
 ARM_TARGETS = ("cortex-m4", "cortex-m7")
 
-needs_arm = pytest.mark.skipif(not have_arm_toolchain(), reason="arm-none-eabi-gcc/arm-none-eabi-size not installed "
-                               "(Debian gcc-arm-none-eabi, libnewlib-arm-none-eabi)")
+needs_arm = pytest.mark.skipif(
+    not have_arm_toolchain(),
+    reason="arm-none-eabi-gcc/arm-none-eabi-size not installed (Debian gcc-arm-none-eabi, libnewlib-arm-none-eabi)",
+)
 needs_qemu = pytest.mark.skipif(not have_qemu(), reason="qemu-system-arm not installed (Debian qemu-system-arm)")
 
 
@@ -153,8 +155,9 @@ def _check_bad_input_run(run, carry: list[int]) -> None:
 
 
 @pytest.mark.parametrize("path_kind", ["int8", "fp32"])
-def test_host_firmware_counts_bad_windows_and_holds_the_last_output(exported: Path, tmp_path: Path,
-                                                                     path_kind: str) -> None:
+def test_host_firmware_counts_bad_windows_and_holds_the_last_output(
+    exported: Path, tmp_path: Path, path_kind: str
+) -> None:
     windows, carry = _bad_input_stream(exported)
     img = build_firmware(exported, "host", tmp_path, path_kind)
     _check_bad_input_run(run_firmware(img, windows, timeout_s=60), carry)

@@ -105,8 +105,9 @@ def test_a_changed_model_fails_the_replay_with_a_readable_diff(short_fixture: Pa
 def test_faults_are_counted_and_survived(short_fixture: Path) -> None:
     corrupt = replay(short_fixture, ReplayOptions(lockstep=True, inject="corrupt=0.2", seed=1))
     assert corrupt["bridge"]["bad_frames"] == corrupt["injected"]["corrupt"] > 0
-    s = replay(short_fixture, ReplayOptions(lockstep=True, inject="drop=0.1,duplicate=0.1,reorder=0.1,jitter=8",
-                                            seed=2))
+    s = replay(
+        short_fixture, ReplayOptions(lockstep=True, inject="drop=0.1,duplicate=0.1,reorder=0.1,jitter=8", seed=2)
+    )
     inj = s["injected"]
     assert inj["drop"] > 0 and inj["duplicate"] > 0 and inj["reorder"] > 0
     sent = len([1 for _ in autopilot_packets(open_fixture(short_fixture))])
@@ -144,9 +145,11 @@ def test_fuzzed_frames_are_all_counted_and_control_continues() -> None:
     link = BridgeLink(core, f"udpin:127.0.0.1:{port}").start()
     rng = np.random.default_rng(0)
     ap = dialect.mavlink(1, 1)
-    valid = [ap.heartbeat_encode(16, 0, 160, 0, 4).pack(ap),
-             mod.MAVLink_flapinv_wrench_setpoint_message(1, 1, 191, 0, 0.02, 0, 0, 0).pack(ap),
-             ap.set_attitude_target_encode(1, 1, 191, 0, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(ap)]
+    valid = [
+        ap.heartbeat_encode(16, 0, 160, 0, 4).pack(ap),
+        mod.MAVLink_flapinv_wrench_setpoint_message(1, 1, 191, 0, 0.02, 0, 0, 0).pack(ap),
+        ap.set_attitude_target_encode(1, 1, 191, 0, [1, 0, 0, 0], 0, 0, 0, 0.5).pack(ap),
+    ]
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     n = 10_000
     try:
@@ -200,18 +203,55 @@ def test_mavproxy_routes_autopilot_and_bridge_and_its_tlog_reads_back(tmp_path: 
     p_master, p_out = free_port(), free_port()
     tlog = tmp_path / "mavproxy.tlog"
     router = subprocess.Popen(
-        [sys.executable, mavproxy, f"--master=udpin:127.0.0.1:{p_master}", f"--out=udpout:127.0.0.1:{p_out}",
-         "--daemon", "--nowait", "--non-interactive", f"--state-basedir={tmp_path}", "--default-modules=log",
-         f"--logfile={tlog}"], cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        start_new_session=True)
-    bridge = subprocess.Popen([sys.executable, "-m", "flapinv", "bridge", "--autopilot", f"udpin:127.0.0.1:{p_out}",
-                               "--model", str(MODEL), "--duration", "25"], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True, start_new_session=True)
+        [
+            sys.executable,
+            mavproxy,
+            f"--master=udpin:127.0.0.1:{p_master}",
+            f"--out=udpout:127.0.0.1:{p_out}",
+            "--daemon",
+            "--nowait",
+            "--non-interactive",
+            f"--state-basedir={tmp_path}",
+            "--default-modules=log",
+            f"--logfile={tlog}",
+        ],
+        cwd=tmp_path,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    bridge = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "flapinv",
+            "bridge",
+            "--autopilot",
+            f"udpin:127.0.0.1:{p_out}",
+            "--model",
+            str(MODEL),
+            "--duration",
+            "25",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     try:
         time.sleep(3.0)
         summary = tmp_path / "ap.json"
-        proc = flapinv("autopilot-sim", "--bridge", f"udpout:127.0.0.1:{p_master}", "--duration", "1.5",
-                       "--tlog", str(tmp_path / "ap.tlog"), "--summary", str(summary))
+        proc = flapinv(
+            "autopilot-sim",
+            "--bridge",
+            f"udpout:127.0.0.1:{p_master}",
+            "--duration",
+            "1.5",
+            "--tlog",
+            str(tmp_path / "ap.tlog"),
+            "--summary",
+            str(summary),
+        )
         assert proc.returncode == 0, proc.stderr
         counts = json.loads(summary.read_text())["counts"]
         assert counts["commands_accepted"] > 100 and counts.get("rejected_commands", 0) == 0
@@ -232,15 +272,18 @@ def test_mavproxy_routes_autopilot_and_bridge_and_its_tlog_reads_back(tmp_path: 
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("args,needle", [
-    (["hil", "replay", "nowhere"], "not a HIL fixture"),
-    (["hil", "replay", str(FIXTURES / "gust"), "--inject", "drop=7"], "--inject: 'drop=7'"),
-    (["hil", "replay", str(FIXTURES / "gust"), "--rate", "max"], "--rate max needs --lockstep"),
-    (["hil", "replay", str(FIXTURES / "gust"), "--lockstep", "--types", "NOPE"], "--types 'NOPE'"),
-    (["hil", "replay", str(FIXTURES / "gust"), "--lockstep", "--seek", "99"], "--seek 99"),
-    (["autopilot-sim", "--mode", "thrust", "--duration", "1"], "unknown mode 'thrust'"),
-    (["autopilot-sim", "--bridge", "serial:/dev/none"], "expected a MAVLink URL"),
-    (["bridge", "--autopilot", "udpin:256.0.0.1:1", "--duration", "1"], "cannot open"),
-])
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["hil", "replay", "nowhere"], "not a HIL fixture"),
+        (["hil", "replay", str(FIXTURES / "gust"), "--inject", "drop=7"], "--inject: 'drop=7'"),
+        (["hil", "replay", str(FIXTURES / "gust"), "--rate", "max"], "--rate max needs --lockstep"),
+        (["hil", "replay", str(FIXTURES / "gust"), "--lockstep", "--types", "NOPE"], "--types 'NOPE'"),
+        (["hil", "replay", str(FIXTURES / "gust"), "--lockstep", "--seek", "99"], "--seek 99"),
+        (["autopilot-sim", "--mode", "thrust", "--duration", "1"], "unknown mode 'thrust'"),
+        (["autopilot-sim", "--bridge", "serial:/dev/none"], "expected a MAVLink URL"),
+        (["bridge", "--autopilot", "udpin:256.0.0.1:1", "--duration", "1"], "cannot open"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_2(args: list[str], needle: str) -> None:
     assert_one_line_error(flapinv(*args), needle)

@@ -1,4 +1,5 @@
-"""Static checks over the project: ``ruff check`` and ``mypy`` (both configured in pyproject.toml) find nothing."""
+"""Static checks over the project: ``ruff check``, ``ruff format --check`` and ``mypy`` (all configured in
+pyproject.toml) find nothing."""
 
 from __future__ import annotations
 
@@ -13,15 +14,28 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _tool(name: str) -> list[str]:
-    assert importlib.util.find_spec(name) is not None, \
+    assert importlib.util.find_spec(name) is not None, (
         f"{name} is not installed; it is a test dependency: bash scripts/setup.sh --test"
+    )
     return [sys.executable, "-m", name]
 
 
 def test_ruff_check_finds_nothing() -> None:
-    proc = subprocess.run([*_tool("ruff"), "check", "--no-cache", "--output-format", "concise", "."],
-                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        [*_tool("ruff"), "check", "--no-cache", "--output-format", "concise", "."],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, f"ruff check found problems:\n{proc.stdout}{proc.stderr}"
+
+
+def test_ruff_format_would_change_nothing() -> None:
+    proc = subprocess.run(
+        [*_tool("ruff"), "format", "--check", "--no-cache", "."], cwd=ROOT, capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, f"ruff format would reformat (run: ruff format .):\n{proc.stdout}{proc.stderr}"
 
 
 @pytest.mark.slow  # about 40 s without a warm .mypy_cache (it reads numpy's and torch's types)

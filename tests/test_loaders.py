@@ -106,8 +106,10 @@ def test_loaded_dataset_round_trips_through_npz(tmp_path: Path) -> None:
     [
         (lambda f, k: (f, k[:2]), ["3 force events but kinematics_clean.pt has 2"]),
         (lambda f, k: (f, [k[0][:-1]] + k[1:]), ["event 0 has 12 force samples but", "11"]),
-        (lambda f, k: ([f[0][:, :3]] + f[1:], k),
-         ["forces_clean.pt", "event 0 forces have shape (12, 3)", "expected [T_i, 4]"]),
+        (
+            lambda f, k: ([f[0][:, :3]] + f[1:], k),
+            ["forces_clean.pt", "event 0 forces have shape (12, 3)", "expected [T_i, 4]"],
+        ),
         (lambda f, k: (f, [k[0][:, :2]] + k[1:]), ["kinematics_clean.pt", "expected [T_i, 3]"]),
         (lambda f, k: ([f[0].clone().fill_(float("nan"))] + f[1:], k), ["event 0", "NaN or Inf"]),
         (lambda f, k: (f, [k[0], k[1].clone().fill_(float("inf")), k[2]]), ["event 1", "NaN or Inf"]),
@@ -250,10 +252,7 @@ def write_mat73(path: Path, variables: dict[str, np.ndarray], header: bool = Tru
             dset = hf.create_dataset(key, data=np.ascontiguousarray(value.T))
             dset.attrs["MATLAB_class"] = np.bytes_(b"double")
     if header:
-        text = (
-            b"MATLAB 7.3 MAT-file, Platform: GLNXA64, "
-            b"Created on: Thu Jan  1 00:00:00 1970 HDF5 schema 1.00 ."
-        )
+        text = b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Thu Jan  1 00:00:00 1970 HDF5 schema 1.00 ."
         block = text.ljust(116, b" ") + b"\x00" * 8 + b"\x00\x02IM"
         with open(path, "r+b") as fh:
             fh.write(block.ljust(512, b"\x00"))

@@ -96,14 +96,17 @@ def bridge_factory():
 
     def make(**cfg):
         return build_bridge(model, "pair", BridgeConfig(lockstep=True, **cfg))
+
     return make
 
 
 def _setpoint(ms: int, sys_id: int = 1, comp: int = 1) -> list[bytes]:
     mod = dialect.load()
     mav = dialect.mavlink(sys_id, comp)
-    return [mav.heartbeat_encode(16, 0, 160, 0, 4).pack(mav),
-            mod.MAVLink_flapinv_wrench_setpoint_message(ms, 1, 191, 0, 0.02, 0.0, 0.0, 0.0).pack(mav)]
+    return [
+        mav.heartbeat_encode(16, 0, 160, 0, 4).pack(mav),
+        mod.MAVLink_flapinv_wrench_setpoint_message(ms, 1, 191, 0, 0.02, 0.0, 0.0, 0.0).pack(mav),
+    ]
 
 
 def test_core_answers_setpoints_and_ignores_foreign_ids(bridge_factory) -> None:

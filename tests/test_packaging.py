@@ -36,11 +36,19 @@ def test_flight_code_never_imports_the_offline_rig() -> None:
     rigs and CLIs) imports neither the physics plant's rig nor the HIL rig: the bridge reads the
     wing characterization from its file instead of sweeping the plant at start-up."""
     rigs = ("flapinv.controller.sim", "flapinv.mavlink_bridge.hil")
-    flight = [p for folder in ("controller", "mavlink_bridge") for p in sorted((ROOT / folder).glob("*.py"))
-              if p.name != "cli.py"]
+    flight = [
+        p
+        for folder in ("controller", "mavlink_bridge")
+        for p in sorted((ROOT / folder).glob("*.py"))
+        if p.name != "cli.py"
+    ]
     assert len(flight) > 15
-    bad = {f"{p.relative_to(ROOT)}: {name}" for p in flight for name in _imports(p)
-           if any(name == r or name.startswith(r + ".") for r in rigs)}
+    bad = {
+        f"{p.relative_to(ROOT)}: {name}"
+        for p in flight
+        for name in _imports(p)
+        if any(name == r or name.startswith(r + ".") for r in rigs)
+    }
     assert not bad, sorted(bad)
 
 

@@ -21,8 +21,14 @@ from conftest import make_toy_dataset
 
 
 def _clean() -> ba.BenchAirConfig:
-    return dataclasses.replace(ba.BenchAirConfig().without_sensor_errors(), n_events=3, min_length=1500,
-                               max_length=2500, wake_amplitude=(0.0, 0.0), freq_hz=(10.0, 14.0))
+    return dataclasses.replace(
+        ba.BenchAirConfig().without_sensor_errors(),
+        n_events=3,
+        min_length=1500,
+        max_length=2500,
+        wake_amplitude=(0.0, 0.0),
+        freq_hz=(10.0, 14.0),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -73,10 +79,27 @@ def test_a_dataset_without_simulator_parameters_is_a_clear_error() -> None:
 def test_evaluate_reports_the_round_trip_of_a_trained_run(tmp_path: Path) -> None:
     cfg_sim = dataclasses.replace(ba.BenchAirConfig(), n_events=12, min_length=700, max_length=1200)
     ds = ba.build(cfg_sim, seed=4)
-    cfg = config_from_dict(dict(dataset="sim", feature_win=64, target_win=1, stride=16, eval_stride=16,
-                                batch_size=64, n_epochs=1, patience=5, learning_rate=0.01, split_scheme="random",
-                                model_args={"enc_embedding_size": 4, "enc_hidden_size": 8, "dec_embedding_size": 4,
-                                            "dec_hidden_size": 8, "asl": {"freq_threshold": 400.0}}))
+    cfg = config_from_dict(
+        dict(
+            dataset="sim",
+            feature_win=64,
+            target_win=1,
+            stride=16,
+            eval_stride=16,
+            batch_size=64,
+            n_epochs=1,
+            patience=5,
+            learning_rate=0.01,
+            split_scheme="random",
+            model_args={
+                "enc_embedding_size": 4,
+                "enc_hidden_size": 8,
+                "dec_embedding_size": 4,
+                "dec_hidden_size": 8,
+                "asl": {"freq_threshold": 400.0},
+            },
+        )
+    )
     run = tmp_path / "run"
     train(cfg, ds, run, progress=False)
     res = evaluate_run(run, ds, round_trip=True, latency_repeats=2)

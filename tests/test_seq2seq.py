@@ -28,9 +28,7 @@ def make_model(target_win: int = 1, h: int = 48, f: int = 4, fs: float = 100.0, 
 @pytest.mark.parametrize("heads", [1, 4])
 @pytest.mark.parametrize(("layers", "bidirectional"), [(1, False), (2, True)])
 def test_output_shape(target_win: int, heads: int, layers: int, bidirectional: bool) -> None:
-    model = make_model(
-        target_win, attention_heads=heads, enc_num_layers=layers, enc_bidirectional=bidirectional
-    )
+    model = make_model(target_win, attention_heads=heads, enc_num_layers=layers, enc_bidirectional=bidirectional)
     y = model(torch.randn(3, 48, 4))
     assert y.shape == (3, target_win, 3)
     assert model.last_attention.shape == (3, target_win, heads, 48)
@@ -117,9 +115,7 @@ def test_gradients_reach_every_parameter() -> None:
         assert p.grad is not None and p.grad.abs().sum() > 0, name
 
 
-def paper_bench_air_parameters(
-    f: int, h: int, fs: float, f_max: float, emb: int = 10, hid: int = 110
-) -> int:
+def paper_bench_air_parameters(f: int, h: int, fs: float, f_max: float, emb: int = 10, hid: int = 110) -> int:
     """Hand count of the official best "ours" Seq2Seq + ASL (1 unidirectional layer, out 3)."""
     out = 3
     n_bins = min(int(f_max * h / fs) + 1, h // 2 + 1)
@@ -134,8 +130,16 @@ def paper_bench_air_parameters(
     decoder_gru_cell = 3 * hid * ((emb + hid) + hid) + 2 * 3 * hid
     dec_output = (hid + hid + emb) * out + out
     return (
-        asl + enc_embedding + encoder_gru + enc_residual + enc_to_dec + attention
-        + dec_init + dec_embedding + decoder_gru_cell + dec_output
+        asl
+        + enc_embedding
+        + encoder_gru
+        + enc_residual
+        + enc_to_dec
+        + attention
+        + dec_init
+        + dec_embedding
+        + decoder_gru_cell
+        + dec_output
     )
 
 
@@ -161,8 +165,12 @@ def test_oil_tank_parameter_counts() -> None:
     assert count_parameters(model) == paper_bench_air_parameters(5, 256, 25.0, 10 * 25 / 256) == 168_682
     # The official PRSSM Seq2seq without ASL (emb 130, hid 90, bidirectional): 272,791.
     no_asl = {
-        "use_asl": False, "enc_embedding_size": 130, "enc_hidden_size": 90, "enc_bidirectional": True,
-        "dec_embedding_size": 130, "dec_hidden_size": 90,
+        "use_asl": False,
+        "enc_embedding_size": 130,
+        "enc_hidden_size": 90,
+        "enc_bidirectional": True,
+        "dec_embedding_size": 130,
+        "dec_hidden_size": 90,
     }
     assert count_parameters(build_model("seq2seq", no_asl, 5, 256, 1, 25.0)) == 272_791
 

@@ -86,7 +86,11 @@ def test_wagner_lag_lowers_the_circulatory_force() -> None:
     from flapinv.sim.bench_air import simulate
 
     cfg = BenchAirConfig(
-        n_events=1, min_length=600, max_length=600, freq_hz=(18.0, 18.0), wake_amplitude=(0.0, 0.0),
+        n_events=1,
+        min_length=600,
+        max_length=600,
+        freq_hz=(18.0, 18.0),
+        wake_amplitude=(0.0, 0.0),
         hit_length_bounds=False,
     ).without_sensor_errors()
     plain = simulate(cfg, 4, record_truth=True)

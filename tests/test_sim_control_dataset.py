@@ -21,8 +21,9 @@ DEG = math.pi / 180.0
 
 
 def _small() -> ba.BenchAirConfig:
-    return dataclasses.replace(ba.control_config().without_sensor_errors(), n_events=4, min_length=1500,
-                               max_length=2500, wingbeats=(6.0, 8.0))
+    return dataclasses.replace(
+        ba.control_config().without_sensor_errors(), n_events=4, min_length=1500, max_length=2500, wingbeats=(6.0, 8.0)
+    )
 
 
 def test_the_vehicles_fly_inside_the_control_data() -> None:
@@ -65,8 +66,11 @@ def test_a_constant_schedule_is_the_plain_stroke_command() -> None:
     p["segment_offset"][:] = 0.0
     t = np.linspace(0.0, 0.4, 801)[:, None]
     ramp = cfg.ramp_cycles / p["freq_hz"]
-    np.testing.assert_allclose(ba.scheduled_command(t, p, ramp, cfg.transition_cycles),
-                               stroke_command(t, p["freq_hz"], p["bw_k"], p["stroke_amplitude"], ramp), atol=1e-15)
+    np.testing.assert_allclose(
+        ba.scheduled_command(t, p, ramp, cfg.transition_cycles),
+        stroke_command(t, p["freq_hz"], p["bw_k"], p["stroke_amplitude"], ramp),
+        atol=1e-15,
+    )
 
 
 def test_the_rig_flies_each_segment_amplitude_and_offset() -> None:

@@ -100,9 +100,7 @@ def test_static_equilibrium_has_zero_acceleration() -> None:
     pf = Planform("half-ellipse", 0.070, 0.030, 0.005, 0.0)
     mass = wing_mass(pf, SIGMA, np.array([40e-6, 90e-6]))
     model = QuasiSteadyModel(AeroParams(rho=1.2, c_rot=2.36), pf.integrals())
-    hinge = HingeParams(
-        np.array([3e-3, 5e-2]), 1e-6, np.array([2e-5, 5e-4]), 1e-8, 0.02, np.array([-0.08, 0.08])
-    )
+    hinge = HingeParams(np.array([3e-3, 5e-2]), 1e-6, np.array([2e-5, 5e-4]), 1e-8, 0.02, np.array([-0.08, 0.08]))
     wing = PassiveWing(mass, model, hinge)
     th, ps = wing.static_equilibrium()
     z = np.zeros(2)

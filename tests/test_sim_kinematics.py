@@ -99,8 +99,14 @@ def test_servo_acceleration_limit_is_respected() -> None:
 def test_bench_air_stroke_follows_the_servo_prediction() -> None:
     # Noise-free rig, sine command: after the ramp the measured φ is the servo's steady response.
     cfg = BenchAirConfig(
-        n_events=1, min_length=800, max_length=800, freq_hz=(10.0, 10.0), bw_k=(0.0, 0.0),
-        servo_hz=(120.0, 120.0), servo_zeta=(0.7, 0.7), hit_length_bounds=False,
+        n_events=1,
+        min_length=800,
+        max_length=800,
+        freq_hz=(10.0, 10.0),
+        bw_k=(0.0, 0.0),
+        servo_hz=(120.0, 120.0),
+        servo_zeta=(0.7, 0.7),
+        hit_length_bounds=False,
     ).without_sensor_errors()
     res = simulate(cfg, seed=11)
     p = res.params

@@ -15,14 +15,27 @@ from flapinv.train.evaluate import evaluate_run
 from flapinv.train.trainer import train
 
 SMALL_MODEL = {
-    "enc_embedding_size": 8, "enc_hidden_size": 16, "dec_embedding_size": 8, "dec_hidden_size": 16,
+    "enc_embedding_size": 8,
+    "enc_hidden_size": 16,
+    "dec_embedding_size": 8,
+    "dec_hidden_size": 16,
     "asl": {"freq_threshold": 100.0},
 }
 
 
 def small_config(**over) -> TrainConfig:
-    base = dict(dataset="toy", feature_win=32, target_win=1, stride=2, eval_stride=2, batch_size=32,
-                n_epochs=6, patience=10, model_args=SMALL_MODEL, learning_rate=0.01)
+    base = dict(
+        dataset="toy",
+        feature_win=32,
+        target_win=1,
+        stride=2,
+        eval_stride=2,
+        batch_size=32,
+        n_epochs=6,
+        patience=10,
+        model_args=SMALL_MODEL,
+        learning_rate=0.01,
+    )
     base.update(over)
     return config_from_dict(base)
 
@@ -72,8 +85,9 @@ def test_killed_run_resumes_to_identical_weights(toy_dataset, tmp_path: Path) ->
 
 @pytest.mark.slow
 def test_early_stopping_counts_epochs_without_real_improvement(toy_dataset, tmp_path: Path) -> None:
-    res = train(small_config(n_epochs=20, patience=2, patience_tolerance=10.0), toy_dataset,
-                tmp_path / "r", progress=False)
+    res = train(
+        small_config(n_epochs=20, patience=2, patience_tolerance=10.0), toy_dataset, tmp_path / "r", progress=False
+    )
     # epoch 1 improves on "no model yet"; epochs 2 and 3 cannot beat it by 10 rad → stop after 3
     assert res.stopped_early and res.epochs_run == 3
 
@@ -121,8 +135,9 @@ def test_shipped_configs_load_with_and_without_quick_preset() -> None:
         full, quick = load_config(path), load_config(path, preset="quick")
         assert quick.n_epochs < full.n_epochs and quick.stride > full.stride, path
         # the quick preset may add the decimating front end (the recipe), never change the model
-        assert full.model_args == {k: v for k, v in quick.model_args.items()
-                                   if k != "decimation" or "decimation" in full.model_args}, path
+        assert full.model_args == {
+            k: v for k, v in quick.model_args.items() if k != "decimation" or "decimation" in full.model_args
+        }, path
         if "decimation" in quick.model_args and "decimation" not in full.model_args:
             paper = load_config(path, preset="paper-quick")  # the official recipe at the same budget
             assert paper.model_args == full.model_args and paper.n_epochs == quick.n_epochs, path

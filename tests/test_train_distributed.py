@@ -62,8 +62,9 @@ def test_two_processes_reach_the_weights_of_one(tmp_path: Path) -> None:
         assert proc.returncode == 0, proc.stderr
         weights[nproc] = load_file(str(run / "model.safetensors"))
         assert len((run / "metrics.jsonl").read_text().splitlines()) == 2
-        assert json.loads((run / "config.json").read_text())["batch_size"] == tomllib.loads(cfg.read_text())[
-            "batch_size"]
+        assert (
+            json.loads((run / "config.json").read_text())["batch_size"] == tomllib.loads(cfg.read_text())["batch_size"]
+        )
     assert weights[1].keys() == weights[2].keys()
     diff = max(float(np.abs(weights[1][k] - weights[2][k]).max()) for k in weights[1])
     assert diff < TOLERANCE, diff

@@ -23,13 +23,28 @@ from flapinv.train import run_dir as rd
 from flapinv.train.config import TrainConfig, config_from_dict, load_config
 from flapinv.train.trainer import TrainingDiverged, train
 
-SMALL_MODEL = {"enc_embedding_size": 6, "enc_hidden_size": 8, "dec_embedding_size": 6, "dec_hidden_size": 8,
-               "asl": {"freq_threshold": 100.0}}
+SMALL_MODEL = {
+    "enc_embedding_size": 6,
+    "enc_hidden_size": 8,
+    "dec_embedding_size": 6,
+    "dec_hidden_size": 8,
+    "asl": {"freq_threshold": 100.0},
+}
 
 
 def small(**over) -> TrainConfig:
-    base = dict(dataset="toy", feature_win=24, target_win=1, stride=4, eval_stride=4, batch_size=32,
-                n_epochs=4, patience=10, model_args=SMALL_MODEL, learning_rate=0.01)
+    base = dict(
+        dataset="toy",
+        feature_win=24,
+        target_win=1,
+        stride=4,
+        eval_stride=4,
+        batch_size=32,
+        n_epochs=4,
+        patience=10,
+        model_args=SMALL_MODEL,
+        learning_rate=0.01,
+    )
     base.update(over)
     return config_from_dict(base)
 
@@ -56,6 +71,7 @@ class Crash(RuntimeError):
 
 
 # --- item 4: every config field is validated --------------------------------------------------------------
+
 
 @pytest.mark.parametrize(
     ("raw", "needle"),
@@ -153,6 +169,7 @@ def test_shipped_configs_all_still_load() -> None:
 
 # --- item 4: a loss that goes non-finite stops the run -----------------------------------------------------
 
+
 @pytest.fixture
 def poison(monkeypatch):
     """``poison(epoch, batch)``: an ``on_batch`` hook that sets every weight of the trained model to NaN there."""
@@ -173,14 +190,14 @@ def poison(monkeypatch):
                 with torch.no_grad():
                     for param in models[-1].parameters():
                         param.fill_(math.nan)
+
         return hook
 
     return make
 
 
 @pytest.mark.slow
-def test_nan_training_loss_stops_with_one_line_error_and_resumable_run_dir(toy_dataset, tmp_path: Path,
-                                                                           poison) -> None:
+def test_nan_training_loss_stops_with_one_line_error_and_resumable_run_dir(toy_dataset, tmp_path: Path, poison) -> None:
     cfg = small(n_epochs=3)
     train(cfg, toy_dataset, tmp_path / "straight", progress=False)
     run = tmp_path / "diverged"
@@ -215,9 +232,9 @@ def test_overflowing_regularizer_stops_at_the_first_batch(toy_dataset, tmp_path:
 
 # --- item 5: the resume state is one atomic unit -----------------------------------------------------------
 
+
 @pytest.mark.slow
-def test_crash_between_state_tensors_and_trainer_json_resumes_exactly(toy_dataset, tmp_path: Path,
-                                                                      monkeypatch) -> None:
+def test_crash_between_state_tensors_and_trainer_json_resumes_exactly(toy_dataset, tmp_path: Path, monkeypatch) -> None:
     cfg = small(n_epochs=4)
     train(cfg, toy_dataset, tmp_path / "straight", progress=False)
     real_write_json = rd.write_json
@@ -258,8 +275,18 @@ def stopped_run(toy_dataset, tmp_path: Path) -> tuple[TrainConfig, Path]:
     return cfg, tmp_path / "run"
 
 
-@pytest.mark.parametrize("damage", ["tensors_changed", "tensors_missing", "other_name", "path_escape",
-                                    "not_an_object", "no_param_groups", "epoch_is_text"])
+@pytest.mark.parametrize(
+    "damage",
+    [
+        "tensors_changed",
+        "tensors_missing",
+        "other_name",
+        "path_escape",
+        "not_an_object",
+        "no_param_groups",
+        "epoch_is_text",
+    ],
+)
 def test_damaged_resume_state_is_a_one_line_error(toy_dataset, stopped_run, damage: str) -> None:
     cfg, run = stopped_run
     meta_path = run / "state" / "trainer.json"
@@ -291,6 +318,7 @@ def test_damaged_resume_state_is_a_one_line_error(toy_dataset, stopped_run, dama
 
 # --- item 6: stale temporary folders of killed exports are removed -----------------------------------------
 
+
 def _killed_export_leftover(out: Path) -> Path:
     """What a SIGKILL-ed atomic_dir run leaves: a temp folder named as atomic_dir names them."""
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
@@ -309,8 +337,16 @@ def test_atomic_dir_removes_only_its_own_unlocked_stale_folders(tmp_path: Path) 
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     (elsewhere / "keep.txt").write_text("keep")
-    keep_dirs = [".x.short.tmp", ".x.abcdefghi.tmp", ".y.abcdefgh.tmp", "x.abcdefgh.tmp", ".x.abcdefghi.old",
-                 ".x.abcdefgh.tmp.d", ".xx.abcdefgh.tmp", ".y.abcdefgh.old"]
+    keep_dirs = [
+        ".x.short.tmp",
+        ".x.abcdefghi.tmp",
+        ".y.abcdefgh.tmp",
+        "x.abcdefgh.tmp",
+        ".x.abcdefghi.old",
+        ".x.abcdefgh.tmp.d",
+        ".xx.abcdefgh.tmp",
+        ".y.abcdefgh.old",
+    ]
     for name in keep_dirs:
         (tmp_path / name).mkdir()
         (tmp_path / name / "f").write_text("keep")

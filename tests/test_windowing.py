@@ -28,7 +28,12 @@ def test_window_contents_encode_the_definition(intersect, target_win, stride, re
     L, H = 30, 8
     f, k = time_event(L)
     w = WindowedEvents.from_arrays(
-        [f], [k], feature_win=H, target_win=target_win, intersect=intersect, stride=stride,
+        [f],
+        [k],
+        feature_win=H,
+        target_win=target_win,
+        intersect=intersect,
+        stride=stride,
         reverse_input=reverse,
     )
     t_first = max(0, 1 - intersect)

@@ -44,11 +44,21 @@ from flapinv.sim import bench_air
 Array = np.ndarray
 
 
-def _sweep_vehicle(wing: WingUnitParams, flap_hz: float, bw_k: float, n: int,
-                   rig: bench_air.BenchAirConfig) -> VehicleParams:
+def _sweep_vehicle(
+    wing: WingUnitParams, flap_hz: float, bw_k: float, n: int, rig: bench_air.BenchAirConfig
+) -> VehicleParams:
     mounts = tuple(Mount(f"grid-{i}", (0.0, 0.0, 0.0), unit_axes(0.0)) for i in range(n))
-    return VehicleParams(name="sweep", mass=1.0, inertia=(1.0, 1.0, 1.0), rate_damping=(0.0, 0.0, 0.0),
-                         flap_hz=flap_hz, bw_k=bw_k, wings=(wing,) * n, mounts=mounts, rig=rig)
+    return VehicleParams(
+        name="sweep",
+        mass=1.0,
+        inertia=(1.0, 1.0, 1.0),
+        rate_damping=(0.0, 0.0, 0.0),
+        flap_hz=flap_hz,
+        bw_k=bw_k,
+        wings=(wing,) * n,
+        mounts=mounts,
+        rig=rig,
+    )
 
 
 @functools.lru_cache(maxsize=16)
@@ -95,16 +105,21 @@ def characterize(
     )
 
 
-def vehicle_characterization(vehicle: VehicleParams, ranges: TrainingRanges,
-                      nominal: WingUnitParams | None = None) -> WingCharacterization:
+def vehicle_characterization(
+    vehicle: VehicleParams, ranges: TrainingRanges, nominal: WingUnitParams | None = None
+) -> WingCharacterization:
     """The sweep of the nominal wing at the vehicle's frequency and K (one for all units: every
     unit carries the same wing in its own unit frame)."""
-    return characterize(nominal or WingUnitParams(), float(vehicle.flap_hz), float(vehicle.bw_k), ranges,
-                        vehicle.rig)
+    return characterize(nominal or WingUnitParams(), float(vehicle.flap_hz), float(vehicle.bw_k), ranges, vehicle.rig)
 
 
-def swept_chain(vehicle: str, controller: str, model: TorchInverse | OnnxInverse | None = None,
-                predictor: Callable[[Array], Array] | None = None, calibration: str = "templates") -> ControlChain:
+def swept_chain(
+    vehicle: str,
+    controller: str,
+    model: TorchInverse | OnnxInverse | None = None,
+    predictor: Callable[[Array], Array] | None = None,
+    calibration: str = "templates",
+) -> ControlChain:
     """:func:`~flapinv.controller.chain.build_chain` with the characterization swept here (for the
     model's training ranges) instead of read from a file: the offline rig's chain."""
     nominal = vehicle_by_name(vehicle)

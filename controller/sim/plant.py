@@ -75,8 +75,9 @@ def _obj(e: object) -> Array:
     return np.array([e], dtype=object)
 
 
-def _symbolic_circulatory(self: QuasiSteadyModel, wx: Array, wy: Array,
-                          wz: Array) -> tuple[Array, tuple[Array, Array, Array, Array]]:
+def _symbolic_circulatory(
+    self: QuasiSteadyModel, wx: Array, wy: Array, wz: Array
+) -> tuple[Array, tuple[Array, Array, Array, Array]]:
     """:meth:`QuasiSteadyModel.circulatory` on CasADi symbols (same formulas and constants)."""
     wx, wy, wz = wx[0], wy[0], wz[0]
     speed = ca.sqrt(wy * wy + wz * wz)
@@ -93,8 +94,9 @@ def _symbolic_circulatory(self: QuasiSteadyModel, wx: Array, wy: Array,
     return _obj(speed), (_obj(g_c), _obj(g_n), _obj(g_mx), _obj(g_rot))
 
 
-def fluid_loads(model: QuasiSteadyModel, omega: tuple[Array, Array, Array], omega_dot: tuple[Array, Array, Array],
-                wake: Array) -> BodyLoads:
+def fluid_loads(
+    model: QuasiSteadyModel, omega: tuple[Array, Array, Array], omega_dot: tuple[Array, Array, Array], wake: Array
+) -> BodyLoads:
     """:meth:`QuasiSteadyModel.loads` without Wagner lag, usable on object arrays (the wake-capture
     force is not passed through ``np.asarray(..., float)``)."""
     wx, wy, wz = omega
@@ -193,8 +195,9 @@ class Plant:
             out.append(layout @ np.array([-f_z[0], -m_x[0], m_y[0]]))
         return out
 
-    def _wing_terms(self, i: int, xw: ca.SX,
-                    acc: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX, tuple[ca.SX, ca.SX], tuple[Array, Array]]:
+    def _wing_terms(
+        self, i: int, xw: ca.SX, acc: ca.SX
+    ) -> tuple[ca.SX, ca.SX, ca.SX, tuple[ca.SX, ca.SX], tuple[Array, Array]]:
         """θ̈, ψ̈, Ω² and the unit's reaction (without / with wing weight) for wing ``i``."""
         wm = self.wings[i]
         phi, phi_d, th, ps, th_d, ps_d, wake = (_obj(xw[k]) for k in range(7))
@@ -234,7 +237,7 @@ class Plant:
             moment_b = ca.SX.zeros(3)
             outs: list[Any] = []  # per wing: (angles, cells, unit wrench, Ω²) or Ω² alone
             for i, wm in enumerate(self.wings):
-                xw = xs[nw * i: nw * (i + 1)]
+                xw = xs[nw * i : nw * (i + 1)]
                 a0, a1, k_bw, o0, o1 = (u[N_STROKE_PARAMS * i + j] for j in range(N_STROKE_PARAMS))
                 k_bw = ca.fmin(ca.fmax(k_bw, 1e-3), 1.0)
                 blend = ca.fmin(ca.fmax((t - t_beat) * v.flap_hz, 0.0), 1.0)
@@ -258,9 +261,9 @@ class Plant:
                     outs.append((ca.vertcat(xw[0], xw[2], xw[3]), cells, ca.vertcat(f_u, m_u), speed2))
                 else:
                     outs.append(speed2)
-            q = xs[b0: b0 + 4]
-            w = xs[b0 + 4: b0 + 7]
-            vel = xs[b0 + 7: b0 + 10]
+            q = xs[b0 : b0 + 4]
+            w = xs[b0 + 4 : b0 + 7]
+            vel = xs[b0 + 7 : b0 + 10]
             iw = ca.DM(inertia) * w
             w_dot = (moment_b + m_dist - ca.DM(damping) * w - ca.cross(w, iw)) / ca.DM(inertia)
             rot = _rotation(q)
@@ -291,13 +294,11 @@ class Plant:
             sign = -ca.sign(x_new[o + 1] * ca.cos(x_new[o + 2]) * ca.cos(x_new[o + 3]))
             tau = wm.params.wake_tau_cycles / v.flap_hz
             wake = ca.if_else(rev, sign * wm.wake_scale * peak, x[o + 6] * math.exp(-dt / tau))
-            parts.append(ca.vertcat(x_new[o: o + 6], wake, ca.if_else(rev, 0.0, peak)))
-        q_new = x_new[b0: b0 + 4]
+            parts.append(ca.vertcat(x_new[o : o + 6], wake, ca.if_else(rev, 0.0, peak)))
+        q_new = x_new[b0 : b0 + 4]
         q_new = q_new / ca.norm_2(q_new)
-        x_next = ca.vertcat(*parts, q_new, x_new[b0 + 4:])
-        y = ca.vertcat(
-            *[o[0] for o in outs], *[o[1] for o in outs], wrench, *[o[2] for o in outs]
-        )
+        x_next = ca.vertcat(*parts, q_new, x_new[b0 + 4 :])
+        y = ca.vertcat(*[o[0] for o in outs], *[o[1] for o in outs], wrench, *[o[2] for o in outs])
         return ca.Function("plant_step", [x, u, c], [x_next, y], {"cse": True})
 
     def _rollout_function(self, n_steps: int) -> ca.Function:
@@ -323,8 +324,8 @@ class Plant:
             states=states,
             angles=ys[:, :a].reshape(-1, n, 3),
             cells=ys[:, a:b].reshape(-1, n, 4),
-            body_wrench=ys[:, b: b + 6],
-            unit_wrench=ys[:, b + 6:].reshape(-1, n, 6),
+            body_wrench=ys[:, b : b + 6],
+            unit_wrench=ys[:, b + 6 :].reshape(-1, n, 6),
         )
 
 
@@ -374,7 +375,8 @@ def compiled(fn: ca.Function, cc: str = "gcc") -> ca.Function:
         lib = folder / f"{fn.name()}-{digest}.so"
         if not lib.exists():
             part = folder / f".{lib.name}.{os.getpid()}.tmp"
-            subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(part), str(src), "-lm"],
-                           check=True, capture_output=True)
+            subprocess.run(
+                [cc, "-O2", "-shared", "-fPIC", "-o", str(part), str(src), "-lm"], check=True, capture_output=True
+            )
             part.replace(lib)
     return ca.external(fn.name(), str(lib))

@@ -33,8 +33,9 @@ def _title(result: SimResult) -> str:
     return f"{m['scenario']} · {m['controller']} · {m['vehicle']} · seed {m['seed']}"
 
 
-def _finish(plt: ModuleType, fig: Figure, ax: Array, title: str, path: Path, legend_size: int = 8,
-            legend_cols: int = 1) -> Path:
+def _finish(
+    plt: ModuleType, fig: Figure, ax: Array, title: str, path: Path, legend_size: int = 8, legend_cols: int = 1
+) -> Path:
     """Legend, axis label and title, then write ``path`` atomically and close the figure."""
     from flapinv.atomic import atomic_path
 
@@ -75,13 +76,20 @@ def write_plots(result: SimResult, out: Path) -> list[Path]:
     n = s["wing_angles"].shape[1]
     for j, name in enumerate(("stroke φ", "elevation θ", "pitch ψ")):
         for w in range(n):
-            line, = ax[j].plot(s["t"], np.degrees(s["wing_angles"][:, w, j]), lw=0.7, label=f"wing {w} plant")
+            (line,) = ax[j].plot(s["t"], np.degrees(s["wing_angles"][:, w, j]), lw=0.7, label=f"wing {w} plant")
             if "predicted" in b:
                 phases = np.asarray(result.metrics["policy"]["phases"])
                 tp = b["t"][:, None] + phases[None, :] / result.metrics["flap_hz"]
-                ax[j].plot(tp.ravel(), np.degrees(b["predicted"][:, w, :, j]).ravel(), ".", ms=3,
-                           color=line.get_color(), label=f"wing {w} predicted")
+                ax[j].plot(
+                    tp.ravel(),
+                    np.degrees(b["predicted"][:, w, :, j]).ravel(),
+                    ".",
+                    ms=3,
+                    color=line.get_color(),
+                    label=f"wing {w} predicted",
+                )
         ax[j].set_ylabel(f"{name} [deg]")
-    paths.append(_finish(plt, fig, ax, _title(result) + ": wing angles", out / "wing_angles.png",
-                         legend_size=7, legend_cols=2))
+    paths.append(
+        _finish(plt, fig, ax, _title(result) + ": wing angles", out / "wing_angles.png", legend_size=7, legend_cols=2)
+    )
     return paths

@@ -112,12 +112,16 @@ class SimResult:
 
 def wingbeat_mean_state(states: Array, body0: int) -> tuple[Array, Array, Array, Array]:
     """Mean attitude (normalised quaternion mean), rates, velocity and position of ``states``."""
-    q = states[:, body0:body0 + 4]
+    q = states[:, body0 : body0 + 4]
     q = q * np.sign(q @ q[-1])[:, None]
     qm = q.mean(axis=0)
     qm /= np.linalg.norm(qm)
-    return qm, states[:, body0 + 4:body0 + 7].mean(0), states[:, body0 + 7:body0 + 10].mean(0), \
-        states[:, body0 + 10:body0 + 13].mean(0)
+    return (
+        qm,
+        states[:, body0 + 4 : body0 + 7].mean(0),
+        states[:, body0 + 7 : body0 + 10].mean(0),
+        states[:, body0 + 10 : body0 + 13].mean(0),
+    )
 
 
 def release_state(x: Array, wrench: Array, dt: float, vehicle: VehicleParams, b0: int) -> Array:
@@ -128,8 +132,8 @@ def release_state(x: Array, wrench: Array, dt: float, vehicle: VehicleParams, b0
     x = x.copy()
     moment = wrench[:, 3:] / np.asarray(vehicle.inertia)
     force = (wrench[:, :3] - wrench[:, :3].mean(axis=0)) / vehicle.mass
-    x[b0 + 4:b0 + 7] = -np.mean(np.cumsum(moment, axis=0) * dt, axis=0)
-    x[b0 + 7:b0 + 10] = -np.mean(np.cumsum(force, axis=0) * dt, axis=0)
+    x[b0 + 4 : b0 + 7] = -np.mean(np.cumsum(moment, axis=0) * dt, axis=0)
+    x[b0 + 7 : b0 + 10] = -np.mean(np.cumsum(force, axis=0) * dt, axis=0)
     return x
 
 
@@ -146,8 +150,9 @@ def stand_trim(problem: AllocationProblem, wrench: Array, u: Array) -> Array:
     return np.clip(u[:n] / np.maximum(made, 1e-9), 0.8, 1.25)
 
 
-def run(opts: SimOptions, model: TorchInverse | OnnxInverse | None = None,
-        predictor: Callable[[Array], Array] | None = None) -> SimResult:
+def run(
+    opts: SimOptions, model: TorchInverse | OnnxInverse | None = None, predictor: Callable[[Array], Array] | None = None
+) -> SimResult:
     """Run one closed-loop simulation (see the module docstring). ``model`` must be loaded
     (``load()``) for the learned controller; ``predictor`` replaces its prediction function."""
     t_setup = time.perf_counter()
@@ -171,10 +176,30 @@ def run(opts: SimOptions, model: TorchInverse | OnnxInverse | None = None,
     b0 = plant.body_offset
     x = plant.initial_state()
     x[-1] = -n_spin * period
-    recs: dict[str, list[Array]] = {k: [] for k in (
-        "t", "command", "model_wrench", "achieved", "lift", "offset", "saturated", "alloc_fallback", "levels",
-        "strokes", "euler", "euler_ref", "rates", "position", "policy_fallback", "policy_clipped",
-        "predicted", "plant_at_phases", "policy_s")}
+    recs: dict[str, list[Array]] = {
+        k: []
+        for k in (
+            "t",
+            "command",
+            "model_wrench",
+            "achieved",
+            "lift",
+            "offset",
+            "saturated",
+            "alloc_fallback",
+            "levels",
+            "strokes",
+            "euler",
+            "euler_ref",
+            "rates",
+            "position",
+            "policy_fallback",
+            "policy_clipped",
+            "predicted",
+            "plant_at_phases",
+            "policy_s",
+        )
+    }
     series: dict[str, list[Array]] = {k: [] for k in ("t", "euler", "rates", "position", "wing_angles")}
     last_states = x[None, :]
     previous = None
@@ -187,10 +212,9 @@ def run(opts: SimOptions, model: TorchInverse | OnnxInverse | None = None,
         q, rates, vel, pos = wingbeat_mean_state(last_states, b0)
         sp = scenario.setpoint(max(t_beat, 0.0))
         q_ref = euler_to_quat(*sp.euler)
-        cmd = attitude.command(q, rates, vel, pos, q_ref, sp.rates, sp.altitude, hold=held,
-                               saturated=last_saturated)
+        cmd = attitude.command(q, rates, vel, pos, q_ref, sp.rates, sp.altitude, hold=held, saturated=last_saturated)
         alloc = allocator.solve(cmd)
-        last_saturated = bool(alloc.saturated[:vehicle.n_wings].any())
+        last_saturated = bool(alloc.saturated[: vehicle.n_wings].any())
         t0 = time.perf_counter()
         n = vehicle.n_wings
         stroke = pol.command(alloc.u[:n] * trim, alloc.u[n:], t_beat)
@@ -201,8 +225,14 @@ def run(opts: SimOptions, model: TorchInverse | OnnxInverse | None = None,
         for s in range(n_seg):
             t_mid = t_beat + (s + 0.5) * seg * period
             force, torque = scenario.disturbance(t_mid, vehicle.weight) if not held else (None, None)
-            ctx = make_context(t_beat, clamp=held, ramp_start=-n_spin * period, ramp_duration=period,
-                               disturbance_force=force, disturbance_torque=torque)
+            ctx = make_context(
+                t_beat,
+                clamp=held,
+                ramp_start=-n_spin * period,
+                ramp_duration=period,
+                disturbance_force=force,
+                disturbance_torque=torque,
+            )
             roll = plant.rollout(x, inputs, ctx, seg)
             x = roll.states[-1]
             parts.append(roll)
@@ -244,16 +274,30 @@ def run(opts: SimOptions, model: TorchInverse | OnnxInverse | None = None,
         every = opts.record_every
         ts = states[:-1:every, -1]
         series["t"].append(ts)
-        series["euler"].append(quaternion_to_euler(states[:-1:every, b0:b0 + 4]))
-        series["rates"].append(states[:-1:every, b0 + 4:b0 + 7])
-        series["position"].append(states[:-1:every, b0 + 10:b0 + 13])
+        series["euler"].append(quaternion_to_euler(states[:-1:every, b0 : b0 + 4]))
+        series["rates"].append(states[:-1:every, b0 + 4 : b0 + 7])
+        series["position"].append(states[:-1:every, b0 + 10 : b0 + 13])
         series["wing_angles"].append(angles[::every])
     loop_s = time.perf_counter() - t_loop
 
     beats = {k: np.stack(v) for k, v in recs.items() if v}
     ser = {k: np.concatenate(v) for k, v in series.items()}
-    metrics = _metrics(opts, scenario, vehicle, problem, allocator, pol, beats, ser, characterization,
-                       duration, (n_spin + n_run) * period, loop_s, setup_s, model)
+    metrics = _metrics(
+        opts,
+        scenario,
+        vehicle,
+        problem,
+        allocator,
+        pol,
+        beats,
+        ser,
+        characterization,
+        duration,
+        (n_spin + n_run) * period,
+        loop_s,
+        setup_s,
+        model,
+    )
     metrics["stand_trim_factors"] = [float(v) for v in trim]
     return SimResult(metrics, beats, ser)
 
@@ -262,17 +306,31 @@ def _rms(a: Array, axis: int = 0) -> Array:
     return np.sqrt(np.mean(np.square(a), axis=axis))
 
 
-def _metrics(opts: SimOptions, scenario: Scenario, vehicle: VehicleParams, problem: AllocationProblem,
-             allocator: Allocator, policy: StrokePolicy, beats: dict[str, Array], series: dict[str, Array],
-             characterization: WingCharacterization, duration: float, sim_s: float, loop_s: float, setup_s: float,
-             model: TorchInverse | OnnxInverse | None) -> dict[str, Any]:
+def _metrics(
+    opts: SimOptions,
+    scenario: Scenario,
+    vehicle: VehicleParams,
+    problem: AllocationProblem,
+    allocator: Allocator,
+    policy: StrokePolicy,
+    beats: dict[str, Array],
+    series: dict[str, Array],
+    characterization: WingCharacterization,
+    duration: float,
+    sim_s: float,
+    loop_s: float,
+    setup_s: float,
+    model: TorchInverse | OnnxInverse | None,
+) -> dict[str, Any]:
     scale = np.asarray(problem.axis_scale)
     err = beats["achieved"] - beats["command"]
     rms_cmd = _rms(beats["command"])
     rms_err = _rms(err)
     normalised = [float(e / c) if c > 0.01 * s else None for e, c, s in zip(rms_err, rms_cmd, scale)]
-    tracking = float(np.sqrt(np.mean(np.sum((err / scale) ** 2, axis=1)))
-                     / np.sqrt(np.mean(np.sum((beats["command"] / scale) ** 2, axis=1))))
+    tracking = float(
+        np.sqrt(np.mean(np.sum((err / scale) ** 2, axis=1)))
+        / np.sqrt(np.mean(np.sum((beats["command"] / scale) ** 2, axis=1)))
+    )
     t = series["t"]
     ref = np.stack([scenario.setpoint(max(float(ti), 0.0)).euler for ti in t])
     att_err = series["euler"] - ref
@@ -333,16 +391,17 @@ def _metrics(opts: SimOptions, scenario: Scenario, vehicle: VehicleParams, probl
             "max_deg": dict(zip(("roll", "pitch", "yaw"), map(float, np.degrees(np.abs(att_err).max(0))))),
             "angle_rms_deg": float(np.degrees(_rms(angle_err))),
             "angle_max_deg": float(np.degrees(angle_err.max())),
-            "wingbeat_mean_rms_deg": dict(zip(("roll", "pitch", "yaw"),
-                                              map(float, np.degrees(_rms(beat_err[1:]))))),
+            "wingbeat_mean_rms_deg": dict(zip(("roll", "pitch", "yaw"), map(float, np.degrees(_rms(beat_err[1:]))))),
         },
         "settling_time_s": settling,
-        "saturation": {"wingbeats": sat_beats, "seconds": sat_beats / vehicle.flap_hz,
-                       "fraction": sat_beats / max(1, len(beats["t"]))},
+        "saturation": {
+            "wingbeats": sat_beats,
+            "seconds": sat_beats / vehicle.flap_hz,
+            "fraction": sat_beats / max(1, len(beats["t"])),
+        },
         "allocation": allocator.stats(),
         "policy": pol,
-        "speed": {"simulated_s": sim_s, "loop_wall_s": loop_s, "x_real_time": sim_s / loop_s,
-                  "setup_s": setup_s},
+        "speed": {"simulated_s": sim_s, "loop_wall_s": loop_s, "x_real_time": sim_s / loop_s, "setup_s": setup_s},
     }
 
 
@@ -371,9 +430,13 @@ def wingbeat_csv(beats: dict[str, Array]) -> str:
         cols += [(n, beats[key][:, i]) for i, n in enumerate(names)]
     n = beats["lift"].shape[1]
     for w in range(n):
-        cols += [(f"lift_{w}_N", beats["lift"][:, w]), (f"amplitude_{w}_rad", beats["strokes"][:, w, 0]),
-                 (f"offset_{w}_rad", beats["strokes"][:, w, 2]), (f"saturated_{w}", beats["saturated"][:, w]),
-                 (f"policy_fallback_{w}", beats["policy_fallback"][:, w])]
+        cols += [
+            (f"lift_{w}_N", beats["lift"][:, w]),
+            (f"amplitude_{w}_rad", beats["strokes"][:, w, 0]),
+            (f"offset_{w}_rad", beats["strokes"][:, w, 2]),
+            (f"saturated_{w}", beats["saturated"][:, w]),
+            (f"policy_fallback_{w}", beats["policy_fallback"][:, w]),
+        ]
     cols += [("alloc_fallback", beats["alloc_fallback"]), ("alloc_levels", beats["levels"])]
     lines = [",".join(name for name, _ in cols)]
     for i in range(len(beats["t"])):

@@ -79,10 +79,17 @@ def resolved_model_args(cfg: TrainConfig) -> dict[str, Any]:
     return json.loads(json.dumps(dataclasses.asdict(model_config_from_dict(config_cls, cfg.model_args))))
 
 
-def run_ablations(dataset: str, preset: str | None, out: Path, results: Path,
-                  config_dir: Path = Path("configs"), data: str | None = None,
-                  only: Sequence[str] | None = None, log: Log = print,
-                  command: str | None = None) -> dict[str, Any]:
+def run_ablations(
+    dataset: str,
+    preset: str | None,
+    out: Path,
+    results: Path,
+    config_dir: Path = Path("configs"),
+    data: str | None = None,
+    only: Sequence[str] | None = None,
+    log: Log = print,
+    command: str | None = None,
+) -> dict[str, Any]:
     """Train (or reuse) every ablation variant; write ``<dataset>-<preset>-ablations.md/.json``."""
     base = load_model_config(config_dir, dataset, REFERENCE, preset, data)
     if base.model_name != "seq2seq":
@@ -110,11 +117,19 @@ def run_ablations(dataset: str, preset: str | None, out: Path, results: Path,
             run = Path(out) / name
             action = ensure_trained(cfg, ds, run)
             res = evaluate_run(run, ds, "test", latency_repeats=20)
-            row = {"name": name, "description": desc, "run_dir": str(run), "training": action,
-                   "model_args": cfg.model_args, "mae_mean": res["mae_mean"], "mae_median": res["mae_median"],
-                   "n_parameters": res["n_parameters"],
-                   "cutoff_hz": cutoff, "bins": None if asl is None else retained_bins(cfg.feature_win, ds.fs, cutoff),
-                   "per_event": [{"event": e["event"], "mae": e["mae"]} for e in res["per_event"]]}
+            row = {
+                "name": name,
+                "description": desc,
+                "run_dir": str(run),
+                "training": action,
+                "model_args": cfg.model_args,
+                "mae_mean": res["mae_mean"],
+                "mae_median": res["mae_median"],
+                "n_parameters": res["n_parameters"],
+                "cutoff_hz": cutoff,
+                "bins": None if asl is None else retained_bins(cfg.feature_win, ds.fs, cutoff),
+                "per_event": [{"event": e["event"], "mae": e["mae"]} for e in res["per_event"]],
+            }
             seen[key] = row
             log(f"{name}: {action}, test MAE mean {res['mae_mean']:.4f} median {res['mae_median']:.4f} rad")
         rows.append(row)
@@ -122,8 +137,14 @@ def run_ablations(dataset: str, preset: str | None, out: Path, results: Path,
     for row in rows[1:]:
         a, b = paired(ref, {e["event"]: e["mae"] for e in row["per_event"]})
         row["vs_config"] = {"wilcoxon_p": wilcoxon_p(a, b), "share_won": share_won(a, b)}
-    report = {"dataset": dataset, "preset": preset, "fs": ds.fs, "feature_win": base.feature_win,
-              "command": command, "variants": rows}
+    report = {
+        "dataset": dataset,
+        "preset": preset,
+        "fs": ds.fs,
+        "feature_win": base.feature_win,
+        "command": command,
+        "variants": rows,
+    }
     tag = f"{dataset}-{preset or 'default'}-ablations"
     rd.write_json(Path(results) / f"{tag}.json", report)
     write_text_atomic(Path(results) / f"{tag}.md", markdown_report(report))
@@ -139,18 +160,39 @@ def markdown_report(report: dict[str, Any]) -> str:
     for i, r in enumerate(rows):
         vs = r.get("vs_config") or {}
         label = f"{r['name']} ({r['description']})" + (f" = {r['same_as']}" if r.get("same_as") else "")
-        body.append([label, fmt(r["cutoff_hz"], ".3g"), fmt(r["bins"], "d"), f"{r['n_parameters']:,}",
-                     mean[i], median[i], fmt(vs.get("wilcoxon_p"), ".2g"), percent(vs.get("share_won"))])
-    header = ["variant", "cutoff [Hz]", "bins", "parameters", "mean MAE [rad]", "median MAE [rad]",
-              "Wilcoxon p (config vs)", "config wins"]
+        body.append(
+            [
+                label,
+                fmt(r["cutoff_hz"], ".3g"),
+                fmt(r["bins"], "d"),
+                f"{r['n_parameters']:,}",
+                mean[i],
+                median[i],
+                fmt(vs.get("wilcoxon_p"), ".2g"),
+                percent(vs.get("share_won")),
+            ]
+        )
+    header = [
+        "variant",
+        "cutoff [Hz]",
+        "bins",
+        "parameters",
+        "mean MAE [rad]",
+        "median MAE [rad]",
+        "Wilcoxon p (config vs)",
+        "config wins",
+    ]
     lines = [f"# ASL ablations: {report['dataset']}, preset {report['preset'] or 'default'}", ""]
     if report.get("command"):
         lines += ["```", report["command"], "```", ""]
-    lines += [markdown_table(header, body), "",
-              f"- Each variant overrides `model_args` of `{report['dataset']}-{REFERENCE}` (first row); "
-              "rows marked `= name` have the same resolved config and reuse that run.",
-              f"- Cutoffs are the paper's Hz at fs 5000, scaled by fs/5000 = {report['fs'] / REFERENCE_FS:g} "
-              f"here (same share of the Nyquist band); bins = retained rFFT bins of the "
-              f"{report['feature_win']}-sample window.",
-              "- Per-event test MAE in radians; **best** bold, <u>second</u> underlined."]
+    lines += [
+        markdown_table(header, body),
+        "",
+        f"- Each variant overrides `model_args` of `{report['dataset']}-{REFERENCE}` (first row); "
+        "rows marked `= name` have the same resolved config and reuse that run.",
+        f"- Cutoffs are the paper's Hz at fs 5000, scaled by fs/5000 = {report['fs'] / REFERENCE_FS:g} "
+        f"here (same share of the Nyquist band); bins = retained rFFT bins of the "
+        f"{report['feature_win']}-sample window.",
+        "- Per-event test MAE in radians; **best** bold, <u>second</u> underlined.",
+    ]
     return "\n".join(lines) + "\n"

@@ -51,14 +51,16 @@ def config_path(config_dir: Path, dataset: str, model: str) -> Path:
     return Path(config_dir) / f"{dataset}-{model}.toml"
 
 
-def load_model_config(config_dir: Path, dataset: str, model: str, preset: str | None,
-                      data: str | None = None) -> TrainConfig:
+def load_model_config(
+    config_dir: Path, dataset: str, model: str, preset: str | None, data: str | None = None
+) -> TrainConfig:
     """The config of ``model`` on ``dataset``; unknown models are one-line errors."""
     path = config_path(config_dir, dataset, model)
     if not path.exists():
-        known = sorted(p.stem[len(dataset) + 1:] for p in Path(config_dir).glob(f"{dataset}-*.toml"))
-        raise FlapinvError(f"model {model!r}: no config {path}; models with a config for {dataset}: "
-                           f"{', '.join(known) or 'none'}")
+        known = sorted(p.stem[len(dataset) + 1 :] for p in Path(config_dir).glob(f"{dataset}-*.toml"))
+        raise FlapinvError(
+            f"model {model!r}: no config {path}; models with a config for {dataset}: {', '.join(known) or 'none'}"
+        )
     cfg = load_config(path, preset=resolve_preset(path, preset))
     if data is not None:
         cfg.dataset = data
@@ -116,16 +118,23 @@ def epoch_seconds(run: Path) -> float | None:
     return float(sum(row.get("seconds", 0.0) for row in rd.read_metrics(Path(run))))
 
 
-def summarize(name: str, res: dict[str, Any], val: dict[str, Any] | None, action: str,
-              train_s: float, run: Path) -> dict[str, Any]:
+def summarize(
+    name: str, res: dict[str, Any], val: dict[str, Any] | None, action: str, train_s: float, run: Path
+) -> dict[str, Any]:
     """The JSON record of one model (``epoch_seconds``: time in its training epochs, from the run's
     metrics, so a reused run still reports what training it cost)."""
     return {
-        "model": name, "run_dir": str(run), "training": action, "train_seconds": train_s,
+        "model": name,
+        "run_dir": str(run),
+        "training": action,
+        "train_seconds": train_s,
         "epoch_seconds": epoch_seconds(run),
-        "mae_mean": res["mae_mean"], "mae_median": res["mae_median"],
-        "mae_per_angle_mean": res["mae_per_angle_mean"], "mae_per_angle_median": res["mae_per_angle_median"],
-        "n_parameters": res["n_parameters"], "latency_batch1": res["latency_batch1"],
+        "mae_mean": res["mae_mean"],
+        "mae_median": res["mae_median"],
+        "mae_per_angle_mean": res["mae_per_angle_mean"],
+        "mae_per_angle_median": res["mae_per_angle_median"],
+        "n_parameters": res["n_parameters"],
+        "latency_batch1": res["latency_batch1"],
         "baseline_train_mean": res["baseline_train_mean"],
         "val_mae_mean": None if val is None else val["mae_mean"],
         "per_event": [{"event": e["event"], "mae": e["mae"]} for e in res["per_event"]],
@@ -150,22 +159,35 @@ def _check_same_split(records: dict[str, dict[str, Any]]) -> None:
     first_name, first = next(iter(splits.items()))
     for name, split in splits.items():
         if split != first:
-            raise FlapinvError(f"benchmark: {name} was trained on another split than {first_name}; "
-                               f"give every config the same {', '.join(SHARED_KEYS)}")
+            raise FlapinvError(
+                f"benchmark: {name} was trained on another split than {first_name}; "
+                f"give every config the same {', '.join(SHARED_KEYS)}"
+            )
 
 
-def run_benchmark(dataset: str, preset: str | None, models: Sequence[str], out: Path, results: Path,
-                  config_dir: Path = Path("configs"), data: str | None = None,
-                  scaling: Sequence[float] = (), latency_repeats: int = 100,
-                  log: Log = print, command: str | None = None, closed_loop: bool = False) -> dict[str, Any]:
+def run_benchmark(
+    dataset: str,
+    preset: str | None,
+    models: Sequence[str],
+    out: Path,
+    results: Path,
+    config_dir: Path = Path("configs"),
+    data: str | None = None,
+    scaling: Sequence[float] = (),
+    latency_repeats: int = 100,
+    log: Log = print,
+    command: str | None = None,
+    closed_loop: bool = False,
+) -> dict[str, Any]:
     """Train (or reuse) and evaluate ``models`` on ``dataset``; write Markdown, JSON and figures."""
     if not models:
         raise FlapinvError("benchmark: no models given")
     configs = {m: load_model_config(config_dir, dataset, m, preset, data) for m in models}
     shared = {m: tuple(getattr(c, k) for k in SHARED_KEYS) for m, c in configs.items()}
     if len(set(shared.values())) > 1:
-        raise FlapinvError(f"benchmark: the {dataset} configs differ in {', '.join(SHARED_KEYS)}; "
-                           "every model must use the same split")
+        raise FlapinvError(
+            f"benchmark: the {dataset} configs differ in {', '.join(SHARED_KEYS)}; every model must use the same split"
+        )
     cache = DatasetCache()
     tag = f"{dataset}-{preset or 'default'}"
     records: list[dict[str, Any]] = []
@@ -185,8 +207,10 @@ def run_benchmark(dataset: str, preset: str | None, models: Sequence[str], out: 
             records[-1]["round_trip"] = res.get("round_trip")
             records[-1]["closed_loop"] = cl.fly(run)
             log(f"{name}: closed loop " + ", ".join(f"{h} {c}" for h, c in zip(cl.HEADER, cl.cells(records[-1]))))
-        log(f"{name}: {action} ({train_s:.0f} s), test MAE mean {res['mae_mean']:.4f} median "
-            f"{res['mae_median']:.4f} rad, {res['n_parameters']:,} parameters")
+        log(
+            f"{name}: {action} ({train_s:.0f} s), test MAE mean {res['mae_mean']:.4f} median "
+            f"{res['mae_median']:.4f} rad, {res['n_parameters']:,} parameters"
+        )
     _check_same_split(data_records)
     compare_to_reference(records, REFERENCE)
 
@@ -195,30 +219,55 @@ def run_benchmark(dataset: str, preset: str | None, models: Sequence[str], out: 
         if name not in configs:
             continue
         base = next(r for r in records if r["model"] == name)
-        points.append({"family": name, "factor": 1.0, "n_parameters": base["n_parameters"],
-                       "latency_p50_ms": base["latency_batch1"]["p50_ms"], "val_mae": base["val_mae_mean"]})
+        points.append(
+            {
+                "family": name,
+                "factor": 1.0,
+                "n_parameters": base["n_parameters"],
+                "latency_p50_ms": base["latency_batch1"]["p50_ms"],
+                "val_mae": base["val_mae_mean"],
+            }
+        )
         for factor in scaling:
             cfg = scaled_config(configs[name], factor)
             ds = cache.get(cfg)
             run = Path(out) / "scaling" / f"{name}-x{factor:g}"
             action = ensure_trained(cfg, ds, run)
             val = evaluate_run(run, ds, "val", latency_repeats=latency_repeats)
-            points.append({"family": name, "factor": factor, "n_parameters": val["n_parameters"],
-                           "latency_p50_ms": val["latency_batch1"]["p50_ms"], "val_mae": val["mae_mean"]})
-            log(f"scaling {name} x{factor:g}: {action}, {val['n_parameters']:,} parameters, "
-                f"val MAE {val['mae_mean']:.4f} rad")
+            points.append(
+                {
+                    "family": name,
+                    "factor": factor,
+                    "n_parameters": val["n_parameters"],
+                    "latency_p50_ms": val["latency_batch1"]["p50_ms"],
+                    "val_mae": val["mae_mean"],
+                }
+            )
+            log(
+                f"scaling {name} x{factor:g}: {action}, {val['n_parameters']:,} parameters, "
+                f"val MAE {val['mae_mean']:.4f} rad"
+            )
 
     results = Path(results)
-    box = figures.box_plot(records, results / f"{tag}-box.png",
-                           f"{dataset} ({preset or 'default'}): per-event test MAE")
-    scaling_png = (figures.scaling_figure(points, results / f"{tag}-scaling.png",
-                                          f"{dataset} ({preset or 'default'}): scaling")
-                   if points else None)
+    box = figures.box_plot(
+        records, results / f"{tag}-box.png", f"{dataset} ({preset or 'default'}): per-event test MAE"
+    )
+    scaling_png = (
+        figures.scaling_figure(points, results / f"{tag}-scaling.png", f"{dataset} ({preset or 'default'}): scaling")
+        if points
+        else None
+    )
     first = records[0]
     report = {
-        "dataset": dataset, "preset": preset, "command": command, "reference": REFERENCE,
-        "test_events": len(first["per_event"]), "torch_threads": torch.get_num_threads(),
-        "latency_repeats": latency_repeats, "models": records, "scaling": points,
+        "dataset": dataset,
+        "preset": preset,
+        "command": command,
+        "reference": REFERENCE,
+        "test_events": len(first["per_event"]),
+        "torch_threads": torch.get_num_threads(),
+        "latency_repeats": latency_repeats,
+        "models": records,
+        "scaling": points,
         "figures": {"box": box.name, "scaling": scaling_png.name if scaling_png else None},
     }
     rd.write_json(results / f"{tag}.json", _json_safe(report))
@@ -245,11 +294,16 @@ def markdown_report(report: dict[str, Any]) -> str:
     lines += [benchmark_table(report["models"], report["reference"]), ""]
     if any("closed_loop" in m for m in report["models"]):
         lines += [markdown_table(["model", *cl.HEADER], [[m["model"], *cl.cells(m)] for m in report["models"]]), ""]
-        lines += [f"- Closed loop: each model as the learned policy (calibrated on the steady templates), "
-                  f"{cl.VEHICLE} vehicle, seed 0, 5 % wing spread; round trip: wingbeat-mean lift error of the "
-                  "predicted kinematics played back through the physics (`flapinv evaluate --round-trip`)."]
-        lines += [f"- {m['model']} cannot fly: {m['closed_loop']['error']}" for m in report["models"]
-                  if "error" in (m.get("closed_loop") or {})]
+        lines += [
+            f"- Closed loop: each model as the learned policy (calibrated on the steady templates), "
+            f"{cl.VEHICLE} vehicle, seed 0, 5 % wing spread; round trip: wingbeat-mean lift error of the "
+            "predicted kinematics played back through the physics (`flapinv evaluate --round-trip`)."
+        ]
+        lines += [
+            f"- {m['model']} cannot fly: {m['closed_loop']['error']}"
+            for m in report["models"]
+            if "error" in (m.get("closed_loop") or {})
+        ]
         lines += [""]
     base = report["models"][0]["baseline_train_mean"]
     lines += [
@@ -258,13 +312,14 @@ def markdown_report(report: dict[str, Any]) -> str:
         f"- {report['test_events']} test events, the same for every model (one seeded split); "
         "MAE in radians per event, averaged over the three angles; **best** bold, <u>second</u> underlined.",
         f"- Wilcoxon signed-rank (two-sided, `scipy.stats.wilcoxon`) of {report['reference']} against each "
-        f"model over the per-event test MAE; \"wins\" is the share of test events where {report['reference']} "
+        f'model over the per-event test MAE; "wins" is the share of test events where {report["reference"]} '
         "has the lower MAE.",
         f"- Batch-1 latency: {report['latency_repeats']} forward passes after 10 warm-up runs, in one process, "
         f"{report['torch_threads']} torch thread(s); numbers on a shared machine are noisy.",
         "- Time in training epochs per model (from each run's metrics; this invocation trained, resumed or "
-        "reused it): " + ", ".join(f"{m['model']} {fmt(m.get('epoch_seconds'), '.0f')} s ({m['training']})"
-                                   for m in report["models"]) + ".",
+        "reused it): "
+        + ", ".join(f"{m['model']} {fmt(m.get('epoch_seconds'), '.0f')} s ({m['training']})" for m in report["models"])
+        + ".",
         "",
         f"![per-event test MAE]({report['figures']['box']})",
     ]

@@ -32,8 +32,10 @@ def fly(run: Path) -> dict[str, Any]:
         out = {}
         for name in SCENARIOS:
             m = simulate(SimOptions(scenario=name, controller="learned", vehicle=VEHICLE), model).metrics
-            out[name] = {"wrench_error": m["wrench"]["tracking_error"],
-                         "attitude_rms_deg": m["attitude"]["angle_rms_deg"]}
+            out[name] = {
+                "wrench_error": m["wrench"]["tracking_error"],
+                "attitude_rms_deg": m["attitude"]["angle_rms_deg"],
+            }
     except FlapinvError as exc:
         return {"error": str(exc)}
     return {"vehicle": VEHICLE, "scenarios": out}
@@ -50,5 +52,7 @@ def cells(record: dict[str, Any]) -> list[str]:
     return row
 
 
-HEADER: tuple[str, ...] = ("round-trip lift error [mN]",
-                           *(f"{VEHICLE} {s}: wrench error / attitude RMS" for s in SCENARIOS))
+HEADER: tuple[str, ...] = (
+    "round-trip lift error [mN]",
+    *(f"{VEHICLE} {s}: wrench error / attitude RMS" for s in SCENARIOS),
+)

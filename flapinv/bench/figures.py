@@ -57,8 +57,9 @@ def scaling_figure(points: Sequence[dict[str, Any]], out: Path, title: str) -> P
     return _save(fig, out)
 
 
-def pareto_figure(points: Sequence[dict[str, Any]], front: Sequence[dict[str, Any]], target: str,
-                  latency_ms: float, out: Path) -> Path:
+def pareto_figure(
+    points: Sequence[dict[str, Any]], front: Sequence[dict[str, Any]], target: str, latency_ms: float, out: Path
+) -> Path:
     """Test median MAE vs predicted int8 latency of every sweep trial, the front joined."""
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     ax.scatter([p["ms"] for p in points], [p["mae"] for p in points], c="0.6", s=18, label="trials")

@@ -40,8 +40,11 @@ def predicted_ms(cfg: TrainConfig, n_features: int, fs: float, target: str) -> d
         raise FlapinvError(f"cost model: cannot cost this config ({type(exc).__name__}: {exc})") from None
     est = estimate(dims)
     row = est["targets"][target][FAST_PATH]
-    return {"ms": float(row["ms"]), "instructions": float(row["instructions"]),
-            "macs": float(est["macs"][f"total_{FAST_PATH}"])}
+    return {
+        "ms": float(row["ms"]),
+        "instructions": float(row["instructions"]),
+        "macs": float(est["macs"][f"total_{FAST_PATH}"]),
+    }
 
 
 def dominated(a: dict[str, float], b: dict[str, float]) -> bool:
@@ -64,39 +67,65 @@ def measure_point(run_dir: Path, export_dir: Path, target: str) -> dict[str, Any
         export_run(run_dir, export_dir, ExportOptions(int8=True, force=True))
     rep = json.loads((export_dir / "report.json").read_text())
     fw = firmware_report(export_dir, target, "int8", events=4, golden=False)
-    return {"measured_instructions": fw["timing"]["instructions_per_inference_max"],
-            "measured_ms": fw["timing"]["ms_per_inference_est"],
-            "int8_test_mae_median": rep["parity"]["golden_int8"]["test_median_mae"],
-            "fp32_export_test_mae_median": rep["parity"]["pytorch_fp32"]["test_median_mae"]}
+    return {
+        "measured_instructions": fw["timing"]["instructions_per_inference_max"],
+        "measured_ms": fw["timing"]["ms_per_inference_est"],
+        "int8_test_mae_median": rep["parity"]["golden_int8"]["test_median_mae"],
+        "fp32_export_test_mae_median": rep["parity"]["pytorch_fp32"]["test_median_mae"],
+    }
 
 
-def front_report(points: list[dict[str, Any]], front: list[dict[str, Any]], target: str, latency_ms: float,
-                 rejected: int, command: str, out_stem: Path) -> dict[str, Any]:
+def front_report(
+    points: list[dict[str, Any]],
+    front: list[dict[str, Any]],
+    target: str,
+    latency_ms: float,
+    rejected: int,
+    command: str,
+    out_stem: Path,
+) -> dict[str, Any]:
     """Write ``<stem>.json``, ``<stem>.md`` and ``<stem>.png``; returns the JSON object."""
-    report = {"target": target, "latency_ms": latency_ms, "command": command, "rejected_before_training": rejected,
-              "trials": points, "front": [p["trial"] for p in front]}
+    report = {
+        "target": target,
+        "latency_ms": latency_ms,
+        "command": command,
+        "rejected_before_training": rejected,
+        "trials": points,
+        "front": [p["trial"] for p in front],
+    }
     write_text_atomic(out_stem.with_suffix(".json"), json.dumps(report, indent=2, sort_keys=True) + "\n")
-    varying = sorted(k for k in points[0]["params"] if len({json.dumps(p["params"][k]) for p in points}) > 1) \
-        if points else []
+    varying = (
+        sorted(k for k in points[0]["params"] if len({json.dumps(p["params"][k]) for p in points}) > 1)
+        if points
+        else []
+    )
     fixed = {k: v for k, v in (points[0]["params"].items() if points else ()) if k not in varying}
-    lines = [f"# Accuracy vs {target} latency (limit {latency_ms:g} ms per int8 inference)", "",
-             f"Command: `{command}`", "",
-             f"{len(points)} trained trials, {rejected} configs rejected before training by the cost model. "
-             "fp32 MAE: test median over events [rad] at the instants in the JSON's `instants` (shared with "
-             "the --common-with runs); int8 MAE: the exported int8 C path's test median at the trial's own "
-             "instants (export report). ms: the cost model's prediction for the fast int8 kernel, and for "
-             "front points the exact QEMU instruction count × the documented CPI (firmware_sim/budgets.toml).",
-             "", f"Fixed parameters: `{json.dumps(fixed, sort_keys=True)}`.", "",
-             "| trial | front | " + " | ".join(varying) + " | MACs | predicted ms | QEMU ms | fp32 median MAE "
-             "| int8 median MAE (own instants) |",
-             "|---|---|" + "---|" * len(varying) + "---|---|---|---|---|"]
+    lines = [
+        f"# Accuracy vs {target} latency (limit {latency_ms:g} ms per int8 inference)",
+        "",
+        f"Command: `{command}`",
+        "",
+        f"{len(points)} trained trials, {rejected} configs rejected before training by the cost model. "
+        "fp32 MAE: test median over events [rad] at the instants in the JSON's `instants` (shared with "
+        "the --common-with runs); int8 MAE: the exported int8 C path's test median at the trial's own "
+        "instants (export report). ms: the cost model's prediction for the fast int8 kernel, and for "
+        "front points the exact QEMU instruction count × the documented CPI (firmware_sim/budgets.toml).",
+        "",
+        f"Fixed parameters: `{json.dumps(fixed, sort_keys=True)}`.",
+        "",
+        "| trial | front | " + " | ".join(varying) + " | MACs | predicted ms | QEMU ms | fp32 median MAE "
+        "| int8 median MAE (own instants) |",
+        "|---|---|" + "---|" * len(varying) + "---|---|---|---|---|",
+    ]
     on_front = {p["trial"] for p in front}
     for p in sorted(points, key=lambda q: q["ms"]):
         meas = p.get("measured", {})
-        lines.append(f"| {p['trial']} | {'●' if p['trial'] in on_front else ''} | "
-                     + " | ".join(str(p["params"][k]) for k in varying)
-                     + f" | {p['macs']:,.0f} | {p['ms']:.2f} | {_fmt(meas.get('measured_ms'), '.2f')} | {p['mae']:.4f} "
-                     f"| {_fmt(meas.get('int8_test_mae_median'), '.4f')} |")
+        lines.append(
+            f"| {p['trial']} | {'●' if p['trial'] in on_front else ''} | "
+            + " | ".join(str(p["params"][k]) for k in varying)
+            + f" | {p['macs']:,.0f} | {p['ms']:.2f} | {_fmt(meas.get('measured_ms'), '.2f')} | {p['mae']:.4f} "
+            f"| {_fmt(meas.get('int8_test_mae_median'), '.4f')} |"
+        )
     lines += ["", "Reproduce a point:", ""]
     for p in front:
         lines.append(f"- trial {p['trial']}: `{p['train_command']}`")

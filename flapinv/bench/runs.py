@@ -30,8 +30,9 @@ def ensure_trained(cfg: TrainConfig, ds: Dataset, run: Path, progress: bool = Fa
     if status == "finished":
         saved = rd.read_json(run / rd.CONFIG, "config")
         if not same_config(saved, cfg):
-            raise FlapinvError(f"{run / rd.CONFIG}: a finished run with a different config; "
-                               "delete it or use another --out")
+            raise FlapinvError(
+                f"{run / rd.CONFIG}: a finished run with a different config; delete it or use another --out"
+            )
         if rd.read_json(run / rd.DATA, "data record")["fingerprint"] != rd.dataset_fingerprint(ds):
             raise FlapinvError(f"{run / rd.DATA}: a finished run on different data; delete it or use another --out")
         return "reused"

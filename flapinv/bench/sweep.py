@@ -59,11 +59,25 @@ def default_space(model_name: str) -> Space:
         "targets_norm_method": ["cat", list(NORM_METHODS)],
     }
     if model_name in SEQ2SEQ:
-        space.update({"embedding": ["int", 5, 50, 1], "hidden_size": ["int", 10, 200, 10],
-                      "num_layers": ["int", 1, 3, 1], "attention_heads": ["int", 1, 10, 1]})
+        space.update(
+            {
+                "embedding": ["int", 5, 50, 1],
+                "hidden_size": ["int", 10, 200, 10],
+                "num_layers": ["int", 1, 3, 1],
+                "attention_heads": ["int", 1, 10, 1],
+            }
+        )
     elif model_name in TRANSFORMERS:
-        space.update({"n_heads": ["int", 1, 8, 1], "head_dim": ["int", 2, 16, 2], "d_ff": ["int", 8, 128, 8],
-                      "e_layers": ["int", 1, 3, 1], "d_layers": ["int", 1, 3, 1], "dropout": ["float", 0.0, 0.3]})
+        space.update(
+            {
+                "n_heads": ["int", 1, 8, 1],
+                "head_dim": ["int", 2, 16, 2],
+                "d_ff": ["int", 8, 128, 8],
+                "e_layers": ["int", 1, 3, 1],
+                "d_layers": ["int", 1, 3, 1],
+                "dropout": ["float", 0.0, 0.3],
+            }
+        )
     elif model_name in ("linear", "nlinear"):
         space["individual"] = ["cat", [False, True]]
     return space
@@ -87,16 +101,20 @@ def resolve_space(model_name: str, overrides: dict[str, Any], source: str) -> Sp
         if key in optional and key not in space:
             space[key] = optional[key]
         if key not in space:
-            raise FlapinvError(f"{source}: [sweep] {key!r} is not a search parameter of {model_name}; "
-                               f"choose from {', '.join([*space, *optional])}")
+            raise FlapinvError(
+                f"{source}: [sweep] {key!r} is not a search parameter of {model_name}; "
+                f"choose from {', '.join([*space, *optional])}"
+            )
         kind = space[key][0]
         if not isinstance(value, list) or not value:
             raise FlapinvError(f"{source}: [sweep] {key} must be a non-empty list")
         if kind == "cat":
             space[key] = ["cat", value]
         elif len(value) not in (2, 3) or value[0] > value[1] or (len(value) == 3 and kind == "float"):
-            raise FlapinvError(f"{source}: [sweep] {key} = {value!r} must be [low, high]"
-                               f"{' or [low, high, step]' if kind == 'int' else ''} with low <= high")
+            raise FlapinvError(
+                f"{source}: [sweep] {key} = {value!r} must be [low, high]"
+                f"{' or [low, high, step]' if kind == 'int' else ''} with low <= high"
+            )
         elif kind == "int":
             space[key] = ["int", value[0], value[1], value[2] if len(value) == 3 else 1]
         else:
@@ -119,8 +137,11 @@ def sample(trial: Any, space: Space) -> dict[str, Any]:
 
 def trial_config(base: TrainConfig, params: dict[str, Any]) -> TrainConfig:
     """``base`` with a trial's parameters applied (the whole run is then fixed by it and the seed)."""
-    top = {k: params[k] for k in ("batch_size", "feature_win", "features_norm_method", "targets_norm_method",
-                                  "intersect") if k in params}
+    top = {
+        k: params[k]
+        for k in ("batch_size", "feature_win", "features_norm_method", "targets_norm_method", "intersect")
+        if k in params
+    }
     args = dict(base.model_args)
     if "decimate" in params:
         args["decimation"] = {**args.get("decimation", {}), "factor": params["decimate"], "taps": 0}
@@ -142,6 +163,7 @@ def trial_config(base: TrainConfig, params: dict[str, Any]) -> TrainConfig:
 
 def toml_dumps(cfg: dict[str, Any]) -> str:
     """A config dict as TOML (top-level scalars, then nested tables)."""
+
     def value(v: Any, where: str) -> str:
         if isinstance(v, bool):
             return "true" if v else "false"
@@ -166,7 +188,7 @@ def toml_dumps(cfg: dict[str, Any]) -> str:
 
 
 def _sqlite_path(url: str) -> Path | None:
-    return Path(url[len("sqlite:///"):]) if url.startswith("sqlite:///") and url != "sqlite:///:memory:" else None
+    return Path(url[len("sqlite:///") :]) if url.startswith("sqlite:///") and url != "sqlite:///:memory:" else None
 
 
 @contextlib.contextmanager
@@ -199,7 +221,9 @@ def open_storage(url: str) -> Any:
     if url.startswith("sqlite"):
         kwargs["engine_kwargs"] = {"connect_args": {"timeout": 120}}
     return optuna.storages.RDBStorage(
-        url, heartbeat_interval=HEARTBEAT_S, grace_period=GRACE_S,
+        url,
+        heartbeat_interval=HEARTBEAT_S,
+        grace_period=GRACE_S,
         heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=3),
         **kwargs,
     )
@@ -216,9 +240,16 @@ def open_study(url: str, name: str, signature: dict[str, Any], sampler: Any = No
         with _creation_lock(url):
             storage = open_storage(url)
             study = optuna.create_study(
-                storage=storage, study_name=name, direction="minimize", load_if_exists=True, sampler=sampler,
-                pruner=(optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1) if prune
-                        else optuna.pruners.NopPruner()),
+                storage=storage,
+                study_name=name,
+                direction="minimize",
+                load_if_exists=True,
+                sampler=sampler,
+                pruner=(
+                    optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1)
+                    if prune
+                    else optuna.pruners.NopPruner()
+                ),
             )
             saved = study.user_attrs.get("flapinv")
             if saved is None:
@@ -227,13 +258,22 @@ def open_study(url: str, name: str, signature: dict[str, Any], sampler: Any = No
         raise
     except Exception as exc:  # SQLAlchemy, driver and Optuna errors alike: the storage cannot be used
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-        raise FlapinvError(f"--storage {url}: cannot open the study storage ({type(exc).__name__}: {first}); "
-                           "give a writable file or a reachable SQLAlchemy URL") from None
+        raise FlapinvError(
+            f"--storage {url}: cannot open the study storage ({type(exc).__name__}: {first}); "
+            "give a writable file or a reachable SQLAlchemy URL"
+        ) from None
     if saved is not None and saved != signature:
-        differs = ("search space" if saved.get("space") != signature["space"]
-                   else "base config" if saved.get("base") != signature["base"] else "dataset")
-        raise FlapinvError(f"--study {name}: a study of that name already exists with a different {differs}; "
-                           "choose another --study name or the same config")
+        differs = (
+            "search space"
+            if saved.get("space") != signature["space"]
+            else "base config"
+            if saved.get("base") != signature["base"]
+            else "dataset"
+        )
+        raise FlapinvError(
+            f"--study {name}: a study of that name already exists with a different {differs}; "
+            "choose another --study name or the same config"
+        )
     return study
 
 
@@ -241,8 +281,10 @@ def _counted(trial: Any) -> bool:
     """Completed and pruned trials count towards ``--trials``; configs rejected by the budget do not."""
     import optuna
 
-    return (trial.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
-            and "over_budget_ms" not in trial.user_attrs)
+    return (
+        trial.state in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+        and "over_budget_ms" not in trial.user_attrs
+    )
 
 
 def grid_sampler(space: Space, source: str) -> Any:
@@ -256,10 +298,21 @@ def grid_sampler(space: Space, source: str) -> Any:
     return optuna.samplers.GridSampler(grid, seed=0)
 
 
-def run_sweep(config: Path, trials: int, storage: str | None = None, study_name: str | None = None,
-              preset: str | None = None, data: str | None = None, out: Path = Path("out/sweep"),
-              log: Log = print, target: str | None = None, latency_ms: float | None = None,
-              common_with: list[Path] | None = None, grid: bool = False, command: str = "") -> dict[str, Any]:
+def run_sweep(
+    config: Path,
+    trials: int,
+    storage: str | None = None,
+    study_name: str | None = None,
+    preset: str | None = None,
+    data: str | None = None,
+    out: Path = Path("out/sweep"),
+    log: Log = print,
+    target: str | None = None,
+    latency_ms: float | None = None,
+    common_with: list[Path] | None = None,
+    grid: bool = False,
+    command: str = "",
+) -> dict[str, Any]:
     """Run trials until the study has ``trials`` completed or pruned ones; export the best config.
 
     With ``target`` and ``latency_ms`` every sampled config is costed first and rejected
@@ -284,8 +337,9 @@ def run_sweep(config: Path, trials: int, storage: str | None = None, study_name:
     if data is not None:
         base.dataset = data
     if base.model_name not in MODEL_REGISTRY:
-        raise FlapinvError(f"{config}: unknown model {base.model_name!r}; "
-                           f"available: {', '.join(sorted(MODEL_REGISTRY))}")
+        raise FlapinvError(
+            f"{config}: unknown model {base.model_name!r}; available: {', '.join(sorted(MODEL_REGISTRY))}"
+        )
     space = resolve_space(base.model_name, overrides, str(config))
     name = study_name or config.stem + (f"-{preset}" if preset else "")
     out = Path(out)
@@ -296,17 +350,26 @@ def run_sweep(config: Path, trials: int, storage: str | None = None, study_name:
         storage = f"sqlite:///{Path(storage).resolve()}"
     ds = open_dataset(base.dataset, seed=base.data_seed)
     base_sig = {k: v for k, v in base.to_dict().items() if k != "dataset"}
-    signature = json.loads(json.dumps({"space": space, "base": base_sig, "data": rd.dataset_fingerprint(ds),
-                                       "target": target, "latency_ms": latency_ms}))
+    signature = json.loads(
+        json.dumps(
+            {
+                "space": space,
+                "base": base_sig,
+                "data": rd.dataset_fingerprint(ds),
+                "target": target,
+                "latency_ms": latency_ms,
+            }
+        )
+    )
     optuna.logging.set_verbosity(optuna.logging.ERROR)
     warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    study = open_study(storage, name, signature, grid_sampler(space, str(config)) if grid else None,
-                       prune=target is None)
+    study = open_study(
+        storage, name, signature, grid_sampler(space, str(config)) if grid else None, prune=target is None
+    )
     runs = out / name
 
     def objective(trial: optuna.Trial) -> float:
-        before = [t for t in study.get_trials(deepcopy=False) if t.number < trial.number
-                  and t.state != TrialState.FAIL]
+        before = [t for t in study.get_trials(deepcopy=False) if t.number < trial.number and t.state != TrialState.FAIL]
         if len(before) >= trials:
             study.stop()
             raise OverBudget(f"trial {trial.number}: the study already has {trials} trials")
@@ -362,31 +425,39 @@ def run_sweep(config: Path, trials: int, storage: str | None = None, study_name:
 
     def finished(_: optuna.Study, frozen: optuna.trial.FrozenTrial) -> None:
         if "over_budget_ms" in frozen.user_attrs:
-            log(f"trial {frozen.number}: rejected before training, predicted "
+            log(
+                f"trial {frozen.number}: rejected before training, predicted "
                 f"{frozen.user_attrs['over_budget_ms']:.2f} ms > {latency_ms:g} ms, "
-                f"params {json.dumps(frozen.params, sort_keys=True)}")
+                f"params {json.dumps(frozen.params, sort_keys=True)}"
+            )
         elif frozen.state != TrialState.FAIL:
             what = "last reported val loss" if frozen.state == TrialState.PRUNED else "best val loss"
-            log(f"trial {frozen.number}: {frozen.state.name.lower()}"
+            log(
+                f"trial {frozen.number}: {frozen.state.name.lower()}"
                 + (f", {what} {frozen.value:.5f}" if frozen.value is not None else "")
-                + f", params {json.dumps(frozen.params, sort_keys=True)}")
+                + f", params {json.dumps(frozen.params, sort_keys=True)}"
+            )
 
     while True:
         optuna.storages.fail_stale_trials(study)
         frozen = study.get_trials(deepcopy=False)
         invalid = [t for t in frozen if t.state == TrialState.FAIL and "error" in t.user_attrs]
         if len(invalid) >= max(MAX_INVALID, trials):
-            raise FlapinvError(f"sweep: {len(invalid)} trials had invalid configs "
-                               f"(last: {invalid[-1].user_attrs['error']}); "
-                               "narrow the space in the config's [sweep] table")
+            raise FlapinvError(
+                f"sweep: {len(invalid)} trials had invalid configs "
+                f"(last: {invalid[-1].user_attrs['error']}); "
+                "narrow the space in the config's [sweep] table"
+            )
         states = [t.state for t in frozen]
         done = sum(_counted(t) for t in frozen)
         if done >= trials:
             break
         rejected = sum("over_budget_ms" in t.user_attrs for t in frozen)
         if rejected >= MAX_REJECTED_PER_TRIAL * trials:
-            raise FlapinvError(f"sweep: {rejected} sampled configs were over the {latency_ms:g} ms budget on "
-                               f"{target}; narrow the [sweep] space to smaller models or raise --latency-ms")
+            raise FlapinvError(
+                f"sweep: {rejected} sampled configs were over the {latency_ms:g} ms budget on "
+                f"{target}; narrow the [sweep] space to smaller models or raise --latency-ms"
+            )
         if grid and study.sampler.is_exhausted(study):
             break
         running = states.count(TrialState.RUNNING)
@@ -411,12 +482,21 @@ def write_front(study: Any, target: str, latency_ms: float, stem: Path, command:
     for t in frozen:
         if t.state == TrialState.COMPLETE and "test_mae_median" in t.user_attrs:
             run = Path(t.user_attrs["run_dir"])
-            points.append({"trial": t.number, "params": t.params, "mae": t.user_attrs["test_mae_median"],
-                           "mae_mean": t.user_attrs["test_mae_mean"], "instants": t.user_attrs["instants"],
-                           "ms": t.user_attrs["predicted"]["ms"], "macs": t.user_attrs["predicted"]["macs"],
-                           "predicted_instructions": t.user_attrs["predicted"]["instructions"],
-                           "run_dir": str(run), "val_loss": t.value,
-                           "train_command": f"flapinv train {run.with_suffix('.toml')} --out {run}"})
+            points.append(
+                {
+                    "trial": t.number,
+                    "params": t.params,
+                    "mae": t.user_attrs["test_mae_median"],
+                    "mae_mean": t.user_attrs["test_mae_mean"],
+                    "instants": t.user_attrs["instants"],
+                    "ms": t.user_attrs["predicted"]["ms"],
+                    "macs": t.user_attrs["predicted"]["macs"],
+                    "predicted_instructions": t.user_attrs["predicted"]["instructions"],
+                    "run_dir": str(run),
+                    "val_loss": t.value,
+                    "train_command": f"flapinv train {run.with_suffix('.toml')} --out {run}",
+                }
+            )
     front = fr.pareto(points)
     for p in front:
         log(f"front: trial {p['trial']} ({p['ms']:.2f} ms predicted, median MAE {p['mae']:.4f}): export and QEMU")
@@ -434,7 +514,8 @@ def export_best(study: Any, base: TrainConfig, path: Path, log: Log) -> dict[str
     frozen = study.get_trials(deepcopy=False)
     complete = [t for t in frozen if t.state == TrialState.COMPLETE and t.value is not None and math.isfinite(t.value)]
     summary: dict[str, Any] = {
-        "study": study.study_name, "trials": {s.name.lower(): sum(t.state == s for t in frozen) for s in TrialState},
+        "study": study.study_name,
+        "trials": {s.name.lower(): sum(t.state == s for t in frozen) for s in TrialState},
         "best": None,
     }
     if not complete:
@@ -443,8 +524,10 @@ def export_best(study: Any, base: TrainConfig, path: Path, log: Log) -> dict[str
     best = min(complete, key=lambda t: t.value)
     space = study.user_attrs["flapinv"]["space"]
     cfg = trial_config(base, {k: v for k, v in best.params.items() if k in space})
-    header = (f"# Best trial {best.number} of Optuna study {study.study_name!r}: validation loss {best.value:.6f}\n"
-              f"# params: {json.dumps(best.params, sort_keys=True)}\n")
+    header = (
+        f"# Best trial {best.number} of Optuna study {study.study_name!r}: validation loss {best.value:.6f}\n"
+        f"# params: {json.dumps(best.params, sort_keys=True)}\n"
+    )
     write_text_atomic(path, header + toml_dumps(cfg.to_dict()))
     summary["best"] = {"number": best.number, "value": best.value, "params": best.params, "config": str(path)}
     log(f"best trial {best.number}: val loss {best.value:.5f} -> {path}")

@@ -56,16 +56,31 @@ def benchmark_table(models: Sequence[dict[str, Any]], reference: str) -> str:
     mean = ranked_column([m["mae_mean"] for m in models], ".4f")
     median = ranked_column([m["mae_median"] for m in models], ".4f")
     angles = {c: ranked_column([m["mae_per_angle_mean"][c] for m in models], ".4f") for c in KINEMATIC_CHANNELS}
-    header = ["model", "mean MAE [rad]", "median MAE [rad]",
-              *[f"{c} mean [rad]" for c in KINEMATIC_CHANNELS], "parameters",
-              "latency p50 [ms]", "latency p99 [ms]", f"Wilcoxon p ({reference} vs)", f"{reference} wins"]
+    header = [
+        "model",
+        "mean MAE [rad]",
+        "median MAE [rad]",
+        *[f"{c} mean [rad]" for c in KINEMATIC_CHANNELS],
+        "parameters",
+        "latency p50 [ms]",
+        "latency p99 [ms]",
+        f"Wilcoxon p ({reference} vs)",
+        f"{reference} wins",
+    ]
     rows = []
     for i, m in enumerate(models):
         vs = m.get("vs_reference") or {}
-        rows.append([
-            m["model"], mean[i], median[i], *[angles[c][i] for c in KINEMATIC_CHANNELS],
-            f"{m['n_parameters']:,}", fmt(m["latency_batch1"]["p50_ms"], ".3f"),
-            fmt(m["latency_batch1"]["p99_ms"], ".3f"), fmt(vs.get("wilcoxon_p"), ".2g"),
-            percent(vs.get("share_won")),
-        ])
+        rows.append(
+            [
+                m["model"],
+                mean[i],
+                median[i],
+                *[angles[c][i] for c in KINEMATIC_CHANNELS],
+                f"{m['n_parameters']:,}",
+                fmt(m["latency_batch1"]["p50_ms"], ".3f"),
+                fmt(m["latency_batch1"]["p99_ms"], ".3f"),
+                fmt(vs.get("wilcoxon_p"), ".2g"),
+                percent(vs.get("share_won")),
+            ]
+        )
     return markdown_table(header, rows)

@@ -36,8 +36,9 @@ def _interval(low: float, high: float, low_open: bool) -> str:
     return f"in {'(' if low_open else '['}{low:g}, {high:g}]"
 
 
-def finite_float(low: float = -math.inf, high: float = math.inf, *, low_open: bool = False,
-                 unit: str = "") -> Callable[[str], float]:
+def finite_float(
+    low: float = -math.inf, high: float = math.inf, *, low_open: bool = False, unit: str = ""
+) -> Callable[[str], float]:
     """A ``type=`` accepting a finite number in [``low``, ``high``] (``(low, high]`` with
     ``low_open``); NaN, ±Inf, words and numbers outside the range are refused naming the range."""
     want = " ".join(w for w in ("a finite number", _interval(low, high, low_open), f"({unit})" if unit else "") if w)
@@ -91,7 +92,6 @@ def from_flapinv_error(check: Callable[[str], object], strip: str = "") -> Calla
 
     parse.__name__ = getattr(check, "__name__", "value")
     return parse
-
 
 
 def output_path(kind: str) -> Callable[[str], Path]:

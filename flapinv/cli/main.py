@@ -26,9 +26,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"flapinv {__version__}")
     parser.add_argument(
-        "--threads", type=positive_int, default=1,
+        "--threads",
+        type=positive_int,
+        default=1,
         help="torch intra-op threads (default 1: the small recurrent models gain little from more, "
-             "and several processes sharing cores slow down sharply when each spins several threads)",
+        "and several processes sharing cores slow down sharply when each spins several threads)",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     data_cmd.register(sub)

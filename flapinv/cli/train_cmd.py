@@ -24,9 +24,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--out", type=output_dir, default=None, help="run directory (default runs/<config>[-<preset>])")
     tr.add_argument("--resume", action="store_true", help="continue a killed run from its last epoch")
     tr.add_argument("--no-progress", action="store_true")
-    tr.add_argument("--nproc", type=positive_int, default=1,
-                    help="data-parallel training processes on this machine (torch.distributed, gloo), each "
-                         "with --threads threads; a command started by torchrun joins its group instead")
+    tr.add_argument(
+        "--nproc",
+        type=positive_int,
+        default=1,
+        help="data-parallel training processes on this machine (torch.distributed, gloo), each "
+        "with --threads threads; a command started by torchrun joins its group instead",
+    )
     tr.set_defaults(func=cmd_train)
 
     ev = sub.add_parser("evaluate", help="per-event test MAE, latency and figures of a run directory")
@@ -34,13 +38,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--split", default="test", choices=["train", "val", "test"])
     ev.add_argument("--data", default=None, help="dataset (default: the one the run was trained on)")
     ev.add_argument("--stride", type=positive_int, default=None, help="window stride (default: config eval_stride)")
-    ev.add_argument("--common-with", type=Path, nargs="+", default=[], metavar="RUN_DIR",
-                    help="score only the target instants at which these runs have a window too (compare runs "
-                         "with different feature_win or intersect at the same instants); results go to "
-                         "eval/<split>-common.*")
-    ev.add_argument("--round-trip", action="store_true",
-                    help="also play the predicted kinematics back through the simulator's physics and report the "
-                         "wingbeat-mean lift, force and moment errors (simulated bench-air data)")
+    ev.add_argument(
+        "--common-with",
+        type=Path,
+        nargs="+",
+        default=[],
+        metavar="RUN_DIR",
+        help="score only the target instants at which these runs have a window too (compare runs "
+        "with different feature_win or intersect at the same instants); results go to "
+        "eval/<split>-common.*",
+    )
+    ev.add_argument(
+        "--round-trip",
+        action="store_true",
+        help="also play the predicted kinematics back through the simulator's physics and report the "
+        "wingbeat-mean lift, force and moment errors (simulated bench-air data)",
+    )
     ev.set_defaults(func=cmd_evaluate)
 
 
@@ -48,8 +61,9 @@ def cmd_train(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, preset=args.preset)
     if args.data is not None:
         cfg.dataset = args.data
-    out = args.out or check_output_path(Path("runs") / (args.config.stem + (f"-{args.preset}" if args.preset else "")),
-                                        "dir", "--out (default)")
+    out = args.out or check_output_path(
+        Path("runs") / (args.config.stem + (f"-{args.preset}" if args.preset else "")), "dir", "--out (default)"
+    )
     ds = open_dataset(cfg.dataset, seed=cfg.data_seed, progress=not args.no_progress)
     world = distributed.from_environment()
     if world is not None:  # started by torchrun: this process is one rank of its group
@@ -57,19 +71,24 @@ def cmd_train(args: argparse.Namespace) -> int:
         if not world.leader:
             return 0
     elif args.nproc > 1:
-        res = distributed.launch(args.nproc, distributed_train, cfg.to_dict(), out, args.resume,
-                                 not args.no_progress, args.threads)
+        res = distributed.launch(
+            args.nproc, distributed_train, cfg.to_dict(), out, args.resume, not args.no_progress, args.threads
+        )
     else:
         res = train(cfg, ds, out, resume=args.resume, progress=not args.no_progress)
-    print(f"trained {cfg.model_name} ({res.n_parameters:,} parameters) on {ds.name}: {res.epochs_run} epochs, "
-          f"best val loss {res.best_val_loss:.5f} at epoch {res.best_epoch}"
-          f"{' (early stop)' if res.stopped_early else ''} -> {out}")
+    print(
+        f"trained {cfg.model_name} ({res.n_parameters:,} parameters) on {ds.name}: {res.epochs_run} epochs, "
+        f"best val loss {res.best_val_loss:.5f} at epoch {res.best_epoch}"
+        f"{' (early stop)' if res.stopped_early else ''} -> {out}"
+    )
     return 0
 
 
-def distributed_train(cfg_dict: dict[str, object], out: Path, resume: bool, progress: bool,
-                      threads: int) -> TrainResult | dict[str, str]:
+def distributed_train(
+    cfg_dict: dict[str, object], out: Path, resume: bool, progress: bool, threads: int
+) -> TrainResult | dict[str, str]:
     """One worker of ``--nproc``: reopen the (cached) dataset and train as its rank."""
+
     def job(world: distributed.World) -> TrainResult:
         cfg = config_from_dict(dict(cfg_dict))
         ds = open_dataset(cfg.dataset, seed=cfg.data_seed, progress=False)
@@ -83,8 +102,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     check_output_path(run / "eval", "dir", "evaluate: results folder")
     cfg = rd.read_config(run)
     ds = open_dataset(args.data or cfg.dataset, seed=cfg.data_seed)
-    res = evaluate_run(run, ds, split=args.split, stride=args.stride, common_with=args.common_with,
-                       round_trip=args.round_trip)
+    res = evaluate_run(
+        run, ds, split=args.split, stride=args.stride, common_with=args.common_with, round_trip=args.round_trip
+    )
     out = run / "eval"
     name = args.split + ("-common" if args.common_with else "")
     rd.write_json(out / f"{name}.json", res)

@@ -35,8 +35,11 @@ def simulator_source_hash() -> str:
 def cache_key(name: str, seed: int, config: dict[str, Any]) -> str:
     """sha256 over the dataset name, seed, full simulator config (canonical JSON) and the
     simulator's source code."""
-    blob = json.dumps({"name": name, "seed": int(seed), "config": config,
-                       "simulator_source": simulator_source_hash()}, sort_keys=True, default=str)
+    blob = json.dumps(
+        {"name": name, "seed": int(seed), "config": config, "simulator_source": simulator_source_hash()},
+        sort_keys=True,
+        default=str,
+    )
     return hashlib.sha256(blob.encode("utf-8")).hexdigest()
 
 

@@ -20,9 +20,19 @@ KINEMATIC_SYMBOLS: tuple[str, str, str] = ("φ", "θ", "ψ")
 KINEMATIC_UNITS: tuple[str, str, str] = ("rad", "rad", "rad")
 
 
-def check_event_shapes(forces: np.ndarray, kinematics: np.ndarray, n_channels: int, where: str, *,
-                       kin_where: str | None = None, what: str = "", rows: str = "T", force_note: str = "",
-                       kin_note: str = "(stroke, elevation, pitch)", hint: str = "") -> None:
+def check_event_shapes(
+    forces: np.ndarray,
+    kinematics: np.ndarray,
+    n_channels: int,
+    where: str,
+    *,
+    kin_where: str | None = None,
+    what: str = "",
+    rows: str = "T",
+    force_note: str = "",
+    kin_note: str = "(stroke, elevation, pitch)",
+    hint: str = "",
+) -> None:
     """Forces [rows, n_channels] and kinematics [rows, 3] of one common, non-zero length.
 
     Otherwise a one-line :class:`DataFormatError` naming ``where`` (``kin_where`` for the
@@ -34,16 +44,20 @@ def check_event_shapes(forces: np.ndarray, kinematics: np.ndarray, n_channels: i
     tail = f"; {hint}" if hint else ""
     if forces.ndim != 2 or forces.shape[1] != n_channels:
         note = f" {force_note}" if force_note else ""
-        raise DataFormatError(f"{where}: {subject}forces have shape {tuple(forces.shape)}, "
-                              f"expected [{rows}, {n_channels}]{note}{tail}")
+        raise DataFormatError(
+            f"{where}: {subject}forces have shape {tuple(forces.shape)}, expected [{rows}, {n_channels}]{note}{tail}"
+        )
     if kinematics.ndim != 2 or kinematics.shape[1] != 3:
         note = f" {kin_note}" if kin_note else ""
-        raise DataFormatError(f"{kin_where}: {subject}kinematics have shape {tuple(kinematics.shape)}, "
-                              f"expected [{rows}, 3]{note}{tail}")
+        raise DataFormatError(
+            f"{kin_where}: {subject}kinematics have shape {tuple(kinematics.shape)}, expected [{rows}, 3]{note}{tail}"
+        )
     if forces.shape[0] != kinematics.shape[0]:
         other = f" in {kin_where}" if kin_where != where else ""
-        raise DataFormatError(f"{where}: {subject}has {forces.shape[0]} force samples but {kinematics.shape[0]} "
-                              f"kinematic samples{other}; both streams must have the same length{tail}")
+        raise DataFormatError(
+            f"{where}: {subject}has {forces.shape[0]} force samples but {kinematics.shape[0]} "
+            f"kinematic samples{other}; both streams must have the same length{tail}"
+        )
     if forces.shape[0] == 0:
         raise DataFormatError(f"{where}: {subject or 'data '}is empty{tail or '; drop it'}")
 
@@ -135,6 +149,4 @@ class Dataset:
             if not np.isfinite(f).all():
                 raise DataFormatError(f"{where}: event {i} forces contain NaN or Inf; clean or drop them")
             if not np.isfinite(k).all():
-                raise DataFormatError(
-                    f"{where}: event {i} kinematics contain NaN or Inf; clean or drop them"
-                )
+                raise DataFormatError(f"{where}: event {i} kinematics contain NaN or Inf; clean or drop them")

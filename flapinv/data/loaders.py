@@ -66,14 +66,10 @@ def _first_line(exc: BaseException, limit: int = 160) -> str:
 def _as_float32(where: str, what: str, array: np.ndarray) -> np.ndarray:
     """Cast a real numeric array to float32, rejecting complex/bool/object/NaN/Inf."""
     if array.dtype.kind not in "fiu":
-        raise DataFormatError(
-            f"{where}: {what} has dtype {array.dtype}; expected real numbers (float)"
-        )
+        raise DataFormatError(f"{where}: {what} has dtype {array.dtype}; expected real numbers (float)")
     out = np.ascontiguousarray(array, dtype=np.float32)
     if not np.isfinite(out).all():
-        raise DataFormatError(
-            f"{where}: {what} contains NaN or Inf (or values beyond float32); clean or drop it"
-        )
+        raise DataFormatError(f"{where}: {what} contains NaN or Inf (or values beyond float32); clean or drop it")
     return out
 
 
@@ -100,8 +96,7 @@ def _tensor_to_numpy(where: str, what: str, obj: Any) -> np.ndarray:
 
     if not isinstance(obj, torch.Tensor):
         raise DataFormatError(
-            f"{where}: {what} is a {type(obj).__name__}, expected a tensor; the file holds "
-            "something other than tensors"
+            f"{where}: {what} is a {type(obj).__name__}, expected a tensor; the file holds something other than tensors"
         )
     if obj.is_complex() or obj.dtype == torch.bool:
         raise DataFormatError(f"{where}: {what} has dtype {obj.dtype}; expected real numbers")
@@ -120,9 +115,7 @@ def _tensor_file_arrays(path: Path) -> list[np.ndarray] | np.ndarray:
         arrays = [_tensor_to_numpy(where, f"item {i}", t) for i, t in enumerate(obj)]
         for i, a in enumerate(arrays):
             if a.ndim != 2:
-                raise DataFormatError(
-                    f"{where}: item {i} has shape {tuple(a.shape)}; expected [T_i, C]"
-                )
+                raise DataFormatError(f"{where}: item {i} has shape {tuple(a.shape)}; expected [T_i, C]")
         return arrays
     if isinstance(obj, torch.Tensor):
         array = _tensor_to_numpy(where, "the tensor", obj)
@@ -133,8 +126,7 @@ def _tensor_file_arrays(path: Path) -> list[np.ndarray] | np.ndarray:
             )
         return array
     raise DataFormatError(
-        f"{where}: holds a {type(obj).__name__}; expected a list of [T_i, C] tensors or one "
-        "[N, T, C] tensor"
+        f"{where}: holds a {type(obj).__name__}; expected a list of [T_i, C] tensors or one [N, T, C] tensor"
     )
 
 
@@ -170,8 +162,17 @@ def _check_list_pair(
         )
     fo, ko = [], []
     for i, (f, k) in enumerate(zip(forces, kin)):
-        check_event_shapes(f, k, len(AIR_FORCE_CHANNELS), str(fpath), kin_where=str(kpath), what=f"event {i}",
-                           rows="T_i", force_note="(load cells F1..F4 in N)", kin_note="(θ, φ, ψ in rad)")
+        check_event_shapes(
+            f,
+            k,
+            len(AIR_FORCE_CHANNELS),
+            str(fpath),
+            kin_where=str(kpath),
+            what=f"event {i}",
+            rows="T_i",
+            force_note="(load cells F1..F4 in N)",
+            kin_note="(θ, φ, ψ in rad)",
+        )
         fo.append(_as_float32(str(fpath), f"event {i}", f))
         ko.append(_as_float32(str(kpath), f"event {i}", k)[:, CLEAN_TO_CANONICAL])
     return fo, ko
@@ -182,9 +183,7 @@ def _check_stacked(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Validate stacked [N, T, C] arrays (stacked .pt or .mat) and cast to float32."""
     if forces.ndim != 3 or forces.shape[2] != m:
-        raise DataFormatError(
-            f"{fwhere}: forces have shape {tuple(forces.shape)}; expected [N, T, {m}] ({channels})"
-        )
+        raise DataFormatError(f"{fwhere}: forces have shape {tuple(forces.shape)}; expected [N, T, {m}] ({channels})")
     if kin.ndim != 3 or kin.shape[2] != 3:
         raise DataFormatError(
             f"{kwhere}: kinematics have shape {tuple(kin.shape)}; expected [N, T, 3] "
@@ -247,9 +246,7 @@ def _tag(fpath: Path) -> str:
     return tag or stem
 
 
-def load_tensor_pair(
-    path: str | os.PathLike, fs: float | None = None, name: str | None = None
-) -> Dataset:
+def load_tensor_pair(path: str | os.PathLike, fs: float | None = None, name: str | None = None) -> Dataset:
     """Load a ``forces_<tag>.pt`` / ``kinematics_<tag>.pt`` pair (formats (a) and (b))."""
     fpath, kpath = _partner(Path(path))
     forces = _tensor_file_arrays(fpath)
@@ -274,7 +271,11 @@ def load_tensor_pair(
         )
     if isinstance(forces, np.ndarray) and isinstance(kin, np.ndarray):
         f3, k3 = _check_stacked(
-            str(fpath), str(kpath), forces, kin, len(OIL_FORCE_CHANNELS),
+            str(fpath),
+            str(kpath),
+            forces,
+            kin,
+            len(OIL_FORCE_CHANNELS),
             "F_normal, F_chord, M_x, M_y, M_z",
         )
         fs_used = DEFAULT_FS["stacked"] if fs is None else fs
@@ -323,9 +324,7 @@ def _read_mat_v73(path: Path) -> tuple[dict[str, np.ndarray], list[str]]:
                         "expected a numeric array"
                     )
                 if node.dtype.kind not in "fiu":
-                    raise DataFormatError(
-                        f"{path}: variable '{key}' has dtype {node.dtype}; expected real numbers"
-                    )
+                    raise DataFormatError(f"{path}: variable '{key}' has dtype {node.dtype}; expected real numbers")
                 array = node[()]
                 # MATLAB writes column-major arrays, so h5py sees the axes reversed
                 if matlab_header or "MATLAB_class" in node.attrs:
@@ -335,8 +334,7 @@ def _read_mat_v73(path: Path) -> tuple[dict[str, np.ndarray], list[str]]:
         raise
     except Exception as exc:  # truncated/corrupt HDF5
         raise DataFormatError(
-            f"{path}: cannot read MATLAB v7.3/HDF5 file ({_first_line(exc)}); the file is "
-            "truncated or corrupt"
+            f"{path}: cannot read MATLAB v7.3/HDF5 file ({_first_line(exc)}); the file is truncated or corrupt"
         ) from None
     return out, found
 
@@ -386,8 +384,12 @@ def load_mat(path: str | os.PathLike, fs: float | None = None, name: str | None 
     forces = forces[None] if forces.ndim == 2 else forces
     where = str(path)
     f3, k3 = _check_stacked(
-        f"{where} ({MAT_FORCES_KEY})", f"{where} ({MAT_KINEMATICS_KEY})", forces, kin,
-        len(OIL_FORCE_CHANNELS), "F_normal, F_chord, M_x, M_y, M_z",
+        f"{where} ({MAT_FORCES_KEY})",
+        f"{where} ({MAT_KINEMATICS_KEY})",
+        forces,
+        kin,
+        len(OIL_FORCE_CHANNELS),
+        "F_normal, F_chord, M_x, M_y, M_z",
     )
     fs_used = DEFAULT_FS["bayiz-mat"] if fs is None else fs
     return _make_dataset(
@@ -438,9 +440,7 @@ def _dataset_in_folder(folder: Path) -> Path:
     )
 
 
-def load_dataset(
-    path: str | os.PathLike, fs: float | None = None, name: str | None = None
-) -> Dataset:
+def load_dataset(path: str | os.PathLike, fs: float | None = None, name: str | None = None) -> Dataset:
     """Load any supported dataset (file or folder); ``fs``/``name`` override the defaults.
 
     Default fs: 5000 Hz for the paper's lists, 25 Hz for stacked ``.pt`` and ``.mat``, the
@@ -469,6 +469,5 @@ def load_dataset(
     if suffix == ".pt":
         return load_tensor_pair(p, fs=fs, name=name)
     raise DataFormatError(
-        f"{p}: unknown dataset file type '{p.suffix}'; expected a .pt pair, a .mat, a .npz or "
-        "their folder"
+        f"{p}: unknown dataset file type '{p.suffix}'; expected a .pt pair, a .mat, a .npz or their folder"
     )

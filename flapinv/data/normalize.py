@@ -32,7 +32,12 @@ EPS = 1e-8
 KINDS: tuple[str, ...] = ("zscore", "minmax", "identity")
 FORMAT_VERSION = 1
 _JSON_KEYS: tuple[str, ...] = (
-    "kind", "global_normalizer", "n_channels", "shift", "scale", "format_version",
+    "kind",
+    "global_normalizer",
+    "n_channels",
+    "shift",
+    "scale",
+    "format_version",
 )
 
 Arrays = np.ndarray | Sequence[np.ndarray]
@@ -99,9 +104,7 @@ class Normalizer:
         widths = {a.shape[-1] if a.ndim >= 1 else None for a in arrays}
         width = next(iter(widths)) if len(widths) == 1 else None
         if width is None:
-            raise FlapinvError(
-                f"events to fit have inconsistent channel counts {sorted(map(str, widths))}"
-            )
+            raise FlapinvError(f"events to fit have inconsistent channel counts {sorted(map(str, widths))}")
         self.n_channels = int(width)
         if self.per_event:
             self.shift = self.scale = None
@@ -132,9 +135,7 @@ class Normalizer:
             out = []
             for a in arrays:
                 if a.ndim != 2:
-                    raise FlapinvError(
-                        f"per-event normalization needs events shaped [T, C], got {tuple(a.shape)}"
-                    )
+                    raise FlapinvError(f"per-event normalization needs events shaped [T, C], got {tuple(a.shape)}")
                 shift, scale = _stats(self.kind, a.astype(np.float64))
                 out.append(((a - shift) / scale).astype(np.float32))
         else:
@@ -190,9 +191,7 @@ class Normalizer:
                 f"(expected {FORMAT_VERSION}); re-save the normalizer"
             )
         if data["kind"] not in KINDS:
-            raise FlapinvError(
-                f"{source}: unknown kind {data['kind']!r}; expected one of {', '.join(KINDS)}"
-            )
+            raise FlapinvError(f"{source}: unknown kind {data['kind']!r}; expected one of {', '.join(KINDS)}")
         if not isinstance(data["global_normalizer"], bool):
             raise FlapinvError(f"{source}: global_normalizer must be true or false")
         c = data["n_channels"]
@@ -225,18 +224,14 @@ class Normalizer:
         try:
             text = p.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
-            raise FlapinvError(
-                f"{p}: cannot read normalizer ({exc.__class__.__name__}); check the path"
-            ) from None
+            raise FlapinvError(f"{p}: cannot read normalizer ({exc.__class__.__name__}); check the path") from None
         return cls.from_json(text, source=str(p))
 
 
 ROLES: tuple[str, ...] = ("features", "targets")
 
 
-def make_normalizer(
-    kind: str = "zscore", global_normalizer: bool = True, role: str = "features"
-) -> Normalizer:
+def make_normalizer(kind: str = "zscore", global_normalizer: bool = True, role: str = "features") -> Normalizer:
     """A normalizer for the input ``"features"`` or the ``"targets"``; rejects per-event targets."""
     if role not in ROLES:
         raise FlapinvError(f"normalizer role {role!r} is unknown; use 'features' or 'targets'")

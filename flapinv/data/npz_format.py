@@ -66,9 +66,7 @@ def metadata_json(ds: Dataset) -> str:
     meta["format"] = FORMAT_NAME
     meta["format_version"] = FORMAT_VERSION
     try:
-        return json.dumps(
-            meta, sort_keys=True, ensure_ascii=False, allow_nan=False, default=_json_default
-        )
+        return json.dumps(meta, sort_keys=True, ensure_ascii=False, allow_nan=False, default=_json_default)
     except (TypeError, ValueError) as exc:
         raise DataFormatError(
             f"dataset '{ds.name}': metadata or event params cannot be stored as JSON ({exc}); "
@@ -95,9 +93,7 @@ def save_dataset(ds: Dataset, path: str | os.PathLike) -> Path:
     ds.validate()
     m = ds.n_force_channels
     forces = np.concatenate([ev.forces for ev in ds.events], axis=0).astype(np.float32, copy=False)
-    kinematics = np.concatenate([ev.kinematics for ev in ds.events], axis=0).astype(
-        np.float32, copy=False
-    )
+    kinematics = np.concatenate([ev.kinematics for ev in ds.events], axis=0).astype(np.float32, copy=False)
     forces = np.ascontiguousarray(forces.reshape(-1, m))
     kinematics = np.ascontiguousarray(kinematics.reshape(-1, 3))
     offsets = np.zeros(len(ds.events) + 1, dtype=np.int64)
@@ -123,9 +119,7 @@ def _read_members(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise DataFormatError(f"{where}: not a file; give the path of a flapinv .npz dataset")
     if not zipfile.is_zipfile(path):
-        raise DataFormatError(
-            f"{where}: not a zip/.npz file (truncated or a different format); {_FIX}"
-        )
+        raise DataFormatError(f"{where}: not a zip/.npz file (truncated or a different format); {_FIX}")
     arrays: dict[str, np.ndarray] = {}
     try:
         with zipfile.ZipFile(path) as zf:
@@ -163,23 +157,18 @@ def _parse_metadata(where: str, array: np.ndarray) -> dict[str, Any]:
     if missing:
         raise DataFormatError(f"{where}: metadata lacks {', '.join(missing)}; {_FIX}")
     if meta["format"] != FORMAT_NAME:
-        raise DataFormatError(
-            f"{where}: metadata format is {meta['format']!r}, expected {FORMAT_NAME!r}; {_FIX}"
-        )
+        raise DataFormatError(f"{where}: metadata format is {meta['format']!r}, expected {FORMAT_NAME!r}; {_FIX}")
     version = meta["format_version"]
     if not isinstance(version, int) or version < 1:
         raise DataFormatError(f"{where}: invalid format_version {version!r}; {_FIX}")
     if version > FORMAT_VERSION:
         raise DataFormatError(
-            f"{where}: format_version {version} is newer than this flapinv supports "
-            f"({FORMAT_VERSION}); upgrade flapinv"
+            f"{where}: format_version {version} is newer than this flapinv supports ({FORMAT_VERSION}); upgrade flapinv"
         )
     for key in ("force_channels", "force_units", "kinematic_channels", "kinematic_units"):
         if not isinstance(meta[key], list) or not all(isinstance(s, str) for s in meta[key]):
             raise DataFormatError(f"{where}: metadata '{key}' must be a list of strings; {_FIX}")
-    if not isinstance(meta["event_params"], list) or not all(
-        isinstance(p, dict) for p in meta["event_params"]
-    ):
+    if not isinstance(meta["event_params"], list) or not all(isinstance(p, dict) for p in meta["event_params"]):
         raise DataFormatError(f"{where}: metadata 'event_params' must be a list of dicts; {_FIX}")
     if not isinstance(meta["provenance"], dict):
         raise DataFormatError(f"{where}: metadata 'provenance' must be a dict; {_FIX}")
@@ -205,27 +194,29 @@ def load_npz(path: str | os.PathLike) -> Dataset:
     for key, array in (("forces", forces), ("kinematics", kinematics)):
         if array.dtype != np.float32:
             raise DataFormatError(f"{where}: '{key}' is {array.dtype}, expected float32; {_FIX}")
-    check_event_shapes(forces, kinematics, m, where, rows="ΣT", force_note=f"for channels {meta['force_channels']}",
-                       kin_note="", hint=_FIX)
+    check_event_shapes(
+        forces,
+        kinematics,
+        m,
+        where,
+        rows="ΣT",
+        force_note=f"for channels {meta['force_channels']}",
+        kin_note="",
+        hint=_FIX,
+    )
     if offsets.dtype != np.int64 or offsets.ndim != 1 or offsets.shape[0] < 2:
         raise DataFormatError(
-            f"{where}: 'offsets' is {offsets.dtype} {tuple(offsets.shape)}, expected int64 [N+1] "
-            f"with N ≥ 1; {_FIX}"
+            f"{where}: 'offsets' is {offsets.dtype} {tuple(offsets.shape)}, expected int64 [N+1] with N ≥ 1; {_FIX}"
         )
     if offsets[0] != 0 or not (np.diff(offsets) > 0).all():
-        raise DataFormatError(
-            f"{where}: 'offsets' must start at 0 and increase strictly (no empty events); {_FIX}"
-        )
+        raise DataFormatError(f"{where}: 'offsets' must start at 0 and increase strictly (no empty events); {_FIX}")
     if offsets[-1] != forces.shape[0]:
         raise DataFormatError(
-            f"{where}: 'offsets' end at {int(offsets[-1])} but the arrays have "
-            f"{forces.shape[0]} rows; {_FIX}"
+            f"{where}: 'offsets' end at {int(offsets[-1])} but the arrays have {forces.shape[0]} rows; {_FIX}"
         )
     n = offsets.shape[0] - 1
     if len(meta["event_params"]) != n:
-        raise DataFormatError(
-            f"{where}: {len(meta['event_params'])} event_params entries for {n} events; {_FIX}"
-        )
+        raise DataFormatError(f"{where}: {len(meta['event_params'])} event_params entries for {n} events; {_FIX}")
     for key, array in (("forces", forces), ("kinematics", kinematics)):
         if not np.isfinite(array).all():
             raise DataFormatError(

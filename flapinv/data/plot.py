@@ -11,8 +11,13 @@ from flapinv.data.dataset import KINEMATIC_SYMBOLS, Dataset
 from flapinv.errors import FlapinvError
 
 
-def plot_event(ds: Dataset, index: int, out: str | Path,
-               predicted: tuple[np.ndarray, np.ndarray] | None = None, title: str | None = None) -> Path:
+def plot_event(
+    ds: Dataset,
+    index: int,
+    out: str | Path,
+    predicted: tuple[np.ndarray, np.ndarray] | None = None,
+    title: str | None = None,
+) -> Path:
     """Write a PNG of event ``index``.
 
     ``predicted`` = (sample indices [N], angles [N, 3] in rad) overlays model output on the
@@ -42,8 +47,14 @@ def plot_event(ds: Dataset, index: int, out: str | Path,
     for j, (name, sym) in enumerate(zip(ds.kinematic_channels, KINEMATIC_SYMBOLS)):
         ax_k.plot(t, np.degrees(ev.kinematics[:, j]), color=colors[j], lw=1.0, label=f"{sym} {name}")
         if predicted is not None:
-            ax_k.plot(predicted[0] / ds.fs, np.degrees(predicted[1][:, j]), color=colors[j],
-                      ls="--", lw=1.0, label=f"{sym} predicted")
+            ax_k.plot(
+                predicted[0] / ds.fs,
+                np.degrees(predicted[1][:, j]),
+                color=colors[j],
+                ls="--",
+                lw=1.0,
+                label=f"{sym} predicted",
+            )
     ax_k.set_ylabel("angle [deg]")
     ax_k.set_xlabel("time [s]")
     ax_k.legend(loc="upper right", ncol=3, fontsize=8)

@@ -55,8 +55,7 @@ def _published(dataset: Dataset, n: int, n_val: int) -> Split:
         )
     if not isinstance(spec, dict) or "train" not in spec or "test" not in spec:
         raise FlapinvError(
-            f"dataset '{dataset.name}': provenance['published_split'] must hold 'train' and "
-            "'test' index lists"
+            f"dataset '{dataset.name}': provenance['published_split'] must hold 'train' and 'test' index lists"
         )
     parts = {}
     for key in ("train", "test"):
@@ -65,15 +64,13 @@ def _published(dataset: Dataset, n: int, n_val: int) -> Split:
             isinstance(i, int) and not isinstance(i, bool) and 0 <= i < n for i in values
         ):
             raise FlapinvError(
-                f"dataset '{dataset.name}': published_split['{key}'] must be a list of event "
-                f"indices in [0, {n})"
+                f"dataset '{dataset.name}': published_split['{key}'] must be a list of event indices in [0, {n})"
             )
         parts[key] = list(values)
     train, test = parts["train"], parts["test"]
     if len(set(train)) != len(train) or len(set(test)) != len(test) or set(train) & set(test):
         raise FlapinvError(
-            f"dataset '{dataset.name}': published_split lists repeat an event or share one "
-            "between train and test"
+            f"dataset '{dataset.name}': published_split lists repeat an event or share one between train and test"
         )
     if len(train) + len(test) != n:
         raise FlapinvError(
@@ -110,14 +107,10 @@ def split_events(
             raise FlapinvError("split scheme 'published' needs the dataset, not an event count")
         return _published(dataset, n, n_val)
     if tp + vp > 1.0 + 1e-12:
-        raise FlapinvError(
-            f"train_percent + val_percent = {tp + vp:g} exceeds 1; lower one of them"
-        )
+        raise FlapinvError(f"train_percent + val_percent = {tp + vp:g} exceeds 1; lower one of them")
     n_train = int(tp * n)
     if n_train == 0:
-        raise FlapinvError(
-            f"train_percent={tp} of {n} events gives no training events; raise train_percent"
-        )
+        raise FlapinvError(f"train_percent={tp} of {n} events gives no training events; raise train_percent")
     if scheme == "ordered":
         order = np.arange(n)
     else:

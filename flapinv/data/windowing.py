@@ -126,8 +126,7 @@ class WindowedEvents:
         self._kinematics = np.ascontiguousarray(np.concatenate(k_list, axis=0))
 
         starts = [
-            window_starts(int(L), self.feature_win, self.target_win, self.intersect, self.stride)
-            for L in self.lengths
+            window_starts(int(L), self.feature_win, self.target_win, self.intersect, self.stride) for L in self.lengths
         ]
         counts = np.array([s.size for s in starts], dtype=np.int64)
         self.skipped_events: list[int] = [int(e) for e in np.flatnonzero(counts == 0)]
@@ -141,7 +140,8 @@ class WindowedEvents:
         if self.skipped_events:
             log.warning(
                 "%d of %d events are shorter than one window and were skipped",
-                len(self.skipped_events), self.n_events,
+                len(self.skipped_events),
+                self.n_events,
             )
         self._window_offsets = np.zeros(self.n_events + 1, dtype=np.int64)
         np.cumsum(counts, out=self._window_offsets[1:])
@@ -164,8 +164,7 @@ class WindowedEvents:
         """Windows over per-event arrays ``forces[e]`` [L_e, M] and ``kinematics[e]`` [L_e, 3]."""
         if len(forces) != len(kinematics):
             raise FlapinvError(
-                f"{len(forces)} force events but {len(kinematics)} kinematic events; "
-                "give one of each per event"
+                f"{len(forces)} force events but {len(kinematics)} kinematic events; give one of each per event"
             )
         return cls([Event(f, k) for f, k in zip(forces, kinematics)], **window_args)
 

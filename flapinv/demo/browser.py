@@ -24,9 +24,21 @@ def chromium() -> str:
 
 def _run(args: list[str], timeout: float) -> str:
     with tempfile.TemporaryDirectory(prefix="flapinv-chromium-") as profile:
-        proc = subprocess.run([chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
-                               f"--user-data-dir={profile}", "--virtual-time-budget=5000", *args],
-                              capture_output=True, text=True, timeout=timeout)
+        proc = subprocess.run(
+            [
+                chromium(),
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--hide-scrollbars",
+                f"--user-data-dir={profile}",
+                "--virtual-time-budget=5000",
+                *args,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
     if proc.returncode != 0:
         raise FlapinvError(f"chromium failed ({proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
     return proc.stdout
@@ -45,6 +57,8 @@ def images_loaded(html: Path, timeout: float = 120.0) -> tuple[int, int]:
 
 def screenshot(html: Path, png: Path, width: int = 1200, height: int = 4000, timeout: float = 120.0) -> Path:
     """A full-width screenshot of ``html`` (the top ``height`` pixels)."""
-    _run([f"--screenshot={Path(png).resolve()}", f"--window-size={width},{height}", Path(html).resolve().as_uri()],
-         timeout)
+    _run(
+        [f"--screenshot={Path(png).resolve()}", f"--window-size={width},{height}", Path(html).resolve().as_uri()],
+        timeout,
+    )
     return png

@@ -72,16 +72,20 @@ class Paths:
 
 def _train(config: Path, run: Path, export: Path, data: str | None) -> tuple[Command, ...]:
     d = ("--data", data) if data else ()
-    return (Command(("flapinv", "train", str(config), "--preset", "quick", "--out", str(run), *d), resumable=True),
-            Command(("flapinv", "evaluate", str(run), *d)),
-            Command(("flapinv-export", "--int8", str(run), "-o", str(export), "--force", *d)))
+    return (
+        Command(("flapinv", "train", str(config), "--preset", "quick", "--out", str(run), *d), resumable=True),
+        Command(("flapinv", "evaluate", str(run), *d)),
+        Command(("flapinv-export", "--int8", str(run), "-o", str(export), "--force", *d)),
+    )
 
 
 def _common_instants(run: Path, other: Path, data: str | None) -> tuple[Command, ...]:
     """Evaluate each of two runs at the test instants both have a window for (other windows or lags)."""
     d = ("--data", data) if data else ()
-    return (Command(("flapinv", "evaluate", str(other), "--common-with", str(run), *d)),
-            Command(("flapinv", "evaluate", str(run), "--common-with", str(other), *d)))
+    return (
+        Command(("flapinv", "evaluate", str(other), "--common-with", str(run), *d)),
+        Command(("flapinv", "evaluate", str(run), "--common-with", str(other), *d)),
+    )
 
 
 def stages(p: Paths, data: str | None = None) -> list[Stage]:
@@ -95,42 +99,117 @@ def stages(p: Paths, data: str | None = None) -> list[Stage]:
         data_cmds.append(Command(("flapinv", "data", "plot", ds, "--event", "0", "-o", str(p.data / f"{ds}.png"))))
     train_cmd, eval_cmd, export_cmd = _train(CONFIG, p.run, p.export, data)
     data_inputs = (Path(data),) if data and Path(data).exists() else ()
-    sim = [Command(("flapinv", "train", str(CONTROL_CONFIG), "--preset", "quick", "--out", str(p.control_run)),
-                   resumable=True),
-           Command(("flapinv", "evaluate", str(p.control_run), "--round-trip")),
-           Command(("flapinv", "simulate", "--scenario", ",".join(SCENARIOS), "--controller", "all",
-                    "--model", str(p.control_run), "--out", str(p.sim)))]
+    sim = [
+        Command(
+            ("flapinv", "train", str(CONTROL_CONFIG), "--preset", "quick", "--out", str(p.control_run)), resumable=True
+        ),
+        Command(("flapinv", "evaluate", str(p.control_run), "--round-trip")),
+        Command(
+            (
+                "flapinv",
+                "simulate",
+                "--scenario",
+                ",".join(SCENARIOS),
+                "--controller",
+                "all",
+                "--model",
+                str(p.control_run),
+                "--out",
+                str(p.sim),
+            )
+        ),
+    ]
     return [
-        Stage("data", "simulate bench-air, oil-bayiz and bench-air-control (cached by parameters), summaries and "
-              "plots",
-              tuple(data_cmds), outputs=tuple(p.data / f"{ds}.{ext}" for ds in ("bench-air", "oil-bayiz",
-                                                                                   "bench-air-control")
-                                              for ext in ("txt", "png"))),
-        Stage("train", "train Seq2Seq+ASL on bench-air, quick preset", (train_cmd,), inputs=(CONFIG, *data_inputs),
-              outputs=(p.run / "model.safetensors",), clean=(p.run,)),
-        Stage("evaluate", "per-event test MAE against the training-mean baseline", (eval_cmd,),
-              outputs=(p.run / "eval" / "test.json",)),
-        Stage("export", "flapinv-export --int8: ONNX fp32/int8, C kernel, parity report", (export_cmd,),
-              outputs=(p.export / "report.json",)),
-        Stage("embedded", "train, evaluate and export the embedded preset (sized for a Cortex-M4F); both models "
-              "scored again at the test instants they share",
-              (*_train(EMBEDDED_CONFIG, p.embedded_run, p.embedded_export, data),
-               *_common_instants(p.run, p.embedded_run, data)),
-              inputs=(EMBEDDED_CONFIG, *data_inputs),
-              outputs=(p.embedded_export / "report.json", p.embedded_run / "eval" / "test-common.json",
-                       p.run / "eval" / "test-common.json"), clean=(p.embedded_run,)),
-        Stage("firmware", "int8 C of the embedded model as firmware on emulated Cortex-M4F (QEMU), budget",
-              (Command(("flapinv", "firmware", "run", str(p.embedded_export), "--target", FIRMWARE_TARGET,
-                        "--events", "test", "--check-budget", "--json", str(p.firmware))),),
-              outputs=(p.firmware,)),
-        Stage("controller", "the MCU model trained on bench-air-control (force round trip), then closed-loop hover "
-              "and roll step against the physics plant, learned vs quasi-steady inversion vs lookup table", tuple(sim),
-              inputs=(CONTROL_CONFIG,),
-              outputs=(p.control_run / "eval" / "test.json", p.sim / "comparison.json"), clean=(p.control_run,)),
-        Stage("hil", "lockstep replay of the step-roll fixture through the MAVLink bridge, golden check",
-              (Command(("flapinv", "hil", "replay", str(FIXTURE), "--lockstep", "--summary", str(p.hil))),),
-              inputs=(FIXTURE,), outputs=(p.hil,)),
-        Stage("report", "report/index.md + PNGs and a self-contained report/index.html", (),
-              inputs=(ROOT / "flapinv" / "demo",),
-              outputs=(p.report / "index.md", p.report / "index.html"), python=lambda: write_report(p)),
+        Stage(
+            "data",
+            "simulate bench-air, oil-bayiz and bench-air-control (cached by parameters), summaries and plots",
+            tuple(data_cmds),
+            outputs=tuple(
+                p.data / f"{ds}.{ext}"
+                for ds in ("bench-air", "oil-bayiz", "bench-air-control")
+                for ext in ("txt", "png")
+            ),
+        ),
+        Stage(
+            "train",
+            "train Seq2Seq+ASL on bench-air, quick preset",
+            (train_cmd,),
+            inputs=(CONFIG, *data_inputs),
+            outputs=(p.run / "model.safetensors",),
+            clean=(p.run,),
+        ),
+        Stage(
+            "evaluate",
+            "per-event test MAE against the training-mean baseline",
+            (eval_cmd,),
+            outputs=(p.run / "eval" / "test.json",),
+        ),
+        Stage(
+            "export",
+            "flapinv-export --int8: ONNX fp32/int8, C kernel, parity report",
+            (export_cmd,),
+            outputs=(p.export / "report.json",),
+        ),
+        Stage(
+            "embedded",
+            "train, evaluate and export the embedded preset (sized for a Cortex-M4F); both models "
+            "scored again at the test instants they share",
+            (
+                *_train(EMBEDDED_CONFIG, p.embedded_run, p.embedded_export, data),
+                *_common_instants(p.run, p.embedded_run, data),
+            ),
+            inputs=(EMBEDDED_CONFIG, *data_inputs),
+            outputs=(
+                p.embedded_export / "report.json",
+                p.embedded_run / "eval" / "test-common.json",
+                p.run / "eval" / "test-common.json",
+            ),
+            clean=(p.embedded_run,),
+        ),
+        Stage(
+            "firmware",
+            "int8 C of the embedded model as firmware on emulated Cortex-M4F (QEMU), budget",
+            (
+                Command(
+                    (
+                        "flapinv",
+                        "firmware",
+                        "run",
+                        str(p.embedded_export),
+                        "--target",
+                        FIRMWARE_TARGET,
+                        "--events",
+                        "test",
+                        "--check-budget",
+                        "--json",
+                        str(p.firmware),
+                    )
+                ),
+            ),
+            outputs=(p.firmware,),
+        ),
+        Stage(
+            "controller",
+            "the MCU model trained on bench-air-control (force round trip), then closed-loop hover "
+            "and roll step against the physics plant, learned vs quasi-steady inversion vs lookup table",
+            tuple(sim),
+            inputs=(CONTROL_CONFIG,),
+            outputs=(p.control_run / "eval" / "test.json", p.sim / "comparison.json"),
+            clean=(p.control_run,),
+        ),
+        Stage(
+            "hil",
+            "lockstep replay of the step-roll fixture through the MAVLink bridge, golden check",
+            (Command(("flapinv", "hil", "replay", str(FIXTURE), "--lockstep", "--summary", str(p.hil))),),
+            inputs=(FIXTURE,),
+            outputs=(p.hil,),
+        ),
+        Stage(
+            "report",
+            "report/index.md + PNGs and a self-contained report/index.html",
+            (),
+            inputs=(ROOT / "flapinv" / "demo",),
+            outputs=(p.report / "index.md", p.report / "index.html"),
+            python=lambda: write_report(p),
+        ),
     ]

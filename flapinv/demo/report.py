@@ -24,8 +24,16 @@ from flapinv.demo.pipeline import CONTROL_CONFIG, FIRMWARE_TARGET, FIXTURE, SCEN
 from flapinv.demo.stages import ROOT
 from flapinv.errors import FlapinvError
 
-PARITY_ORDER = ("pytorch_fp32", "pytorch_deploy_form", "onnx_fp32", "c_fp32", "onnx_int8", "golden_int8", "c_int8",
-                "c_int8_fast")
+PARITY_ORDER = (
+    "pytorch_fp32",
+    "pytorch_deploy_form",
+    "onnx_fp32",
+    "c_fp32",
+    "onnx_int8",
+    "golden_int8",
+    "c_int8",
+    "c_int8_fast",
+)
 
 
 def _rel(path: Path) -> str:
@@ -98,126 +106,286 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
             b.append(_command(command))
 
     b.append(Block("heading", (1, "flapinv end-to-end report")))
-    b.append(Block("text", "Every stage of `flapinv demo` on the embedded default data (simulated datasets; see "
-                           "the README for real recordings). Each figure and table gives the command that "
-                           "reproduces it; `flapinv demo` reruns only stages whose inputs changed."))
+    b.append(
+        Block(
+            "text",
+            "Every stage of `flapinv demo` on the embedded default data (simulated datasets; see "
+            "the README for real recordings). Each figure and table gives the command that "
+            "reproduces it; `flapinv demo` reruns only stages whose inputs changed.",
+        )
+    )
     b.append(Block("heading", (2, "Datasets")))
     for ds in ("bench-air", "oil-bayiz", "bench-air-control"):
         b.append(Block("code", (p.data / f"{ds}.txt").read_text().strip()))
-        image(p.data / f"{ds}.png", f"dataset-{ds}.png", f"{ds}, event 0: forces and kinematics",
-              f"flapinv data info {ds}; flapinv data plot {ds} --event 0 -o dataset-{ds}.png")
+        image(
+            p.data / f"{ds}.png",
+            f"dataset-{ds}.png",
+            f"{ds}, event 0: forces and kinematics",
+            f"flapinv data info {ds}; flapinv data plot {ds} --event 0 -o dataset-{ds}.png",
+        )
 
     b.append(Block("heading", (2, "Training: Seq2Seq + ASL, bench-air, quick preset")))
-    image(training_curve(p.run, rep / "training-curve.png"), "training-curve.png", "train and validation loss",
-          f"flapinv train configs/bench-air-seq2seq-asl.toml --preset quick --out {_rel(p.run)}")
+    image(
+        training_curve(p.run, rep / "training-curve.png"),
+        "training-curve.png",
+        "train and validation loss",
+        f"flapinv train configs/bench-air-seq2seq-asl.toml --preset quick --out {_rel(p.run)}",
+    )
 
     ev = _read(p.run / "eval" / "test.json")
     base = ev["baseline_train_mean"]
     pa_mean, pa_med = ev["mae_per_angle_mean"], ev["mae_per_angle_median"]
     b.append(Block("heading", (2, "Test MAE")))
-    rows = [["Seq2Seq+ASL (quick)", _f(ev["mae_mean"]), _f(ev["mae_median"]), _f(pa_mean["stroke"]),
-             _f(pa_mean["elevation"]), _f(pa_mean["pitch"]), f"{ev['n_parameters']:,}"],
-            ["training-mean baseline", _f(base["mae_mean"]), _f(base["mae_median"]), "", "", "", "0"]]
-    for name, path in (("Seq2Seq+ASL embedded, same instants", p.embedded_run),
-                       ("Seq2Seq+ASL (quick), same instants", p.run)):
+    rows = [
+        [
+            "Seq2Seq+ASL (quick)",
+            _f(ev["mae_mean"]),
+            _f(ev["mae_median"]),
+            _f(pa_mean["stroke"]),
+            _f(pa_mean["elevation"]),
+            _f(pa_mean["pitch"]),
+            f"{ev['n_parameters']:,}",
+        ],
+        ["training-mean baseline", _f(base["mae_mean"]), _f(base["mae_median"]), "", "", "", "0"],
+    ]
+    for name, path in (
+        ("Seq2Seq+ASL embedded, same instants", p.embedded_run),
+        ("Seq2Seq+ASL (quick), same instants", p.run),
+    ):
         com = _read(path / "eval" / "test-common.json")
-        rows.insert(len(rows) - 1, [name, _f(com["mae_mean"]), _f(com["mae_median"]),
-                                    _f(com["mae_per_angle_mean"]["stroke"]), _f(com["mae_per_angle_mean"]["elevation"]),
-                                    _f(com["mae_per_angle_mean"]["pitch"]), f"{com['n_parameters']:,}"])
-    b.append(Block("table", (["model", "mean MAE [rad]", "median MAE [rad]", "φ mean", "θ mean", "ψ mean",
-                              "parameters"], rows)))
-    b.append(Block("text", f"{ev['events']} test events; batch-1 latency p50 {ev['latency_batch1']['p50_ms']:.2f} ms, "
-                           f"p99 {ev['latency_batch1']['p99_ms']:.2f} ms (PyTorch, one thread). Per-angle medians "
-                           f"φ {_f(pa_med['stroke'])}, θ {_f(pa_med['elevation'])}, ψ {_f(pa_med['pitch'])} rad."))
-    b.append(Block("text", "The embedded model sees the same raw window through its decimating front end but "
-                           "predicts the kinematics at a later lag (intersect); the 'same instants' rows score both "
-                           "models at the test instants where each has a window (`--common-with`)."))
-    b.append(_command(f"flapinv evaluate {_rel(p.run)}; flapinv evaluate {_rel(p.embedded_run)} --common-with "
-                      f"{_rel(p.run)}; flapinv evaluate {_rel(p.run)} --common-with {_rel(p.embedded_run)}"))
-    image(p.run / "eval" / "test_prediction.png", "prediction.png", "predicted vs true kinematics, test events",
-          f"flapinv evaluate {_rel(p.run)}")
+        rows.insert(
+            len(rows) - 1,
+            [
+                name,
+                _f(com["mae_mean"]),
+                _f(com["mae_median"]),
+                _f(com["mae_per_angle_mean"]["stroke"]),
+                _f(com["mae_per_angle_mean"]["elevation"]),
+                _f(com["mae_per_angle_mean"]["pitch"]),
+                f"{com['n_parameters']:,}",
+            ],
+        )
+    b.append(
+        Block(
+            "table", (["model", "mean MAE [rad]", "median MAE [rad]", "φ mean", "θ mean", "ψ mean", "parameters"], rows)
+        )
+    )
+    b.append(
+        Block(
+            "text",
+            f"{ev['events']} test events; batch-1 latency p50 {ev['latency_batch1']['p50_ms']:.2f} ms, "
+            f"p99 {ev['latency_batch1']['p99_ms']:.2f} ms (PyTorch, one thread). Per-angle medians "
+            f"φ {_f(pa_med['stroke'])}, θ {_f(pa_med['elevation'])}, ψ {_f(pa_med['pitch'])} rad.",
+        )
+    )
+    b.append(
+        Block(
+            "text",
+            "The embedded model sees the same raw window through its decimating front end but "
+            "predicts the kinematics at a later lag (intersect); the 'same instants' rows score both "
+            "models at the test instants where each has a window (`--common-with`).",
+        )
+    )
+    b.append(
+        _command(
+            f"flapinv evaluate {_rel(p.run)}; flapinv evaluate {_rel(p.embedded_run)} --common-with "
+            f"{_rel(p.run)}; flapinv evaluate {_rel(p.run)} --common-with {_rel(p.embedded_run)}"
+        )
+    )
+    image(
+        p.run / "eval" / "test_prediction.png",
+        "prediction.png",
+        "predicted vs true kinematics, test events",
+        f"flapinv evaluate {_rel(p.run)}",
+    )
 
     b.append(Block("heading", (2, "Export: ONNX and C")))
     for name, path in (("quick", p.export), ("embedded", p.embedded_export)):
         er = _read(path / "report.json")
         par = er["parity"]
-        rows = [[k, _f(par[k].get("max_abs_err"), ".3g"), _f(par[k].get("test_median_mae")),
-                 "bit-identical" if par[k].get("vs_golden", {}).get("all_identical") else ""]
-                for k in sorted(par, key=lambda k: PARITY_ORDER.index(k) if k in PARITY_ORDER else 99)]
-        b.append(Block("text", f"**{name}** ({path.name}): {er['macs']['total']:,} MACs per window; int8 constants "
-                               f"{er['weights_bytes']['int8']['total']:,} B vs fp32 "
-                               f"{er['weights_bytes']['fp32_c_arrays']:,} B; "
-                               f"checks: {'all pass' if all(er['checks'].values()) else er['checks']}."))
-        b.append(Block("table", (["path", "max abs err vs PyTorch [rad]", "test median MAE [rad]", "C int8 vs golden"],
-                                 rows)))
+        rows = [
+            [
+                k,
+                _f(par[k].get("max_abs_err"), ".3g"),
+                _f(par[k].get("test_median_mae")),
+                "bit-identical" if par[k].get("vs_golden", {}).get("all_identical") else "",
+            ]
+            for k in sorted(par, key=lambda k: PARITY_ORDER.index(k) if k in PARITY_ORDER else 99)
+        ]
+        b.append(
+            Block(
+                "text",
+                f"**{name}** ({path.name}): {er['macs']['total']:,} MACs per window; int8 constants "
+                f"{er['weights_bytes']['int8']['total']:,} B vs fp32 "
+                f"{er['weights_bytes']['fp32_c_arrays']:,} B; "
+                f"checks: {'all pass' if all(er['checks'].values()) else er['checks']}.",
+            )
+        )
+        b.append(
+            Block(
+                "table", (["path", "max abs err vs PyTorch [rad]", "test median MAE [rad]", "C int8 vs golden"], rows)
+            )
+        )
         b.append(_command(f"flapinv-export --int8 {_rel(path.parent.parent / 'runs' / path.name)} -o {_rel(path)}"))
 
     fw = _read(p.firmware)
     t = fw["timing"]
     b.append(Block("heading", (2, f"Firmware: embedded model on {fw['device']}")))
-    b.append(Block("table", (["budget", "need", "limit", "unit", "ok"],
-                             [[it["name"], f"{it['need']:,.0f}", f"{it['limit']:,.0f}", it["unit"],
-                               "yes" if it["ok"] else "NO"] for it in fw["budget"]])))
-    b.append(Block("text", f"{fw['windows']} test windows; {t['instructions_per_inference_max']:,} instructions per "
-                           f"inference (worst window, QEMU -icount) → {t['ms_per_inference_est']:.2f} ms at "
-                           f"{t['clock_hz'] / 1e6:.0f} MHz with CPI {t['cpi']}; deadline misses "
-                           f"{fw['deadline']['misses']}; parity vs golden: "
-                           f"{'bit-identical' if fw['parity_vs_golden']['ok'] else 'DIFFERS'}. Verdict: "
-                           f"**{'fits the budget' if fw['fits_budget'] else 'over budget'}**."))
-    b.append(_command(f"flapinv firmware run {_rel(p.embedded_export)} --target {FIRMWARE_TARGET} --events test "
-                      "--check-budget"))
+    b.append(
+        Block(
+            "table",
+            (
+                ["budget", "need", "limit", "unit", "ok"],
+                [
+                    [it["name"], f"{it['need']:,.0f}", f"{it['limit']:,.0f}", it["unit"], "yes" if it["ok"] else "NO"]
+                    for it in fw["budget"]
+                ],
+            ),
+        )
+    )
+    b.append(
+        Block(
+            "text",
+            f"{fw['windows']} test windows; {t['instructions_per_inference_max']:,} instructions per "
+            f"inference (worst window, QEMU -icount) → {t['ms_per_inference_est']:.2f} ms at "
+            f"{t['clock_hz'] / 1e6:.0f} MHz with CPI {t['cpi']}; deadline misses "
+            f"{fw['deadline']['misses']}; parity vs golden: "
+            f"{'bit-identical' if fw['parity_vs_golden']['ok'] else 'DIFFERS'}. Verdict: "
+            f"**{'fits the budget' if fw['fits_budget'] else 'over budget'}**.",
+        )
+    )
+    b.append(
+        _command(
+            f"flapinv firmware run {_rel(p.embedded_export)} --target {FIRMWARE_TARGET} --events test --check-budget"
+        )
+    )
 
-    b.append(Block("heading", (2, "Controller: the MCU model on bench-air-control, closed loop against the "
-                                  "physics plant")))
+    b.append(
+        Block("heading", (2, "Controller: the MCU model on bench-air-control, closed loop against the physics plant"))
+    )
     cev = _read(p.control_run / "eval" / "test.json")
     trip = cev["round_trip"]
-    b.append(Block("text", f"The MCU preset trained on bench-air-control (controller-grade data: long steady "
-                           f"segments near the vehicle's 12 Hz and K 0.5, offsets, manoeuvres): test median MAE "
-                           f"{_f(cev['mae_median'])} rad; force round trip (predicted kinematics through the "
-                           f"physics, {trip['wingbeats']} wingbeats) lift error "
-                           f"{trip['lift_error_mN']['mean']:.3f} mN, "
-                           f"force error {100 * trip['force_error_rel']['mean']:.0f} % of the wingbeat-mean force."))
-    b.append(_command(f"flapinv train configs/{CONTROL_CONFIG.name} --preset quick --out {_rel(p.control_run)}; "
-                      f"flapinv evaluate {_rel(p.control_run)} --round-trip"))
+    b.append(
+        Block(
+            "text",
+            f"The MCU preset trained on bench-air-control (controller-grade data: long steady "
+            f"segments near the vehicle's 12 Hz and K 0.5, offsets, manoeuvres): test median MAE "
+            f"{_f(cev['mae_median'])} rad; force round trip (predicted kinematics through the "
+            f"physics, {trip['wingbeats']} wingbeats) lift error "
+            f"{trip['lift_error_mN']['mean']:.3f} mN, "
+            f"force error {100 * trip['force_error_rel']['mean']:.0f} % of the wingbeat-mean force.",
+        )
+    )
+    b.append(
+        _command(
+            f"flapinv train configs/{CONTROL_CONFIG.name} --preset quick --out {_rel(p.control_run)}; "
+            f"flapinv evaluate {_rel(p.control_run)} --round-trip"
+        )
+    )
     rows = []
     for sc in SCENARIOS:
         for ctl in ("learned", "qs-inversion", "lookup"):
             m = _read(p.sim / f"{sc}-{ctl}" / "metrics.json")
-            rows.append([sc, ctl, _f(m["wrench"]["tracking_error"], ".3f"), _f(m["attitude"]["angle_rms_deg"], ".2f"),
-                         _f(m["attitude"]["angle_max_deg"], ".2f"), _f(m["settling_time_s"], ".2f"),
-                         str(m["allocation"]["fallbacks"]), str(m["policy"]["nan_fallbacks"]),
-                         _f(m["speed"]["x_real_time"], ".1f")])
-    b.append(Block("table", (["scenario", "controller", "wrench tracking error", "attitude RMS [deg]", "max [deg]",
-                              "settling [s]", "alloc fallbacks", "policy NaN fallbacks", "× real time"], rows)))
+            rows.append(
+                [
+                    sc,
+                    ctl,
+                    _f(m["wrench"]["tracking_error"], ".3f"),
+                    _f(m["attitude"]["angle_rms_deg"], ".2f"),
+                    _f(m["attitude"]["angle_max_deg"], ".2f"),
+                    _f(m["settling_time_s"], ".2f"),
+                    str(m["allocation"]["fallbacks"]),
+                    str(m["policy"]["nan_fallbacks"]),
+                    _f(m["speed"]["x_real_time"], ".1f"),
+                ]
+            )
+    b.append(
+        Block(
+            "table",
+            (
+                [
+                    "scenario",
+                    "controller",
+                    "wrench tracking error",
+                    "attitude RMS [deg]",
+                    "max [deg]",
+                    "settling [s]",
+                    "alloc fallbacks",
+                    "policy NaN fallbacks",
+                    "× real time",
+                ],
+                rows,
+            ),
+        )
+    )
     cal = _read(p.sim / f"{SCENARIOS[0]}-learned" / "metrics.json")["policy"].get("calibration")
     if cal:
-        b.append(Block("text", f"The learned policy decodes the model's stroke over 8 phases of each wingbeat and "
-                               f"calibrates it on the steady templates: raw answer ≈ {cal['slope']:.2f}·Φ + "
-                               f"{cal['intercept_deg']:.1f}° (largest correction {cal['max_correction_deg']:.1f}°). "
-                               "benchmarks/results/controller/ has the comparison over three seeds, raw and int8."))
+        b.append(
+            Block(
+                "text",
+                f"The learned policy decodes the model's stroke over 8 phases of each wingbeat and "
+                f"calibrates it on the steady templates: raw answer ≈ {cal['slope']:.2f}·Φ + "
+                f"{cal['intercept_deg']:.1f}° (largest correction {cal['max_correction_deg']:.1f}°). "
+                "benchmarks/results/controller/ has the comparison over three seeds, raw and int8.",
+            )
+        )
     for sc in SCENARIOS:
         for fig in ("attitude", "wrench"):
             image(p.sim / f"{sc}-learned" / f"{fig}.png", f"sim-{sc}-{fig}.png", f"{sc}: {fig}", None)
-    b.append(_command(f"flapinv simulate --scenario {','.join(SCENARIOS)} --controller all "
-                      f"--model {_rel(p.control_run)} --out {_rel(p.sim)}"))
+    b.append(
+        _command(
+            f"flapinv simulate --scenario {','.join(SCENARIOS)} --controller all "
+            f"--model {_rel(p.control_run)} --out {_rel(p.sim)}"
+        )
+    )
 
     h = _read(p.hil)
     hb = h["bridge"]
     b.append(Block("heading", (2, f"HIL replay: {FIXTURE.name} fixture through the MAVLink bridge (lockstep)")))
     g = h.get("golden", {})
-    b.append(Block("table", (["simulated s", "× real time", "setpoints", "wing commands", "bad frames",
-                              "failsafe entries", "golden outputs compared", "differences", "verdict"],
-                             [[_f(h["simulated_s"], ".2f"), _f(h["x_real_time"], ".1f"), str(hb["setpoints"]),
-                               str(h["wing_commands"]), str(hb["bad_frames"]), str(hb["failsafe_events"]),
-                               str(g.get("compared", "–")), str(len(g.get("differences", []))),
-                               "OK" if h["ok"] else "REGRESSION"]])))
+    b.append(
+        Block(
+            "table",
+            (
+                [
+                    "simulated s",
+                    "× real time",
+                    "setpoints",
+                    "wing commands",
+                    "bad frames",
+                    "failsafe entries",
+                    "golden outputs compared",
+                    "differences",
+                    "verdict",
+                ],
+                [
+                    [
+                        _f(h["simulated_s"], ".2f"),
+                        _f(h["x_real_time"], ".1f"),
+                        str(hb["setpoints"]),
+                        str(h["wing_commands"]),
+                        str(hb["bad_frames"]),
+                        str(hb["failsafe_events"]),
+                        str(g.get("compared", "–")),
+                        str(len(g.get("differences", []))),
+                        "OK" if h["ok"] else "REGRESSION",
+                    ]
+                ],
+            ),
+        )
+    )
     b.append(_command(f"flapinv hil replay {FIXTURE.relative_to(FIXTURE.parents[1])} --lockstep"))
     return b, images
 
 
 def stage_table(states: list[dict]) -> Block:
-    return Block("table", (["stage", "seconds (when it last ran)", "log"],
-                           [[s["stage"], f"{s['seconds']:.0f}", _rel(Path(s.get("log", "")))] for s in states]))
+    return Block(
+        "table",
+        (
+            ["stage", "seconds (when it last ran)", "log"],
+            [[s["stage"], f"{s['seconds']:.0f}", _rel(Path(s.get("log", "")))] for s in states],
+        ),
+    )
 
 
 def to_markdown(blocks: list[Block]) -> str:
@@ -233,8 +401,12 @@ def to_markdown(blocks: list[Block]) -> str:
             out.append(f"![{blk.data[1]}]({blk.data[0]})")
         elif blk.kind == "table":
             head, rows = blk.data
-            out.append("\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-                                 + ["| " + " | ".join(r) + " |" for r in rows]))
+            out.append(
+                "\n".join(
+                    ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+                    + ["| " + " | ".join(r) + " |" for r in rows]
+                )
+            )
     return "\n\n".join(out) + "\n"
 
 
@@ -257,22 +429,34 @@ def to_html(blocks: list[Block], image_dir: Path) -> str:
             body.append(f"<pre>{html.escape(blk.data)}</pre>")
         elif blk.kind == "image":
             data = base64.b64encode((image_dir / blk.data[0]).read_bytes()).decode()
-            body.append(f'<figure><img alt="{html.escape(blk.data[1])}" src="data:image/png;base64,{data}">'
-                        f"<figcaption>{html.escape(blk.data[1])}</figcaption></figure>")
+            body.append(
+                f'<figure><img alt="{html.escape(blk.data[1])}" src="data:image/png;base64,{data}">'
+                f"<figcaption>{html.escape(blk.data[1])}</figcaption></figure>"
+            )
         elif blk.kind == "table":
             head, rows = blk.data
-            body.append("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>"
-                        + "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in rows)
-                        + "</table>")
-    style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em;line-height:1.4}"
-             "table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #bbb;padding:.2em .5em;"
-             "text-align:right}th{background:#eee}pre{background:#f6f6f6;padding:.5em;overflow-x:auto}"
-             "img{max-width:100%}figure{margin:1em 0}figcaption{color:#555;font-size:.9em}")
-    script = ("window.addEventListener('load',function(){var im=document.images,n=0;for(var i=0;i<im.length;i++)"
-              "{if(im[i].complete&&im[i].naturalWidth>0)n++;}document.body.setAttribute('data-images',im.length);"
-              "document.body.setAttribute('data-images-loaded',n);});")
-    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>flapinv report</title>"
-            f"<style>{style}</style><script>{script}</script></head><body>\n" + "\n".join(body) + "\n</body></html>\n")
+            body.append(
+                "<table><tr>"
+                + "".join(f"<th>{html.escape(h)}</th>" for h in head)
+                + "</tr>"
+                + "".join("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>" for r in rows)
+                + "</table>"
+            )
+    style = (
+        "body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em;line-height:1.4}"
+        "table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #bbb;padding:.2em .5em;"
+        "text-align:right}th{background:#eee}pre{background:#f6f6f6;padding:.5em;overflow-x:auto}"
+        "img{max-width:100%}figure{margin:1em 0}figcaption{color:#555;font-size:.9em}"
+    )
+    script = (
+        "window.addEventListener('load',function(){var im=document.images,n=0;for(var i=0;i<im.length;i++)"
+        "{if(im[i].complete&&im[i].naturalWidth>0)n++;}document.body.setAttribute('data-images',im.length);"
+        "document.body.setAttribute('data-images-loaded',n);});"
+    )
+    return (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>flapinv report</title>'
+        f"<style>{style}</style><script>{script}</script></head><body>\n" + "\n".join(body) + "\n</body></html>\n"
+    )
 
 
 def write_report(p: Paths, states: list[dict] | None = None) -> Path:
@@ -280,8 +464,9 @@ def write_report(p: Paths, states: list[dict] | None = None) -> Path:
     p.report.mkdir(parents=True, exist_ok=True)
     blocks, _ = build(p)
     state_dir = p.out / "demo" / "state"
-    states = states or sorted((json.loads(f.read_text()) for f in state_dir.glob("*.json")),
-                              key=lambda s: s.get("order", 0))
+    states = states or sorted(
+        (json.loads(f.read_text()) for f in state_dir.glob("*.json")), key=lambda s: s.get("order", 0)
+    )
     if states:
         blocks += [Block("heading", (2, "Stages")), stage_table(states)]
     write_text_atomic(p.report / "index.md", to_markdown(blocks))

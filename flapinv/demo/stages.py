@@ -91,8 +91,7 @@ def source_hash() -> str:
     demo = ROOT / "flapinv" / "demo"
     for d in SOURCE_DIRS:
         for p in sorted((ROOT / d).rglob("*")):
-            if p.is_file() and p.suffix in SOURCE_SUFFIXES and "__pycache__" not in p.parts \
-                    and demo not in p.parents:
+            if p.is_file() and p.suffix in SOURCE_SUFFIXES and "__pycache__" not in p.parts and demo not in p.parents:
                 h.update(str(p.relative_to(ROOT)).encode())
                 h.update(p.read_bytes())
     return h.hexdigest()
@@ -113,9 +112,15 @@ def _file_hash(path: Path) -> str:
 
 
 def stage_key(stage: Stage, previous: str, code: str) -> str:
-    blob = {"stage": stage.name, "commands": [c.text() for c in stage.commands],
-            "stdout": [str(c.stdout) for c in stage.commands], "outputs": [str(p) for p in stage.outputs],
-            "inputs": {str(p): _file_hash(p) for p in stage.inputs}, "previous": previous, "code": code}
+    blob = {
+        "stage": stage.name,
+        "commands": [c.text() for c in stage.commands],
+        "stdout": [str(c.stdout) for c in stage.commands],
+        "outputs": [str(p) for p in stage.outputs],
+        "inputs": {str(p): _file_hash(p) for p in stage.inputs},
+        "previous": previous,
+        "code": code,
+    }
     return hashlib.sha256(json.dumps(blob, sort_keys=True).encode()).hexdigest()
 
 
@@ -203,19 +208,27 @@ class Runner:
         missing = [str(p) for p in stage.outputs if not p.exists()]
         if missing:
             self._fail(stage, f"did not write {missing[0]}", "", log_path)
-        state = {"stage": stage.name, "order": order, "key": key, "seconds": time.perf_counter() - t0,
-                 "commands": [c.text() for c in stage.commands], "log": str(log_path)}
+        state = {
+            "stage": stage.name,
+            "order": order,
+            "key": key,
+            "seconds": time.perf_counter() - t0,
+            "commands": [c.text() for c in stage.commands],
+            "log": str(log_path),
+        }
         write_text_atomic(self.state_path(stage), json.dumps(state, indent=2) + "\n")
         marker.unlink()
         return state
 
-    def _subprocess(self, stage: Stage, cmd: Command, log: IO[str], log_path: Path, env: dict[str, str],
-                    resuming: bool) -> tuple[int, str]:
+    def _subprocess(
+        self, stage: Stage, cmd: Command, log: IO[str], log_path: Path, env: dict[str, str], resuming: bool
+    ) -> tuple[int, str]:
         """Run ``cmd`` with its output appended to ``log``; every ``PROGRESS_S`` print the log's
         last line (the command's progress bar or message). Returns (exit code, stdout if kept)."""
         keep = cmd.stdout is not None
-        proc = subprocess.Popen(cmd.resolved(resuming), stdout=subprocess.PIPE if keep else log, stderr=log, text=True,
-                                env=env, cwd=ROOT)
+        proc = subprocess.Popen(
+            cmd.resolved(resuming), stdout=subprocess.PIPE if keep else log, stderr=log, text=True, env=env, cwd=ROOT
+        )
         if keep:
             out, _ = proc.communicate()
             log.write(out)
@@ -234,5 +247,7 @@ class Runner:
     def _fail(stage: Stage, what: str, output: str, log_path: Path) -> None:
         lines = [ln for ln in output.replace("\r", "\n").strip().splitlines() if ln.strip()]
         cause = lines[-1].strip() if lines else what
-        raise FlapinvError(f"demo stage {stage.name!r} failed: {what}: {cause} (log: {log_path}); "
-                           f"fix it and rerun, finished stages are kept")
+        raise FlapinvError(
+            f"demo stage {stage.name!r} failed: {what}: {cause} (log: {log_path}); "
+            f"fix it and rerun, finished stages are kept"
+        )

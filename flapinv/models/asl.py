@@ -53,9 +53,7 @@ class ASLConfig:
 
     def __post_init__(self) -> None:
         if self.freq_threshold is not None and not self.freq_threshold >= 0:
-            raise FlapinvError(
-                f"asl.freq_threshold: {self.freq_threshold!r} must be >= 0 Hz (None or 0 = Nyquist)"
-            )
+            raise FlapinvError(f"asl.freq_threshold: {self.freq_threshold!r} must be >= 0 Hz (None or 0 = Nyquist)")
         if self.phase_encoding not in PHASE_ENCODINGS:
             raise FlapinvError(
                 f"asl.phase_encoding: {self.phase_encoding!r} is not one of {', '.join(PHASE_ENCODINGS)}"
@@ -137,14 +135,10 @@ class AdaptiveSpectrumLayer(nn.Module):
 
     bin_frequencies: Tensor  # buffer: the kept bins' frequencies in Hz
 
-    def __init__(
-        self, config: ASLConfig, n_features: int, history_size: int, hidden_size: int, fs: float
-    ) -> None:
+    def __init__(self, config: ASLConfig, n_features: int, history_size: int, hidden_size: int, fs: float) -> None:
         super().__init__()
         if n_features < 1 or hidden_size < 1:
-            raise FlapinvError(
-                f"ASL: n_features={n_features!r} and hidden_size={hidden_size!r} must be positive"
-            )
+            raise FlapinvError(f"ASL: n_features={n_features!r} and hidden_size={hidden_size!r} must be positive")
         self.config = config
         self.n_features = n_features
         self.history_size = history_size
@@ -204,9 +198,7 @@ class AdaptiveSpectrumLayer(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         """x: [B, H, F] → [B, H, F]."""
         if x.dim() != 3 or x.shape[1] != self.history_size or x.shape[2] != self.n_features:
-            raise FlapinvError(
-                f"ASL input: expected [B, {self.history_size}, {self.n_features}], got {list(x.shape)}"
-            )
+            raise FlapinvError(f"ASL input: expected [B, {self.history_size}, {self.n_features}], got {list(x.shape)}")
         batch = x.shape[0]
         re, im = self._spectrum(x)
         feats = self._features(re, im)

@@ -55,8 +55,10 @@ class DecimationConfig:
         if not (isinstance(self.taps, int) and self.taps >= 0):
             raise FlapinvError(f"model_args.decimation.taps: {self.taps!r} must be 0 (auto) or a positive integer")
         if not (math.isfinite(self.cutoff) and 0.0 < self.cutoff <= 1.0):
-            raise FlapinvError(f"model_args.decimation.cutoff: {self.cutoff!r} must be in (0, 1] "
-                               "(a fraction of the decimated Nyquist frequency)")
+            raise FlapinvError(
+                f"model_args.decimation.cutoff: {self.cutoff!r} must be in (0, 1] "
+                "(a fraction of the decimated Nyquist frequency)"
+            )
         if self.window not in WINDOWS:
             raise FlapinvError(f"model_args.decimation.window: {self.window!r}; choose one of {', '.join(WINDOWS)}")
 
@@ -71,19 +73,24 @@ def resolve_taps(config: DecimationConfig, feature_win: int) -> int:
     if config.taps:
         taps = config.taps
         if taps > feature_win:
-            raise FlapinvError(f"model_args.decimation.taps = {taps} is longer than feature_win = {feature_win}; "
-                               "use fewer taps or 0 (auto)")
+            raise FlapinvError(
+                f"model_args.decimation.taps = {taps} is longer than feature_win = {feature_win}; "
+                "use fewer taps or 0 (auto)"
+            )
         if (feature_win - taps) % d:
             lo = feature_win - ((feature_win - taps) // d) * d
             raise FlapinvError(
                 f"model_args.decimation.taps = {taps} with feature_win = {feature_win} and factor {d}: "
-                f"feature_win - taps must be a non-negative multiple of {d}; use taps = {lo} or 0 (auto)")
+                f"feature_win - taps must be a non-negative multiple of {d}; use taps = {lo} or 0 (auto)"
+            )
         return taps
     shortest = max(MIN_TAPS_PER_FACTOR * d, MIN_TAPS)
     taps = shortest + (feature_win - shortest) % d
     if taps > feature_win:
-        raise FlapinvError(f"feature_win = {feature_win} is shorter than the {taps}-tap anti-aliasing filter of "
-                           f"decimation factor {d}; raise feature_win or lower model_args.decimation.factor")
+        raise FlapinvError(
+            f"feature_win = {feature_win} is shorter than the {taps}-tap anti-aliasing filter of "
+            f"decimation factor {d}; raise feature_win or lower model_args.decimation.factor"
+        )
     return taps
 
 
@@ -150,8 +157,9 @@ class DecimatedModel(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         if x.dim() != 3 or x.shape[1] != self.feature_win or x.shape[2] != self.n_features:
-            raise FlapinvError(f"decimated model input: expected [B, {self.feature_win}, {self.n_features}], "
-                               f"got {list(x.shape)}")
+            raise FlapinvError(
+                f"decimated model input: expected [B, {self.feature_win}, {self.n_features}], got {list(x.shape)}"
+            )
         return self.model(self.frontend(x))
 
 

@@ -112,8 +112,10 @@ def build_model(
     if not decimation.enabled:
         return model_cls(config, n_features, feature_win, target_win, fs)
     if target_win != 1:
-        raise FlapinvError(f"model_args.decimation.factor = {decimation.factor} needs target_win = 1 "
-                           f"(got {target_win}); the decoder's steps would be at the decimated rate")
+        raise FlapinvError(
+            f"model_args.decimation.factor = {decimation.factor} needs target_win = 1 "
+            f"(got {target_win}); the decoder's steps would be at the decimated rate"
+        )
     frontend = DecimatingFrontEnd(decimation, n_features, feature_win, fs)
     inner = model_cls(config, n_features, frontend.model_win, target_win, frontend.fs_out)
     return DecimatedModel(frontend, inner)

@@ -131,9 +131,7 @@ class Seq2Seq(nn.Module):
         fs: the dataset's sampling rate in Hz (used by the ASL frequency threshold).
     """
 
-    def __init__(
-        self, config: Seq2SeqConfig, n_features: int, feature_win: int, target_win: int, fs: float
-    ) -> None:
+    def __init__(self, config: Seq2SeqConfig, n_features: int, feature_win: int, target_win: int, fs: float) -> None:
         super().__init__()
         if n_features < 1 or feature_win < 1 or target_win < 1:
             raise FlapinvError(
@@ -152,9 +150,7 @@ class Seq2Seq(nn.Module):
             self.asl = AdaptiveSpectrumLayer(c.asl, n_features, feature_win, c.enc_hidden_size, fs)
         in_size = 2 * n_features if c.concat_asl else n_features
         if c.positional_encoding:
-            self.register_buffer(
-                "pos_encoding", sinusoidal_positional_encoding(feature_win, in_size), persistent=False
-            )
+            self.register_buffer("pos_encoding", sinusoidal_positional_encoding(feature_win, in_size), persistent=False)
         else:
             self.pos_encoding = None
 
@@ -172,15 +168,11 @@ class Seq2Seq(nn.Module):
         self.enc_residual = nn.Linear(in_size, enc_out_size)
         self.enc_to_dec = nn.Linear(c.enc_num_layers * directions * c.enc_hidden_size, c.dec_hidden_size)
 
-        self.attention = AdditiveAttention(
-            enc_out_size, c.dec_hidden_size, c.dec_hidden_size, c.attention_heads
-        )
+        self.attention = AdditiveAttention(enc_out_size, c.dec_hidden_size, c.dec_hidden_size, c.attention_heads)
         self.dec_init = nn.Linear(in_size, c.dec_output_size)
         self.dec_embedding = nn.Linear(c.dec_output_size, c.dec_embedding_size)
         self.decoder = nn.GRUCell(c.dec_embedding_size + enc_out_size, c.dec_hidden_size)
-        self.dec_output = nn.Linear(
-            c.dec_hidden_size + enc_out_size + c.dec_embedding_size, c.dec_output_size
-        )
+        self.dec_output = nn.Linear(c.dec_hidden_size + enc_out_size + c.dec_embedding_size, c.dec_output_size)
         self.last_attention: Tensor | None = None
 
     def encode(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:

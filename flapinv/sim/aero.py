@@ -128,9 +128,7 @@ class AeroParams:
 
     def __post_init__(self) -> None:
         if self.coefficients not in COEFFICIENT_FAMILIES:
-            raise ValueError(
-                f"coefficient family {self.coefficients!r} unknown; choose one of {COEFFICIENT_FAMILIES}"
-            )
+            raise ValueError(f"coefficient family {self.coefficients!r} unknown; choose one of {COEFFICIENT_FAMILIES}")
 
 
 def theoretical_c_rot(pitch_axis: float) -> float:
@@ -247,9 +245,7 @@ class QuasiSteadyModel:
         """½ρ∫x²c dr (kg): wake force per unit amplitude and per (rad/s)² of the previous speed."""
         return self.half_rho_s2
 
-    def added_mass_loads(
-        self, wx: Array, wz: Array, wxd: Array, wyd: Array
-    ) -> tuple[Array, Array, Array]:
+    def added_mass_loads(self, wx: Array, wz: Array, wxd: Array, wyd: Array) -> tuple[Array, Array, Array]:
         """Added-mass normal force and moments m_x, m_y (N, N·m) from ω and ω̇ (body)."""
         e = wyd - wx * wz
         f_n = self.am_n * e - self.am_nx * wxd

@@ -34,9 +34,7 @@ N_TRAIN = 512
 _FIX = "reinstall flapinv or restore flapinv/assets/bayiz2021_kinematics.pt from the repository"
 
 
-def load_bayiz_kinematics(
-    path: str | Path | None = None, expected_sha256: str | None = SHA256
-) -> np.ndarray:
+def load_bayiz_kinematics(path: str | Path | None = None, expected_sha256: str | None = SHA256) -> np.ndarray:
     """The trajectories as a C-contiguous float32 array [n, T, 3] (stroke, deviation, rotation, rad).
 
     Raises :class:`DataFormatError` naming the file when it is missing, its sha256 differs from
@@ -50,8 +48,7 @@ def load_bayiz_kinematics(
     actual = hashlib.sha256(data).hexdigest()
     if expected_sha256 is not None and actual != expected_sha256:
         raise DataFormatError(
-            f"{p}: sha256 {actual} does not match the expected {expected_sha256} "
-            f"(file corrupt or replaced); {_FIX}"
+            f"{p}: sha256 {actual} does not match the expected {expected_sha256} (file corrupt or replaced); {_FIX}"
         )
     try:
         obj = torch.load(io.BytesIO(data), weights_only=True)

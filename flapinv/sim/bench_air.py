@@ -166,20 +166,18 @@ class BenchAirConfig:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if isinstance(v, tuple) and not (len(v) == 2 and v[0] <= v[1]):
-                raise FlapinvError(
-                    f"bench-air config: {f.name}={v!r} must be a range (lo, hi) with lo <= hi"
-                )
+                raise FlapinvError(f"bench-air config: {f.name}={v!r} must be a range (lo, hi) with lo <= hi")
         if self.segments[0] < 1 or self.min_segment_cycles <= 0 or self.transition_cycles <= 0:
-            raise FlapinvError("bench-air config: need segments >= 1 and positive min_segment_cycles, "
-                               "transition_cycles")
+            raise FlapinvError(
+                "bench-air config: need segments >= 1 and positive min_segment_cycles, transition_cycles"
+            )
         if self.n_events < 1:
             raise FlapinvError("bench-air config: n_events must be at least 1")
         if not 0 < self.min_length <= self.max_length:
             raise FlapinvError("bench-air config: need 0 < min_length <= max_length")
         if self.fs <= 0 or self.substeps < 1 or self.dt > MAX_INTERNAL_DT * (1 + 1e-9):
             raise FlapinvError(
-                f"bench-air config: internal step 1/(fs·substeps) must be <= {MAX_INTERNAL_DT} s; "
-                "raise substeps"
+                f"bench-air config: internal step 1/(fs·substeps) must be <= {MAX_INTERNAL_DT} s; raise substeps"
             )
         for name in ("k_psi", "k_theta", "wake_tau_cycles", "servo_hz", "k_cell", "plate_mass"):
             if getattr(self, name)[0] <= 0:
@@ -189,9 +187,7 @@ class BenchAirConfig:
         if self.sensor_substeps < 1 or self.substeps % self.sensor_substeps:
             raise FlapinvError("bench-air config: sensor_substeps must divide substeps")
         if self.antialias_hz is not None and not 0 < self.antialias_hz < self.fs * self.sensor_substeps / 2:
-            raise FlapinvError(
-                "bench-air config: antialias_hz must lie below the sensor chain's Nyquist rate"
-            )
+            raise FlapinvError("bench-air config: antialias_hz must lie below the sensor chain's Nyquist rate")
 
     @property
     def manoeuvres(self) -> bool:
@@ -313,8 +309,7 @@ def draw_schedule(cfg: BenchAirConfig, p: dict[str, Array], rng: np.random.Gener
         starts[i, c:] = duration[i]
         amps[i, c:] = amps[i, c - 1]
         offsets[i, c:] = offsets[i, c - 1]
-    return {"segment_start_s": starts, "segment_amplitude": amps, "segment_offset": offsets,
-            "n_segments": count}
+    return {"segment_start_s": starts, "segment_amplitude": amps, "segment_offset": offsets, "n_segments": count}
 
 
 def scheduled_command(t: Array, p: dict[str, Array], ramp: Array, transition_cycles: float) -> Array:
@@ -493,9 +488,7 @@ class _SensorChain:
     """Turns the integrated states into tared, noise-free cell readings chunk by chunk at the
     fine rate (plate modes, statics, cross-talk, anti-alias), then decimates."""
 
-    def __init__(
-        self, cfg: BenchAirConfig, rig: _Rig, n_out: int, crosstalk: Array, record_truth: bool
-    ) -> None:
+    def __init__(self, cfg: BenchAirConfig, rig: _Rig, n_out: int, crosstalk: Array, record_truth: bool) -> None:
         self.cfg, self.rig = cfg, rig
         self.crosstalk = np.asarray(crosstalk, dtype=np.float64)
         n = rig.n
@@ -612,14 +605,20 @@ def control_config() -> BenchAirConfig:
     bench-air's. 120 events."""
     deg = _DEG
     return BenchAirConfig(
-        n_events=120, min_length=3500, max_length=10000, wingbeats=(10.0, 20.0), hit_length_bounds=False,
-        freq_hz=(10.0, 14.0), bw_k=(0.3, 0.7), segments=(2, 4), stroke_offset=(-10.0 * deg, 10.0 * deg),
+        n_events=120,
+        min_length=3500,
+        max_length=10000,
+        wingbeats=(10.0, 20.0),
+        hit_length_bounds=False,
+        freq_hz=(10.0, 14.0),
+        bw_k=(0.3, 0.7),
+        segments=(2, 4),
+        stroke_offset=(-10.0 * deg, 10.0 * deg),
         theta0=(-5.0 * deg, 5.0 * deg),
     )
 
 
-def build(cfg: BenchAirConfig | None = None, seed: int = 3407, progress: bool = False,
-          name: str = NAME) -> Dataset:
+def build(cfg: BenchAirConfig | None = None, seed: int = 3407, progress: bool = False, name: str = NAME) -> Dataset:
     """Build the bench-air :class:`Dataset` ``name`` (forces F1–F4 in N at ``cfg.fs``, angles in rad)."""
     cfg = cfg or BenchAirConfig()
     res = simulate(cfg, seed, progress, name=name)

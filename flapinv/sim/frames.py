@@ -30,9 +30,7 @@ def wing_axes(phi: Array, theta: Array, psi: Array) -> tuple[Array, Array, Array
     return e_s, e_c, e_n
 
 
-def body_rates(
-    phi_d: Array, theta: Array, theta_d: Array, psi: Array, psi_d: Array
-) -> tuple[Array, Array, Array]:
+def body_rates(phi_d: Array, theta: Array, theta_d: Array, psi: Array, psi_d: Array) -> tuple[Array, Array, Array]:
     """Body components (ω_x, ω_y, ω_z) of the angular velocity (rad/s)."""
     st, ct = np.sin(theta), np.cos(theta)
     sp, cp = np.sin(psi), np.cos(psi)
@@ -56,23 +54,11 @@ def body_accelerations(
     st, ct = np.sin(theta), np.cos(theta)
     sp, cp = np.sin(psi), np.cos(psi)
     wxd = st * phi_dd - psi_dd + ct * theta_d * phi_d
-    wyd = (
-        -ct * cp * phi_dd
-        + sp * theta_dd
-        + phi_d * (st * cp * theta_d + ct * sp * psi_d)
-        + cp * psi_d * theta_d
-    )
-    wzd = (
-        -ct * sp * phi_dd
-        - cp * theta_dd
-        + phi_d * (st * sp * theta_d - ct * cp * psi_d)
-        + sp * psi_d * theta_d
-    )
+    wyd = -ct * cp * phi_dd + sp * theta_dd + phi_d * (st * cp * theta_d + ct * sp * psi_d) + cp * psi_d * theta_d
+    wzd = -ct * sp * phi_dd - cp * theta_dd + phi_d * (st * sp * theta_d - ct * cp * psi_d) + sp * psi_d * theta_d
     return wxd, wyd, wzd
 
 
-def to_world(
-    e_s: Array, e_c: Array, e_n: Array, v_s: Array, v_c: Array, v_n: Array
-) -> Array:
+def to_world(e_s: Array, e_c: Array, e_n: Array, v_s: Array, v_c: Array, v_n: Array) -> Array:
     """World vector (last axis 3) from body components (v_s, v_c, v_n)."""
     return e_s * v_s[..., None] + e_c * v_c[..., None] + e_n * v_n[..., None]

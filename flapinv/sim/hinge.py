@@ -110,7 +110,7 @@ class PassiveWing:
         if z is not None:
             gs = np.stack(g)
             dz = self._jones_b * (m.wagner_rate_per_speed * speed) * (gs - z)
-            g = (self._half * gs + self._jones_a0 * z[0] + self._jones_a1 * z[1])
+            g = self._half * gs + self._jones_a0 * z[0] + self._jones_a1 * z[1]
         g_c, g_n, g_mx, g_rot = g[0], g[1], g[2], g[3]
         wxa = wx * np.abs(wx)
         wxz = wx * wz

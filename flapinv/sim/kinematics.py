@@ -25,9 +25,7 @@ def berman_wang(t: Array, freq: Array, k: Array, amplitude: Array) -> tuple[Arra
     square wave and the acceleration is infinite at reversal (returned as 0 there), which the
     servo rounds off since it only uses the angle.
     """
-    t, freq, k, amplitude = np.broadcast_arrays(
-        *(np.asarray(a, dtype=np.float64) for a in (t, freq, k, amplitude))
-    )
+    t, freq, k, amplitude = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (t, freq, k, amplitude)))
     w = 2.0 * np.pi * freq
     s, c = np.sin(w * t), np.cos(w * t)
     half = amplitude / 2.0
@@ -40,9 +38,7 @@ def berman_wang(t: Array, freq: Array, k: Array, amplitude: Array) -> tuple[Arra
     phi = np.where(sine, half * s, half * np.arcsin(np.clip(ks, -1.0, 1.0)) / asin_k)
     singular = root < 1e-9
     phi_d = np.where(sine, half * w * c, np.where(singular, 0.0, scale * c / root))
-    phi_dd = np.where(
-        sine, -half * w * w * s, np.where(singular, 0.0, scale * w * s * (k_safe**2 - 1.0) / root**3)
-    )
+    phi_dd = np.where(sine, -half * w * w * s, np.where(singular, 0.0, scale * w * s * (k_safe**2 - 1.0) / root**3))
     return phi, phi_d, phi_dd
 
 
@@ -52,9 +48,7 @@ def start_ramp(t: Array, duration: Array) -> Array:
     return 0.5 * (1.0 - np.cos(np.pi * u))
 
 
-def stroke_command(
-    t: Array, freq: Array, k: Array, amplitude: Array, ramp_duration: Array
-) -> Array:
+def stroke_command(t: Array, freq: Array, k: Array, amplitude: Array, ramp_duration: Array) -> Array:
     """Commanded stroke angle (rad): the Berman–Wang profile faded in from rest."""
     return start_ramp(t, ramp_duration) * berman_wang_angle(t, freq, k, amplitude)
 

@@ -48,9 +48,7 @@ class CellLayout:
         x, y = self.xy.T
         r2 = max(float(np.sum(x * x + y * y)), 1e-30)
         r = np.sqrt(r2)
-        return bool(
-            abs(x.sum()) <= tol * r and abs(y.sum()) <= tol * r and abs(np.sum(x * y)) <= tol * r2
-        )
+        return bool(abs(x.sum()) <= tol * r and abs(y.sum()) <= tol * r and abs(np.sum(x * y)) <= tol * r2)
 
     def statics_matrix(self) -> Array:
         """[N, 3] matrix mapping b = (−F_z, −M_x, M_y) to the cell compressions."""
@@ -165,19 +163,11 @@ class SensorErrors:
     hum_hz: float = 50.0
 
 
-def apply_sensor_errors(
-    cells: Array, t: Array, errors: SensorErrors, index: int, rng: np.random.Generator
-) -> Array:
+def apply_sensor_errors(cells: Array, t: Array, errors: SensorErrors, index: int, rng: np.random.Generator) -> Array:
     """Measured readings [T, N] of event ``index`` from its true tared readings ``cells`` [T, N]
     at times ``t`` [T] (s): gain, tare residual, linear drift, mains hum and white noise."""
     duration = max(float(t[-1]), 1e-12)
     e = errors
     hum = e.hum[index] * np.sin(2.0 * np.pi * e.hum_hz * t[:, None] + e.hum_phase[index])
     white = rng.standard_normal(cells.shape) * e.noise[index]
-    return (
-        (1.0 + e.gain[index]) * cells
-        + e.offset[index]
-        + e.drift[index] * (t[:, None] / duration)
-        + hum
-        + white
-    )
+    return (1.0 + e.gain[index]) * cells + e.offset[index] + e.drift[index] * (t[:, None] / duration) + hum + white

@@ -86,9 +86,7 @@ class OilBayizConfig:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
             if isinstance(v, tuple) and not (len(v) == 2 and v[0] <= v[1]):
-                raise FlapinvError(
-                    f"oil-bayiz config: {f.name}={v!r} must be a range (lo, hi) with lo <= hi"
-                )
+                raise FlapinvError(f"oil-bayiz config: {f.name}={v!r} must be a range (lo, hi) with lo <= hi")
         if self.n_trajectories is not None and self.n_trajectories < 1:
             raise FlapinvError("oil-bayiz config: n_trajectories must be at least 1 (or None for all)")
         if self.upsample < 1:
@@ -304,4 +302,3 @@ def build(cfg: OilBayizConfig | None = None, seed: int = 3407, progress: bool = 
         events=events,
         provenance=provenance,
     )
-

@@ -50,8 +50,10 @@ class WingLoads:
 def rig_config(config: dict[str, Any] | None) -> BenchAirConfig:
     """The :class:`BenchAirConfig` of a dataset's provenance ``config`` (lists back to tuples)."""
     if not isinstance(config, dict):
-        raise FlapinvError("round trip: the dataset has no bench-air simulator config in its provenance; "
-                           "the force replay needs a simulated bench-air dataset")
+        raise FlapinvError(
+            "round trip: the dataset has no bench-air simulator config in its provenance; "
+            "the force replay needs a simulated bench-air dataset"
+        )
     names = {f.name for f in dataclasses.fields(BenchAirConfig)}
     kwargs: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in config.items() if k in names}
     return BenchAirConfig(**kwargs)
@@ -63,8 +65,9 @@ def smooth(angles: Array, fs: float, cutoff_hz: float) -> Array:
     return sosfiltfilt(sos, angles, axis=0)
 
 
-def replay(angles: Array, fs: float, params: dict[str, Any], cfg: BenchAirConfig,
-           cutoff_hz: float = 150.0) -> WingLoads:
+def replay(
+    angles: Array, fs: float, params: dict[str, Any], cfg: BenchAirConfig, cutoff_hz: float = 150.0
+) -> WingLoads:
     """Loads of the angle series ``angles`` [T, 3] (φ, θ, ψ rad at ``fs`` Hz) for one event's
     physics ``params`` on rig ``cfg`` (see the module docstring)."""
     angles = np.asarray(angles, dtype=np.float64)
@@ -72,18 +75,28 @@ def replay(angles: Array, fs: float, params: dict[str, Any], cfg: BenchAirConfig
         raise FlapinvError(f"round trip: angle series of shape {angles.shape} must be [T >= 16, 3]")
     missing = [k for k in PHYSICS_KEYS if k not in params]
     if missing:
-        raise FlapinvError(f"round trip: event parameters lack {', '.join(missing)}; the force replay needs "
-                           "a simulated bench-air dataset")
+        raise FlapinvError(
+            f"round trip: event parameters lack {', '.join(missing)}; the force replay needs "
+            "a simulated bench-air dataset"
+        )
     p = {k: np.asarray([float(params[k])]) for k in PHYSICS_KEYS}
     a = smooth(angles, fs, cutoff_hz)[:, :, None]
     rate = np.gradient(a, 1.0 / fs, axis=0)
     acc = np.gradient(rate, 1.0 / fs, axis=0)
-    (phi, th, ps), (phi_d, th_d, ps_d), (phi_dd, th_dd, ps_dd) = (tuple(x[:, i] for i in range(3))
-                                                                  for x in (a, rate, acc))
+    (phi, th, ps), (phi_d, th_d, ps_d), (phi_dd, th_dd, ps_dd) = (
+        tuple(x[:, i] for i in range(3)) for x in (a, rate, acc)
+    )
     planform = _planform(cfg)
-    model = QuasiSteadyModel(AeroParams(rho=cfg.rho, c_rot=p["c_rot"], c_rd=p["c_rd"],
-                                        circulation_scale=p["circulation_scale"],
-                                        coefficients=cfg.coefficients), planform.integrals())
+    model = QuasiSteadyModel(
+        AeroParams(
+            rho=cfg.rho,
+            c_rot=p["c_rot"],
+            c_rd=p["c_rd"],
+            circulation_scale=p["circulation_scale"],
+            coefficients=cfg.coefficients,
+        ),
+        planform.integrals(),
+    )
     mass = wing_mass(planform, cfg.membrane_areal_density, p["rod_mass"])
     omega = body_rates(phi_d, th, th_d, ps, ps_d)
     omega_dot = body_accelerations(phi_d, phi_dd, th, th_d, th_dd, ps, ps_d, ps_dd)

@@ -30,18 +30,30 @@ class SensorAugment:
     """Adds offsets and ramps (sensor units ``offset``, ``ramp``) to normalized windows [B, H, F]
     whose rows are in time order, newest first when ``reverse_input``."""
 
-    def __init__(self, offset: float, ramp: float, normalizer: Normalizer, feature_win: int,
-                 reverse_input: bool, seed: int, noise: float = 0.0, gain: float = 0.0) -> None:
+    def __init__(
+        self,
+        offset: float,
+        ramp: float,
+        normalizer: Normalizer,
+        feature_win: int,
+        reverse_input: bool,
+        seed: int,
+        noise: float = 0.0,
+        gain: float = 0.0,
+    ) -> None:
         self.offset, self.ramp, self.seed = float(offset), float(ramp), int(seed)
         self.noise, self.gain = float(noise), float(gain)
         if not self.active:
             return
         if normalizer.per_event or normalizer.scale is None or normalizer.shift is None:
-            raise FlapinvError("config: augment_offset/augment_ramp/augment_noise/augment_gain need a global "
-                               "features normalizer (features_global_normalizer = true)")
+            raise FlapinvError(
+                "config: augment_offset/augment_ramp/augment_noise/augment_gain need a global "
+                "features normalizer (features_global_normalizer = true)"
+            )
         self.inv_scale = (1.0 / np.asarray(normalizer.scale, dtype=np.float64)).astype(np.float32)
-        self.shift_n = (np.asarray(normalizer.shift, dtype=np.float64)
-                        / np.asarray(normalizer.scale, dtype=np.float64)).astype(np.float32)
+        self.shift_n = (
+            np.asarray(normalizer.shift, dtype=np.float64) / np.asarray(normalizer.scale, dtype=np.float64)
+        ).astype(np.float32)
         shape = np.linspace(0.0, 1.0, feature_win, dtype=np.float32)
         self.shape = (shape[::-1] if reverse_input else shape)[None, :, None].copy()
 
@@ -49,8 +61,9 @@ class SensorAugment:
     def active(self) -> bool:
         return self.offset > 0 or self.ramp > 0 or self.noise > 0 or self.gain > 0
 
-    def __call__(self, x: Array, epoch: int, batch: int, rows: slice | None = None,
-                 batch_len: int | None = None) -> Array:
+    def __call__(
+        self, x: Array, epoch: int, batch: int, rows: slice | None = None, batch_len: int | None = None
+    ) -> Array:
         """``x`` with this batch's drawn sensor errors (a new array).
 
         ``x`` holds rows ``rows`` of a global batch of ``batch_len`` windows (default: all of it).

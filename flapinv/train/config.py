@@ -30,8 +30,9 @@ LR_SCHEDULES = ("constant", "cosine")
 REQUIRED_KEYS = ("dataset",)  # an empty file would otherwise start a full paper-default run
 MAX_SEED = 2**32 - 1
 _FLOAT_MAX = sys.float_info.max
-_NEEDS = ('a config needs at least dataset = "NAME" (a default dataset or a file), usually also '
-          'model_name and [model_args]')
+_NEEDS = (
+    'a config needs at least dataset = "NAME" (a default dataset or a file), usually also model_name and [model_args]'
+)
 
 
 @dataclass
@@ -100,8 +101,10 @@ class TrainConfig:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if not _type_ok(value, hints[f.name]):
-                raise FlapinvError(f"{source}: {f.name} = {value!r} has type {type(value).__name__}, "
-                                   f"expected {_type_name(hints[f.name])}; fix the value")
+                raise FlapinvError(
+                    f"{source}: {f.name} = {value!r} has type {type(value).__name__}, "
+                    f"expected {_type_name(hints[f.name])}; fix the value"
+                )
             if isinstance(value, float) and not math.isfinite(value):
                 raise FlapinvError(f"{source}: {f.name} = {value} must be a finite number; fix the value")
         choices = {
@@ -129,8 +132,17 @@ class TrainConfig:
                 raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be between 0 and {MAX_SEED}")
         if not self.learning_rate > 0:
             raise FlapinvError(f"{source}: learning_rate = {self.learning_rate} must be > 0")
-        for name in ("regularization_factor", "patience_tolerance", "augment_offset", "augment_ramp",
-                     "augment_noise", "augment_gain", "warmup_epochs", "weight_decay", "grad_clip_norm"):
+        for name in (
+            "regularization_factor",
+            "patience_tolerance",
+            "augment_offset",
+            "augment_ramp",
+            "augment_noise",
+            "augment_gain",
+            "warmup_epochs",
+            "weight_decay",
+            "grad_clip_norm",
+        ):
             if getattr(self, name) < 0:
                 raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be >= 0")
         if not 0 <= self.ema_decay < 1:
@@ -138,14 +150,18 @@ class TrainConfig:
         if self.augment_gain >= 1:
             raise FlapinvError(f"{source}: augment_gain = {self.augment_gain} must be below 1 (a relative gain error)")
         if self.warmup_epochs > self.n_epochs:
-            raise FlapinvError(f"{source}: warmup_epochs = {self.warmup_epochs:g} is longer than n_epochs = "
-                               f"{self.n_epochs}; shorten the warm-up")
+            raise FlapinvError(
+                f"{source}: warmup_epochs = {self.warmup_epochs:g} is longer than n_epochs = "
+                f"{self.n_epochs}; shorten the warm-up"
+            )
         for name in ("train_percent", "val_percent"):
             if not 0 < getattr(self, name) < 1:
                 raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be between 0 and 1 (exclusive)")
         if self.split_scheme != "published" and self.train_percent + self.val_percent >= 1:
-            raise FlapinvError(f"{source}: train_percent + val_percent = {self.train_percent + self.val_percent:g} "
-                               "leaves no test events; keep the sum below 1")
+            raise FlapinvError(
+                f"{source}: train_percent + val_percent = {self.train_percent + self.val_percent:g} "
+                "leaves no test events; keep the sum below 1"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -181,12 +197,15 @@ def _check_keys(raw: dict[str, Any], where: str, source: str) -> None:
         if key not in hints:
             raise FlapinvError(f"{source}: unknown key '{where}{key}'; allowed keys: {', '.join(sorted(hints))}")
         if not _type_ok(value, hints[key]):
-            raise FlapinvError(f"{source}: '{where}{key}' = {value!r} has type {type(value).__name__}, "
-                               f"expected {_type_name(hints[key])}; fix the value")
+            raise FlapinvError(
+                f"{source}: '{where}{key}' = {value!r} has type {type(value).__name__}, "
+                f"expected {_type_name(hints[key])}; fix the value"
+            )
 
 
-def config_from_dict(raw: dict[str, Any], source: str = "config", preset: str | None = None,
-                     required: tuple[str, ...] = ()) -> TrainConfig:
+def config_from_dict(
+    raw: dict[str, Any], source: str = "config", preset: str | None = None, required: tuple[str, ...] = ()
+) -> TrainConfig:
     """Build and validate a :class:`TrainConfig`; unknown keys, wrong types, malformed
     ``[presets]`` and missing ``required`` keys are errors."""
     if not isinstance(raw, dict):
@@ -201,8 +220,10 @@ def config_from_dict(raw: dict[str, Any], source: str = "config", preset: str | 
     if preset is not None:
         if preset not in presets:
             available = ", ".join(sorted(presets)) or "none"
-            raise FlapinvError(f"{source}: no preset '{preset}' (available: {available}); "
-                               "name one of them or add a [presets.NAME] table")
+            raise FlapinvError(
+                f"{source}: no preset '{preset}' (available: {available}); "
+                "name one of them or add a [presets.NAME] table"
+            )
         overrides = dict(presets[preset])
         model_over = overrides.pop("model_args", {})
         raw.update(overrides)

@@ -94,18 +94,26 @@ def launch(nproc: int, entry: Callable[..., Any], *args: Any) -> Any:
     from torch.distributed.elastic.multiprocessing.errors import ChildFailedError
     from torch.distributed.launcher.api import LaunchConfig, elastic_launch
 
-    config = LaunchConfig(min_nodes=1, max_nodes=1, nproc_per_node=nproc, run_id=uuid.uuid4().hex,
-                          rdzv_backend="c10d", rdzv_endpoint=f"127.0.0.1:{free_port()}", max_restarts=0,
-                          monitor_interval=0.1)
+    config = LaunchConfig(
+        min_nodes=1,
+        max_nodes=1,
+        nproc_per_node=nproc,
+        run_id=uuid.uuid4().hex,
+        rdzv_backend="c10d",
+        rdzv_endpoint=f"127.0.0.1:{free_port()}",
+        max_restarts=0,
+        monitor_interval=0.1,
+    )
     added = {k: v for k, v in WORKER_MALLOC_ENV.items() if k not in os.environ}
     os.environ.update(added)
     try:
         results = elastic_launch(config, entry)(*args)
     except ChildFailedError as exc:
         first = next(iter(exc.failures.values()))
-        raise FlapinvError(f"training worker failed (exit code {first.exitcode}): "
-                           f"{str(first.message).splitlines()[0] if first.message else 'see its output above'}"
-                           ) from None
+        raise FlapinvError(
+            f"training worker failed (exit code {first.exitcode}): "
+            f"{str(first.message).splitlines()[0] if first.message else 'see its output above'}"
+        ) from None
     finally:
         for key in added:
             del os.environ[key]

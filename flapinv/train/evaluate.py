@@ -63,17 +63,19 @@ def common_instants(cfg: TrainConfig, stride: int, others: Sequence[Path]) -> In
     for other in others:
         ocfg = rd.read_config(Path(other))
         if (ocfg.intersect - cfg.intersect) % stride:
-            raise FlapinvError(f"--common-with {other}: its intersect {ocfg.intersect} and this run's "
-                               f"{cfg.intersect} put the target instants on different grids at stride {stride}; "
-                               "use a stride that divides their difference")
+            raise FlapinvError(
+                f"--common-with {other}: its intersect {ocfg.intersect} and this run's "
+                f"{cfg.intersect} put the target instants on different grids at stride {stride}; "
+                "use a stride that divides their difference"
+            )
         theirs = Instants.of(ocfg)
         past, future = max(past, theirs.past), max(future, theirs.future)
     return Instants(past, future)
 
 
-def predict_event(loaded: LoadedRun, ds: Dataset, index: int, stride: int,
-                  batch_size: int = 1024,
-                  instants: Instants | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def predict_event(
+    loaded: LoadedRun, ds: Dataset, index: int, stride: int, batch_size: int = 1024, instants: Instants | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Predicted and true angles (rad) for every window of event ``index``.
 
     Returns ``(times, predicted, true)``: ``times`` [N] sample index of the first target
@@ -89,8 +91,14 @@ def predict_event(loaded: LoadedRun, ds: Dataset, index: int, stride: int,
     if len(ev.forces) < min_event_length(cfg.feature_win, cfg.target_win, cfg.intersect):
         return np.zeros(0, np.int64), empty, empty
     norm_ev = Event(fnorm.transform(ev.forces).astype(np.float32), ev.kinematics)
-    windows = WindowedEvents([norm_ev], feature_win=cfg.feature_win, target_win=cfg.target_win,
-                             intersect=cfg.intersect, stride=stride, reverse_input=cfg.reverse_input)
+    windows = WindowedEvents(
+        [norm_ev],
+        feature_win=cfg.feature_win,
+        target_win=cfg.target_win,
+        intersect=cfg.intersect,
+        stride=stride,
+        reverse_input=cfg.reverse_input,
+    )
     keep = np.arange(len(windows))
     if instants is not None:
         tau = windows.target_starts()
@@ -98,7 +106,7 @@ def predict_event(loaded: LoadedRun, ds: Dataset, index: int, stride: int,
     preds, trues = [], []
     with torch.inference_mode():
         for start in range(0, len(keep), batch_size):
-            idx = keep[start:start + batch_size]
+            idx = keep[start : start + batch_size]
             x, y = windows.gather(idx)
             out = loaded.model(torch.from_numpy(x)).numpy()
             preds.append(tnorm.inverse_transform(out.reshape(-1, 3)).reshape(out.shape))
@@ -109,8 +117,9 @@ def predict_event(loaded: LoadedRun, ds: Dataset, index: int, stride: int,
     return times, np.concatenate(preds), np.concatenate(trues)
 
 
-def measure_latency(model: torch.nn.Module, n_features: int, feature_win: int,
-                    warmup: int = 10, repeats: int = 100) -> dict[str, float]:
+def measure_latency(
+    model: torch.nn.Module, n_features: int, feature_win: int, warmup: int = 10, repeats: int = 100
+) -> dict[str, float]:
     """Batch-1 inference latency in ms (p50/p99 after warm-up), in this process."""
     x = torch.randn(1, feature_win, n_features, generator=torch.Generator().manual_seed(0))
     times = []
@@ -121,13 +130,23 @@ def measure_latency(model: torch.nn.Module, n_features: int, feature_win: int,
             if i >= warmup:
                 times.append((time.perf_counter_ns() - t0) / 1e6)
     arr = np.array(times)
-    return {"p50_ms": float(np.percentile(arr, 50)), "p99_ms": float(np.percentile(arr, 99)),
-            "repeats": repeats, "threads": torch.get_num_threads()}
+    return {
+        "p50_ms": float(np.percentile(arr, 50)),
+        "p99_ms": float(np.percentile(arr, 99)),
+        "repeats": repeats,
+        "threads": torch.get_num_threads(),
+    }
 
 
-def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None = None,
-                 latency_repeats: int = 100, common_with: Sequence[Path] = (),
-                 round_trip: bool = False) -> dict[str, Any]:
+def evaluate_run(
+    run: Path,
+    ds: Dataset,
+    split: str = "test",
+    stride: int | None = None,
+    latency_repeats: int = 100,
+    common_with: Sequence[Path] = (),
+    round_trip: bool = False,
+) -> dict[str, Any]:
     """Per-event MAE of ``split`` with mean/median summaries, baseline, latency, params.
 
     ``round_trip``: also play the predicted kinematics back through the simulator's physics and
@@ -139,8 +158,10 @@ def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None
     """
     loaded = open_run(run)
     if loaded.data["fingerprint"] != rd.dataset_fingerprint(ds):
-        raise FlapinvError(f"{Path(run) / rd.DATA}: the run was trained on other data (fingerprint mismatch); "
-                           "evaluate with the dataset it was trained on (--data)")
+        raise FlapinvError(
+            f"{Path(run) / rd.DATA}: the run was trained on other data (fingerprint mismatch); "
+            "evaluate with the dataset it was trained on (--data)"
+        )
     if split not in ("train", "val", "test"):
         raise FlapinvError(f"--split {split!r}: choose train, val or test")
     stride = stride or loaded.cfg.eval_stride
@@ -156,9 +177,15 @@ def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None
             continue
         mae = np.abs(pred - true).mean(axis=(0, 1))
         base = np.abs(train_mean[None, None, :] - true).mean(axis=(0, 1))
-        per_event.append({"event": int(i), "windows": int(len(times)), "mae": float(mae.mean()),
-                          "mae_per_angle": dict(zip(KINEMATIC_CHANNELS, map(float, mae))),
-                          "baseline_mae": float(base.mean())})
+        per_event.append(
+            {
+                "event": int(i),
+                "windows": int(len(times)),
+                "mae": float(mae.mean()),
+                "mae_per_angle": dict(zip(KINEMATIC_CHANNELS, map(float, mae))),
+                "baseline_mae": float(base.mean()),
+            }
+        )
         if rig is not None:
             trip = rt.event_round_trip(times, pred, true, ds.fs, ds.events[i].params or {}, rig)
             if trip is not None:
@@ -170,18 +197,24 @@ def evaluate_run(run: Path, ds: Dataset, split: str = "test", stride: int | None
     base = np.array([e["baseline_mae"] for e in per_event])
     per_angle = np.array([[e["mae_per_angle"][c] for c in KINEMATIC_CHANNELS] for e in per_event])
     res = {
-        "run_dir": str(run), "dataset": ds.name, "split": split, "stride": stride, "events": len(per_event),
-        "instants": {"past": instants.past, "future": instants.future,
-                     "common_with": [str(p) for p in common_with]},
-        "mae_mean": float(maes.mean()), "mae_median": float(np.median(maes)),
-        "mae_mean_deg": float(np.degrees(maes.mean())), "mae_median_deg": float(np.degrees(np.median(maes))),
+        "run_dir": str(run),
+        "dataset": ds.name,
+        "split": split,
+        "stride": stride,
+        "events": len(per_event),
+        "instants": {"past": instants.past, "future": instants.future, "common_with": [str(p) for p in common_with]},
+        "mae_mean": float(maes.mean()),
+        "mae_median": float(np.median(maes)),
+        "mae_mean_deg": float(np.degrees(maes.mean())),
+        "mae_median_deg": float(np.degrees(np.median(maes))),
         "mae_per_angle_mean": dict(zip(KINEMATIC_CHANNELS, map(float, per_angle.mean(axis=0)))),
         "mae_per_angle_median": dict(zip(KINEMATIC_CHANNELS, map(float, np.median(per_angle, axis=0)))),
         "baseline_train_mean": {"mae_mean": float(base.mean()), "mae_median": float(np.median(base))},
         "improvement_over_baseline": float(base.mean() / maes.mean()),
         "n_parameters": count_parameters(loaded.model),
-        "latency_batch1": measure_latency(loaded.model, ds.n_force_channels, loaded.cfg.feature_win,
-                                          repeats=latency_repeats),
+        "latency_batch1": measure_latency(
+            loaded.model, ds.n_force_channels, loaded.cfg.feature_win, repeats=latency_repeats
+        ),
         "per_event": per_event,
     }
     if rig is not None:
@@ -195,15 +228,18 @@ def markdown_report(res: dict[str, Any]) -> str:
     lines = [
         f"# Evaluation of `{res['run_dir']}` on {res['dataset']} ({res['split']}, {res['events']} events)",
         "",
-        "| model | mean MAE [rad] | median MAE [rad] | mean MAE [deg] | " + " | ".join(
-            f"{c} mean [rad]" for c in KINEMATIC_CHANNELS) + " |",
+        "| model | mean MAE [rad] | median MAE [rad] | mean MAE [deg] | "
+        + " | ".join(f"{c} mean [rad]" for c in KINEMATIC_CHANNELS)
+        + " |",
         "|---|---|---|---|" + "---|" * len(KINEMATIC_CHANNELS),
         f"| trained model | {res['mae_mean']:.4f} | {res['mae_median']:.4f} | {res['mae_mean_deg']:.2f} | "
-        + " | ".join(f"{res['mae_per_angle_mean'][c]:.4f}" for c in KINEMATIC_CHANNELS) + " |",
+        + " | ".join(f"{res['mae_per_angle_mean'][c]:.4f}" for c in KINEMATIC_CHANNELS)
+        + " |",
         f"| training-mean baseline | {res['baseline_train_mean']['mae_mean']:.4f} | "
         f"{res['baseline_train_mean']['mae_median']:.4f} | "
         f"{np.degrees(res['baseline_train_mean']['mae_mean']):.2f} | "
-        + " | ".join("–" for _ in KINEMATIC_CHANNELS) + " |",
+        + " | ".join("–" for _ in KINEMATIC_CHANNELS)
+        + " |",
         "",
         f"- baseline / model mean MAE: {res['improvement_over_baseline']:.2f}×",
         f"- parameters: {res['n_parameters']:,}",
@@ -212,14 +248,17 @@ def markdown_report(res: dict[str, Any]) -> str:
         *_round_trip_lines(res),
         f"- window stride {res['stride']}; target instants τ with {res['instants']['past']} samples before "
         f"and {res['instants']['future']} from τ on"
-        + (f" (common with {', '.join(res['instants']['common_with'])})" if res['instants']['common_with'] else ""),
+        + (f" (common with {', '.join(res['instants']['common_with'])})" if res["instants"]["common_with"] else ""),
         "",
         "| event | windows | MAE [rad] | " + " | ".join(KINEMATIC_CHANNELS) + " |",
         "|---|---|---|" + "---|" * len(KINEMATIC_CHANNELS),
     ]
     for e in res["per_event"]:
-        lines.append(f"| {e['event']} | {e['windows']} | {e['mae']:.4f} | "
-                     + " | ".join(f"{e['mae_per_angle'][c]:.4f}" for c in KINEMATIC_CHANNELS) + " |")
+        lines.append(
+            f"| {e['event']} | {e['windows']} | {e['mae']:.4f} | "
+            + " | ".join(f"{e['mae_per_angle'][c]:.4f}" for c in KINEMATIC_CHANNELS)
+            + " |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -227,10 +266,12 @@ def _round_trip_lines(res: dict[str, Any]) -> list[str]:
     trip = res.get("round_trip")
     if not trip:
         return []
-    return [f"- round trip (predicted kinematics through the physics, {trip['wingbeats']} wingbeats of "
-            f"{trip['events']} events): wingbeat-mean lift error {trip['lift_error_mN']['mean']:.3f} mN mean / "
-            f"{trip['lift_error_mN']['median']:.3f} median, force error {100 * trip['force_error_rel']['mean']:.1f} %, "
-            f"moment error {100 * trip['moment_error_rel']['mean']:.1f} % (mean over events)"]
+    return [
+        f"- round trip (predicted kinematics through the physics, {trip['wingbeats']} wingbeats of "
+        f"{trip['events']} events): wingbeat-mean lift error {trip['lift_error_mN']['mean']:.3f} mN mean / "
+        f"{trip['lift_error_mN']['median']:.3f} median, force error {100 * trip['force_error_rel']['mean']:.1f} %, "
+        f"moment error {100 * trip['moment_error_rel']['mean']:.1f} % (mean over events)"
+    ]
 
 
 def prediction_figure(run: Path, ds: Dataset, res: dict[str, Any], out: Path) -> Path:
@@ -239,6 +280,8 @@ def prediction_figure(run: Path, ds: Dataset, res: dict[str, Any], out: Path) ->
     ordered = sorted(res["per_event"], key=lambda e: e["mae"])
     event = ordered[len(ordered) // 2]["event"]
     times, pred, _ = predict_event(loaded, ds, event, stride=1)
-    title = (f"{ds.name} event {event}: true (solid) vs predicted (dashed); "
-             f"MAE {np.degrees(ordered[len(ordered) // 2]['mae']):.2f}°")
+    title = (
+        f"{ds.name} event {event}: true (solid) vs predicted (dashed); "
+        f"MAE {np.degrees(ordered[len(ordered) // 2]['mae']):.2f}°"
+    )
     return plot_event(ds, event, out, predicted=(times, pred[:, 0, :]), title=title)

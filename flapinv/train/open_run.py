@@ -47,8 +47,14 @@ def open_run(run_dir: Path) -> LoadedRun:
     norms = rd.read_json(run / rd.NORMALIZERS, "normalizers")
     fnorm = Normalizer.from_json(norms["features"], source=f"{run / rd.NORMALIZERS} features")
     tnorm = Normalizer.from_json(norms["targets"], source=f"{run / rd.NORMALIZERS} targets")
-    model = build_model(cfg.model_name, cfg.model_args, n_features=len(data["force_channels"]),
-                        feature_win=cfg.feature_win, target_win=cfg.target_win, fs=float(data["fs"]))
+    model = build_model(
+        cfg.model_name,
+        cfg.model_args,
+        n_features=len(data["force_channels"]),
+        feature_win=cfg.feature_win,
+        target_win=cfg.target_win,
+        fs=float(data["fs"]),
+    )
     rd.load_weights_into(model, run / rd.WEIGHTS)
     model.eval()
     return LoadedRun(run, cfg, model, fnorm, tnorm, data)

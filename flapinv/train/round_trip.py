@@ -31,13 +31,15 @@ def _dense(times: Array, values: Array) -> Array:
     return CubicSpline(times, values, axis=0)(grid)
 
 
-def event_round_trip(times: Array, predicted: Array, true: Array, fs: float, params: dict[str, Any],
-                     cfg: Any) -> dict[str, float] | None:
+def event_round_trip(
+    times: Array, predicted: Array, true: Array, fs: float, params: dict[str, Any], cfg: Any
+) -> dict[str, float] | None:
     """Round-trip errors of one event (``predicted``/``true`` [N, target_win, 3] at target starts
     ``times``), or None if the evaluated span holds no whole wingbeat."""
     if "freq_hz" not in params:
-        raise FlapinvError("round trip: event parameters lack freq_hz; the force replay needs a simulated "
-                           "bench-air dataset")
+        raise FlapinvError(
+            "round trip: event parameters lack freq_hz; the force replay needs a simulated bench-air dataset"
+        )
     flap_hz = float(params["freq_hz"])
     if len(times) < 4 or (times[-1] - times[0] + 1) < fs / flap_hz:
         return None

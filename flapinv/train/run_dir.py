@@ -52,16 +52,26 @@ _SPLIT = {"train": [int], "val?": [int], "test": [int]}
 # The fields every reader of a run directory relies on, by file name (flapinv.schema spec language).
 SPECS: dict[str, Any] = {
     CONFIG: dict,
-    DATA: {"name": str, "fs": float, "force_channels": [str], "force_units": [str], "split": _SPLIT,
-           "fingerprint": str, "kinematic_channels?": [str]},
+    DATA: {
+        "name": str,
+        "fs": float,
+        "force_channels": [str],
+        "force_units": [str],
+        "split": _SPLIT,
+        "fingerprint": str,
+        "kinematic_channels?": [str],
+    },
     NORMALIZERS: {"features": dict, "targets": dict},
     "trainer.json": dict,
 }
 _RETRAIN = "re-run training to rewrite the run directory (flapinv train ... --out)"
-FIXES = {CONFIG: _RETRAIN, DATA: _RETRAIN, NORMALIZERS: _RETRAIN,
-         "trainer.json": "delete the run's state/ folder to restart it from epoch 1, or train into a new --out"}
-METRICS_ROW = {"epoch": int, "train_loss?": (float, type(None)), "val_loss?": (float, type(None)),
-               "seconds?": float}
+FIXES = {
+    CONFIG: _RETRAIN,
+    DATA: _RETRAIN,
+    NORMALIZERS: _RETRAIN,
+    "trainer.json": "delete the run's state/ folder to restart it from epoch 1, or train into a new --out",
+}
+METRICS_ROW = {"epoch": int, "train_loss?": (float, type(None)), "val_loss?": (float, type(None)), "seconds?": float}
 
 
 def read_json(path: Path, what: str) -> Any:
@@ -166,8 +176,7 @@ def read_metrics(run_dir: Path) -> list[dict[str, Any]]:
     path = run_dir / METRICS
     if not path.exists():
         return []
-    return schema.read_json_lines(path, "epoch metrics", "re-run training (or delete the run directory)",
-                                  METRICS_ROW)
+    return schema.read_json_lines(path, "epoch metrics", "re-run training (or delete the run directory)", METRICS_ROW)
 
 
 def write_metrics(run_dir: Path, rows: list[dict[str, Any]]) -> None:

@@ -121,13 +121,18 @@ def regularization(cfg: TrainConfig, model: torch.nn.Module) -> torch.Tensor:
 def build_for_config(cfg: TrainConfig, ds: Dataset) -> torch.nn.Module:
     """The configured model for this dataset's channel count and sampling rate."""
     return build_model(
-        cfg.model_name, cfg.model_args, n_features=ds.n_force_channels,
-        feature_win=cfg.feature_win, target_win=cfg.target_win, fs=ds.fs,
+        cfg.model_name,
+        cfg.model_args,
+        n_features=ds.n_force_channels,
+        feature_win=cfg.feature_win,
+        target_win=cfg.target_win,
+        fs=ds.fs,
     )
 
 
-def evaluate_loss(model: torch.nn.Module, windows: WindowedEvents, criterion: torch.nn.Module,
-                  batch_size: int, world: World = SINGLE) -> float:
+def evaluate_loss(
+    model: torch.nn.Module, windows: WindowedEvents, criterion: torch.nn.Module, batch_size: int, world: World = SINGLE
+) -> float:
     """Mean criterion over all windows (weighted by batch size); each rank scores its share."""
     model.eval()
     total, count = 0.0, 0
@@ -147,8 +152,13 @@ def _epoch_generator(seed: int, epoch: int) -> torch.Generator:
     return torch.Generator().manual_seed(seed * 100_003 + epoch)
 
 
-def _save_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, meta: dict[str, Any],
-                average: torch.nn.Module | None = None) -> None:
+def _save_state(
+    run: Path,
+    model: torch.nn.Module,
+    opt: torch.optim.Optimizer,
+    meta: dict[str, Any],
+    average: torch.nn.Module | None = None,
+) -> None:
     """Resume state after a finished epoch: weights, optimizer tensors, RNG, counters.
 
     The tensors go to a new file named by their sha256; then ``trainer.json`` (written
@@ -169,13 +179,15 @@ def _save_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, m
     meta = dict(meta, param_groups=opt_state["param_groups"], tensors=name, tensors_sha256=digest)
     rd.write_json(state_dir / STATE_META, meta)
     for path in state_dir.iterdir():
-        if path.name != name and (_STATE_TENSORS.fullmatch(path.name) or _STATE_TEMP.fullmatch(path.name)
-                                  or path.name == LEGACY_STATE):
+        if path.name != name and (
+            _STATE_TENSORS.fullmatch(path.name) or _STATE_TEMP.fullmatch(path.name) or path.name == LEGACY_STATE
+        ):
             path.unlink(missing_ok=True)
 
 
-def _load_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer,
-                average: torch.nn.Module | None = None) -> dict[str, Any]:
+def _load_state(
+    run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, average: torch.nn.Module | None = None
+) -> dict[str, Any]:
     """Restore what :func:`_save_state` wrote; a damaged or mismatched pair is a one-line error."""
     state_dir = run / rd.STATE
     meta_path = state_dir / STATE_META
@@ -188,33 +200,41 @@ def _load_state(run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer,
             raise FlapinvError(f"{meta_path}: resume state field '{key}' is missing or invalid; {fix}")
     if "tensors" in meta:
         name, digest = meta.pop("tensors"), meta.pop("tensors_sha256", None)
-        if not (isinstance(name, str) and _STATE_TENSORS.fullmatch(name)
-                and isinstance(digest, str) and re.fullmatch(r"[0-9a-f]{64}", digest)):
+        if not (
+            isinstance(name, str)
+            and _STATE_TENSORS.fullmatch(name)
+            and isinstance(digest, str)
+            and re.fullmatch(r"[0-9a-f]{64}", digest)
+        ):
             raise FlapinvError(f"{meta_path}: resume state names no valid tensors file; {fix}")
         tensors = rd.load_tensors_checked(state_dir / name, digest, "resume state", fix)
     else:
         tensors = rd.load_tensors(state_dir / LEGACY_STATE, "resume state")
     opt_state: dict[str, Any] = {"state": {}, "param_groups": meta["param_groups"]}
     try:
-        model.load_state_dict({k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")})
+        model.load_state_dict({k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")})
         for key, value in tensors.items():
             if key.startswith("optim."):
                 _, pid, pname = key.split(".", 2)
                 opt_state["state"].setdefault(int(pid), {})[pname] = value
         opt.load_state_dict(opt_state)
         if average is not None:
-            average.load_state_dict({k[len("average."):]: v for k, v in tensors.items() if k.startswith("average.")})
+            average.load_state_dict({k[len("average.") :]: v for k, v in tensors.items() if k.startswith("average.")})
         torch.set_rng_state(tensors["rng.torch"])
     except (KeyError, ValueError, RuntimeError, TypeError) as exc:
-        raise FlapinvError(f"{state_dir}: resume state does not fit the configured model "
-                           f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); {fix}") from None
+        raise FlapinvError(
+            f"{state_dir}: resume state does not fit the configured model "
+            f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); {fix}"
+        ) from None
     return meta
 
 
 def _diverged(run: Path, epoch: int, where: str, value: float, cfg: TrainConfig, meta: dict[str, Any]) -> str:
     kept = f"{run / rd.STATE} keeps epoch {meta['epoch']}" if meta["epoch"] else "no epoch finished"
-    return (f"{run}: training diverged in epoch {epoch}: {where} loss is {value}; lower learning_rate "
-            f"(now {cfg.learning_rate:g}) or regularization_factor and train into a new --out ({kept})")
+    return (
+        f"{run}: training diverged in epoch {epoch}: {where} loss is {value}; lower learning_rate "
+        f"(now {cfg.learning_rate:g}) or regularization_factor and train into a new --out ({kept})"
+    )
 
 
 def same_config(saved: Any, cfg: TrainConfig) -> bool:
@@ -231,8 +251,15 @@ def _rank_seed(seed: int, rank: int, epoch: int) -> int:
     return (seed * 1_000_003 + rank * 10_007 + epoch) % 2**63
 
 
-def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progress: bool = True,
-          on_batch: BatchHook | None = None, world: World = SINGLE) -> TrainResult:
+def train(
+    cfg: TrainConfig,
+    ds: Dataset,
+    run: Path,
+    resume: bool = False,
+    progress: bool = True,
+    on_batch: BatchHook | None = None,
+    world: World = SINGLE,
+) -> TrainResult:
     """Train ``cfg`` on ``ds`` into run directory ``run``; ``resume`` continues a killed run.
 
     ``on_batch(epoch, batch)`` is called before every optimizer step (tests use it to
@@ -251,8 +278,16 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
             f"config: no {'training' if len(train_w) == 0 else 'validation'} windows with feature_win="
             f"{cfg.feature_win}, target_win={cfg.target_win}; lower the windows or raise val_percent"
         )
-    augment = SensorAugment(cfg.augment_offset, cfg.augment_ramp, prep.features_normalizer, cfg.feature_win,
-                            cfg.reverse_input, cfg.seed, noise=cfg.augment_noise, gain=cfg.augment_gain)
+    augment = SensorAugment(
+        cfg.augment_offset,
+        cfg.augment_ramp,
+        prep.features_normalizer,
+        cfg.feature_win,
+        cfg.reverse_input,
+        cfg.seed,
+        noise=cfg.augment_noise,
+        gain=cfg.augment_gain,
+    )
     model = build_for_config(cfg, ds)
     opt = make_optimizer(cfg, model)
     average = make_average(cfg, model)
@@ -264,26 +299,38 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
 
     fingerprint = rd.dataset_fingerprint(ds)
     data_info = {
-        "name": ds.name, "fingerprint": fingerprint, "fs": ds.fs,
-        "force_channels": ds.force_channels, "force_units": ds.force_units,
-        "kinematic_channels": ds.kinematic_channels, "provenance": ds.provenance,
+        "name": ds.name,
+        "fingerprint": fingerprint,
+        "fs": ds.fs,
+        "force_channels": ds.force_channels,
+        "force_units": ds.force_units,
+        "kinematic_channels": ds.kinematic_channels,
+        "provenance": ds.provenance,
         "split": {"train": prep.split.train, "val": prep.split.val, "test": prep.split.test},
         "n_windows": {"train": len(train_w), "train_per_epoch": per_epoch, "val": len(val_w)},
     }
-    meta: dict[str, Any] = {"epoch": 0, "best_val": math.inf, "best_epoch": 0, "ref_val": math.inf,
-                            "counter": 0, "finished": False}
+    meta: dict[str, Any] = {
+        "epoch": 0,
+        "best_val": math.inf,
+        "best_epoch": 0,
+        "ref_val": math.inf,
+        "counter": 0,
+        "finished": False,
+    }
     history: list[dict[str, Any]] = []
     if world.leader:
         for folder in (run, run / rd.STATE, run / "eval"):  # what writes killed mid-way left behind
             remove_stale_temp_files(folder)
     if resume and (run / rd.STATE / STATE_META).exists():
         if not same_config(rd.read_json(run / rd.CONFIG, "config"), cfg):
-            raise FlapinvError(f"{run / rd.CONFIG}: --resume with a different config; "
-                               "use the same config or a new --out")
+            raise FlapinvError(
+                f"{run / rd.CONFIG}: --resume with a different config; use the same config or a new --out"
+            )
         saved_data = rd.read_json(run / rd.DATA, "data record")
         if saved_data["fingerprint"] != fingerprint:
-            raise FlapinvError(f"{run / rd.DATA}: --resume on different data (fingerprint mismatch); "
-                               "use the original dataset")
+            raise FlapinvError(
+                f"{run / rd.DATA}: --resume on different data (fingerprint mismatch); use the original dataset"
+            )
         meta = _load_state(run, model, opt, average)
         history = rd.read_metrics(run)[: meta["epoch"]]
     else:
@@ -293,9 +340,13 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
         if world.leader:
             rd.write_json(run / rd.CONFIG, cfg.to_dict())
             rd.write_json(run / rd.DATA, data_info)
-            rd.write_json(run / rd.NORMALIZERS, {
-                "features": prep.features_normalizer.to_json(), "targets": prep.targets_normalizer.to_json(),
-            })
+            rd.write_json(
+                run / rd.NORMALIZERS,
+                {
+                    "features": prep.features_normalizer.to_json(),
+                    "targets": prep.targets_normalizer.to_json(),
+                },
+            )
 
     from torch.utils.tensorboard import SummaryWriter
 
@@ -315,8 +366,9 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
             order = torch.randperm(len(train_w), generator=_epoch_generator(cfg.seed, epoch)).numpy()[:per_epoch]
             t0 = time.perf_counter()
             running = 0.0
-            bar = tqdm(range(n_batches), desc=f"epoch {epoch}/{cfg.n_epochs}", disable=not show,
-                       leave=False, unit="batch")
+            bar = tqdm(
+                range(n_batches), desc=f"epoch {epoch}/{cfg.n_epochs}", disable=not show, leave=False, unit="batch"
+            )
             for b in bar:
                 idx = np.sort(order[batches[b]])
                 rows = world.rows(len(idx))
@@ -333,8 +385,9 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
                 batch_loss = world.sum([float(fit.detach()) * share])[0] + float(penalty.detach())
                 if not math.isfinite(batch_loss):
                     bar.close()
-                    raise TrainingDiverged(_diverged(run, epoch, f"batch {b + 1}/{n_batches} training",
-                                                     batch_loss, cfg, meta))
+                    raise TrainingDiverged(
+                        _diverged(run, epoch, f"batch {b + 1}/{n_batches} training", batch_loss, cfg, meta)
+                    )
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 if on_batch is not None:
@@ -365,10 +418,17 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
             meta["epoch"] = epoch
             if meta["counter"] >= cfg.patience:
                 meta["finished"] = stopped_early = True
-            history.append({"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss,
-                            "best": improved, "seconds": seconds,
-                            "windows_per_s": per_epoch / seconds,
-                            "train_windows_per_s": per_epoch / train_seconds})
+            history.append(
+                {
+                    "epoch": epoch,
+                    "train_loss": train_loss,
+                    "val_loss": val_loss,
+                    "best": improved,
+                    "seconds": seconds,
+                    "windows_per_s": per_epoch / seconds,
+                    "train_windows_per_s": per_epoch / train_seconds,
+                }
+            )
             if writer is not None:
                 rd.write_metrics(run, history)
                 writer.add_scalar("Loss/Train", train_loss, epoch)
@@ -376,14 +436,17 @@ def train(cfg: TrainConfig, ds: Dataset, run: Path, resume: bool = False, progre
                 _save_state(run, model, opt, meta, average)
             world.barrier()
             if show:
-                tqdm.write(f"epoch {epoch:3d}  train {train_loss:.5f}  val {val_loss:.5f}"
-                           f"{'  *best*' if improved else ''}  ({seconds:.1f} s)")
+                tqdm.write(
+                    f"epoch {epoch:3d}  train {train_loss:.5f}  val {val_loss:.5f}"
+                    f"{'  *best*' if improved else ''}  ({seconds:.1f} s)"
+                )
         meta["finished"] = True
         if writer is not None:
             _save_state(run, model, opt, meta, average)
             hparams = {k: v for k, v in cfg.to_dict().items() if isinstance(v, (int, float, str, bool))}
-            hparams.update({f"model.{k}": v for k, v in cfg.model_args.items()
-                            if isinstance(v, (int, float, str, bool))})
+            hparams.update(
+                {f"model.{k}": v for k, v in cfg.model_args.items() if isinstance(v, (int, float, str, bool))}
+            )
             hparams["params"] = n_params
             writer.add_hparams(hparams, {"hparam/best_val_loss": meta["best_val"]}, run_name="hparams")
         world.barrier()

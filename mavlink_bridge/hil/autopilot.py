@@ -103,8 +103,10 @@ class AutopilotSim:
         f = self.vehicle.flap_hz
         steps = cfg.steps_per_beat * f / cfg.setpoint_hz
         if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
-            raise FlapinvError(f"autopilot: --rate {cfg.setpoint_hz:g} Hz is not a whole number of plant steps "
-                               f"({cfg.steps_per_beat} per {f:g} Hz wingbeat); try 50, 60 or 100 Hz")
+            raise FlapinvError(
+                f"autopilot: --rate {cfg.setpoint_hz:g} Hz is not a whole number of plant steps "
+                f"({cfg.steps_per_beat} per {f:g} Hz wingbeat); try 50, 60 or 100 Hz"
+            )
         self.steps_per_tick = int(round(steps))
         self.tick_us = 1e6 / cfg.setpoint_hz
         self.period = 1.0 / f
@@ -147,8 +149,14 @@ class AutopilotSim:
             held = k < self.config.spinup_beats
             t_mid = (self.step_i + 0.5 * chunk) * self.plant.dt - self.spin_s
             force, torque = (None, None) if held else self.scenario.disturbance(t_mid, self.vehicle.weight)
-            ctx = make_context(k * self.period, clamp=held, ramp_start=self.period, ramp_duration=self.period,
-                               disturbance_force=force, disturbance_torque=torque)
+            ctx = make_context(
+                k * self.period,
+                clamp=held,
+                ramp_start=self.period,
+                ramp_duration=self.period,
+                disturbance_force=force,
+                disturbance_torque=torque,
+            )
             roll = self.plant.rollout(self.x, self.inputs, ctx, chunk / spb)
             if not np.isfinite(roll.states).all():
                 raise FlapinvError(f"autopilot: plant diverged at t={self.step_i * self.plant.dt:.3f} s")
@@ -177,7 +185,7 @@ class AutopilotSim:
             del self.pending[old]
 
     def _estimate(self) -> tuple[Array, Array, Array, Array]:
-        states = np.concatenate(list(self.recent))[-self.config.steps_per_beat:]
+        states = np.concatenate(list(self.recent))[-self.config.steps_per_beat :]
         return wingbeat_mean_state(states, self.b0)
 
     # --- ticks ------------------------------------------------------------------------------
@@ -190,9 +198,15 @@ class AutopilotSim:
         if now_us >= self.next_1hz_us:
             self.next_1hz_us += 1_000_000
             held = now_us * 1e-6 < self.spin_s
-            self._send(self.mav.heartbeat_encode(
-                MAV.MAV_TYPE_FLAPPING_WING, MAV.MAV_AUTOPILOT_GENERIC, HIL_MODE,
-                0, MAV.MAV_STATE_STANDBY if held else MAV.MAV_STATE_ACTIVE))
+            self._send(
+                self.mav.heartbeat_encode(
+                    MAV.MAV_TYPE_FLAPPING_WING,
+                    MAV.MAV_AUTOPILOT_GENERIC,
+                    HIL_MODE,
+                    0,
+                    MAV.MAV_STATE_STANDBY if held else MAV.MAV_STATE_ACTIVE,
+                )
+            )
             self._send(self.mav.system_time_encode(0, ms))
             self._send(self.mav.timesync_encode(0, now_us * 1000))
         if not self.recent:
@@ -215,15 +229,26 @@ class AutopilotSim:
                 self._wrench(ms, cmd, 0)
             else:
                 thrust = float(np.clip(cmd[0] / (2.0 * self.nominal.weight), 0.0, 1.0))
-                self._send(self.mav.set_attitude_target_encode(
-                    ms, cfg.bridge_system, cfg.bridge_component, 0, flip_quaternion(q_ref).tolist(),
-                    *map(float, flip_vector(sp.rates)), thrust))
+                self._send(
+                    self.mav.set_attitude_target_encode(
+                        ms,
+                        cfg.bridge_system,
+                        cfg.bridge_component,
+                        0,
+                        flip_quaternion(q_ref).tolist(),
+                        *map(float, flip_vector(sp.rates)),
+                        thrust,
+                    )
+                )
         self.sent_setpoints[ms] = now_us
         self.counts["setpoints_sent"] += 1
 
     def _wrench(self, ms: int, cmd: Array, flags: int) -> None:
-        self._send(self.mod.MAVLink_flapinv_wrench_setpoint_message(
-            ms, self.config.bridge_system, self.config.bridge_component, flags, *map(float, cmd)))
+        self._send(
+            self.mod.MAVLink_flapinv_wrench_setpoint_message(
+                ms, self.config.bridge_system, self.config.bridge_component, flags, *map(float, cmd)
+            )
+        )
 
     def _send(self, msg: Any) -> None:
         self.outbox.append(msg.pack(self.mav))
@@ -240,8 +265,10 @@ class AutopilotSim:
             if kind == "BAD_DATA":
                 self.counts["bad_frames"] += 1
                 continue
-            if (msg.get_srcSystem(), msg.get_srcComponent()) != (self.config.bridge_system,
-                                                                  self.config.bridge_component):
+            if (msg.get_srcSystem(), msg.get_srcComponent()) != (
+                self.config.bridge_system,
+                self.config.bridge_component,
+            ):
                 self.counts["ignored"] += 1
                 continue
             self.counts["rx_" + kind] += 1
@@ -255,9 +282,14 @@ class AutopilotSim:
         n = self.vehicle.n_wings
         k = int(round(msg.beat_start_usec / (self.period * 1e6)))
         values = [msg.stroke_amplitude, msg.stroke_shape, msg.stroke_offset, msg.frequency]
-        ok = (msg.wing_id < n and all(math.isfinite(v) for v in values) and 0.0 <= msg.stroke_amplitude <= math.pi
-              and 0.0 <= msg.stroke_shape <= 1.0 and abs(msg.stroke_offset) <= math.pi / 4
-              and abs(msg.frequency - self.vehicle.flap_hz) < 1e-3)
+        ok = (
+            msg.wing_id < n
+            and all(math.isfinite(v) for v in values)
+            and 0.0 <= msg.stroke_amplitude <= math.pi
+            and 0.0 <= msg.stroke_shape <= 1.0
+            and abs(msg.stroke_offset) <= math.pi / 4
+            and abs(msg.frequency - self.vehicle.flap_hz) < 1e-3
+        )
         if not ok:
             self.counts["rejected_commands"] += 1
             return
@@ -267,8 +299,9 @@ class AutopilotSim:
         if msg.flags & F_FAILSAFE:
             self.counts["failsafe_commands"] += 1
         self.counts["commands_accepted"] += 1
-        self.pending.setdefault(k, {})[msg.wing_id] = np.array([msg.stroke_amplitude, msg.stroke_shape,
-                                                                msg.stroke_offset])
+        self.pending.setdefault(k, {})[msg.wing_id] = np.array(
+            [msg.stroke_amplitude, msg.stroke_shape, msg.stroke_offset]
+        )
         sent = self.sent_setpoints.get(msg.setpoint_time_ms)
         if sent is not None and msg.wing_id == n - 1 and not msg.flags & F_FAILSAFE:
             self.latencies_us.append(now_us - sent)
@@ -277,12 +310,16 @@ class AutopilotSim:
         """Counters, latency percentiles (µs) and the attitude tracking after the release."""
         lat = np.asarray(self.latencies_us, dtype=np.float64)
         out: dict[str, Any] = {"config": asdict(self.config), "counts": dict(sorted(self.counts.items()))}
-        out["latency_us"] = {"n": int(lat.size), "p50": float(np.percentile(lat, 50)) if lat.size else None,
-                             "p99": float(np.percentile(lat, 99)) if lat.size else None}
+        out["latency_us"] = {
+            "n": int(lat.size),
+            "p50": float(np.percentile(lat, 50)) if lat.size else None,
+            "p99": float(np.percentile(lat, 99)) if lat.size else None,
+        }
         if self.track:
             err = np.array([e - r for _, e, r in self.track])
             err[:, 2] = np.angle(np.exp(1j * err[:, 2]))
-            out["attitude_rms_deg"] = dict(zip(("roll", "pitch", "yaw"),
-                                               map(float, np.degrees(np.sqrt(np.mean(err ** 2, axis=0))))))
+            out["attitude_rms_deg"] = dict(
+                zip(("roll", "pitch", "yaw"), map(float, np.degrees(np.sqrt(np.mean(err**2, axis=0)))))
+            )
             out["altitude_m_final"] = float(self._estimate()[3][2])
         return out

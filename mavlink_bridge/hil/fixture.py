@@ -111,9 +111,17 @@ class Fixture:
 
 FIX = "regenerate the fixture (hil_fixtures/regenerate.sh)"
 # The fields of fixture.json that replays read (flapinv.schema spec language).
-META_SPEC = {"format": str, "model?": str, "model_sha256": str, "end_us": int, "mode?": str,
-             "autopilot": {"system": int, "component": int, "vehicle": str}, "bridge": dict,
-             "tolerance": {"abs": float, "rel": float}, "ignore_fields?": [str]}
+META_SPEC = {
+    "format": str,
+    "model?": str,
+    "model_sha256": str,
+    "end_us": int,
+    "mode?": str,
+    "autopilot": {"system": int, "component": int, "vehicle": str},
+    "bridge": dict,
+    "tolerance": {"abs": float, "rel": float},
+    "ignore_fields?": [str],
+}
 
 
 def open_fixture(path: Path) -> Fixture:
@@ -145,9 +153,15 @@ def _close(a: Any, b: Any, abs_tol: float, rel_tol: float) -> bool:
     return a == b
 
 
-def compare_outputs(golden: list[dict[str, Any]], got: list[dict[str, Any]], ignore: Sequence[str] = (),
-                    abs_tol: float = FLOAT_ABS_TOL, rel_tol: float = FLOAT_REL_TOL,
-                    compare_time: bool = True, limit: int = 10) -> list[str]:
+def compare_outputs(
+    golden: list[dict[str, Any]],
+    got: list[dict[str, Any]],
+    ignore: Sequence[str] = (),
+    abs_tol: float = FLOAT_ABS_TOL,
+    rel_tol: float = FLOAT_REL_TOL,
+    compare_time: bool = True,
+    limit: int = 10,
+) -> list[str]:
     """Differences of two decoded output lists (empty = match): count, order, type, fields
     (floats within ``abs_tol`` + ``rel_tol``, the rest exact; fields in ``ignore`` skipped)."""
     diffs: list[str] = []
@@ -167,8 +181,11 @@ def compare_outputs(golden: list[dict[str, Any]], got: list[dict[str, Any]], ign
             if name in ignore:
                 continue
             rv = r["fields"].get(name)
-            pairs = list(zip(gv, rv)) if isinstance(gv, list) and isinstance(rv, list) and len(gv) == len(rv) \
+            pairs = (
+                list(zip(gv, rv))
+                if isinstance(gv, list) and isinstance(rv, list) and len(gv) == len(rv)
                 else [(gv, rv)]
+            )
             if not all(_close(a, b, abs_tol, rel_tol) for a, b in pairs):
                 diffs.append(f"{where}: {name} golden {gv!r}, replay {rv!r}")
                 if len(diffs) >= limit:

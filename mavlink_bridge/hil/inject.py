@@ -85,8 +85,9 @@ def _parse_item(inj: Injection, item: str) -> None:
         except ValueError:
             a = b = math.nan
         if not (a >= 0 and b > 0):
-            raise ValueError("START:DURATION need finite numbers of seconds, START >= 0 and DURATION > 0 "
-                             f"(e.g. {name}=5:1)")
+            raise ValueError(
+                f"START:DURATION need finite numbers of seconds, START >= 0 and DURATION > 0 (e.g. {name}=5:1)"
+            )
         inj.intervals[name] = (a, b)
     else:
         raise ValueError(f"unknown fault; choose from {', '.join(PROBABILITIES + ('jitter',) + INTERVALS)}")

@@ -55,16 +55,23 @@ def check_out(out: Path) -> None:
     if out.is_symlink():
         raise FlapinvError(f"--out {out}: is a symbolic link; give the fixture folder itself")
     if out.exists() and not out.is_dir():
-        raise FlapinvError(f"--out {out}: is a file, not a fixture folder; choose a new folder "
-                           "(it is left as it is)")
+        raise FlapinvError(f"--out {out}: is a file, not a fixture folder; choose a new folder (it is left as it is)")
     if out.is_dir() and any(out.iterdir()) and not (out / META).is_file():
-        raise FlapinvError(f"--out {out}: folder exists and is not a HIL fixture (no {META}); choose a new "
-                           "folder or an existing fixture to replace")
+        raise FlapinvError(
+            f"--out {out}: folder exists and is not a HIL fixture (no {META}); choose a new "
+            "folder or an existing fixture to replace"
+        )
     check_output_path(out, "dir", "--out")
 
 
-def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: BridgeConfig | None = None,
-                   command: str = "", progress: bool = True) -> dict[str, Any]:
+def record_fixture(
+    out: Path,
+    model: Path,
+    autopilot: AutopilotConfig,
+    bridge: BridgeConfig | None = None,
+    command: str = "",
+    progress: bool = True,
+) -> dict[str, Any]:
     """Record one fixture into ``out`` (checked by :func:`check_out`, replaced atomically); returns
     its ``fixture.json`` content."""
     out = Path(out)
@@ -77,17 +84,23 @@ def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: B
     loaded = open_model(model)
     loaded.load()  # a corrupt or foreign model: refused naming the user's file, nothing made yet
     wing = vehicle_characterization(vehicle_by_name(autopilot.vehicle), training_ranges(loaded))
-    bridge_cfg = dataclasses.replace(bridge or BridgeConfig(), lockstep=True,
-                                     autopilot_system=autopilot.system, autopilot_component=autopilot.component,
-                                     system=autopilot.bridge_system, component=autopilot.bridge_component,
-                                     setpoint_hz=autopilot.setpoint_hz)
+    bridge_cfg = dataclasses.replace(
+        bridge or BridgeConfig(),
+        lockstep=True,
+        autopilot_system=autopilot.system,
+        autopilot_component=autopilot.component,
+        system=autopilot.bridge_system,
+        component=autopilot.bridge_component,
+        setpoint_hz=autopilot.setpoint_hz,
+    )
     sim = AutopilotSim(autopilot)
     with contextlib.ExitStack() as stack:
         try:
             tmp = stack.enter_context(atomic_dir(out))  # built aside, swapped onto ``out`` when complete
         except OSError as exc:
-            raise FlapinvError(f"--out {out}: cannot create the fixture folder ({exc.strerror}); "
-                               "choose a writable folder") from None
+            raise FlapinvError(
+                f"--out {out}: cannot create the fixture folder ({exc.strerror}); choose a writable folder"
+            ) from None
         shutil.copy(model, tmp / MODEL_FILE)
         write_characterization(tmp / CHARACTERIZATION, wing)
         core = build_bridge(tmp / MODEL_FILE, autopilot.vehicle, bridge_cfg, tmp / CHARACTERIZATION)
@@ -128,10 +141,12 @@ def record_fixture(out: Path, model: Path, autopilot: AutopilotConfig, bridge: B
 
 def _stable(summary: dict[str, Any]) -> dict[str, Any]:
     """The autopilot summary rounded (so fixture.json does not depend on the last float bit)."""
+
     def r(v: Any) -> Any:
         if isinstance(v, float):
             return float(f"{v:.6g}")
         if isinstance(v, dict):
             return {k: r(x) for k, x in v.items()}
         return v
+
     return r(summary)

@@ -99,8 +99,10 @@ def _type_ids(types: tuple[str, ...]) -> set[int]:
     for name in types:
         mid = getattr(mod, f"MAVLINK_MSG_ID_{name.upper()}", None)
         if mid is None:
-            raise FlapinvError(f"--types {name!r}: not a message of the flapinv dialect; give message names such "
-                               "as HEARTBEAT, SET_ATTITUDE_TARGET, FLAPINV_WRENCH_SETPOINT")
+            raise FlapinvError(
+                f"--types {name!r}: not a message of the flapinv dialect; give message names such "
+                "as HEARTBEAT, SET_ATTITUDE_TARGET, FLAPINV_WRENCH_SETPOINT"
+            )
         ids.add(mid)
     return ids
 
@@ -144,21 +146,50 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
         outputs = replay_lockstep(fed, bridge, end_us, opts.rate, start_us)
         wall = time.perf_counter() - t0
         decoded = decode_packets(outputs)
-        summary = _summary(fixture, bridge.stats.as_dict(), _state(bridge.state), decoded, packets, wall,
-                           (end_us - start_us) / 1e6, opts, injection)
+        summary = _summary(
+            fixture,
+            bridge.stats.as_dict(),
+            _state(bridge.state),
+            decoded,
+            packets,
+            wall,
+            (end_us - start_us) / 1e6,
+            opts,
+            injection,
+        )
         summary["latency_ms"] = {"p50": 0.0, "p99": 0.0, "note": "lockstep: simulated time, zero by construction"}
         if exact:
             ignore = fixture.meta.get("ignore_fields", [])
-            diffs = compare_outputs(golden, decoded, ignore=ignore, abs_tol=fixture.meta["tolerance"]["abs"],
-                                    rel_tol=fixture.meta["tolerance"]["rel"])
+            diffs = compare_outputs(
+                golden,
+                decoded,
+                ignore=ignore,
+                abs_tol=fixture.meta["tolerance"]["abs"],
+                rel_tol=fixture.meta["tolerance"]["rel"],
+            )
             summary["golden"] = {"compared": len(golden), "differences": diffs}
     else:
-        decoded, latency, missing, late, child, wall = _realtime(model, vehicle, config, fed, start_us, opts,
-                                                                       fixture.characterization)
-        summary = _summary(fixture, child.pop("bridge"), child.pop("state"), [d for _, d in decoded], packets,
-                           wall, (end_us - start_us) / 1e6, opts, injection)
-        summary["latency_ms"] = {"n": len(latency), "p50": _pct(latency, 50), "p99": _pct(latency, 99),
-                                 "p99.9": _pct(latency, 99.9), "max": float(np.max(latency)) if latency else None}
+        decoded, latency, missing, late, child, wall = _realtime(
+            model, vehicle, config, fed, start_us, opts, fixture.characterization
+        )
+        summary = _summary(
+            fixture,
+            child.pop("bridge"),
+            child.pop("state"),
+            [d for _, d in decoded],
+            packets,
+            wall,
+            (end_us - start_us) / 1e6,
+            opts,
+            injection,
+        )
+        summary["latency_ms"] = {
+            "n": len(latency),
+            "p50": _pct(latency, 50),
+            "p99": _pct(latency, 99),
+            "p99.9": _pct(latency, 99.9),
+            "max": float(np.max(latency)) if latency else None,
+        }
         summary["latencies_ms"] = latency
         summary["bridge_process"] = child
         summary["setpoints_sent"] = sum(inject.msg_id(p) in SETPOINT_IDS for _, p in fed)
@@ -186,8 +217,17 @@ def _state(state: int) -> str:
     return "failsafe" if state == FAILSAFE else ("active" if state else "waiting")
 
 
-def _summary(fixture: Any, stats: dict[str, Any], state: str, decoded: list[dict[str, Any]], packets: list,
-             wall: float, sim_s: float, opts: ReplayOptions, injection: inject.Injection) -> dict[str, Any]:
+def _summary(
+    fixture: Any,
+    stats: dict[str, Any],
+    state: str,
+    decoded: list[dict[str, Any]],
+    packets: list,
+    wall: float,
+    sim_s: float,
+    opts: ReplayOptions,
+    injection: inject.Injection,
+) -> dict[str, Any]:
     kin = [d for d in decoded if d["type"] == KINEMATICS]
     return {
         "fixture": str(fixture.root),
@@ -200,8 +240,9 @@ def _summary(fixture: Any, stats: dict[str, Any], state: str, decoded: list[dict
         "x_real_time": sim_s / wall if wall > 0 else None,
         "packets_in": len(packets),
         "outputs": len(decoded),
-        "outputs_by_type": dict(sorted({t: sum(d["type"] == t for d in decoded)
-                                        for t in {d["type"] for d in decoded}}.items())),
+        "outputs_by_type": dict(
+            sorted({t: sum(d["type"] == t for d in decoded) for t in {d["type"] for d in decoded}}.items())
+        ),
         "wing_commands": len(kin),
         "failsafe_commands": sum(bool(d["fields"]["flags"] & F_FAILSAFE) for d in kin),
         "bridge": stats,
@@ -213,11 +254,14 @@ def _summary(fixture: Any, stats: dict[str, Any], state: str, decoded: list[dict
 def _match_kinematics(golden: list[dict[str, Any]], got: list[dict[str, Any]], limit: int = 10) -> list[str]:
     want = {(g["fields"]["setpoint_time_ms"], g["fields"]["wing_id"]): g for g in golden if _answer(g)}
     have = {(d["fields"]["setpoint_time_ms"], d["fields"]["wing_id"]): d for d in got if _answer(d)}
-    diffs = [f"command for setpoint t={k[0] / 1e3:.3f} s wing {k[1]} missing in the replay"
-             for k in sorted(set(want) - set(have))][:limit]
+    diffs = [
+        f"command for setpoint t={k[0] / 1e3:.3f} s wing {k[1]} missing in the replay"
+        for k in sorted(set(want) - set(have))
+    ][:limit]
     keys = sorted(set(want) & set(have))
-    diffs += compare_outputs([want[k] for k in keys], [have[k] for k in keys], ignore=("time_usec", "seq"),
-                             compare_time=False, limit=limit)
+    diffs += compare_outputs(
+        [want[k] for k in keys], [have[k] for k in keys], ignore=("time_usec", "seq"), compare_time=False, limit=limit
+    )
     return diffs
 
 
@@ -228,8 +272,10 @@ def _drain(arrivals: list[tuple[float, bytes]], last_ms: int | None, n_wings: in
     checked = 0
     while last_ms is not None and time.monotonic() < deadline:
         new, checked = arrivals[checked:], len(arrivals)
-        if any(_answer(d) and d["fields"]["setpoint_time_ms"] == last_ms and d["fields"]["wing_id"] == n_wings - 1
-               for d in decode_packets([(0, pkt) for _, pkt in new])):
+        if any(
+            _answer(d) and d["fields"]["setpoint_time_ms"] == last_ms and d["fields"]["wing_id"] == n_wings - 1
+            for d in decode_packets([(0, pkt) for _, pkt in new])
+        ):
             break
         time.sleep(0.05)
     time.sleep(0.1)
@@ -238,8 +284,13 @@ def _drain(arrivals: list[tuple[float, bytes]], last_ms: int | None, n_wings: in
 def _start_bridge(spec: dict[str, Any], timeout_s: float = 300.0) -> subprocess.Popen:
     """The bridge process of ``spec`` (:mod:`~flapinv.mavlink_bridge.serve`), once it listens."""
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    proc = subprocess.Popen([sys.executable, "-m", "flapinv.mavlink_bridge.serve", json.dumps(spec)],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flapinv.mavlink_bridge.serve", json.dumps(spec)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     line = _read_line(proc, timeout_s)
     if line.strip() != "ready":
         proc.kill()
@@ -286,10 +337,15 @@ def _stop_bridge(proc: subprocess.Popen, timeout_s: float = 60.0) -> dict[str, A
     return out
 
 
-def _realtime(model: Path | None, vehicle: str, config: BridgeConfig, fed: list[tuple[int, bytes]],
-              start_us: int, opts: ReplayOptions,
-              characterization: Path) -> tuple[list[tuple[float, dict[str, Any]]], list[float], int, int,
-                                               dict[str, Any], float]:
+def _realtime(
+    model: Path | None,
+    vehicle: str,
+    config: BridgeConfig,
+    fed: list[tuple[int, bytes]],
+    start_us: int,
+    opts: ReplayOptions,
+    characterization: Path,
+) -> tuple[list[tuple[float, dict[str, Any]]], list[float], int, int, dict[str, Any], float]:
     """Send ``fed`` to a bridge process over UDP at fixture time / rate; returns (decoded outputs
     with their arrival time, latencies ms, setpoints without a complete command, late commands,
     the bridge process's summary, wall seconds). Arrival times are the kernel's receive stamps
@@ -304,9 +360,15 @@ def _realtime(model: Path | None, vehicle: str, config: BridgeConfig, fed: list[
     n_wings = vehicle_by_name(vehicle).n_wings
     if model is not None:
         open_model(model)  # a bad model path is this process's one-line error, before any process starts
-    spec = {"model": str(model) if model is not None else None, "vehicle": vehicle,
-            "characterization": str(characterization), "config": asdict(config),
-            "port": port, "rate": rate, "profile": opts.profile}
+    spec = {
+        "model": str(model) if model is not None else None,
+        "vehicle": vehicle,
+        "characterization": str(characterization),
+        "config": asdict(config),
+        "port": port,
+        "rate": rate,
+        "profile": opts.profile,
+    }
     proc = _start_bridge(spec)
     arrivals: list[tuple[float, bytes]] = []
     stop = threading.Event()
@@ -323,8 +385,14 @@ def _realtime(model: Path | None, vehicle: str, config: BridgeConfig, fed: list[
                 continue
             except OSError:
                 return
-            stamp = next((int.from_bytes(d[:8], "little") + int.from_bytes(d[8:16], "little") * 1e-9
-                          for lvl, typ, d in anc if lvl == socket.SOL_SOCKET and typ == SO_TIMESTAMPNS), time.time())
+            stamp = next(
+                (
+                    int.from_bytes(d[:8], "little") + int.from_bytes(d[8:16], "little") * 1e-9
+                    for lvl, typ, d in anc
+                    if lvl == socket.SOL_SOCKET and typ == SO_TIMESTAMPNS
+                ),
+                time.time(),
+            )
             arrivals.append((stamp, data))
 
     rx = threading.Thread(target=receive, daemon=True)

@@ -20,8 +20,12 @@ POLL_US = 10_000
 Packets = list[tuple[int, bytes]]
 
 
-def record(autopilot: AutopilotSim, bridge: BridgeCore, tlog: TlogWriter | None = None,
-           progress: Callable[[float], None] | None = None) -> Packets:
+def record(
+    autopilot: AutopilotSim,
+    bridge: BridgeCore,
+    tlog: TlogWriter | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> Packets:
     """Fly ``autopilot`` with ``bridge`` in lockstep; log both directions to ``tlog``; return the
     bridge's outputs ``(t_us, packet)``."""
     ticks = {t & ~3 for t in autopilot.tick_times()}
@@ -45,8 +49,9 @@ def record(autopilot: AutopilotSim, bridge: BridgeCore, tlog: TlogWriter | None 
     return outputs
 
 
-def replay_lockstep(packets: Sequence[tuple[int, bytes]], bridge: BridgeCore, end_us: int,
-                    rate: float | None = None, start_us: int = 0) -> Packets:
+def replay_lockstep(
+    packets: Sequence[tuple[int, bytes]], bridge: BridgeCore, end_us: int, rate: float | None = None, start_us: int = 0
+) -> Packets:
     """Deliver ``packets`` ``(t_us, packet)`` (sorted by time) to ``bridge`` on the simulated
     clock up to ``end_us``; ``rate`` paces it against the wall clock (None = as fast as possible)."""
     grid = sorted({t for t, _ in packets} | set(range(start_us, end_us + 1, POLL_US)))

@@ -78,5 +78,5 @@ def read_tlog(path: Path) -> Iterator[tuple[int, bytes]]:
         end = i + _TS.size + n
         if end > len(buf):
             raise FlapinvError(f"{path}: truncated record at byte {i}; regenerate the fixture")
-        yield ts, buf[i + _TS.size:end]
+        yield ts, buf[i + _TS.size : end]
         i = end

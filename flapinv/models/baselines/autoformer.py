@@ -67,8 +67,15 @@ class AutoformerConfig:
 
     def __post_init__(self) -> None:
         where = "model_args"
-        check_positive(where, d_model=self.d_model, d_ff=self.d_ff, n_heads=self.n_heads,
-                       e_layers=self.e_layers, d_layers=self.d_layers, moving_avg=self.moving_avg)
+        check_positive(
+            where,
+            d_model=self.d_model,
+            d_ff=self.d_ff,
+            n_heads=self.n_heads,
+            e_layers=self.e_layers,
+            d_layers=self.d_layers,
+            moving_avg=self.moving_avg,
+        )
         check_dropout(where, self.dropout)
         check_activation(where, self.activation)
         if not self.factor > 0:
@@ -116,9 +123,7 @@ class AutoCorrelation(nn.Module):
 class AutoformerModel(WindowModel):
     """Force window → kinematics with Autoformer's decomposition encoder–decoder."""
 
-    def __init__(
-        self, config: AutoformerConfig, n_features: int, feature_win: int, target_win: int, fs: float
-    ) -> None:
+    def __init__(self, config: AutoformerConfig, n_features: int, feature_win: int, target_win: int, fs: float) -> None:
         super().__init__("Autoformer", config, n_features, feature_win, target_win)
         check_label_len("model_args", config.label_len, feature_win)
         c = config
@@ -137,8 +142,15 @@ class AutoformerModel(WindowModel):
             for _ in range(c.d_layers)
         ]
         self.net = DecompTransformer(
-            n_features, target_win, c.label_len, c.d_model, OUT_SIZE, c.moving_avg, c.dropout,
-            encoder_layers, decoder_layers,
+            n_features,
+            target_win,
+            c.label_len,
+            c.d_model,
+            OUT_SIZE,
+            c.moving_avg,
+            c.dropout,
+            encoder_layers,
+            decoder_layers,
         )
 
     def forward(self, x: Tensor) -> Tensor:

@@ -85,9 +85,16 @@ class FEDformerConfig:
 
     def __post_init__(self) -> None:
         where = "model_args"
-        check_positive(where, d_model=self.d_model, d_ff=self.d_ff, n_heads=self.n_heads,
-                       e_layers=self.e_layers, d_layers=self.d_layers, moving_avg=self.moving_avg,
-                       modes=self.modes)
+        check_positive(
+            where,
+            d_model=self.d_model,
+            d_ff=self.d_ff,
+            n_heads=self.n_heads,
+            e_layers=self.e_layers,
+            d_layers=self.d_layers,
+            moving_avg=self.moving_avg,
+            modes=self.modes,
+        )
         check_dropout(where, self.dropout)
         check_activation(where, self.activation)
         if self.mode_select not in MODE_SELECTS:
@@ -142,9 +149,7 @@ class FourierCrossAttention(nn.Module):
     index_q: Tensor  # registered buffers: the query and key/value Fourier bins
     index_kv: Tensor
 
-    def __init__(
-        self, d_model: int, n_heads: int, index_q: Tensor, index_kv: Tensor, activation: str
-    ) -> None:
+    def __init__(self, d_model: int, n_heads: int, index_q: Tensor, index_kv: Tensor, activation: str) -> None:
         super().__init__()
         self.d_model = d_model
         self.activation = activation
@@ -173,9 +178,7 @@ class FourierCrossAttention(nn.Module):
 class FEDformerModel(WindowModel):
     """Force window → kinematics with FEDformer-f (Fourier-enhanced decomposition Transformer)."""
 
-    def __init__(
-        self, config: FEDformerConfig, n_features: int, feature_win: int, target_win: int, fs: float
-    ) -> None:
+    def __init__(self, config: FEDformerConfig, n_features: int, feature_win: int, target_win: int, fs: float) -> None:
         super().__init__("FEDformer", config, n_features, feature_win, target_win)
         check_label_len("model_args", config.label_len, feature_win)
         c = config
@@ -193,7 +196,11 @@ class FEDformerModel(WindowModel):
         encoder_layers = [
             DecompEncoderLayer(
                 AttentionLayer(self.encoder_feb, c.d_model, c.n_heads, use_keys_values=False, shared=True),
-                c.d_model, c.d_ff, c.moving_avg, c.dropout, c.activation,
+                c.d_model,
+                c.d_ff,
+                c.moving_avg,
+                c.dropout,
+                c.activation,
             )
             for _ in range(c.e_layers)
         ]
@@ -201,13 +208,25 @@ class FEDformerModel(WindowModel):
             DecompDecoderLayer(
                 AttentionLayer(self.decoder_feb, c.d_model, c.n_heads, use_keys_values=False, shared=True),
                 AttentionLayer(self.decoder_fea, c.d_model, c.n_heads, shared=True),
-                c.d_model, n_features, c.d_ff, c.moving_avg, c.dropout, c.activation,
+                c.d_model,
+                n_features,
+                c.d_ff,
+                c.moving_avg,
+                c.dropout,
+                c.activation,
             )
             for _ in range(c.d_layers)
         ]
         self.net = DecompTransformer(
-            n_features, target_win, c.label_len, c.d_model, OUT_SIZE, c.moving_avg, c.dropout,
-            encoder_layers, decoder_layers,
+            n_features,
+            target_win,
+            c.label_len,
+            c.d_model,
+            OUT_SIZE,
+            c.moving_avg,
+            c.dropout,
+            encoder_layers,
+            decoder_layers,
         )
 
     @property

@@ -69,8 +69,15 @@ class InformerConfig:
 
     def __post_init__(self) -> None:
         where = "model_args"
-        check_positive(where, d_model=self.d_model, d_ff=self.d_ff, n_heads=self.n_heads,
-                       e_layers=self.e_layers, d_layers=self.d_layers, factor=self.factor)
+        check_positive(
+            where,
+            d_model=self.d_model,
+            d_ff=self.d_ff,
+            n_heads=self.n_heads,
+            e_layers=self.e_layers,
+            d_layers=self.d_layers,
+            factor=self.factor,
+        )
         check_dropout(where, self.dropout)
         check_activation(where, self.activation)
 
@@ -151,9 +158,7 @@ class DistilConv(nn.Module):
 class InformerModel(WindowModel):
     """Force window → kinematics with Informer (ProbSparse encoder with distilling, zero decoder input)."""
 
-    def __init__(
-        self, config: InformerConfig, n_features: int, feature_win: int, target_win: int, fs: float
-    ) -> None:
+    def __init__(self, config: InformerConfig, n_features: int, feature_win: int, target_win: int, fs: float) -> None:
         super().__init__("Informer", config, n_features, feature_win, target_win)
         c = config
         self.enc_embedding = DataEmbedding(n_features, c.d_model, feature_win, c.dropout, positional=True)
@@ -161,7 +166,10 @@ class InformerModel(WindowModel):
         self.encoder_layers = nn.ModuleList(
             EncoderLayer(
                 AttentionLayer(ProbAttention(False, c.factor, c.dropout), c.d_model, c.n_heads),
-                c.d_model, c.d_ff, c.dropout, c.activation,
+                c.d_model,
+                c.d_ff,
+                c.dropout,
+                c.activation,
             )
             for _ in range(c.e_layers)
         )
@@ -172,7 +180,10 @@ class InformerModel(WindowModel):
             DecoderLayer(
                 AttentionLayer(ProbAttention(True, c.factor, c.dropout), c.d_model, c.n_heads),
                 AttentionLayer(FullAttention(False, c.dropout), c.d_model, c.n_heads),
-                c.d_model, c.d_ff, c.dropout, c.activation,
+                c.d_model,
+                c.d_ff,
+                c.dropout,
+                c.activation,
             )
             for _ in range(c.d_layers)
         )

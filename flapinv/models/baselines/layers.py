@@ -315,9 +315,7 @@ class DecompDecoderLayer(nn.Module):
         self.decomp2 = SeriesDecomposition(moving_avg)
         self.decomp3 = SeriesDecomposition(moving_avg)
         self.dropout = nn.Dropout(dropout)
-        self.projection = nn.Conv1d(
-            d_model, c_trend, kernel_size=3, padding=1, padding_mode="circular", bias=False
-        )
+        self.projection = nn.Conv1d(d_model, c_trend, kernel_size=3, padding=1, padding_mode="circular", bias=False)
         self.activation = activation_fn(activation)
 
     def forward(self, x: Tensor, cross: Tensor) -> tuple[Tensor, Tensor]:

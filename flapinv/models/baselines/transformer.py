@@ -50,8 +50,14 @@ class TransformerConfig:
 
     def __post_init__(self) -> None:
         where = "model_args"
-        check_positive(where, d_model=self.d_model, d_ff=self.d_ff, n_heads=self.n_heads,
-                       e_layers=self.e_layers, d_layers=self.d_layers)
+        check_positive(
+            where,
+            d_model=self.d_model,
+            d_ff=self.d_ff,
+            n_heads=self.n_heads,
+            e_layers=self.e_layers,
+            d_layers=self.d_layers,
+        )
         check_dropout(where, self.dropout)
         check_activation(where, self.activation)
 
@@ -69,7 +75,10 @@ class TransformerModel(WindowModel):
         self.encoder_layers = nn.ModuleList(
             EncoderLayer(
                 AttentionLayer(FullAttention(False, c.dropout), c.d_model, c.n_heads),
-                c.d_model, c.d_ff, c.dropout, c.activation,
+                c.d_model,
+                c.d_ff,
+                c.dropout,
+                c.activation,
             )
             for _ in range(c.e_layers)
         )
@@ -78,7 +87,10 @@ class TransformerModel(WindowModel):
             DecoderLayer(
                 AttentionLayer(FullAttention(True, c.dropout), c.d_model, c.n_heads),
                 AttentionLayer(FullAttention(False, c.dropout), c.d_model, c.n_heads),
-                c.d_model, c.d_ff, c.dropout, c.activation,
+                c.d_model,
+                c.d_ff,
+                c.dropout,
+                c.activation,
             )
             for _ in range(c.d_layers)
         )
