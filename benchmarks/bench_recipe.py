@@ -27,7 +27,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from seeded_runs import flapinv  # noqa: E402
 
 from flapinv.atomic import write_text_atomic  # noqa: E402
-from flapinv.bench.sweep import toml_dumps  # noqa: E402
+from flapinv.studies.sweep import toml_dumps  # noqa: E402
 from flapinv.train import run_dir as rd  # noqa: E402
 from flapinv.train.config import config_from_dict, load_config  # noqa: E402
 from flapinv.train.trainer import same_config  # noqa: E402

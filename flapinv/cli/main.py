@@ -7,7 +7,6 @@ import sys
 from collections.abc import Sequence
 
 from flapinv import __version__
-from flapinv.bench import cli as bench_cli
 from flapinv.cli import data_cmd, train_cmd
 from flapinv.cli.argtypes import OneLineParser, positive_int
 from flapinv.controller import cli as controller_cli
@@ -15,6 +14,7 @@ from flapinv.demo import cli as demo_cli
 from flapinv.errors import FlapinvError
 from flapinv.firmware_sim import cli as firmware_cli
 from flapinv.mavlink_bridge import cli as bridge_cli
+from flapinv.studies import cli as studies_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     data_cmd.register(sub)
     train_cmd.register(sub)
-    bench_cli.register(sub)
+    studies_cli.register(sub)
     controller_cli.register(sub)
     firmware_cli.register(sub)
     bridge_cli.register(sub)

@@ -19,10 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from flapinv.atomic import atomic_path, write_text_atomic
-from flapinv.bench.tables import fmt
 from flapinv.demo.pipeline import CONTROL_CONFIG, FIRMWARE_TARGET, FIXTURE, SCENARIOS, Paths
 from flapinv.demo.stages import ROOT
 from flapinv.errors import FlapinvError
+from flapinv.studies.tables import fmt
 
 PARITY_ORDER = (
     "pytorch_fp32",

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from flapinv.bench.cli import main
 from flapinv.data.npz_format import save_dataset
 from flapinv.data.sources import open_dataset
+from flapinv.studies.cli import main
 from flapinv.train.config import load_config
 from flapinv.train.trainer import train
 
@@ -51,7 +51,7 @@ batch_size = [32, 64]
 
 def bench(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "flapinv.bench.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300
+        [sys.executable, "-m", "flapinv.studies.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300
     )
 
 
@@ -188,7 +188,7 @@ def test_two_sweep_workers_share_the_default_storage(workdir: Path, capsys, monk
     import optuna
 
     write_config(workdir / "sweep.toml", SEQ2SEQ + SWEEP)
-    cmd = [sys.executable, "-m", "flapinv.bench.cli", "sweep", "sweep.toml", "--trials", "6", "--data", "toy.npz"]
+    cmd = [sys.executable, "-m", "flapinv.studies.cli", "sweep", "sweep.toml", "--trials", "6", "--data", "toy.npz"]
     workers = [
         subprocess.Popen(cmd, cwd=workdir, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)
     ]
@@ -249,8 +249,8 @@ decimate = [1, 4]
 def test_budgeted_sweep_rejects_before_training_and_writes_the_measured_front(
     workdir: Path, capsys, monkeypatch
 ) -> None:
-    from flapinv.bench.front import dominated
     from flapinv.firmware_sim.build import have_arm_toolchain, have_qemu
+    from flapinv.studies.front import dominated
 
     if not (have_arm_toolchain() and have_qemu()):
         pytest.skip("arm-none-eabi-gcc and qemu-system-arm measure the front")
@@ -376,7 +376,7 @@ def test_benchmark_over_seeds_reports_spread_and_workers_share_the_grid(workdir:
     cmd = [
         sys.executable,
         "-m",
-        "flapinv.bench.cli",
+        "flapinv.studies.cli",
         *args[:-4],
         "--results",
         "res2",

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from flapinv.bench.ablate import apply_variant, resolved_model_args, variants
-from flapinv.bench.benchmark import compare_to_reference, scaled_config
-from flapinv.bench.stats import paired, share_won, wilcoxon_p
-from flapinv.bench.sweep import default_space, resolve_space, toml_dumps, trial_config
-from flapinv.bench.tables import benchmark_table, mark, rank_marks
 from flapinv.errors import FlapinvError
+from flapinv.studies.ablate import apply_variant, resolved_model_args, variants
+from flapinv.studies.benchmark import compare_to_reference, scaled_config
+from flapinv.studies.stats import paired, share_won, wilcoxon_p
+from flapinv.studies.sweep import default_space, resolve_space, toml_dumps, trial_config
+from flapinv.studies.tables import benchmark_table, mark, rank_marks
 from flapinv.train.config import config_from_dict, load_config
 
 

@@ -19,8 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from flapinv.atomic import write_text_atomic
-from flapinv.bench.figures import pareto_figure
 from flapinv.errors import FlapinvError
+from flapinv.studies.figures import pareto_figure
 from flapinv.train.config import TrainConfig
 
 FAST_PATH = "fast"

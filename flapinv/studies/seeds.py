@@ -25,11 +25,11 @@ from typing import Any
 import numpy as np
 
 from flapinv.atomic import write_text_atomic
-from flapinv.bench.benchmark import DatasetCache, Log, epoch_seconds, load_model_config
-from flapinv.bench.runs import ensure_trained
-from flapinv.bench.stats import wilcoxon_p
-from flapinv.bench.tables import fmt, mark, markdown_table, rank_marks
 from flapinv.errors import FlapinvError
+from flapinv.studies.benchmark import DatasetCache, Log, epoch_seconds, load_model_config
+from flapinv.studies.runs import ensure_trained
+from flapinv.studies.stats import wilcoxon_p
+from flapinv.studies.tables import fmt, mark, markdown_table, rank_marks
 from flapinv.train import run_dir as rd
 from flapinv.train.evaluate import evaluate_run
 
@@ -179,7 +179,7 @@ def markdown_report(report: dict[str, Any]) -> str:
 
 def seeds_figure(rows: Sequence[dict[str, Any]], seeds: Sequence[int], out: Path, title: str) -> Path:
     """Each model's test median MAE per seed (dots) with its mean ± sd."""
-    from flapinv.bench.figures import _save, plt
+    from flapinv.studies.figures import _save, plt
 
     fig, ax = plt.subplots(figsize=(max(5.0, 1.1 * len(rows) + 2), 4.2))
     for i, r in enumerate(rows):
@@ -273,7 +273,7 @@ def _grid_worker(
     """Take grid points from the shared study until none is left; the jobs once all are complete."""
     import optuna
 
-    from flapinv.bench.sweep import open_study
+    from flapinv.studies.sweep import open_study
 
     grid = [job_name(m, s) for m in models for s in seeds]
     name = f"benchmark-seeds-{dataset}-{preset or 'default'}"

@@ -16,13 +16,13 @@ from pathlib import Path
 from typing import Any
 
 from flapinv.atomic import write_text_atomic
-from flapinv.bench.benchmark import REFERENCE, DatasetCache, Log, load_model_config
-from flapinv.bench.runs import ensure_trained
-from flapinv.bench.stats import paired, share_won, wilcoxon_p
-from flapinv.bench.tables import fmt, markdown_table, percent, ranked_column
 from flapinv.errors import FlapinvError
 from flapinv.models.asl import retained_bins
 from flapinv.models.registry import MODEL_REGISTRY, model_config_from_dict
+from flapinv.studies.benchmark import REFERENCE, DatasetCache, Log, load_model_config
+from flapinv.studies.runs import ensure_trained
+from flapinv.studies.stats import paired, share_won, wilcoxon_p
+from flapinv.studies.tables import fmt, markdown_table, percent, ranked_column
 from flapinv.train import run_dir as rd
 from flapinv.train.config import TrainConfig
 from flapinv.train.evaluate import evaluate_run

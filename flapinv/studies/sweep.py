@@ -25,10 +25,10 @@ from pathlib import Path
 from typing import Any
 
 from flapinv.atomic import write_text_atomic
-from flapinv.bench.benchmark import Log
 from flapinv.data.sources import open_dataset
 from flapinv.errors import FlapinvError
 from flapinv.models.registry import MODEL_REGISTRY
+from flapinv.studies.benchmark import Log
 from flapinv.train import run_dir as rd
 from flapinv.train.config import NORM_METHODS, TrainConfig, config_from_dict, read_toml
 from flapinv.train.trainer import train
@@ -317,12 +317,12 @@ def run_sweep(
 
     With ``target`` and ``latency_ms`` every sampled config is costed first and rejected
     without training when its predicted int8 inference is slower; trained trials are scored
-    on the test split and the accuracy–latency front is written (:mod:`flapinv.bench.front`).
+    on the test split and the accuracy–latency front is written (:mod:`flapinv.studies.front`).
     """
     import optuna
     from optuna.trial import TrialState
 
-    from flapinv.bench import front as fr
+    from flapinv.studies import front as fr
 
     if trials < 1:
         raise FlapinvError("--trials must be at least 1")
@@ -475,7 +475,7 @@ def write_front(study: Any, target: str, latency_ms: float, stem: Path, command:
     """The accuracy–latency front of a budgeted study: measured on QEMU, written as md/json/png."""
     from optuna.trial import TrialState
 
-    from flapinv.bench import front as fr
+    from flapinv.studies import front as fr
 
     frozen = study.get_trials(deepcopy=False)
     points = []

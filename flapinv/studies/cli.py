@@ -7,12 +7,12 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from flapinv.bench.ablate import run_ablations, variants
-from flapinv.bench.benchmark import DATASETS, MODELS, command_line, run_benchmark
-from flapinv.bench.seeds import run_seed_benchmark
-from flapinv.bench.sweep import run_sweep
 from flapinv.cli.argtypes import OneLineParser, output_dir, output_file, positive_float, positive_int
 from flapinv.errors import FlapinvError
+from flapinv.studies.ablate import run_ablations, variants
+from flapinv.studies.benchmark import DATASETS, MODELS, command_line, run_benchmark
+from flapinv.studies.seeds import run_seed_benchmark
+from flapinv.studies.sweep import run_sweep
 
 
 def _datasets(name: str, data: str | None) -> list[str]:
@@ -236,7 +236,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Stand-alone entry point (``python -m flapinv.bench.cli``) with the same options as ``flapinv``."""
+    """Stand-alone entry point (``python -m flapinv.studies.cli``) with the same options as ``flapinv``."""
     import torch
 
     from flapinv.cli.main import run_cli

@@ -6,7 +6,7 @@ All models are evaluated in this process (so batch-1 latencies are comparable) a
 with the reference model (Seq2Seq+ASL) event by event: Wilcoxon signed-rank p-value and the
 share of test events where the reference has the lower MAE. With ``closed_loop`` each model is
 also scored by the force round trip (simulated bench-air data) and flown as the learned policy
-(:mod:`flapinv.bench.closed_loop`).
+(:mod:`flapinv.studies.closed_loop`).
 """
 
 from __future__ import annotations
@@ -24,14 +24,14 @@ from typing import Any
 import torch
 
 from flapinv.atomic import write_text_atomic
-from flapinv.bench import closed_loop as cl
-from flapinv.bench import figures
-from flapinv.bench.runs import ensure_trained
-from flapinv.bench.stats import paired, share_won, wilcoxon_p
-from flapinv.bench.tables import benchmark_table, fmt, markdown_table
 from flapinv.data.dataset import Dataset
 from flapinv.data.sources import open_dataset
 from flapinv.errors import FlapinvError
+from flapinv.studies import closed_loop as cl
+from flapinv.studies import figures
+from flapinv.studies.runs import ensure_trained
+from flapinv.studies.stats import paired, share_won, wilcoxon_p
+from flapinv.studies.tables import benchmark_table, fmt, markdown_table
 from flapinv.train import round_trip as rt
 from flapinv.train import run_dir as rd
 from flapinv.train.config import TrainConfig, load_config
