@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import socket
 import uuid
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -65,6 +66,9 @@ def from_environment() -> World | None:
     size = int(os.environ.get("WORLD_SIZE", "1"))
     if size <= 1:
         return None
+    # DDP warns once per run that a [1, H] parameter's gradient (the attention vector) has the other
+    # of its two valid stride layouts; harmless (the gradient is copied into its bucket).
+    warnings.filterwarnings("ignore", message="Grad strides do not match bucket view strides")
     if not dist.is_initialized():
         dist.init_process_group("gloo")
     return World(dist.get_rank(), dist.get_world_size())
