@@ -49,6 +49,11 @@ batch_size = [32, 64]
 """
 
 
+# benchmark of the two toy configs on the toy data, results in res/
+TOY_BENCHMARK = ["benchmark", "--dataset", "toy", "--preset", "quick", "--data", "toy.npz", "--configs", "cfg",
+                 "--models", "seq2seq-asl", "linear", "--results", "res"]  # fmt: skip
+
+
 def bench(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "flapinv.studies.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300
@@ -95,24 +100,7 @@ def workdir(tmp_path: Path) -> Path:
 
 @pytest.mark.slow
 def test_benchmark_end_to_end_and_resumes(workdir: Path, capsys, monkeypatch) -> None:
-    args = [
-        "benchmark",
-        "--dataset",
-        "toy",
-        "--preset",
-        "quick",
-        "--data",
-        "toy.npz",
-        "--configs",
-        "cfg",
-        "--models",
-        "seq2seq-asl",
-        "linear",
-        "--results",
-        "res",
-        "--latency-repeats",
-        "5",
-    ]
+    args = [*TOY_BENCHMARK, "--latency-repeats", "5"]
     proc = bench(*args, cwd=workdir)
     assert proc.returncode == 0, proc.stderr
     res = json.loads((workdir / "res" / "toy-quick.json").read_text())
@@ -338,24 +326,7 @@ def test_benchmark_closed_loop_flies_vehicle_models_and_names_why_others_cannot(
 
 @pytest.mark.slow
 def test_benchmark_over_seeds_reports_spread_and_workers_share_the_grid(workdir: Path, capsys, monkeypatch) -> None:
-    args = [
-        "benchmark",
-        "--dataset",
-        "toy",
-        "--preset",
-        "quick",
-        "--data",
-        "toy.npz",
-        "--configs",
-        "cfg",
-        "--models",
-        "seq2seq-asl",
-        "linear",
-        "--results",
-        "res",
-        "--seeds",
-        "2",
-    ]
+    args = [*TOY_BENCHMARK, "--seeds", "2"]
     code, err = in_process(capsys, monkeypatch, workdir, *args)
     assert code == 0, err
     res = json.loads((workdir / "res" / "toy-quick-seeds.json").read_text())
