@@ -1,7 +1,8 @@
 """Embedded presets vs the paper configuration over seeds, at the same test instants.
 
-For each seed the paper configuration (configs/bench-air-seq2seq-asl.toml) and each embedded
-preset are trained with the quick preset (the seed also draws the event split, so every
+For each seed the paper configuration (configs/bench-air-seq2seq-asl.toml, with the official
+recipe at the quick budget: ``--preset paper-quick``) and each embedded preset (its quick preset)
+are trained (the seed also draws the event split, so every
 comparison is paired within a seed), then every preset is scored at the test instants it
 shares with the paper model of the same seed (``flapinv evaluate --common-with``) and the
 paper model at the instants it shares with that preset. Prints per-seed and mean ± spread
@@ -28,9 +29,9 @@ PRESETS = {
 }
 
 
-def trained(config: Path, seed: int, out: Path) -> Path:
-    """The quick run of ``config`` with ``seed`` (trained and evaluated unless already there)."""
-    run = seeded_run(config, seed, out)
+def trained(config: Path, seed: int, out: Path, preset: str = "quick") -> Path:
+    """The ``preset`` run of ``config`` with ``seed`` (trained and evaluated unless already there)."""
+    run = seeded_run(config, seed, out, preset)
     if not (run / "eval" / "test.json").exists():
         flapinv("evaluate", str(run))
     return run
@@ -52,7 +53,7 @@ def main() -> int:
     for name, config in PRESETS.items():
         per_seed = []
         for seed in args.seeds:
-            paper, mcu = trained(PAPER, seed, args.out), trained(config, seed, args.out)
+            paper, mcu = trained(PAPER, seed, args.out, "paper-quick"), trained(config, seed, args.out)
             per_seed.append({"seed": seed, "preset": common(mcu, paper), "paper": common(paper, mcu)})
         rows[name] = per_seed
         med = [r["preset"]["median"] for r in per_seed]

@@ -15,12 +15,13 @@ def flapinv(*args: str, tool: str = "flapinv") -> None:
     subprocess.run([str(Path(sys.executable).parent / tool), *args], check=True, stdout=subprocess.DEVNULL)
 
 
-def seeded_run(config: Path, seed: int, out: Path) -> Path:
-    """The quick-preset run of ``config`` with ``seed`` (its ``seed = …`` line replaced)."""
-    run = out / f"{config.stem}-s{seed}"
+def seeded_run(config: Path, seed: int, out: Path, preset: str = "quick") -> Path:
+    """The ``preset`` run of ``config`` with ``seed`` (its ``seed = …`` line replaced)."""
+    stem = config.stem if preset == "quick" else f"{config.stem}-{preset}"
+    run = out / f"{stem}-s{seed}"
     if not (run / "model.safetensors").exists():
-        seeded = out / f"{config.stem}-s{seed}.toml"
+        seeded = out / f"{stem}-s{seed}.toml"
         seeded.parent.mkdir(parents=True, exist_ok=True)
         seeded.write_text(re.sub(r"^seed = .*$", f"seed = {seed}", config.read_text(), flags=re.M))
-        flapinv("train", str(seeded), "--preset", "quick", "--out", str(run), "--no-progress")
+        flapinv("train", str(seeded), "--preset", preset, "--out", str(run), "--no-progress")
     return run
