@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
+import signal
 import sys
 import time
 from pathlib import Path
@@ -177,6 +178,9 @@ def cmd_bridge(args: argparse.Namespace) -> int:
         setpoint_hz=args.setpoint_rate,
     )
     core = build_bridge(args.model, args.vehicle, cfg, args.characterization)
+    # Ctrl-C (SIGINT) and SIGTERM stop the bridge cleanly, even when it was started with SIGINT
+    # ignored (a background job of a non-interactive shell inherits SIG_IGN, and Python keeps it).
+    previous = {sig: signal.signal(sig, signal.default_int_handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     link = BridgeLink(core, args.autopilot).start()
     print(f"bridge: {args.autopilot}, model {core.model_name}, vehicle {args.vehicle}", flush=True)
     t0 = time.monotonic()
@@ -192,6 +196,8 @@ def cmd_bridge(args: argparse.Namespace) -> int:
         pass
     finally:
         link.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0
 
 
