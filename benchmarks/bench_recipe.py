@@ -27,6 +27,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from seeded_runs import flapinv  # noqa: E402
 
 from flapinv.atomic import write_text_atomic  # noqa: E402
+from flapinv.studies.runs import run_state  # noqa: E402
 from flapinv.studies.sweep import toml_dumps  # noqa: E402
 from flapinv.train import run_dir as rd  # noqa: E402
 from flapinv.train.config import config_from_dict, load_config  # noqa: E402
@@ -73,13 +74,12 @@ def run_variant(name: str, seed: int, out: Path) -> float:
     """Train (unless finished with this config) and evaluate one run; its test median MAE."""
     cfg = variant_config(VARIANTS[name], seed)
     run = out / f"v{SLUG[name]}-s{seed}"
-    state = run / rd.STATE / "trainer.json"
-    finished = state.exists() and json.loads(state.read_text()).get("finished")
-    if not (finished and same_config(json.loads((run / rd.CONFIG).read_text()), config_from_dict(cfg))):
+    status = run_state(run)
+    if not (status == "finished" and same_config(rd.read_json(run / rd.CONFIG, "config"), config_from_dict(cfg))):
         path = out / f"v{SLUG[name]}-s{seed}.toml"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(toml_dumps(cfg), encoding="utf-8")
-        flapinv("train", str(path), "--out", str(run), "--no-progress", *(["--resume"] if state.exists() else []))
+        flapinv("train", str(path), "--out", str(run), "--no-progress", *(["--resume"] if status != "new" else []))
     if not (run / "eval" / "test.json").exists():
         flapinv("evaluate", str(run))
     return float(json.loads((run / "eval" / "test.json").read_text())["mae_median"])

@@ -73,3 +73,18 @@ def pareto_figure(
     ax.legend(fontsize=8)
     fig.tight_layout()
     return _save(fig, out)
+
+
+def seeds_figure(rows: Sequence[dict[str, Any]], seeds: Sequence[int], out: Path, title: str) -> Path:
+    """Each model's test median MAE per seed (dots) with its mean ± sd."""
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.1 * len(rows) + 2), 4.2))
+    for i, r in enumerate(rows):
+        ys = [r["per_seed"][str(s)]["mae_median"] for s in seeds]
+        ax.plot([i] * len(ys), ys, "o", color="tab:blue", alpha=0.6)
+        ax.errorbar(i + 0.15, r["mae_median"]["mean"], yerr=r["mae_median"]["std"], fmt="s", color="k", capsize=4)
+    ax.set_xticks(range(len(rows)), [r["model"] for r in rows], rotation=30, ha="right")
+    ax.set_ylabel("test median MAE [rad]")
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, out)

@@ -22,13 +22,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from flapinv.atomic import write_text_atomic
 from flapinv.errors import FlapinvError
 from flapinv.studies.benchmark import DatasetCache, Log, epoch_seconds, load_model_config
+from flapinv.studies.figures import seeds_figure
 from flapinv.studies.runs import ensure_trained
-from flapinv.studies.stats import wilcoxon_p
+from flapinv.studies.stats import paired, share_won, wilcoxon_p
 from flapinv.studies.tables import fmt, mark, markdown_table, rank_marks
 from flapinv.train import run_dir as rd
 from flapinv.train.evaluate import evaluate_run
@@ -108,13 +107,11 @@ def summarize(
             "mae_mean": spread([by[m, s]["mae_mean"] for s in seeds]),
         }
         if m != reference and reference in pairs:
-            keys = sorted(set(pairs[reference]) & set(pairs[m]))
-            a = np.array([pairs[reference][k] for k in keys])
-            b = np.array([pairs[m][k] for k in keys])
+            a, b = paired(pairs[reference], pairs[m])
             row["vs_reference"] = {
-                "pairs": len(keys),
+                "pairs": int(a.size),
                 "wilcoxon_p": wilcoxon_p(a, b),
-                "share_won": float(np.mean(a < b)),
+                "share_won": share_won(a, b),
                 "seeds_won": sum(by[reference, s]["mae_median"] < by[m, s]["mae_median"] for s in seeds),
             }
         rows.append(row)
@@ -175,23 +172,6 @@ def markdown_report(report: dict[str, Any]) -> str:
         f"![test median MAE per seed]({report['figure']})",
     ]
     return "\n".join(lines) + "\n"
-
-
-def seeds_figure(rows: Sequence[dict[str, Any]], seeds: Sequence[int], out: Path, title: str) -> Path:
-    """Each model's test median MAE per seed (dots) with its mean ± sd."""
-    from flapinv.studies.figures import _save, plt
-
-    fig, ax = plt.subplots(figsize=(max(5.0, 1.1 * len(rows) + 2), 4.2))
-    for i, r in enumerate(rows):
-        ys = [r["per_seed"][str(s)]["mae_median"] for s in seeds]
-        ax.plot([i] * len(ys), ys, "o", color="tab:blue", alpha=0.6)
-        ax.errorbar(i + 0.15, r["mae_median"]["mean"], yerr=r["mae_median"]["std"], fmt="s", color="k", capsize=4)
-    ax.set_xticks(range(len(rows)), [r["model"] for r in rows], rotation=30, ha="right")
-    ax.set_ylabel("test median MAE [rad]")
-    ax.set_title(title)
-    ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    return _save(fig, out)
 
 
 def run_seed_benchmark(

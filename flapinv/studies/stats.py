@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from scipy import stats
 
 
-def paired(a: dict[int, float], b: dict[int, float]) -> tuple[np.ndarray, np.ndarray]:
-    """Per-event values of ``a`` and ``b`` on their common events, in event order."""
+def paired(a: dict[Any, float], b: dict[Any, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-event values of ``a`` and ``b`` on their common keys (events, or (seed, event) pairs), in key order."""
     events = sorted(set(a) & set(b))
     return np.array([a[e] for e in events], dtype=float), np.array([b[e] for e in events], dtype=float)
 
