@@ -57,7 +57,7 @@ def c_int8_model(run: Path, export: Path):
         src.cfg, open_source_dataset(src, None), src.data["split"]["train"], DEFAULT_CALIBRATION
     )
     deployed = deploy(src.model, src.features_normalizer, src.targets_normalizer)
-    im = build_int_model(deployed, capture_taps(deployed, calib.x), DEFAULT_METHOD)
+    int_model = build_int_model(deployed, capture_taps(deployed, calib.x), DEFAULT_METHOD)
 
     class CInt8(OnnxInverse):
         def load(self) -> None:
@@ -65,7 +65,7 @@ def c_int8_model(run: Path, export: Path):
 
         def predict(self, windows):
             x = np.ascontiguousarray(windows[:, ::-1, :] if self._reverse else windows, dtype=np.float32)
-            return run_int8(im, model_windows(deployed, x, self._reverse))[:, 0, :].astype(np.float64)
+            return run_int8(int_model, model_windows(deployed, x, self._reverse))[:, 0, :].astype(np.float64)
 
     return CInt8(export / "model_int8.onnx")
 

@@ -44,7 +44,7 @@ from flapinv.controller.commands import CALIBRATIONS, StrokeCommand
 from flapinv.controller.force_windows import ForceWindows
 from flapinv.data.normalize import Normalizer
 from flapinv.errors import FlapinvError
-from flapinv.train import run_dir as rd
+from flapinv.train import run_dir as run_files
 
 if TYPE_CHECKING:
     from onnxruntime import InferenceSession
@@ -117,8 +117,8 @@ class TorchInverse:
         if backend not in ("onnxruntime", "torch"):
             raise FlapinvError(f"backend {backend!r}: choose onnxruntime or torch")
         run = Path(run)
-        cfg = rd.read_config(run)
-        data = rd.read_json(run / rd.DATA, "data record")  # fields checked against run_dir.SPECS
+        cfg = run_files.read_config(run)
+        data = run_files.read_json(run / run_files.DATA, "data record")  # fields checked against run_dir.SPECS
         self.info = ModelInfo(
             kind="pytorch",
             source=str(run),
@@ -372,14 +372,14 @@ def open_model(path: Path, backend: str = "onnxruntime") -> TorchInverse | OnnxI
     path = Path(path)
     if path.is_file() and path.suffix == ".onnx":
         return OnnxInverse(path)
-    if path.is_dir() and (path / rd.CONFIG).exists():
-        if not (path / rd.WEIGHTS).exists():
-            raise FlapinvError(f"{path}: run directory has no {rd.WEIGHTS} (training not finished?)")
+    if path.is_dir() and (path / run_files.CONFIG).exists():
+        if not (path / run_files.WEIGHTS).exists():
+            raise FlapinvError(f"{path}: run directory has no {run_files.WEIGHTS} (training not finished?)")
         return TorchInverse(path, backend)
     if path.is_dir() and (path / "model_fp32.onnx").exists():
         return OnnxInverse(path / "model_fp32.onnx")
     raise FlapinvError(
-        f"{path}: neither a run directory (config.json + {rd.WEIGHTS}) nor an export folder "
+        f"{path}: neither a run directory (config.json + {run_files.WEIGHTS}) nor an export folder "
         "(model_fp32.onnx) nor an .onnx file; give the --out of flapinv train or flapinv-export"
     )
 

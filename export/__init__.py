@@ -8,6 +8,21 @@ integer arithmetic), :mod:`c_emitter` / ``c_src/`` (C arrays and kernel), :mod:`
 :mod:`cli` (the ``flapinv-export`` command).
 """
 
-from flapinv.export.pipeline import ExportOptions, export_run
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from flapinv.export.pipeline import ExportOptions, export_run
 
 __all__ = ["ExportOptions", "export_run"]
+
+
+def __getattr__(name: str) -> Any:
+    """``ExportOptions`` and ``export_run`` on first use: importing one stage (``flapinv.export.golden``,
+    the cost model, …) does not load torch, onnx and onnxruntime for the whole pipeline."""
+    if name in __all__:
+        from flapinv.export import pipeline
+
+        return getattr(pipeline, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

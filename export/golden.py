@@ -87,33 +87,33 @@ def div_round(n: np.ndarray, d: np.ndarray) -> np.ndarray:
     return np.where(n < 0, -q, q)
 
 
-def quantize_input(im: IntModel, x: np.ndarray) -> np.ndarray:
+def quantize_input(int_model: IntModel, x: np.ndarray) -> np.ndarray:
     """Raw forces → int16 model input: v = x·mul; v += add; v += 0.5; clamp to ±limit; floor (float32 steps)."""
     f32 = np.float32
-    lim = f32(im.limits["x"])
-    v = (x.astype(f32) * im.in_mul.astype(f32)).astype(f32)
-    v = (v + im.in_add.astype(f32)).astype(f32)
+    lim = f32(int_model.limits["x"])
+    v = (x.astype(f32) * int_model.in_mul.astype(f32)).astype(f32)
+    v = (v + int_model.in_add.astype(f32)).astype(f32)
     v = (v + f32(0.5)).astype(f32)
     v = np.where(v >= -lim, v, -lim)
     v = np.where(v <= lim, v, lim)
     return np.floor(v).astype(I64)
 
 
-def gru_gates(im: IntModel, gx: np.ndarray, gh: np.ndarray, h: np.ndarray) -> np.ndarray:
+def gru_gates(int_model: IntModel, gx: np.ndarray, gh: np.ndarray, h: np.ndarray) -> np.ndarray:
     """PyTorch GRU (linear_before_reset) in Q3.12 / Q0.15: r, z, n and the new state."""
     n_h = h.shape[-1]
-    sig, tanh = im.tables["sigmoid"], im.tables["tanh"]
+    sig, tanh = int_model.tables["sigmoid"], int_model.tables["tanh"]
     r = lut(sig, sat(gx[..., :n_h] + gh[..., :n_h], -32768, 32767))
     z = lut(sig, sat(gx[..., n_h : 2 * n_h] + gh[..., n_h : 2 * n_h], -32768, 32767))
     n = lut(tanh, sat(gx[..., 2 * n_h :] + mulq15(r, sat(gh[..., 2 * n_h :], -32768, 32767)), -32768, 32767))
     return sat(n + mulq15(z, h - n), -32767, 32767)
 
 
-def asl(im: IntModel, xq: np.ndarray) -> np.ndarray:
+def asl(int_model: IntModel, xq: np.ndarray) -> np.ndarray:
     """int16 window [B, H, F] → int16 ASL output [B, H, F]."""
-    d, p = im.dims, im.proj
+    d, p = int_model.dims, int_model.proj
     nf = d["NF"]
-    spec = sat(fc(im.fc["dft"], xq.transpose(0, 2, 1)), -32767, 32767)  # [B, F, 2Nf]
+    spec = sat(fc(int_model.fc["dft"], xq.transpose(0, 2, 1)), -32767, 32767)  # [B, F, 2Nf]
     re, imag = spec[..., :nf], spec[..., nf:]
     mag = isqrt(re * re + imag * imag)
     safe = np.where(mag > 0, mag, 1)
@@ -122,71 +122,73 @@ def asl(im: IntModel, xq: np.ndarray) -> np.ndarray:
     wm, wcs = p["w_mag"].astype(I64), p["w_cs"].astype(I64)
     part_m = rq(wm * mag[..., None], p["mult_mag"], p["shift_mag"])
     part_c = rq(wcs[..., 0] * cos[..., None] + wcs[..., 1] * sin[..., None], p["mult_cs"], p["shift_cs"])
-    hidden = sat(part_m + part_c + p["bias"].astype(I64), 0, im.limits["proj"])  # [B, F, Nf, P] with ReLU
-    logits = sat(fc(im.fc["gate"], hidden.reshape(*hidden.shape[:2], -1)), -32768, 32767)
-    if im.flags["gate"]:
-        logits = mulq15(logits, lut(im.tables["sigmoid"], logits))
-    w = lut(im.tables["sigmoid"], logits)
+    hidden = sat(part_m + part_c + p["bias"].astype(I64), 0, int_model.limits["proj"])  # [B, F, Nf, P] with ReLU
+    logits = sat(fc(int_model.fc["gate"], hidden.reshape(*hidden.shape[:2], -1)), -32768, 32767)
+    if int_model.flags["gate"]:
+        logits = mulq15(logits, lut(int_model.tables["sigmoid"], logits))
+    w = lut(int_model.tables["sigmoid"], logits)
     y = mulq15(spec, np.concatenate([w, w], axis=-1))
-    acc = fc(im.fc["idft"], y).transpose(0, 2, 1)  # [B, H, F]
-    if im.flags["skip"]:
-        acc = acc + rq_scale(xq, im.scales["skip"])
+    acc = fc(int_model.fc["idft"], y).transpose(0, 2, 1)  # [B, H, F]
+    if int_model.flags["skip"]:
+        acc = acc + rq_scale(xq, int_model.scales["skip"])
     return sat(acc, -32767, 32767)
 
 
-def attention(im: IntModel, keys: np.ndarray, enc: np.ndarray, h: np.ndarray) -> np.ndarray:
+def attention(int_model: IntModel, keys: np.ndarray, enc: np.ndarray, h: np.ndarray) -> np.ndarray:
     """Context int16 [B, HE] from Q3.12 keys [B, H, D], int16 encoder outputs and Q0.15 state."""
-    q = fc(im.fc["query"], h)
-    th = lut(im.tables["tanh"], sat(keys + q[:, None, :], -32768, 32767))
-    score = matmul_exact(th, im.v.astype(np.float64)[:, None])[..., 0]  # [B, H]
+    q = fc(int_model.fc["query"], h)
+    th = lut(int_model.tables["tanh"], sat(keys + q[:, None, :], -32768, 32767))
+    score = matmul_exact(th, int_model.v.astype(np.float64)[:, None])[..., 0]  # [B, H]
     diff = score - score.max(axis=1, keepdims=True)
-    xs = np.maximum(rq_scale(diff, im.scales["softmax"]), -65536)
-    e = exp_lut(im.tables["exp"], xs)
+    xs = np.maximum(rq_scale(diff, int_model.scales["softmax"]), -65536)
+    e = exp_lut(int_model.tables["exp"], xs)
     total = e.sum(axis=1, keepdims=True)
     inv = ((I64(1) << 51) + total // 2) // total
     alpha = (e * inv + (I64(1) << 35)) >> 36  # Q0.15
     cacc = matmul_exact(alpha[:, None, :], enc)[:, 0, :]
-    return sat(rq_scale(cacc, im.scales["ctx"]), -32767, 32767)
+    return sat(rq_scale(cacc, int_model.scales["ctx"]), -32767, 32767)
 
 
-def run_int8(im: IntModel, windows: np.ndarray, chunk: int = 256) -> np.ndarray:
+def run_int8(int_model: IntModel, windows: np.ndarray, chunk: int = 256) -> np.ndarray:
     """Raw windows [N, H, F] → kinematics [N, T, O] float32 (rad), exactly as the C int8 kernel."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        outs = [_run_chunk(im, windows[s : s + chunk]) for s in range(0, len(windows), chunk)]
+        outs = [_run_chunk(int_model, windows[s : s + chunk]) for s in range(0, len(windows), chunk)]
     finally:
         torch.set_num_threads(threads)
     return np.concatenate(outs)
 
 
-def _run_chunk(im: IntModel, windows: np.ndarray) -> np.ndarray:
-    d = im.dims
-    xq = quantize_input(im, windows)
-    a = asl(im, xq) if im.flags["asl"] else xq
-    e_all = sat(fc(im.fc["emb"], a), 0, 32767)
-    gx_all = fc(im.fc["enc_ih"], e_all)
-    res_all = fc(im.fc["res"], a)
+def _run_chunk(int_model: IntModel, windows: np.ndarray) -> np.ndarray:
+    d = int_model.dims
+    xq = quantize_input(int_model, windows)
+    a = asl(int_model, xq) if int_model.flags["asl"] else xq
+    e_all = sat(fc(int_model.fc["emb"], a), 0, 32767)
+    gx_all = fc(int_model.fc["enc_ih"], e_all)
+    res_all = fc(int_model.fc["res"], a)
     batch = len(windows)
     h = np.zeros((batch, d["HE"]), dtype=I64)
     enc = np.empty((batch, d["H"], d["HE"]), dtype=I64)
     for t in range(d["H"]):
-        h = gru_gates(im, gx_all[:, t], fc(im.fc["enc_hh"], h), h)
-        enc[:, t] = sat(rq_scale(h, im.scales["enc_h"]) + res_all[:, t], 0, 32767)
-    hd = lut(im.tables["tanh"], sat(fc(im.fc["h0"], h), -32768, 32767))
-    y = sat(fc(im.fc["y0"], a[:, -1, :]), -32767, 32767)
-    keys = fc(im.fc["key"], enc)
+        h = gru_gates(int_model, gx_all[:, t], fc(int_model.fc["enc_hh"], h), h)
+        enc[:, t] = sat(rq_scale(h, int_model.scales["enc_h"]) + res_all[:, t], 0, 32767)
+    hd = lut(int_model.tables["tanh"], sat(fc(int_model.fc["h0"], h), -32768, 32767))
+    y = sat(fc(int_model.fc["y0"], a[:, -1, :]), -32767, 32767)
+    keys = fc(int_model.fc["key"], enc)
     outs = []
     for _ in range(d["T"]):
-        ed = sat(fc(im.fc["demb"], y), -32767, 32767)
-        c = attention(im, keys, enc, hd)
-        gx = fc(im.fc["dec_ih_e"], ed) + fc(im.fc["dec_ih_c"], c)
-        hd = gru_gates(im, gx, fc(im.fc["dec_hh"], hd), hd)
-        y = sat(fc(im.fc["out_h"], hd) + fc(im.fc["out_c"], c) + fc(im.fc["out_e"], ed), -32767, 32767)
+        ed = sat(fc(int_model.fc["demb"], y), -32767, 32767)
+        c = attention(int_model, keys, enc, hd)
+        gx = fc(int_model.fc["dec_ih_e"], ed) + fc(int_model.fc["dec_ih_c"], c)
+        hd = gru_gates(int_model, gx, fc(int_model.fc["dec_hh"], hd), hd)
+        y = sat(
+            fc(int_model.fc["out_h"], hd) + fc(int_model.fc["out_c"], c) + fc(int_model.fc["out_e"], ed), -32767, 32767
+        )
         outs.append(y)
     q = np.stack(outs, axis=1).astype(np.float32)
-    v = (q * im.out_mul.astype(np.float32)).astype(np.float32)
-    return (v + im.out_add.astype(np.float32)).astype(np.float32)
+    v = (q * int_model.out_mul.astype(np.float32)).astype(np.float32)
+    return (v + int_model.out_add.astype(np.float32)).astype(np.float32)
 
 
 def window_status(windows: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -85,7 +85,7 @@ def quantize_int8(
 
     if method not in CALIBRATION_METHODS:
         raise FlapinvError(f"--calibration-method {method!r}: choose {', '.join(CALIBRATION_METHODS)}")
-    extra = {"WeightSymmetric": True, "ActivationSymmetric": True}
+    extra: dict[str, bool | float] = {"WeightSymmetric": True, "ActivationSymmetric": True}
     if method == "percentile":
         extra["CalibPercentile"] = PERCENTILE
         extra["CalibTensorRangeSymmetric"] = False

@@ -15,11 +15,11 @@ from flapinv.data.dataset import Dataset
 from flapinv.digest import sha256_file
 from flapinv.errors import FlapinvError
 from flapinv.models.registry import MODEL_REGISTRY
-from flapinv.train import run_dir as rd
+from flapinv.train import run_dir as run_files
 from flapinv.train.open_run import LoadedRun, open_run
 
 EXPORTABLE_MODELS: tuple[str, ...] = ("seq2seq",)
-RUN_FILES: tuple[str, ...] = (rd.CONFIG, rd.DATA, rd.NORMALIZERS, rd.WEIGHTS)
+RUN_FILES: tuple[str, ...] = (run_files.CONFIG, run_files.DATA, run_files.NORMALIZERS, run_files.WEIGHTS)
 
 
 ExportSource = LoadedRun
@@ -32,15 +32,15 @@ def load_source(run_dir: Path) -> ExportSource:
     run = Path(run_dir)
     if not run.is_dir():
         raise FlapinvError(f"{run}: run directory not found; give the --out folder of 'flapinv train'")
-    cfg = rd.read_config(run)
+    cfg = run_files.read_config(run)
     if cfg.model_name not in MODEL_REGISTRY:
         raise FlapinvError(
-            f"{run / rd.CONFIG}: unknown architecture model_name={cfg.model_name!r}; "
+            f"{run / run_files.CONFIG}: unknown architecture model_name={cfg.model_name!r}; "
             f"flapinv-export supports {', '.join(EXPORTABLE_MODELS)}"
         )
     if cfg.model_name not in EXPORTABLE_MODELS:
         raise FlapinvError(
-            f"{run / rd.CONFIG}: model_name={cfg.model_name!r} has no export path yet; "
+            f"{run / run_files.CONFIG}: model_name={cfg.model_name!r} has no export path yet; "
             f"flapinv-export supports {', '.join(EXPORTABLE_MODELS)}"
         )
     return open_run(run)
@@ -53,9 +53,9 @@ def open_source_dataset(src: ExportSource, data: str | None) -> Dataset:
     except ImportError as exc:
         raise FlapinvError(f"cannot open datasets ({exc}); install flapinv completely") from None
     ds = open_dataset(data or src.cfg.dataset, seed=src.cfg.data_seed)
-    if rd.dataset_fingerprint(ds) != src.data["fingerprint"]:
+    if run_files.dataset_fingerprint(ds) != src.data["fingerprint"]:
         raise FlapinvError(
-            f"{src.run_dir / rd.DATA}: the run was trained on other data (fingerprint mismatch); "
+            f"{src.run_dir / run_files.DATA}: the run was trained on other data (fingerprint mismatch); "
             "pass the dataset it was trained on with --data"
         )
     return ds

@@ -57,7 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="build folder (default EXPORT_DIR-firmware/TARGET-PATH, beside the export)",
     )
-    b.set_defaults(func=cmd_build)
+    b.set_defaults(func=cmd_build, uses_torch=False)
     r = sub.add_parser("run", help="feed recorded test windows; report parity, instructions, ms, memory, misses")
     _common(r)
     r.add_argument("--events", type=_events, default="test", help="'test' (all test windows, default) or N windows")
@@ -73,7 +73,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="exit 2 when the latency budget is exceeded (flash/RAM overflow always exits 2)",
     )
-    r.set_defaults(func=cmd_run)
+    r.set_defaults(func=cmd_run, uses_torch=False)
 
 
 def cmd_build(args: argparse.Namespace) -> int:

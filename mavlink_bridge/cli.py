@@ -83,7 +83,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     br.add_argument("--heartbeat-timeout", type=SECONDS, default=2.0, help="s without a heartbeat → failsafe")
     br.add_argument("--setpoint-timeout", type=SECONDS, default=0.25, help="s without a setpoint → failsafe")
     br.add_argument("--setpoint-rate", type=RATE_HZ, default=50.0, help="Hz the attitude loop is updated at")
-    br.set_defaults(func=cmd_bridge)
+    br.set_defaults(func=cmd_bridge, uses_torch=False)
 
     ap = sub.add_parser("autopilot-sim", help="simulated FW-MAV autopilot (plant in the loop) on a MAVLink link")
     ap.add_argument(
@@ -92,7 +92,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     _autopilot_args(ap)
     ap.add_argument("--tlog", type=output_file, default=None, help="write the session (both directions) as a tlog")
     ap.add_argument("--summary", type=output_file, default=None, help="write the summary JSON here")
-    ap.set_defaults(func=cmd_autopilot)
+    ap.set_defaults(func=cmd_autopilot, uses_torch=False)
 
     hil = sub.add_parser("hil", help="HIL fixtures: record a lockstep session, replay it through the bridge")
     hsub = hil.add_subparsers(dest="hil_command", required=True, metavar="ACTION")
@@ -100,7 +100,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     rec.add_argument("--model", type=Path, required=True, help="ONNX model or export folder the bridge runs")
     rec.add_argument("--out", type=Path, required=True, help="fixture folder (replaced atomically)")
     _autopilot_args(rec)
-    rec.set_defaults(func=cmd_record)
+    rec.set_defaults(func=cmd_record, uses_torch=False)
     rep = hsub.add_parser("replay", help="replay a fixture through the bridge and compare with its golden outputs")
     rep.add_argument("fixture", type=Path)
     rep.add_argument(
@@ -124,7 +124,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     rep.add_argument("--model", type=Path, default=None, help="replay with this model instead of the fixture's")
     rep.add_argument("--seed", type=non_negative_int, default=0, help="seed of the fault injection")
     rep.add_argument("--summary", type=output_file, default=None, help="write the summary JSON here")
-    rep.set_defaults(func=cmd_replay)
+    rep.set_defaults(func=cmd_replay, uses_torch=False)
 
 
 def _autopilot_args(p: argparse.ArgumentParser) -> None:

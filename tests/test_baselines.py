@@ -23,7 +23,7 @@ from flapinv.models.baselines import (
 )
 from flapinv.models.baselines.layers import FullAttention, MovingAverage, SeriesDecomposition
 from flapinv.models.registry import MODEL_REGISTRY
-from flapinv.train import run_dir as rd
+from flapinv.train import run_dir as run_files
 from flapinv.train.config import load_config
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
@@ -187,10 +187,10 @@ def test_fedformer_shares_fourier_blocks_across_layers_as_official() -> None:
 @pytest.mark.parametrize("name", MODELS)
 def test_weights_round_trip_through_run_dir_checkpoints(name: str, tmp_path: Path) -> None:
     model = make(name, target_win=2).eval()
-    rd.save_tensors(tmp_path / rd.WEIGHTS, model.state_dict())
+    run_files.save_tensors(tmp_path / run_files.WEIGHTS, model.state_dict())
     torch.manual_seed(9)
     fresh = build_model(name, {"use_asl": False} if name == "seq2seq" else {}, 4, H, 2, 100.0).eval()
-    rd.load_weights_into(fresh, tmp_path / rd.WEIGHTS)
+    run_files.load_weights_into(fresh, tmp_path / run_files.WEIGHTS)
     x = torch.randn(2, H, 4)
     with torch.no_grad():
         torch.testing.assert_close(fresh(x), model(x))

@@ -100,29 +100,31 @@ def checks(tmp_path_factory) -> dict[str, tuple[Path, object, object, np.ndarray
     out = {}
     for name, (args, win, fs, t_out, n_features) in CHECKS.items():
         root = tmp_path_factory.mktemp(name)
-        deployed, im, windows = cost_model.build_untrained_export(root, args, win, n_features, t_out, fs, n_windows=1)
-        out[name] = (root, deployed, im, windows)
+        deployed, int_model, windows = cost_model.build_untrained_export(
+            root, args, win, n_features, t_out, fs, n_windows=1
+        )
+        out[name] = (root, deployed, int_model, windows)
     return out
 
 
 def test_dims_agree_from_every_source(checks) -> None:
-    for root, deployed, im, _ in checks.values():
-        d = cost_model.ModelDims.from_int_model(im)
+    for root, deployed, int_model, _ in checks.values():
+        d = cost_model.ModelDims.from_int_model(int_model)
         assert d == cost_model.ModelDims.from_deployed(deployed)
         assert d == cost_model.ModelDims.from_header(root / "c" / "flapinv_model.h")
 
 
 def test_macs_match_the_export_report_count(checks) -> None:
-    for _, deployed, im, _ in checks.values():
-        m = cost_model.macs(cost_model.ModelDims.from_int_model(im))
+    for _, deployed, int_model, _ in checks.values():
+        m = cost_model.macs(cost_model.ModelDims.from_int_model(int_model))
         ref = budget.macs(deployed)
         assert m["total_ref"] == ref["c_total"] and m["total_fast"] == ref["total"]
         assert m["total_fast"] == sum(m["layers"].values())
 
 
 def test_issue_hidden16_model_has_the_issues_mac_count(checks) -> None:
-    im = checks["x10_hidden16"][2]
-    assert cost_model.macs(cost_model.ModelDims.from_int_model(im))["total_fast"] == 139_488
+    int_model = checks["x10_hidden16"][2]
+    assert cost_model.macs(cost_model.ModelDims.from_int_model(int_model))["total_fast"] == 139_488
 
 
 def test_front_end_term_defaults_to_zero_and_adds_to_the_totals() -> None:
@@ -138,9 +140,9 @@ def test_front_end_term_defaults_to_zero_and_adds_to_the_totals() -> None:
 
 
 def test_constant_bytes_equal_the_int_model_and_the_compiled_weights(checks, tmp_path: Path) -> None:
-    for name, (root, _, im, _) in checks.items():
-        cb = cost_model.const_bytes(cost_model.ModelDims.from_int_model(im))
-        assert cb == im.byte_counts(), name
+    for name, (root, _, int_model, _) in checks.items():
+        cb = cost_model.const_bytes(cost_model.ModelDims.from_int_model(int_model))
+        assert cb == int_model.byte_counts(), name
         if have_arm_toolchain():
             assert _section_bytes(root / "c" / "flapinv_weights_s8.c", ".rodata", tmp_path) == cb["total"], name
 
@@ -148,8 +150,8 @@ def test_constant_bytes_equal_the_int_model_and_the_compiled_weights(checks, tmp
 @pytest.mark.slow
 @pytest.mark.skipif(not have_arm_toolchain(), reason="arm-none-eabi-gcc not installed")
 def test_kernel_ram_equals_the_compiled_buffers(checks, tmp_path: Path) -> None:
-    for name, (root, _, im, _) in checks.items():
-        ram = cost_model.ram_bytes(cost_model.ModelDims.from_int_model(im))
+    for name, (root, _, int_model, _) in checks.items():
+        ram = cost_model.ram_bytes(cost_model.ModelDims.from_int_model(int_model))
         for path, src in (("ref", "flapinv_s8.c"), ("fast", "flapinv_s8_fast.c")):
             got = _section_bytes(root / "c" / src, ".bss", tmp_path, f"-DFLAPINV_S8_FAST={int(path == 'fast')}")
             assert got == ram[path], f"{name} {path}"
@@ -207,8 +209,8 @@ def test_every_path_and_target_has_fitted_coefficients() -> None:
 @pytest.mark.parametrize("target", cost_model.TARGETS)
 def test_predicted_instructions_are_within_tolerance_of_qemu(checks, target: str, tmp_path: Path) -> None:
     errors = {}
-    for name, (root, _, im, windows) in checks.items():
-        d = cost_model.ModelDims.from_int_model(im)
+    for name, (root, _, int_model, windows) in checks.items():
+        d = cost_model.ModelDims.from_int_model(int_model)
         for path in cost_model.PATHS:
             measured = int(cost_model.measure(root, windows, target, path, tmp_path / name).max())
             predicted = cost_model.predict_instructions(d, path, target)

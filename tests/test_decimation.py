@@ -133,9 +133,9 @@ class DecimatedExport:
             + 0.5 * np.sin(2 * np.pi * 900 * t)
             + 0.3 * rng.normal(size=(48, self.H_RAW, self.F))
         ).astype(np.float32)
-        self.im = build_int_model(self.deployed, capture_taps(self.deployed, self.windows[:24]), "minmax")
+        self.int_model = build_int_model(self.deployed, capture_taps(self.deployed, self.windows[:24]), "minmax")
         self.c_dir = root / "c"
-        c_emitter.emit_c(self.c_dir, self.deployed, {"reverse_input": reverse_input}, self.im)
+        c_emitter.emit_c(self.c_dir, self.deployed, {"reverse_input": reverse_input}, self.int_model)
         self.model_x = model_windows(self.deployed, self.windows, reverse_input)
         lib = c_harness.build_shared(self.c_dir, root / "lib.so")
         self.kernel = c_harness.CKernel(lib, (self.deployed.model_win, self.F), (1, 3))
@@ -161,7 +161,7 @@ def test_c_paths_on_decimated_windows(dec_export: DecimatedExport) -> None:
     d = dec_export
     ref = reference_predict(d.model, d.fnorm, d.tnorm, d.windows)
     assert np.abs(d.kernel.infer("f32", d.model_x) - ref).max() <= 1e-4
-    g = golden.run_int8(d.im, d.model_x)
+    g = golden.run_int8(d.int_model, d.model_x)
     assert np.array_equal(d.kernel.infer("s8", d.model_x).view(np.uint32), g.view(np.uint32))
 
 
@@ -176,7 +176,7 @@ def test_c_streaming_front_end_equals_batch_and_numpy_bit_for_bit(tmp_path: Path
     x = d.windows[:8]
     # the harness feeds raw windows: batch C front end + int8 must equal golden on the numpy front end
     s8 = c_harness.run_harness(exe, "s8", x, (1, 3))
-    assert np.array_equal(s8.view(np.uint32), golden.run_int8(d.im, d.model_x[:8]).view(np.uint32))
+    assert np.array_equal(s8.view(np.uint32), golden.run_int8(d.int_model, d.model_x[:8]).view(np.uint32))
     # "ring" streams raw samples and fails unless the streamed window equals the batch one bytewise
     ring = c_harness.run_harness(exe, "ring", x, (1, 3))
     assert np.array_equal(ring.view(np.uint32), d.kernel.infer("f32", d.model_x[:8]).view(np.uint32))
@@ -184,7 +184,7 @@ def test_c_streaming_front_end_equals_batch_and_numpy_bit_for_bit(tmp_path: Path
 
 @pytest.mark.slow
 def test_decimating_run_trains_and_evaluates_at_instants_common_with_other_runs(toy_dataset, tmp_path: Path) -> None:
-    from flapinv.train import run_dir as rd
+    from flapinv.train import run_dir as run_files
     from flapinv.train.config import config_from_dict
     from flapinv.train.evaluate import evaluate_run
     from flapinv.train.trainer import train
@@ -200,7 +200,7 @@ def test_decimating_run_trains_and_evaluates_at_instants_common_with_other_runs(
     base = dict(dataset="toy", feature_win=64, stride=4, eval_stride=3, batch_size=32, n_epochs=1, model_args=args)
     train(config_from_dict(base), toy_dataset, tmp_path / "run", progress=False)
     for name, over in (("longer", {"feature_win": 120}), ("later", {"intersect": 7}), ("offgrid", {"intersect": 2})):
-        rd.write_json(tmp_path / name / rd.CONFIG, config_from_dict({**base, **over}).to_dict())
+        run_files.write_json(tmp_path / name / run_files.CONFIG, config_from_dict({**base, **over}).to_dict())
     full = evaluate_run(tmp_path / "run", toy_dataset, latency_repeats=2)
     common = evaluate_run(
         tmp_path / "run", toy_dataset, latency_repeats=2, common_with=[tmp_path / "longer", tmp_path / "later"]

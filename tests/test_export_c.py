@@ -59,12 +59,12 @@ class Built:
         self.windows = (3.0 + 2.0 * np.sin(2 * np.pi * 40 * t + phase) + 0.5 * rng.normal(size=(64, H, F))).astype(
             np.float32
         )
-        self.im = build_int_model(self.deployed, capture_taps(self.deployed, self.windows[:32]), method)
+        self.int_model = build_int_model(self.deployed, capture_taps(self.deployed, self.windows[:32]), method)
         if not compile_c:
             return
         self.c_dir = root / "c"
         self.in_range = c_emitter.input_range(self.windows.reshape(-1, F), F)
-        c_emitter.emit_c(self.c_dir, self.deployed, {"reverse_input": reverse_input}, self.im, self.in_range)
+        c_emitter.emit_c(self.c_dir, self.deployed, {"reverse_input": reverse_input}, self.int_model, self.in_range)
         self.kernel = c_harness.CKernel(c_harness.build_shared(self.c_dir, root / "lib.so"), (H, F), (T, 3))
 
 
@@ -83,7 +83,7 @@ def test_c_fp32_matches_pytorch_within_1e_4(built: Built) -> None:
 @pytest.mark.slow
 @needs_gcc
 def test_c_int8_is_bit_identical_to_golden(built: Built) -> None:
-    g = golden.run_int8(built.im, built.windows)
+    g = golden.run_int8(built.int_model, built.windows)
     c = built.kernel.infer("s8", built.windows)
     assert np.array_equal(c.view(np.uint32), g.view(np.uint32))
 
@@ -92,7 +92,7 @@ def test_c_int8_is_bit_identical_to_golden(built: Built) -> None:
 @needs_gcc
 def test_int8_tracks_fp32(built: Built) -> None:
     ref = reference_predict(built.model, built.fnorm, built.tnorm, built.windows)
-    err = np.abs(golden.run_int8(built.im, built.windows) - ref)
+    err = np.abs(golden.run_int8(built.int_model, built.windows) - ref)
     spread = np.abs(ref - ref.mean(axis=0)).mean()
     assert err.mean() < 0.1 * spread
 
@@ -104,7 +104,7 @@ def test_golden_saturates_instead_of_wrapping_on_extreme_input(built: Built) -> 
     wild[0] *= 1e6
     wild[1] = np.nan
     wild[2] = -np.inf
-    g = golden.run_int8(built.im, wild)
+    g = golden.run_int8(built.int_model, wild)
     assert np.isfinite(g).all()
     assert np.array_equal(built.kernel.infer("s8", wild[3:]).view(np.uint32), g[3:].view(np.uint32))
 
@@ -154,7 +154,7 @@ def test_bad_windows_return_a_status_and_hold_the_last_output(built: Built, tmp_
     again = kernel.infer(path, built.windows[:8])
     assert kernel.last_status == 0
     x = built.windows[:8]
-    want = golden.run_int8(built.im, x) if path == "s8" else built.kernel.infer("f32", x)
+    want = golden.run_int8(built.int_model, x) if path == "s8" else built.kernel.infer("f32", x)
     assert np.array_equal(again.view(np.uint32), want.view(np.uint32))
 
 
@@ -167,7 +167,7 @@ def test_input_range_widens_the_training_range_by_its_span() -> None:
 
 @pytest.mark.slow
 def test_emitted_c_is_deterministic(built: Built, tmp_path: Path) -> None:
-    c_emitter.emit_c(tmp_path / "again", built.deployed, {"reverse_input": True}, built.im, built.in_range)
+    c_emitter.emit_c(tmp_path / "again", built.deployed, {"reverse_input": True}, built.int_model, built.in_range)
     for p in sorted(built.c_dir.iterdir()):
         assert (tmp_path / "again" / p.name).read_bytes() == p.read_bytes(), p.name
 
@@ -205,7 +205,7 @@ def test_clang_builds_the_kernel_warning_free_and_bit_identical_to_gcc(tmp_path:
                 path,
                 extra,
             )
-    assert np.array_equal(b.kernel.infer("s8", x), golden.run_int8(b.im, x))
+    assert np.array_equal(b.kernel.infer("s8", x), golden.run_int8(b.int_model, x))
 
 
 @pytest.mark.slow
@@ -251,8 +251,11 @@ def test_integer_helpers_are_exact() -> None:
 def test_wide_gate_variant_saturates_its_projection_below_int16() -> None:
     # the wide_gate variant of the bit-identity tests runs the ASL projection at a reduced bound
     b = Built(VARIANTS["wide_gate"], Path("/nonexistent"), compile_c=False)
-    assert 16000 < b.im.limits["proj"] < 32767 and b.im.limits["x"] == 32767
-    assert Built(VARIANTS["paper"], Path("/nonexistent"), compile_c=False).im.limits == {"x": 32767, "proj": 32767}
+    assert 16000 < b.int_model.limits["proj"] < 32767 and b.int_model.limits["x"] == 32767
+    assert Built(VARIANTS["paper"], Path("/nonexistent"), compile_c=False).int_model.limits == {
+        "x": 32767,
+        "proj": 32767,
+    }
 
 
 @pytest.mark.parametrize("win", [40, 512, 2000])
@@ -296,8 +299,8 @@ def test_unsupported_c_options_are_rejected(tmp_path: Path) -> None:
 @pytest.mark.parametrize("method", ["percentile", "entropy"])
 def test_other_calibration_methods_stay_bit_exact(method: str, tmp_path: Path) -> None:
     b = Built(VARIANTS["paper"], tmp_path, seed=7, method=method)
-    assert b.im.calibration_method == method
-    g = golden.run_int8(b.im, b.windows)
+    assert b.int_model.calibration_method == method
+    g = golden.run_int8(b.int_model, b.windows)
     assert np.array_equal(b.kernel.infer("s8", b.windows).view(np.uint32), g.view(np.uint32))
 
 

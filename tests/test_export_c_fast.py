@@ -90,7 +90,7 @@ class Export:
     def __init__(self, name: str, root: Path, n_windows: int = 6) -> None:
         args, win, fs, t_out = VARIANTS[name]
         self.root = root
-        self.deployed, self.im, w = cost_model.build_untrained_export(
+        self.deployed, self.int_model, w = cost_model.build_untrained_export(
             root, args, win, target_win=t_out, fs=fs, n_windows=n_windows
         )
         wild = w[np.arange(4) % len(w)].copy()
@@ -103,8 +103,8 @@ class Export:
         # accepted here: an untrained export has no calibrated range, so the huge ones saturate)
         status = golden.window_status(self.windows, *c_emitter.input_range(None, self.windows.shape[-1]))
         assert status.tolist()[-4:] == [0, 1, 1, 0]
-        self.golden = golden.held_outputs(golden.run_int8(self.im, self.windows), status)
-        self.dims = cost_model.ModelDims.from_int_model(self.im)
+        self.golden = golden.held_outputs(golden.run_int8(self.int_model, self.windows), status)
+        self.dims = cost_model.ModelDims.from_int_model(self.int_model)
         self.out_shape = (t_out, 3)
 
 

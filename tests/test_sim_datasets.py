@@ -1,4 +1,4 @@
-"""The two full default datasets, built once each through the registry (slow: ~20 s)."""
+"""The full default datasets, built through the registry and compared with the dataset cache."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from flapinv.data.sources import open_dataset
 from flapinv.errors import FlapinvError
 from flapinv.sim import SIM_VERSION
 from flapinv.sim.registry import DATASET_NAMES, build_dataset, dataset_config
@@ -46,8 +47,10 @@ def test_oil_bayiz_full(oil) -> None:
 
 @pytest.mark.slow
 def test_same_seed_gives_identical_arrays(bench_air, oil) -> None:
+    """The dataset cache (built on first use by whichever process asked first, then read back
+    from its .npz) holds the arrays of this process's own build with the same seed."""
     for ds in (bench_air, oil):
-        again = build_dataset(ds.name, seed=3407)
+        again = open_dataset(ds.name, seed=3407)
         assert len(again) == len(ds)
         for a, b in zip(ds.events, again.events):
             assert np.array_equal(a.forces, b.forces) and np.array_equal(a.kinematics, b.kinematics)

@@ -19,7 +19,7 @@ from flapinv.cli.main import main as flapinv_main
 from flapinv.data.npz_format import save_dataset
 from flapinv.errors import FlapinvError
 from flapinv.export.cli import main as export_main
-from flapinv.train import run_dir as rd
+from flapinv.train import run_dir as run_files
 from flapinv.train.config import TrainConfig, config_from_dict, load_config
 from flapinv.train.trainer import TrainingDiverged, train
 
@@ -208,7 +208,7 @@ def test_nan_training_loss_stops_with_one_line_error_and_resumable_run_dir(toy_d
     assert "keeps epoch 1" in msg and isinstance(err.value, FlapinvError)
     meta = json.loads((run / "state" / "trainer.json").read_text())
     assert meta["epoch"] == 1 and not meta["finished"]
-    assert len(rd.read_metrics(run)) == 1
+    assert len(run_files.read_metrics(run)) == 1
     assert all(np.isfinite(w).all() for w in weights(run / "model.safetensors").values())
     train(cfg, toy_dataset, run, resume=True, progress=False)
     assert_same_weights(tmp_path / "straight" / "model.safetensors", run / "model.safetensors")
@@ -237,14 +237,14 @@ def test_overflowing_regularizer_stops_at_the_first_batch(toy_dataset, tmp_path:
 def test_crash_between_state_tensors_and_trainer_json_resumes_exactly(toy_dataset, tmp_path: Path, monkeypatch) -> None:
     cfg = small(n_epochs=4)
     train(cfg, toy_dataset, tmp_path / "straight", progress=False)
-    real_write_json = rd.write_json
+    real_write_json = run_files.write_json
 
     def crash_on_epoch_3_record(path: Path, obj) -> None:
         if path.name == "trainer.json" and obj["epoch"] == 3:
             raise Crash("killed after the tensors, before trainer.json")
         real_write_json(path, obj)
 
-    monkeypatch.setattr(rd, "write_json", crash_on_epoch_3_record)
+    monkeypatch.setattr(run_files, "write_json", crash_on_epoch_3_record)
     with pytest.raises(Crash):
         train(cfg, toy_dataset, tmp_path / "killed", progress=False)
     monkeypatch.undo()
@@ -256,7 +256,7 @@ def test_crash_between_state_tensors_and_trainer_json_resumes_exactly(toy_datase
     (state / "notes.txt").write_text("not the trainer's")
     train(cfg, toy_dataset, tmp_path / "killed", resume=True, progress=False)
     assert_same_weights(tmp_path / "straight" / "model.safetensors", tmp_path / "killed" / "model.safetensors")
-    assert [r["epoch"] for r in rd.read_metrics(tmp_path / "killed")] == [1, 2, 3, 4]
+    assert [r["epoch"] for r in run_files.read_metrics(tmp_path / "killed")] == [1, 2, 3, 4]
     meta = json.loads((state / "trainer.json").read_text())
     assert meta["finished"]
     assert sorted(p.name for p in state.iterdir()) == sorted(["trainer.json", meta["tensors"], "notes.txt"])

@@ -32,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="torch intra-op threads (default 1: the small recurrent models gain little from more, "
         "and several processes sharing cores slow down sharply when each spins several threads)",
     )
+    parser.set_defaults(uses_torch=True)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     data_cmd.register(sub)
     train_cmd.register(sub)
@@ -55,9 +56,10 @@ def run_cli(handler_args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Console-script entry point."""
     args = build_parser().parse_args(argv)
-    import torch
+    if args.uses_torch:  # the MAVLink and firmware verbs run ONNX or C: they do not pay torch's import
+        import torch
 
-    torch.set_num_threads(args.threads)
+        torch.set_num_threads(args.threads)
     return run_cli(args)
 
 

@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from flapinv.atomic import check_output_path, write_text_atomic
 from flapinv.cli.argtypes import output_dir, positive_int
 from flapinv.data.sources import open_dataset
-from flapinv.train import distributed
-from flapinv.train import run_dir as rd
-from flapinv.train.config import config_from_dict, load_config
-from flapinv.train.evaluate import evaluate_run, markdown_report, prediction_figure
-from flapinv.train.trainer import TrainResult, train
+from flapinv.train import run_dir as run_files
+
+if TYPE_CHECKING:
+    from flapinv.train import distributed
+    from flapinv.train.trainer import TrainResult
+
+# The trainer, the evaluation and torch.distributed are imported by the commands that use them, so
+# that building the parser (every ``flapinv`` verb, ``--help``) does not load torch.
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -58,6 +62,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    from flapinv.train import distributed
+    from flapinv.train.config import load_config
+    from flapinv.train.trainer import train
+
     cfg = load_config(args.config, preset=args.preset)
     if args.data is not None:
         cfg.dataset = args.data
@@ -88,6 +96,9 @@ def distributed_train(
     cfg_dict: dict[str, object], out: Path, resume: bool, progress: bool, threads: int
 ) -> TrainResult | dict[str, str]:
     """One worker of ``--nproc``: reopen the (cached) dataset and train as its rank."""
+    from flapinv.train import distributed
+    from flapinv.train.config import config_from_dict
+    from flapinv.train.trainer import train
 
     def job(world: distributed.World) -> TrainResult:
         cfg = config_from_dict(dict(cfg_dict))
@@ -98,16 +109,18 @@ def distributed_train(
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    from flapinv.train.evaluate import evaluate_run, markdown_report, prediction_figure
+
     run = args.run_dir
     check_output_path(run / "eval", "dir", "evaluate: results folder")
-    cfg = rd.read_config(run)
+    cfg = run_files.read_config(run)
     ds = open_dataset(args.data or cfg.dataset, seed=cfg.data_seed)
     res = evaluate_run(
         run, ds, split=args.split, stride=args.stride, common_with=args.common_with, round_trip=args.round_trip
     )
     out = run / "eval"
     name = args.split + ("-common" if args.common_with else "")
-    rd.write_json(out / f"{name}.json", res)
+    run_files.write_json(out / f"{name}.json", res)
     report = markdown_report(res)
     write_text_atomic(out / f"{name}.md", report)
     fig = prediction_figure(run, ds, res, out / f"{name}_prediction.png")

@@ -13,7 +13,6 @@ import io
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from flapinv.errors import DataFormatError
 
@@ -44,6 +43,8 @@ def load_bayiz_kinematics(path: str | Path | None = None, expected_sha256: str |
     p = Path(path) if path is not None else ASSET_PATH
     if not p.is_file():
         raise DataFormatError(f"{p}: kinematics file not found; {_FIX}")
+    import torch  # here, not at import: the registry and the controller import this module without reading the file
+
     data = p.read_bytes()
     actual = hashlib.sha256(data).hexdigest()
     if expected_sha256 is not None and actual != expected_sha256:

@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 Array = np.ndarray
 
@@ -125,6 +124,8 @@ class PlateDynamics:
         self.state = np.zeros((n_events, 3, 2))
 
     def __call__(self, b: Array) -> Array:
+        from scipy import signal  # scipy.signal takes seconds to import; only the simulation needs it
+
         out = np.empty_like(b)
         for i in range(b.shape[1]):
             for j in range(3):
@@ -139,10 +140,14 @@ class AntiAlias:
     streamed in chunks (the data acquisition's anti-alias filter before decimation)."""
 
     def __init__(self, cutoff: float, fs: float, channel_shape: tuple[int, ...]) -> None:
+        from scipy import signal
+
         self.sos = signal.butter(4, cutoff, fs=fs, output="sos")
         self.state = np.zeros((self.sos.shape[0], 2) + channel_shape)
 
     def __call__(self, x: Array) -> Array:
+        from scipy import signal
+
         y, self.state = signal.sosfilt(self.sos, x, axis=0, zi=self.state)
         return y
 

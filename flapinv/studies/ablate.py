@@ -20,37 +20,15 @@ from flapinv.errors import FlapinvError
 from flapinv.models.asl import retained_bins
 from flapinv.models.registry import MODEL_REGISTRY, model_config_from_dict
 from flapinv.studies.benchmark import REFERENCE, DatasetCache, Log, load_model_config
+from flapinv.studies.catalog import variants
 from flapinv.studies.runs import ensure_trained
 from flapinv.studies.stats import paired, share_won, wilcoxon_p
 from flapinv.studies.tables import fmt, markdown_table, percent, ranked_column
-from flapinv.train import run_dir as rd
+from flapinv.train import run_dir as run_files
 from flapinv.train.config import TrainConfig
 from flapinv.train.evaluate import evaluate_run
 
 REFERENCE_FS = 5000.0
-CUTOFFS_HZ = (20.0, 100.0, 210.0)
-
-
-def variants() -> list[tuple[str, str, dict[str, Any]]]:
-    """``(name, description, overrides)``; ``overrides`` merge into ``model_args`` (``asl`` nested).
-
-    A ``freq_threshold_hz5000`` entry is a cutoff in Hz at 5000 Hz, scaled per dataset.
-    """
-    out: list[tuple[str, str, dict[str, Any]]] = [("config", "Seq2Seq+ASL as configured", {})]
-    out.append(("phase-angle", "raw-angle phase (not sin/cos)", {"asl": {"phase_encoding": "angle"}}))
-    out.append(("phase-sincos", "sin/cos phase", {"asl": {"phase_encoding": "sincos"}}))
-    for hz in CUTOFFS_HZ:
-        out.append((f"cutoff-{hz:g}", f"cutoff {hz:g} Hz (at fs 5000)", {"asl": {"freq_threshold_hz5000": hz}}))
-    out += [
-        ("gate-off", "no gate", {"asl": {"gate": False}}),
-        ("gate-on", "gate", {"asl": {"gate": True}}),
-        ("per-freq-on", "per-frequency layer", {"asl": {"per_freq_layer": True}}),
-        ("per-freq-off", "shared layer over frequencies", {"asl": {"per_freq_layer": False}}),
-        ("complexify-on", "complexify", {"asl": {"complexify": True}}),
-        ("complexify-off", "no complexify", {"asl": {"complexify": False}}),
-        ("asl-off", "ASL off (plain Seq2Seq, same sizes)", {"use_asl": False}),
-    ]
-    return out
 
 
 def apply_variant(cfg: TrainConfig, overrides: dict[str, Any], fs: float) -> TrainConfig:
@@ -146,7 +124,7 @@ def run_ablations(
         "variants": rows,
     }
     tag = f"{dataset}-{preset or 'default'}-ablations"
-    rd.write_json(Path(results) / f"{tag}.json", report)
+    run_files.write_json(Path(results) / f"{tag}.json", report)
     write_text_atomic(Path(results) / f"{tag}.md", markdown_report(report))
     return report
 

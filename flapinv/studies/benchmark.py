@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import shlex
-import sys
 import time
 import tomllib
 from collections.abc import Callable, Sequence
@@ -33,12 +31,10 @@ from flapinv.studies.runs import ensure_trained
 from flapinv.studies.stats import paired, share_won, wilcoxon_p
 from flapinv.studies.tables import benchmark_table, fmt, markdown_table
 from flapinv.train import round_trip as rt
-from flapinv.train import run_dir as rd
+from flapinv.train import run_dir as run_files
 from flapinv.train.config import TrainConfig, load_config
 from flapinv.train.evaluate import evaluate_run
 
-DATASETS = ("bench-air", "oil-bayiz")
-MODELS = ("seq2seq-asl", "seq2seq", "linear", "nlinear", "transformer", "autoformer", "fedformer", "informer")
 REFERENCE = "seq2seq-asl"
 SCALING_MODELS = ("seq2seq-asl", "transformer")
 SHARED_KEYS = ("data_seed", "train_percent", "val_percent", "split_scheme", "target_win")
@@ -113,9 +109,9 @@ class DatasetCache:
 
 def epoch_seconds(run: Path) -> float | None:
     """Sum of the epoch times in ``run/metrics.jsonl`` (None without one)."""
-    if not (Path(run) / rd.METRICS).is_file():
+    if not (Path(run) / run_files.METRICS).is_file():
         return None
-    return float(sum(row.get("seconds", 0.0) for row in rd.read_metrics(Path(run))))
+    return float(sum(row.get("seconds", 0.0) for row in run_files.read_metrics(Path(run))))
 
 
 def summarize(
@@ -198,7 +194,7 @@ def run_benchmark(
         t0 = time.perf_counter()
         action = ensure_trained(cfg, ds, run)
         train_s = time.perf_counter() - t0
-        data_records[name] = rd.read_json(run / rd.DATA, "data record")
+        data_records[name] = run_files.read_json(run / run_files.DATA, "data record")
         trip = closed_loop and rt.simulated(ds)
         res = evaluate_run(run, ds, "test", latency_repeats=latency_repeats, round_trip=trip)
         val = evaluate_run(run, ds, "val", latency_repeats=1) if name in SCALING_MODELS else None
@@ -270,7 +266,7 @@ def run_benchmark(
         "scaling": points,
         "figures": {"box": box.name, "scaling": scaling_png.name if scaling_png else None},
     }
-    rd.write_json(results / f"{tag}.json", _json_safe(report))
+    run_files.write_json(results / f"{tag}.json", _json_safe(report))
     write_text_atomic(results / f"{tag}.md", markdown_report(report))
     return report
 
@@ -328,8 +324,3 @@ def markdown_report(report: dict[str, Any]) -> str:
     else:
         lines += ["", f"No scaling figure: neither of {', '.join(SCALING_MODELS)} was benchmarked."]
     return "\n".join(lines) + "\n"
-
-
-def command_line() -> str:
-    """The invoking command line, for the report."""
-    return "flapinv " + " ".join(shlex.quote(a) for a in sys.argv[1:])

@@ -3,16 +3,21 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from flapinv.cli.argtypes import OneLineParser, output_dir, output_file, positive_float, positive_int
 from flapinv.errors import FlapinvError
-from flapinv.studies.ablate import run_ablations, variants
-from flapinv.studies.benchmark import DATASETS, MODELS, command_line, run_benchmark
-from flapinv.studies.seeds import run_seed_benchmark
-from flapinv.studies.sweep import run_sweep
+from flapinv.studies.catalog import DATASETS, MODELS, variants
+
+# The studies (and with them torch and matplotlib) are imported by the commands that run them.
+
+
+def command_line() -> str:
+    """The invoking command line, for the report."""
+    return "flapinv " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
 def _datasets(name: str, data: str | None) -> list[str]:
@@ -143,6 +148,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
+    from flapinv.studies.benchmark import run_benchmark
+
     if args.seeds is not None:
         return cmd_benchmark_seeds(args)
     if args.storage is not None:
@@ -170,6 +177,8 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 
 
 def cmd_benchmark_seeds(args: argparse.Namespace) -> int:
+    from flapinv.studies.seeds import run_seed_benchmark
+
     if args.closed_loop or args.scaling:
         raise FlapinvError("--seeds reports test MAE over seeds; run --closed-loop and --scaling without it")
     storage = args.storage
@@ -200,6 +209,8 @@ def cmd_benchmark_seeds(args: argparse.Namespace) -> int:
 
 
 def cmd_ablate(args: argparse.Namespace) -> int:
+    from flapinv.studies.ablate import run_ablations
+
     for dataset in _datasets(args.dataset, args.data):
         out = args.out / f"{dataset}-{args.preset}"
         run_ablations(
@@ -217,6 +228,8 @@ def cmd_ablate(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from flapinv.studies.sweep import run_sweep
+
     summary = run_sweep(
         args.config,
         args.trials,

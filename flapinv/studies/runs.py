@@ -6,17 +6,17 @@ from pathlib import Path
 
 from flapinv.data.dataset import Dataset
 from flapinv.errors import FlapinvError
-from flapinv.train import run_dir as rd
+from flapinv.train import run_dir as run_files
 from flapinv.train.config import TrainConfig
 from flapinv.train.trainer import same_config, train
 
 
 def run_state(run: Path) -> str:
     """``"finished"``, ``"partial"`` (resumable) or ``"new"`` for run directory ``run``."""
-    state = Path(run) / rd.STATE / "trainer.json"
+    state = Path(run) / run_files.STATE / "trainer.json"
     if not state.exists():
         return "new"
-    return "finished" if rd.read_json(state, "trainer state").get("finished") else "partial"
+    return "finished" if run_files.read_json(state, "trainer state").get("finished") else "partial"
 
 
 def ensure_trained(cfg: TrainConfig, ds: Dataset, run: Path, progress: bool = False) -> str:
@@ -28,13 +28,15 @@ def ensure_trained(cfg: TrainConfig, ds: Dataset, run: Path, progress: bool = Fa
     run = Path(run)
     status = run_state(run)
     if status == "finished":
-        saved = rd.read_json(run / rd.CONFIG, "config")
+        saved = run_files.read_json(run / run_files.CONFIG, "config")
         if not same_config(saved, cfg):
             raise FlapinvError(
-                f"{run / rd.CONFIG}: a finished run with a different config; delete it or use another --out"
+                f"{run / run_files.CONFIG}: a finished run with a different config; delete it or use another --out"
             )
-        if rd.read_json(run / rd.DATA, "data record")["fingerprint"] != rd.dataset_fingerprint(ds):
-            raise FlapinvError(f"{run / rd.DATA}: a finished run on different data; delete it or use another --out")
+        if run_files.read_json(run / run_files.DATA, "data record")["fingerprint"] != run_files.dataset_fingerprint(ds):
+            raise FlapinvError(
+                f"{run / run_files.DATA}: a finished run on different data; delete it or use another --out"
+            )
         return "reused"
     train(cfg, ds, run, resume=True, progress=progress)
     return "resumed" if status == "partial" else "trained"

@@ -29,7 +29,7 @@ from flapinv.studies.figures import seeds_figure
 from flapinv.studies.runs import ensure_trained
 from flapinv.studies.stats import paired, share_won, wilcoxon_p
 from flapinv.studies.tables import fmt, mark, markdown_table, rank_marks
-from flapinv.train import run_dir as rd
+from flapinv.train import run_dir as run_files
 from flapinv.train.evaluate import evaluate_run
 
 JOB_SEPARATOR = "@"
@@ -233,7 +233,7 @@ def run_seed_benchmark(
         "jobs": jobs,
         "figure": figure.name,
     }
-    rd.write_json(results / f"{tag}.json", report)
+    run_files.write_json(results / f"{tag}.json", report)
     write_text_atomic(results / f"{tag}.md", markdown_report(report))
     return report
 

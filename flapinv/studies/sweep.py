@@ -29,7 +29,7 @@ from flapinv.data.sources import open_dataset
 from flapinv.errors import FlapinvError
 from flapinv.models.registry import MODEL_REGISTRY
 from flapinv.studies.benchmark import Log
-from flapinv.train import run_dir as rd
+from flapinv.train import run_dir as run_files
 from flapinv.train.config import NORM_METHODS, TrainConfig, config_from_dict, read_toml
 from flapinv.train.trainer import train
 
@@ -355,7 +355,7 @@ def run_sweep(
             {
                 "space": space,
                 "base": base_sig,
-                "data": rd.dataset_fingerprint(ds),
+                "data": run_files.dataset_fingerprint(ds),
                 "target": target,
                 "latency_ms": latency_ms,
             }
@@ -396,7 +396,7 @@ def run_sweep(
         reported: set[int] = set()
 
         def report(check: bool) -> None:
-            for row in rd.read_metrics(run):
+            for row in run_files.read_metrics(run):
                 if row["epoch"] not in reported:
                     reported.add(row["epoch"])
                     trial.report(row["val_loss"], row["epoch"])

@@ -24,7 +24,7 @@ from flapinv.data.windowing import WindowedEvents, min_event_length
 from flapinv.errors import FlapinvError
 from flapinv.models.registry import count_parameters
 from flapinv.train import round_trip as rt
-from flapinv.train import run_dir as rd
+from flapinv.train import run_dir as run_files
 from flapinv.train.config import TrainConfig
 from flapinv.train.open_run import LoadedRun, open_run
 
@@ -61,7 +61,7 @@ def common_instants(cfg: TrainConfig, stride: int, others: Sequence[Path]) -> In
     mine = Instants.of(cfg)
     past, future = mine.past, mine.future
     for other in others:
-        ocfg = rd.read_config(Path(other))
+        ocfg = run_files.read_config(Path(other))
         if (ocfg.intersect - cfg.intersect) % stride:
             raise FlapinvError(
                 f"--common-with {other}: its intersect {ocfg.intersect} and this run's "
@@ -157,9 +157,9 @@ def evaluate_run(
     ``intersect`` are compared at the same instants of the same events.
     """
     loaded = open_run(run)
-    if loaded.data["fingerprint"] != rd.dataset_fingerprint(ds):
+    if loaded.data["fingerprint"] != run_files.dataset_fingerprint(ds):
         raise FlapinvError(
-            f"{Path(run) / rd.DATA}: the run was trained on other data (fingerprint mismatch); "
+            f"{Path(run) / run_files.DATA}: the run was trained on other data (fingerprint mismatch); "
             "evaluate with the dataset it was trained on (--data)"
         )
     if split not in ("train", "val", "test"):

@@ -17,7 +17,7 @@ import torch
 from flapinv.data.normalize import Normalizer
 from flapinv.errors import FlapinvError
 from flapinv.models.registry import build_model
-from flapinv.train import run_dir as rd
+from flapinv.train import run_dir as run_files
 from flapinv.train.config import TrainConfig
 
 
@@ -42,11 +42,11 @@ def open_run(run_dir: Path) -> LoadedRun:
     run = Path(run_dir)
     if not run.is_dir():
         raise FlapinvError(f"{run}: run directory not found; give the --out folder of 'flapinv train'")
-    cfg = rd.read_config(run)
-    data = rd.read_json(run / rd.DATA, "data record")  # fields checked against run_dir.SPECS
-    norms = rd.read_json(run / rd.NORMALIZERS, "normalizers")
-    fnorm = Normalizer.from_json(norms["features"], source=f"{run / rd.NORMALIZERS} features")
-    tnorm = Normalizer.from_json(norms["targets"], source=f"{run / rd.NORMALIZERS} targets")
+    cfg = run_files.read_config(run)
+    data = run_files.read_json(run / run_files.DATA, "data record")  # fields checked against run_dir.SPECS
+    norms = run_files.read_json(run / run_files.NORMALIZERS, "normalizers")
+    fnorm = Normalizer.from_json(norms["features"], source=f"{run / run_files.NORMALIZERS} features")
+    tnorm = Normalizer.from_json(norms["targets"], source=f"{run / run_files.NORMALIZERS} targets")
     model = build_model(
         cfg.model_name,
         cfg.model_args,
@@ -55,6 +55,6 @@ def open_run(run_dir: Path) -> LoadedRun:
         target_win=cfg.target_win,
         fs=float(data["fs"]),
     )
-    rd.load_weights_into(model, run / rd.WEIGHTS)
+    run_files.load_weights_into(model, run / run_files.WEIGHTS)
     model.eval()
     return LoadedRun(run, cfg, model, fnorm, tnorm, data)

@@ -22,17 +22,18 @@ import hashlib
 import json
 import re
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 from safetensors import SafetensorError
-from safetensors.torch import load, load_file, save, save_file
 
 from flapinv import schema
 from flapinv.atomic import atomic_path, write_bytes_atomic, write_text_atomic
 from flapinv.data.dataset import Dataset
 from flapinv.errors import FlapinvError
+
+if TYPE_CHECKING:
+    import torch
 from flapinv.train.config import TrainConfig, config_from_dict
 
 CONFIG = "config.json"
@@ -92,6 +93,8 @@ def read_config(run: Path) -> TrainConfig:
 
 def save_tensors(path: Path, tensors: dict[str, torch.Tensor], metadata: dict[str, str] | None = None) -> None:
     """Atomic safetensors write (contiguous CPU copies)."""
+    from safetensors.torch import save_file  # torch on first use: the metadata readers do not need it
+
     flat = {k: v.detach().cpu().contiguous() for k, v in tensors.items()}
     with atomic_path(path, suffix=".safetensors") as tmp:
         save_file(flat, str(tmp), metadata=metadata)
@@ -101,6 +104,8 @@ def load_tensors(path: Path, what: str = "weights") -> dict[str, torch.Tensor]:
     """Read safetensors, turning a missing or corrupt file into a one-line error."""
     if not path.exists():
         raise FlapinvError(f"{path}: missing {what}; train first or point at a finished run directory")
+    from safetensors.torch import load_file
+
     try:
         return load_file(str(path))
     except (SafetensorError, OSError, ValueError) as exc:
@@ -113,6 +118,8 @@ def save_tensors_by_digest(folder: Path, stem: str, tensors: dict[str, torch.Ten
     Different content never overwrites a file of the same name, so a record that names the
     previous file stays valid until it is itself replaced.
     """
+    from safetensors.torch import save
+
     data = save({k: v.detach().cpu().contiguous() for k, v in tensors.items()})
     digest = hashlib.sha256(data).hexdigest()
     name = f"{stem}.{digest[:16]}.safetensors"
@@ -135,6 +142,8 @@ def load_tensors_checked(path: Path, sha256: str, what: str, fix: str) -> dict[s
         raise FlapinvError(f"{path}: cannot read {what} ({exc.strerror}); {fix}") from None
     if hashlib.sha256(data).hexdigest() != sha256:
         raise FlapinvError(f"{path}: {what} does not match its sha256 record; {fix}")
+    from safetensors.torch import load
+
     try:
         return load(data)
     except (SafetensorError, ValueError) as exc:

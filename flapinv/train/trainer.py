@@ -30,7 +30,7 @@ from flapinv.data.dataset import Dataset
 from flapinv.data.windowing import WindowedEvents
 from flapinv.errors import FlapinvError
 from flapinv.models.registry import build_model, count_parameters
-from flapinv.train import run_dir as rd
+from flapinv.train import run_dir as run_files
 from flapinv.train.augment import SensorAugment
 from flapinv.train.config import TrainConfig
 from flapinv.train.distributed import SINGLE, World
@@ -40,7 +40,7 @@ BatchHook = Callable[[int, int], None]
 STATE_META = "trainer.json"
 STATE_STEM = "state"
 LEGACY_STATE = "state.safetensors"
-_STATE_TENSORS = rd.digest_name_pattern(STATE_STEM)
+_STATE_TENSORS = run_files.digest_name_pattern(STATE_STEM)
 _STATE_TEMP = re.compile(r"\.(state\.[0-9a-f]{16}\.safetensors|trainer\.json)\.[a-z0-9_]{8}\.tmp")  # killed writes
 _META_FIELDS: dict[str, Callable[[Any], bool]] = {
     "epoch": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
@@ -165,7 +165,7 @@ def _save_state(
     atomically) names that file and its digest. That rename is the single commit point: a
     crash anywhere before it leaves the previous pair intact. Files it no longer names go last.
     """
-    state_dir = run / rd.STATE
+    state_dir = run / run_files.STATE
     opt_state = opt.state_dict()
     tensors = {f"model.{k}": v for k, v in model.state_dict().items()}
     for pid, pstate in opt_state["state"].items():
@@ -175,9 +175,9 @@ def _save_state(
     if average is not None:
         tensors.update({f"average.{k}": v for k, v in average.state_dict().items()})
     state_dir.mkdir(parents=True, exist_ok=True)
-    name, digest = rd.save_tensors_by_digest(state_dir, STATE_STEM, tensors)
+    name, digest = run_files.save_tensors_by_digest(state_dir, STATE_STEM, tensors)
     meta = dict(meta, param_groups=opt_state["param_groups"], tensors=name, tensors_sha256=digest)
-    rd.write_json(state_dir / STATE_META, meta)
+    run_files.write_json(state_dir / STATE_META, meta)
     for path in state_dir.iterdir():
         if path.name != name and (
             _STATE_TENSORS.fullmatch(path.name) or _STATE_TEMP.fullmatch(path.name) or path.name == LEGACY_STATE
@@ -189,10 +189,10 @@ def _load_state(
     run: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, average: torch.nn.Module | None = None
 ) -> dict[str, Any]:
     """Restore what :func:`_save_state` wrote; a damaged or mismatched pair is a one-line error."""
-    state_dir = run / rd.STATE
+    state_dir = run / run_files.STATE
     meta_path = state_dir / STATE_META
     fix = f"delete {state_dir} to restart this run from epoch 1, or train into a new --out"
-    meta = rd.read_json(meta_path, "resume state")
+    meta = run_files.read_json(meta_path, "resume state")
     if not isinstance(meta, dict):
         raise FlapinvError(f"{meta_path}: resume state must be a JSON object; {fix}")
     for key, ok in _META_FIELDS.items():
@@ -207,9 +207,9 @@ def _load_state(
             and re.fullmatch(r"[0-9a-f]{64}", digest)
         ):
             raise FlapinvError(f"{meta_path}: resume state names no valid tensors file; {fix}")
-        tensors = rd.load_tensors_checked(state_dir / name, digest, "resume state", fix)
+        tensors = run_files.load_tensors_checked(state_dir / name, digest, "resume state", fix)
     else:
-        tensors = rd.load_tensors(state_dir / LEGACY_STATE, "resume state")
+        tensors = run_files.load_tensors(state_dir / LEGACY_STATE, "resume state")
     opt_state: dict[str, Any] = {"state": {}, "param_groups": meta["param_groups"]}
     try:
         model.load_state_dict({k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")})
@@ -230,7 +230,7 @@ def _load_state(
 
 
 def _diverged(run: Path, epoch: int, where: str, value: float, cfg: TrainConfig, meta: dict[str, Any]) -> str:
-    kept = f"{run / rd.STATE} keeps epoch {meta['epoch']}" if meta["epoch"] else "no epoch finished"
+    kept = f"{run / run_files.STATE} keeps epoch {meta['epoch']}" if meta["epoch"] else "no epoch finished"
     return (
         f"{run}: training diverged in epoch {epoch}: {where} loss is {value}; lower learning_rate "
         f"(now {cfg.learning_rate:g}) or regularization_factor and train into a new --out ({kept})"
@@ -297,7 +297,7 @@ def train(
     if world.size > 1:
         net = torch.nn.parallel.DistributedDataParallel(model)
 
-    fingerprint = rd.dataset_fingerprint(ds)
+    fingerprint = run_files.dataset_fingerprint(ds)
     data_info = {
         "name": ds.name,
         "fingerprint": fingerprint,
@@ -319,29 +319,29 @@ def train(
     }
     history: list[dict[str, Any]] = []
     if world.leader:
-        for folder in (run, run / rd.STATE, run / "eval"):  # what writes killed mid-way left behind
+        for folder in (run, run / run_files.STATE, run / "eval"):  # what writes killed mid-way left behind
             remove_stale_temp_files(folder)
-    if resume and (run / rd.STATE / STATE_META).exists():
-        if not same_config(rd.read_json(run / rd.CONFIG, "config"), cfg):
+    if resume and (run / run_files.STATE / STATE_META).exists():
+        if not same_config(run_files.read_json(run / run_files.CONFIG, "config"), cfg):
             raise FlapinvError(
-                f"{run / rd.CONFIG}: --resume with a different config; use the same config or a new --out"
+                f"{run / run_files.CONFIG}: --resume with a different config; use the same config or a new --out"
             )
-        saved_data = rd.read_json(run / rd.DATA, "data record")
+        saved_data = run_files.read_json(run / run_files.DATA, "data record")
         if saved_data["fingerprint"] != fingerprint:
             raise FlapinvError(
-                f"{run / rd.DATA}: --resume on different data (fingerprint mismatch); use the original dataset"
+                f"{run / run_files.DATA}: --resume on different data (fingerprint mismatch); use the original dataset"
             )
         meta = _load_state(run, model, opt, average)
-        history = rd.read_metrics(run)[: meta["epoch"]]
+        history = run_files.read_metrics(run)[: meta["epoch"]]
     else:
-        if (run / rd.WEIGHTS).exists() and not resume:
+        if (run / run_files.WEIGHTS).exists() and not resume:
             raise FlapinvError(f"{run}: already holds a trained model; pass --resume or choose a new --out")
         world.barrier()  # every rank has looked before rank 0 writes
         if world.leader:
-            rd.write_json(run / rd.CONFIG, cfg.to_dict())
-            rd.write_json(run / rd.DATA, data_info)
-            rd.write_json(
-                run / rd.NORMALIZERS,
+            run_files.write_json(run / run_files.CONFIG, cfg.to_dict())
+            run_files.write_json(run / run_files.DATA, data_info)
+            run_files.write_json(
+                run / run_files.NORMALIZERS,
                 {
                     "features": prep.features_normalizer.to_json(),
                     "targets": prep.targets_normalizer.to_json(),
@@ -410,7 +410,7 @@ def train(
             if improved:
                 meta["best_val"], meta["best_epoch"] = val_loss, epoch
                 if world.leader:
-                    rd.save_tensors(run / rd.WEIGHTS, scored.state_dict(), metadata={"epoch": str(epoch)})
+                    run_files.save_tensors(run / run_files.WEIGHTS, scored.state_dict(), metadata={"epoch": str(epoch)})
             if val_loss < meta["ref_val"] - cfg.patience_tolerance:
                 meta["ref_val"], meta["counter"] = val_loss, 0
             else:
@@ -430,7 +430,7 @@ def train(
                 }
             )
             if writer is not None:
-                rd.write_metrics(run, history)
+                run_files.write_metrics(run, history)
                 writer.add_scalar("Loss/Train", train_loss, epoch)
                 writer.add_scalar("Loss/Val", val_loss, epoch)
                 _save_state(run, model, opt, meta, average)
