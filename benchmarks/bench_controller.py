@@ -11,7 +11,10 @@ p50/p99 of the wall time per solve), and the level-0 QP of the same commands in 
 (CasADi code generator + DAQP, gcc -O2, 50 repetitions per problem, answers compared with
 the Python QP). Simulation: hover and step-roll, ``--repeats`` runs each, for every controller
 (learned only with ``--model``), reporting the median of simulated seconds per wall second of
-the loop (spin-up included, setup excluded). One thread for torch and onnxruntime throughout.
+the loop (spin-up included, setup excluded) and of the loop's CPU seconds (its thread's time:
+what it costs on a machine shared with other jobs); the model's exact result cache is cleared
+before every repeat, so a repeat does not reuse the answers of the one before.
+One thread for torch and onnxruntime throughout.
 """
 
 from __future__ import annotations
@@ -89,18 +92,23 @@ def bench_simulation(model_path: Path | None, repeats: int, backend: str) -> Non
         for controller in CONTROLLERS:
             if controller == "learned" and model is None:
                 continue
-            speeds, walls = [], []
+            speeds, walls, cpus = [], [], []
             for _ in range(repeats):
+                if model is not None:
+                    model.cache.clear()  # every repeat starts cold, as one simulation does
                 m = run(
                     SimOptions(scenario=scenario, controller=controller), model if controller == "learned" else None
                 )
                 speeds.append(m.metrics["speed"]["x_real_time"])
                 walls.append(m.metrics["speed"]["loop_wall_s"])
+                cpus.append(m.metrics["speed"]["loop_cpu_s"])
             sim_s = m.metrics["speed"]["simulated_s"]
             print(
                 f"simulate {scenario:9s} {controller:12s} {statistics.median(speeds):6.1f}× real time "
                 f"({sim_s:.2f} s simulated in {statistics.median(walls):.2f} s; runs "
-                f"{', '.join(f'{s:.1f}' for s in speeds)}×; policy p50 {m.metrics['policy']['time_ms_p50']:.2f} ms)"
+                f"{', '.join(f'{s:.1f}' for s in speeds)}×; loop CPU {statistics.median(cpus):.2f} s = "
+                f"{sim_s / statistics.median(cpus):.1f}× real time per CPU second; "
+                f"policy p50 {m.metrics['policy']['time_ms_p50']:.2f} ms)"
             )
 
 

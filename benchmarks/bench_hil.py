@@ -6,7 +6,8 @@ Usage::
                                    [--realtime-duration 60]
 
 Lockstep: ``--repeats`` replays of every committed fixture (the fixture's model), median
-simulated seconds per wall second. Real time: the ``--fixture`` session (60 s of 50 Hz setpoints
+simulated seconds per wall second, and per CPU second of the replaying thread (what the
+replay costs when other jobs share the cores). Real time: the ``--fixture`` session (60 s of 50 Hz setpoints
 for hover) sent at its timestamps over UDP on 127.0.0.1 to a bridge in its own process, latency =
 setpoint sent → last wing command of that setpoint received (p50/p99/max, ms), plus lost
 commands and deadline misses. ``benchmarks/bench_realtime.py`` measures the same latency next to
@@ -41,13 +42,20 @@ def main() -> None:
     torch.set_num_threads(1)
     print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, one thread")
     print(f"# reproduce: python benchmarks/bench_hil.py {' '.join(shlex.quote(a) for a in sys.argv[1:])}")
-    print(f"\n| fixture | simulated s | lockstep × real time (median of {args.repeats}) | golden |")
-    print("|---|---|---|---|")
+    print(
+        f"\n| fixture | simulated s | lockstep × real time (median of {args.repeats}) "
+        "| × real time per CPU second of the replay | golden |"
+    )
+    print("|---|---|---|---|---|")
     for fx in sorted(p for p in (ROOT / "hil_fixtures").iterdir() if (p / "fixture.json").exists()):
         runs = [replay(fx, ReplayOptions(lockstep=True)) for _ in range(args.repeats)]
         speed = statistics.median(r["x_real_time"] for r in runs)
+        per_cpu = statistics.median(r["x_real_time_cpu"] for r in runs)
         ok = all(r["ok"] for r in runs)
-        print(f"| {fx.name} | {runs[0]['simulated_s']:.2f} | {speed:.1f} | {'match' if ok else 'DIFFERS'} |")
+        print(
+            f"| {fx.name} | {runs[0]['simulated_s']:.2f} | {speed:.1f} | {per_cpu:.1f} | "
+            f"{'match' if ok else 'DIFFERS'} |"
+        )
     s = replay(
         args.fixture, ReplayOptions(lockstep=False, rate=1.0, model=args.model, duration_s=args.realtime_duration)
     )

@@ -18,7 +18,10 @@ Usage::
 Printed per run: p50/p99/p99.9/max (ms), commands that arrived after their wingbeat started
 (late), setpoints the bridge never counted (lost), setpoints without a complete answer
 (missing), the golden comparison (fixture model only) and the ratio of the bridge's p99 to the
-floor's p99. ``--load N`` runs N CPU-bound processes during both measurements. ``--profile``
+floor's p99; then the bridge's own time per answered setpoint, measured in its process (the
+datagram read → the last wing command sent, split into queued and processing), next to the
+end-to-end latency, so that a run on a busy machine still shows what the bridge itself costs.
+``--load N`` runs N CPU-bound processes during both measurements. ``--profile``
 adds per-stage timings, GC pauses and CPU per thread from the bridge process.
 """
 
@@ -173,12 +176,33 @@ def main() -> None:
         for p in load:
             p.kill()
             p.wait()
+    print(
+        "\nthe bridge's own time per answered setpoint (in its process: datagram read → last wing command "
+        "sent = queued + processing), ms, next to the end-to-end latency:\n"
+    )
+    print(
+        "| model | end-to-end p50 | p99 | max | bridge read→sent p50 | p99 | p99.9 | max "
+        "| processing p99 | queued p99 |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for r in runs:
+        own = r["bridge_process"].get("setpoint_us", {})
+        rs, pr, qu = (own.get(k, {}) for k in ("read_to_sent", "processing", "queued"))
+        lat = r["latency_ms"]
+        if rs.get("n"):
+            print(
+                f"| {Path(r['model']).name} | {lat['p50']:.2f} | {lat['p99']:.2f} | {lat['max']:.2f} | "
+                f"{rs['p50'] / 1e3:.3f} | {rs['p99'] / 1e3:.3f} | {rs['p99.9'] / 1e3:.3f} | {rs['max'] / 1e3:.3f} | "
+                f"{pr['p99'] / 1e3:.3f} | {qu['p99'] / 1e3:.3f} |"
+            )
     for r in runs:
         proc = r["bridge_process"]
         if proc:
             print(
                 f"\n{Path(r['model']).name}: allocator {proc['allocator']}, inference {proc['inference']}, "
                 f"GC {proc['gc']['collections']} collections (longest {proc['gc']['max_ms']:.2f} ms), "
+                f"result cache {proc.get('inference_cache', {}).get('hits', 0)} hits / "
+                f"{proc.get('inference_cache', {}).get('misses', 0)} misses, "
                 f"bridge CPU {proc['process_cpu_s']:.2f} s in {proc['wall_s']:.1f} s wall, threads "
                 + ", ".join(f"{k} {v:.2f} s" for k, v in proc["thread_cpu_s"].items())
             )

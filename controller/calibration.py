@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.optimize import isotonic_regression
@@ -60,16 +61,17 @@ class AmplitudeCalibration:
             )
         return cls(truth=truth, predicted=predicted, offsets=offsets, fitted=fitted)
 
+    @cached_property
     def _knots(self) -> tuple[Array, Array]:
         """Strictly increasing fitted values and the mean template amplitude at each (ties of the
-        isotonic fit collapse into one knot)."""
+        isotonic fit collapse into one knot); computed once (it was ~0.2 ms of every wingbeat)."""
         knots, inverse = np.unique(self.fitted, return_inverse=True)
         truth = np.bincount(inverse, weights=self.truth) / np.bincount(inverse)
         return knots, truth
 
     def amplitude(self, raw: Array) -> Array:
         """The calibrated amplitude g(Φ̂) (rad) of decoded amplitudes ``raw``."""
-        knots, truth = self._knots()
+        knots, truth = self._knots
         return np.interp(np.asarray(raw, dtype=np.float64), knots, truth)
 
     def summary(self) -> dict[str, object]:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from flapinv.controller.characterization import WingCharacterization
+from flapinv.controller.window_c import blend, resample
 
 Array = np.ndarray
 
@@ -63,7 +64,16 @@ class ForceWindows:
     def windows(self, lifts: Array, starts: Array, t_beat: float) -> Array:
         """Windows for every wing and start time: [len(lifts) · len(starts), H, 4], wing-major;
         the same numbers as :meth:`window` per pair, one waveform per wing and one phase grid
-        for all starts."""
+        for all starts; the resampling runs in C (:mod:`flapinv.controller.window_c`, the same
+        float64 steps, bit-identical) when gcc is available, else :meth:`windows_numpy`."""
+        starts = np.asarray(starts, dtype=np.float64)
+        fast = resample(
+            self._waveforms(lifts), starts, self.feature_win, self.fs, self.characterization.flap_hz, t_beat
+        )
+        return self.windows_numpy(lifts, starts, t_beat) if fast is None else fast
+
+    def windows_numpy(self, lifts: Array, starts: Array, t_beat: float) -> Array:
+        """:meth:`windows` in numpy (the reference the C resampling is tested against)."""
         starts = np.asarray(starts, dtype=np.float64)
         p = self.characterization.cell_waveforms.shape[1]
         t = starts[:, None] + np.arange(self.feature_win) / self.fs
@@ -72,12 +82,20 @@ class ForceWindows:
         k1 = (k0 + 1) % p
         frac = (phase - np.floor(phase))[..., None]
         out = np.empty((len(lifts), len(starts), self.feature_win, 4), dtype=np.float32)
-        for i, wave in enumerate(self._waveforms(lifts)):
+        for i, wave in enumerate(self._waveforms_numpy(*self._brackets(lifts))):
             out[i] = (1.0 - frac) * wave[k0] + frac * wave[k1]
         return out.reshape(-1, self.feature_win, 4)
 
     def _waveforms(self, lifts: Array) -> Array:
-        """:meth:`waveform` of every lift [n, P, 4] (the same arithmetic, brackets in plain floats)."""
+        """:meth:`waveform` of every lift [n, P, 4] (the same arithmetic, brackets in plain floats;
+        the blend in C when available, :func:`flapinv.controller.window_c.blend`)."""
+        rows, weights = self._brackets(lifts)
+        c = self.characterization
+        fast = blend(c.cell_waveforms, c.mean_cells, rows, weights)
+        return self._waveforms_numpy(rows, weights) if fast is None else fast
+
+    def _brackets(self, lifts: Array) -> tuple[Array, Array]:
+        """The template row below each lift (clipped to the grid) and its blend weight."""
         grid = self.characterization.lifts
         lo, hi, last = float(grid[0]), float(grid[-1]), len(grid) - 2
         js, lams = [], []
@@ -87,8 +105,12 @@ class ForceWindows:
             lam = (x - grid[j]) / (grid[j + 1] - grid[j])
             js.append(j)
             lams.append(min(max(float(lam), 0.0), 1.0))
-        rows, weights = np.asarray(js), np.asarray(lams)[:, None, None]
+        return np.asarray(js, dtype=np.int64), np.asarray(lams, dtype=np.float64)
+
+    def _waveforms_numpy(self, rows: Array, lams: Array) -> Array:
+        """The blends of :meth:`_waveforms` in numpy (the reference of the C blend)."""
         w, m = self.characterization.cell_waveforms, self.characterization.mean_cells
-        blend = (1.0 - weights) * w[rows] + weights * w[rows + 1]
+        weights = lams[:, None, None]
+        mixed = (1.0 - weights) * w[rows] + weights * w[rows + 1]
         target = (1.0 - weights[:, 0]) * m[rows] + weights[:, 0] * m[rows + 1]
-        return blend + (target[:, None, :] - blend.mean(axis=1, keepdims=True))
+        return mixed + (target[:, None, :] - mixed.mean(axis=1, keepdims=True))

@@ -42,6 +42,7 @@ from flapinv.controller.calibration import AmplitudeCalibration
 from flapinv.controller.characterization import TrainingRanges
 from flapinv.controller.commands import CALIBRATIONS, StrokeCommand
 from flapinv.controller.force_windows import ForceWindows
+from flapinv.controller.window_c import row_keys
 from flapinv.data.normalize import Normalizer
 from flapinv.errors import FlapinvError
 from flapinv.train import run_dir as rd
@@ -72,30 +73,38 @@ class ModelInfo:
 
 class ResultCache:
     """Model outputs by the exact bytes of their input (bounded, oldest dropped first): the loop
-    asks for the same float32 windows again and again (hover: 1 070 distinct windows among the
-    12 236 of the 60 s fixture), and a deterministic single-threaded model gives the same answer
-    for the same bytes, so a hit returns exactly what a run would."""
+    asks for the same float32 windows again and again (hover: 4 450 distinct windows among the
+    48 944 of the 60 s fixture), and a deterministic single-threaded model gives the same answer
+    for the same bytes, so a hit returns exactly what a run would. Entries are found by a cheap
+    key (``hash(data)`` by default; the caller may pass one computed in C,
+    :func:`flapinv.controller.window_c.row_keys`, since hashing 8 KiB in Python costs ~4 µs a
+    window) and confirmed by comparing the bytes; a key held by other bytes is a miss."""
 
     def __init__(self, size: int = 2048) -> None:
         self.size = size
-        self._store: dict[bytes, Array] = {}
+        self._store: dict[int, tuple[bytes, Array]] = {}
         self.hits = 0
         self.misses = 0
 
-    def get(self, key: bytes) -> Array | None:
-        out = self._store.get(key)
-        if out is None:
-            self.misses += 1
-        else:
-            self.hits += 1
-        return out
+    def clear(self) -> None:
+        """Forget every entry (a benchmark's repeat then starts cold, as a first run does)."""
+        self._store.clear()
 
-    def put(self, key: bytes, value: Array) -> None:
+    def get(self, data: bytes, key: int | None = None) -> Array | None:
+        entry = self._store.get(hash(data) if key is None else key)
+        if entry is None or entry[0] != data:
+            self.misses += 1
+            return None
+        self.hits += 1
+        return entry[1]
+
+    def put(self, data: bytes, value: Array, key: int | None = None) -> None:
         if self.size <= 0:
             return
-        if len(self._store) >= self.size:
+        key = hash(data) if key is None else key
+        if key not in self._store and len(self._store) >= self.size:
             del self._store[next(iter(self._store))]
-        self._store[key] = value
+        self._store[key] = (data, value)
 
 
 class TorchInverse:
@@ -343,16 +352,18 @@ class OnnxInverse:
         session = self._session
         if session is None:
             raise FlapinvError(f"{self._path}: predict() before load(); load the model first")
-        x = windows[:, ::-1, :] if self._reverse else windows
+        x = np.ascontiguousarray(windows, dtype=np.float32)
         out = np.empty((len(x), 3), dtype=np.float64)
+        cache, y = self.cache, self._y[0, 0]
+        keys = row_keys(x) or [None] * len(x)
         for i in range(len(x)):
-            self._x[0] = x[i]
-            key = self._x.tobytes()
-            hit = self.cache.get(key)
+            data = x[i].tobytes()  # forward-time bytes: one copy, no reversal unless the model runs
+            hit = cache.get(data, keys[i])
             if hit is None:
+                self._x[0] = x[i, ::-1] if self._reverse else x[i]
                 session.run_with_iobinding(self._binding)
-                hit = self._y[0, 0].astype(np.float64)
-                self.cache.put(key, hit)
+                hit = y.astype(np.float64)
+                cache.put(data, hit, keys[i])
             out[i] = hit
         return out
 

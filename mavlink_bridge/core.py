@@ -53,7 +53,7 @@ from flapinv.controller.attitude import AttitudeController
 from flapinv.controller.chain import ControlChain
 from flapinv.controller.commands import StrokeCommand
 from flapinv.errors import FlapinvError
-from flapinv.mavlink_bridge import checks, dialect
+from flapinv.mavlink_bridge import checks, dialect, wire
 
 Array = np.ndarray
 # Enum values from the generated dialect (flapinv.xml and the common.xml it includes), short names.
@@ -72,6 +72,8 @@ F_ALLOC_FALLBACK = MAV.FLAPINV_WING_FLAGS_ALLOCATION_FALLBACK
 F_SATURATED = MAV.FLAPINV_WING_FLAGS_SATURATED
 F_NO_PREDICTION = MAV.FLAPINV_WING_FLAGS_NO_PREDICTION
 WRENCH_HOLD = MAV.FLAPINV_WRENCH_FLAGS_HOLD
+KINEMATICS_MSG = MAV.MAVLink_flapinv_wing_kinematics_message
+ACTUATORS_MSG = MAV.MAVLink_hil_actuator_controls_message
 
 
 @dataclass(frozen=True)
@@ -229,7 +231,7 @@ class BridgeCore:
         """Parse one datagram received at ``now_us`` and act on each message in it."""
         self.stats.datagrams += 1
         try:
-            msgs = self.parser.parse_buffer(data) or []
+            msgs = self._one_frame(data) or self.parser.parse_buffer(data) or []
         except Exception:  # robust parsing should not raise; a parser bug must not stop control
             self.stats.bad_frames += 1
             reset_parser(self.parser)
@@ -239,6 +241,18 @@ class BridgeCore:
         if self.parser.buf_len() > 0:  # a datagram never continues in the next one
             self.stats.bad_frames += 1
             reset_parser(self.parser)
+
+    def _one_frame(self, data: bytes) -> list[Any] | None:
+        """A datagram that is exactly one unsigned MAVLink 2 frame, decoded as the robust parser
+        does it (a MAVError → BAD_DATA) without its byte-wise buffering (~40 µs a message);
+        None for anything else, which goes through the parser."""
+        if len(data) < 12 or data[0] != 0xFD or data[2] != 0 or len(data) != data[1] + 12 or self.parser.buf_len():
+            return None
+        frame = bytearray(data)
+        try:
+            return [self.parser.decode(frame)]
+        except self.mod.MAVError as exc:
+            return [self.mod.MAVLink_bad_data(frame, exc.message)]
 
     def _dispatch(self, msg: Any, now_us: int) -> None:
         kind = msg.get_type()
@@ -363,32 +377,39 @@ class BridgeCore:
             phases = np.asarray(stroke.phases, dtype=np.float64)[pick]
         t_us = self.boot_time_us(now_us)
         f = self.chain.vehicle.flap_hz
+        beat_us = self.beat_start_us(k)
+        seq = self.seq & 0xFFFFFFFF
+        at = phases.tolist()
+        predicted = None if stroke.predicted is None else stroke.predicted[:, pick, :].tolist()
+        strokes = stroke.strokes.tolist()
         controls = np.zeros(16)
         for w in range(n):
-            amp, shape, offset = (float(v) for v in stroke.strokes[w])
-            if stroke.predicted is None:
-                stroke_at = np.array([offset + 0.5 * amp, offset - 0.5 * amp])
-                elev = pitch = np.zeros(2)
+            amp, shape, offset = (float(v) for v in strokes[w])
+            if predicted is None:
+                stroke_at, elev, pitch = [offset + 0.5 * amp, offset - 0.5 * amp], [0.0, 0.0], [0.0, 0.0]
             else:
-                stroke_at = stroke.predicted[w, pick, 0]
-                elev, pitch = stroke.predicted[w, pick, 1], stroke.predicted[w, pick, 2]
-            self._send(
-                self.mod.MAVLink_flapinv_wing_kinematics_message(
+                (s0, e0, p0), (s1, e1, p1) = predicted[w]
+                stroke_at, elev, pitch = [s0, s1], [e0, e1], [p0, p1]
+            lift = float(lifts[w])
+            self.outbox.append(
+                wire.pack(
+                    self.mav,
+                    KINEMATICS_MSG,
                     t_us,
-                    self.beat_start_us(k),
+                    beat_us,
                     setpoint_ms,
-                    self.seq & 0xFFFFFFFF,
-                    w,
-                    int(flags[w]),
+                    seq,
                     f,
                     amp,
                     shape,
                     offset,
-                    float(lifts[w]),
-                    phases.tolist(),
-                    np.asarray(stroke_at).tolist(),
-                    np.asarray(elev).tolist(),
-                    np.asarray(pitch).tolist(),
+                    lift,
+                    *at,
+                    *stroke_at,
+                    *elev,
+                    *pitch,
+                    w,
+                    int(flags[w]),
                 )
             )
             if w < 4:
@@ -396,11 +417,16 @@ class BridgeCore:
                     amp / np.pi,
                     shape,
                     offset / (np.pi / 2.0),
-                    float(lifts[w]) / self.chain.vehicle.weight,
+                    lift / self.chain.vehicle.weight,
                 ]
-        self._send(
-            self.mav.hil_actuator_controls_encode(
-                t_us, np.clip(controls, -1.0, 1.0).tolist(), HIL_MODE, 1 if self.config.lockstep else 0
+        self.outbox.append(
+            wire.pack(
+                self.mav,
+                ACTUATORS_MSG,
+                t_us,
+                1 if self.config.lockstep else 0,
+                *np.clip(controls, -1.0, 1.0).tolist(),
+                HIL_MODE,
             )
         )
         self.seq += 1

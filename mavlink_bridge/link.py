@@ -165,14 +165,22 @@ class BridgeLink:
         self.t0 = time.monotonic()
         self.lock = threading.Lock()
         self.endpoint = Endpoint(self.conn, self._datagram, self._idle, queue_size=queue_size)
+        self.step_times: list[tuple[float, float]] = []
 
     def now_us(self, t: float) -> int:
         return int((t - self.t0) * 1e6 * self.rate)
 
     def _datagram(self, data: bytes, t: float) -> None:
+        """Hand one datagram (read at ``t``) to the core and send what it answers; for a datagram
+        that produced wing commands, :attr:`step_times` gets (s from its read to the start of its
+        processing, s of processing until the last command was sent)."""
         with self.lock:
+            start = self.endpoint.clock()
+            commands = self.core.stats.commands
             self.core.receive(data, self.now_us(t))
             self._flush()
+            if self.core.stats.commands != commands:
+                self.step_times.append((start - t, self.endpoint.clock() - start))
 
     def _idle(self, t: float) -> None:
         with self.lock:

@@ -11,7 +11,9 @@ Protocol with the parent: arguments in ``argv[1]`` as JSON (``model``, ``vehicle
 (:class:`~flapinv.mavlink_bridge.core.BridgeConfig` fields), ``port``, ``rate``, ``profile``);
 one line ``ready`` on stdout once the bridge listens; the bridge serves until stdin closes, then
 prints one JSON line: the bridge's counters and final state, garbage collections (count,
-longest, total ms), CPU seconds per thread, and with ``profile`` per-stage timings (µs).
+longest, total ms), CPU seconds per thread, the bridge's own time per answered setpoint
+(``setpoint_us``: datagram read → processing start (queued), processing until its last wing
+command was sent, and their sum; µs percentiles) and with ``profile`` per-stage timings (µs).
 """
 
 from __future__ import annotations
@@ -111,8 +113,15 @@ def _percentiles(values: list[float]) -> dict[str, float | int]:
         "n": int(a.size),
         "p50": float(np.percentile(a, 50)),
         "p99": float(np.percentile(a, 99)),
+        "p99.9": float(np.percentile(a, 99.9)),
         "max": float(a.max()),
     }
+
+
+def _cache_counts(core: Any) -> dict[str, int]:
+    """Hits and misses of the model's exact result cache (zeros without a learned model)."""
+    cache = getattr(getattr(core.chain.policy, "model", None), "cache", None)
+    return {"hits": getattr(cache, "hits", 0), "misses": getattr(cache, "misses", 0)}
 
 
 def serve(spec: dict[str, Any]) -> dict[str, Any]:
@@ -146,10 +155,17 @@ def serve(spec: dict[str, Any]) -> dict[str, Any]:
         "allocator": core.chain.allocator.backend,
         "inference": getattr(getattr(core.chain.policy, "model", None), "backend_used", "none"),
         "gc": gct.summary(),
+        "inference_cache": _cache_counts(core),
         "wall_s": wall,
         "process_cpu_s": cpu,
         "thread_cpu_s": {k: round(v - cpu_start.get(k, 0.0), 3) for k, v in cpu_end.items()},
         "threads_env": {v: os.environ.get(v) for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")},
+    }
+    steps = link.step_times
+    out["setpoint_us"] = {
+        "queued": _percentiles([a * 1e6 for a, _ in steps]),
+        "processing": _percentiles([b * 1e6 for _, b in steps]),
+        "read_to_sent": _percentiles([(a + b) * 1e6 for a, b in steps]),
     }
     if stages is not None:
         out["stages_us"] = {k: _percentiles(v) for k, v in stages.items()}

@@ -13,6 +13,7 @@ from flapinv.controller.allocation import Allocator, c_solver, daqp_solver
 from flapinv.controller.force_windows import ForceWindows
 from flapinv.controller.inverse import open_model
 from flapinv.controller.sim.characterize import swept_chain
+from flapinv.controller.vehicle import FORCE_FS
 
 FIXTURE_MODEL = Path(__file__).resolve().parents[1] / "hil_fixtures" / "hover" / "model.onnx"
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
@@ -141,3 +142,65 @@ def test_bound_and_cached_onnx_runs_equal_plain_session_runs() -> None:
     assert model.cache.hits >= 4
     again[0, 0] = 99.0  # callers own what they get back
     np.testing.assert_array_equal(model.predict(windows), first)
+
+
+@needs_gcc
+@pytest.mark.parametrize("source", ["file", "sweep"])
+def test_c_force_windows_equal_the_numpy_ones_bit_for_bit(source: str) -> None:
+    """The C resampling and blend against the numpy reference, on the layout a bridge reads from
+    its file (C-contiguous templates: the C blend runs) and the offline sweep's (strided: numpy
+    blends); wingbeat times before zero included (spin-up), lifts beyond the grid clipped."""
+    from flapinv.controller.characterization import read_characterization
+    from flapinv.controller.window_c import load_kernel
+
+    assert load_kernel() is not None
+    wing = (
+        read_characterization(FIXTURE_MODEL.with_name("characterization.json"), "regenerate the fixture")
+        if source == "file"
+        else swept_chain("pair", "lookup").characterization
+    )
+    rng = np.random.default_rng(5)
+    lo, hi = wing.lift_range
+    period = 1.0 / wing.flap_hz
+    for h in (28, 512, 700):
+        fw = ForceWindows(wing, FORCE_FS, h)
+        for k in range(60):
+            lifts = (
+                wing.lifts[rng.integers(0, len(wing.lifts), 2)] if k % 6 == 0 else rng.uniform(lo * 0.9, hi * 1.1, 2)
+            )
+            t_beat = float(rng.integers(-14, 700)) * period if k % 2 else float(rng.uniform(-2.0, 60.0))
+            starts = t_beat + np.arange(8) / 8 * period - 48 / FORCE_FS
+            if k % 4 == 0:
+                starts = starts + rng.uniform(-1.0, 1.0, 8)
+            rows, weights = fw._brackets(lifts)
+            np.testing.assert_array_equal(fw._waveforms(lifts), fw._waveforms_numpy(rows, weights))
+            fast = fw.windows(lifts, starts, t_beat)
+            assert fast.dtype == np.float32
+            np.testing.assert_array_equal(fast, fw.windows_numpy(lifts, starts, t_beat))
+
+
+def test_result_cache_confirms_the_bytes_behind_a_key() -> None:
+    from flapinv.controller.inverse import ResultCache
+
+    cache = ResultCache(2)
+    cache.put(b"a", np.array([1.0]), key=7)
+    assert cache.get(b"b", key=7) is None  # same key, other bytes: a miss, never the wrong answer
+    np.testing.assert_array_equal(cache.get(b"a", key=7), [1.0])
+    cache.put(b"c", np.array([2.0]))
+    cache.put(b"d", np.array([3.0]))  # the oldest entry goes
+    assert cache.get(b"a", key=7) is None and cache.get(b"d") is not None
+    assert (cache.hits, cache.misses) == (2, 2)
+
+
+@needs_gcc
+def test_row_keys_differ_for_windows_one_word_apart() -> None:
+    from flapinv.controller.window_c import row_keys
+
+    rng = np.random.default_rng(6)
+    x = rng.standard_normal((4, 512, 4)).astype(np.float32)
+    x[1] = x[0]
+    x[2] = x[0]
+    x[2, 300, 1] = np.nextafter(x[2, 300, 1], np.float32(9.0))
+    keys = row_keys(x)
+    assert keys is not None and keys[0] == keys[1] and keys[0] != keys[2]
+    assert row_keys(x[:, ::-1]) is None  # not contiguous: the caller hashes the bytes itself

@@ -176,3 +176,33 @@ def test_injection_is_seeded_and_counts_what_it_did() -> None:
     originals = {q for _, q in pkts}
     alien = sum(p not in originals for _, p in out_a)  # corrupted packets (and copies of them)
     assert 0 < a.counts["corrupt"] <= alien <= a.counts["corrupt"] + a.counts["duplicate"]
+
+
+def test_fast_frames_equal_pymavlinks_bytes() -> None:
+    """:func:`wire.pack` against pymavlink's own packing of the bridge's per-setpoint messages:
+    random values, zero tails (MAVLink 2 strips them) and an all-zero payload."""
+    from flapinv.mavlink_bridge import wire
+
+    mod = dialect.load()
+    rng = np.random.default_rng(8)
+    for k in range(200):
+        mav = dialect.mavlink(int(rng.integers(0, 256)), int(rng.integers(0, 256)))
+        mav.seq = int(rng.integers(0, 256))
+        zero = k % 10 == 0
+        v = np.zeros(11) if zero else rng.standard_normal(11) * 10.0 ** rng.integers(-3, 4)
+        ints = (
+            [0] * 6 if zero else [int(rng.integers(0, 2**40)), int(rng.integers(0, 2**40)), *rng.integers(0, 2**31, 2)]
+        )
+        wing, flags = (0, 0) if zero else (int(rng.integers(0, 4)), int(rng.integers(0, 64)) if k % 3 else 0)
+        ref = mod.MAVLink_flapinv_wing_kinematics_message(
+            *ints[:4], wing, flags, *v[:5], [0.25, 0.75], v[5:7].tolist(), v[7:9].tolist(), v[9:11].tolist()
+        ).pack(mav)
+        got = wire.pack(
+            mav, mod.MAVLink_flapinv_wing_kinematics_message, *ints[:4], *v[:5], 0.25, 0.75, *v[5:], wing, flags
+        )
+        assert got == ref
+        controls = np.zeros(16) if zero else np.clip(rng.standard_normal(16), -1, 1)
+        controls[12:] = 0.0
+        mode, lock = (0, 0) if zero else (int(rng.integers(0, 256)), k % 2)
+        ref = mav.hil_actuator_controls_encode(ints[0], controls.tolist(), mode, lock).pack(mav)
+        assert wire.pack(mav, mod.MAVLink_hil_actuator_controls_message, ints[0], lock, *controls.tolist(), mode) == ref

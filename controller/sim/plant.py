@@ -301,6 +301,11 @@ class Plant:
         y = ca.vertcat(*[o[0] for o in outs], *[o[1] for o in outs], wrench, *[o[2] for o in outs])
         return ca.Function("plant_step", [x, u, c], [x_next, y], {"cse": True})
 
+    def prepare(self, n_beats: float = 1.0) -> None:
+        """Build the rollout function of ``n_beats`` wingbeats now (CasADi's ``mapaccum`` of the
+        step, ~0.3 s), so that the first :meth:`rollout` of a run does not pay for it."""
+        self._rollout_function(int(round(self.steps_per_beat * n_beats)))
+
     def _rollout_function(self, n_steps: int) -> ca.Function:
         if n_steps not in self._rollouts:
             self._rollouts[n_steps] = self._step.mapaccum("plant_rollout", n_steps)

@@ -34,7 +34,8 @@ Metrics (``metrics.json``; wingbeats after the release):
 - ``policy``: stroke-policy calls, NaN fallbacks, clipped commands, policy time p50/p99 (ms) and,
   for the learned model, the MAE (deg) of its predicted φ, θ, ψ against the plant's at the
   decoded phases.
-- ``speed``: simulated seconds (spin-up included) per wall second of the loop; setup seconds.
+- ``speed``: simulated seconds (spin-up included) per wall second of the loop, the loop's CPU
+  seconds (its thread's: what it costs on a machine shared with other jobs); setup seconds.
 """
 
 from __future__ import annotations
@@ -168,11 +169,12 @@ def run(
     period = 1.0 / vehicle.flap_hz
     attitude = AttitudeController(nominal, period, actuated=problem.actuated)
     allocator.reset(problem.preferred)
+    n_seg = opts.segments_per_beat if scenario.disturbed else 1
+    seg = 1.0 / n_seg
+    plant.prepare(seg)  # CasADi builds the segment's rollout here, not in the first wingbeat
     setup_s = time.perf_counter() - t_setup
 
     n_spin, n_run = int(opts.spinup_beats), int(math.ceil(duration * vehicle.flap_hz - 1e-9))
-    n_seg = opts.segments_per_beat if scenario.disturbed else 1
-    seg = 1.0 / n_seg
     b0 = plant.body_offset
     x = plant.initial_state()
     x[-1] = -n_spin * period
@@ -205,7 +207,7 @@ def run(
     previous = None
     trim = np.ones(vehicle.n_wings)
     last_saturated = False
-    t_loop = time.perf_counter()
+    t_loop, cpu_loop = time.perf_counter(), time.thread_time()
     for k in range(n_spin + n_run):
         held = k < n_spin
         t_beat = (k - n_spin) * period
@@ -278,7 +280,7 @@ def run(
         series["rates"].append(states[:-1:every, b0 + 4 : b0 + 7])
         series["position"].append(states[:-1:every, b0 + 10 : b0 + 13])
         series["wing_angles"].append(angles[::every])
-    loop_s = time.perf_counter() - t_loop
+    loop_s, loop_cpu_s = time.perf_counter() - t_loop, time.thread_time() - cpu_loop
 
     beats = {k: np.stack(v) for k, v in recs.items() if v}
     ser = {k: np.concatenate(v) for k, v in series.items()}
@@ -297,6 +299,7 @@ def run(
         loop_s,
         setup_s,
         model,
+        loop_cpu_s,
     )
     metrics["stand_trim_factors"] = [float(v) for v in trim]
     return SimResult(metrics, beats, ser)
@@ -321,6 +324,7 @@ def _metrics(
     loop_s: float,
     setup_s: float,
     model: TorchInverse | OnnxInverse | None,
+    loop_cpu_s: float,
 ) -> dict[str, Any]:
     scale = np.asarray(problem.axis_scale)
     err = beats["achieved"] - beats["command"]
@@ -401,7 +405,13 @@ def _metrics(
         },
         "allocation": allocator.stats(),
         "policy": pol,
-        "speed": {"simulated_s": sim_s, "loop_wall_s": loop_s, "x_real_time": sim_s / loop_s, "setup_s": setup_s},
+        "speed": {
+            "simulated_s": sim_s,
+            "loop_wall_s": loop_s,
+            "x_real_time": sim_s / loop_s,
+            "loop_cpu_s": loop_cpu_s,
+            "setup_s": setup_s,
+        },
     }
 
 

@@ -142,9 +142,9 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
     golden = [g for g in golden if g["t_us"] <= end_us]
     if opts.lockstep:
         bridge = build_bridge(model, vehicle, config, fixture.characterization)
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.thread_time()
         outputs = replay_lockstep(fed, bridge, end_us, opts.rate, start_us)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.thread_time() - cpu0
         decoded = decode_packets(outputs)
         summary = _summary(
             fixture,
@@ -158,6 +158,8 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
             injection,
         )
         summary["latency_ms"] = {"p50": 0.0, "p99": 0.0, "note": "lockstep: simulated time, zero by construction"}
+        summary["cpu_s"] = cpu
+        summary["x_real_time_cpu"] = summary["simulated_s"] / cpu if cpu > 0 else None
         if exact:
             ignore = fixture.meta.get("ignore_fields", [])
             diffs = compare_outputs(
