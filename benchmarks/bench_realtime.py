@@ -20,7 +20,8 @@ Printed per run: p50/p99/p99.9/max (ms), commands that arrived after their wingb
 (missing), the golden comparison (fixture model only) and the ratio of the bridge's p99 to the
 floor's p99; then the bridge's own time per answered setpoint, measured in its process (the
 datagram read → the last wing command sent, split into queued and processing), next to the
-end-to-end latency, so that a run on a busy machine still shows what the bridge itself costs.
+end-to-end latency, and the loop thread's CPU time in that processing (what the bridge itself
+costs, which other jobs on the machine do not stretch as they stretch wall time).
 ``--load N`` runs N CPU-bound processes during both measurements. ``--profile``
 adds per-stage timings, GC pauses and CPU per thread from the bridge process.
 """
@@ -182,18 +183,19 @@ def main() -> None:
     )
     print(
         "| model | end-to-end p50 | p99 | max | bridge read→sent p50 | p99 | p99.9 | max "
-        "| processing p99 | queued p99 |"
+        "| processing p99 | queued p99 | processing CPU p50 | p99 | max |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in runs:
         own = r["bridge_process"].get("setpoint_us", {})
-        rs, pr, qu = (own.get(k, {}) for k in ("read_to_sent", "processing", "queued"))
+        rs, pr, qu, cpu = (own.get(k, {}) for k in ("read_to_sent", "processing", "queued", "processing_cpu"))
         lat = r["latency_ms"]
         if rs.get("n"):
             print(
                 f"| {Path(r['model']).name} | {lat['p50']:.2f} | {lat['p99']:.2f} | {lat['max']:.2f} | "
                 f"{rs['p50'] / 1e3:.3f} | {rs['p99'] / 1e3:.3f} | {rs['p99.9'] / 1e3:.3f} | {rs['max'] / 1e3:.3f} | "
-                f"{pr['p99'] / 1e3:.3f} | {qu['p99'] / 1e3:.3f} |"
+                f"{pr['p99'] / 1e3:.3f} | {qu['p99'] / 1e3:.3f} | {cpu['p50'] / 1e3:.3f} | {cpu['p99'] / 1e3:.3f} | "
+                f"{cpu['max'] / 1e3:.3f} |"
             )
     for r in runs:
         proc = r["bridge_process"]

@@ -165,7 +165,7 @@ class BridgeLink:
         self.t0 = time.monotonic()
         self.lock = threading.Lock()
         self.endpoint = Endpoint(self.conn, self._datagram, self._idle, queue_size=queue_size)
-        self.step_times: list[tuple[float, float]] = []
+        self.step_times: list[tuple[float, float, float]] = []
 
     def now_us(self, t: float) -> int:
         return int((t - self.t0) * 1e6 * self.rate)
@@ -173,14 +173,15 @@ class BridgeLink:
     def _datagram(self, data: bytes, t: float) -> None:
         """Hand one datagram (read at ``t``) to the core and send what it answers; for a datagram
         that produced wing commands, :attr:`step_times` gets (s from its read to the start of its
-        processing, s of processing until the last command was sent)."""
+        processing, s of processing until the last command was sent, CPU s of this thread in that
+        processing: what it costs whatever else the machine runs)."""
         with self.lock:
-            start = self.endpoint.clock()
+            start, cpu = self.endpoint.clock(), time.thread_time()
             commands = self.core.stats.commands
             self.core.receive(data, self.now_us(t))
             self._flush()
             if self.core.stats.commands != commands:
-                self.step_times.append((start - t, self.endpoint.clock() - start))
+                self.step_times.append((start - t, self.endpoint.clock() - start, time.thread_time() - cpu))
 
     def _idle(self, t: float) -> None:
         with self.lock:

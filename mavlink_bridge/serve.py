@@ -13,7 +13,8 @@ one line ``ready`` on stdout once the bridge listens; the bridge serves until st
 prints one JSON line: the bridge's counters and final state, garbage collections (count,
 longest, total ms), CPU seconds per thread, the bridge's own time per answered setpoint
 (``setpoint_us``: datagram read → processing start (queued), processing until its last wing
-command was sent, and their sum; µs percentiles) and with ``profile`` per-stage timings (µs).
+command was sent, the loop thread's CPU time in it, and read → sent; µs percentiles) and with
+``profile`` per-stage timings (µs).
 """
 
 from __future__ import annotations
@@ -163,9 +164,10 @@ def serve(spec: dict[str, Any]) -> dict[str, Any]:
     }
     steps = link.step_times
     out["setpoint_us"] = {
-        "queued": _percentiles([a * 1e6 for a, _ in steps]),
-        "processing": _percentiles([b * 1e6 for _, b in steps]),
-        "read_to_sent": _percentiles([(a + b) * 1e6 for a, b in steps]),
+        "queued": _percentiles([a * 1e6 for a, _, _ in steps]),
+        "processing": _percentiles([b * 1e6 for _, b, _ in steps]),
+        "processing_cpu": _percentiles([c * 1e6 for _, _, c in steps]),
+        "read_to_sent": _percentiles([(a + b) * 1e6 for a, b, _ in steps]),
     }
     if stages is not None:
         out["stages_us"] = {k: _percentiles(v) for k, v in stages.items()}

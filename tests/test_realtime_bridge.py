@@ -27,6 +27,11 @@ def test_realtime_replay_runs_the_bridge_in_its_own_pinned_process() -> None:
     assert {"mav-loop", "mav-reader"} <= {k.split("#")[0] for k in child["thread_cpu_s"]}
     assert child["stages_us"]["control"]["n"] == s["bridge"]["commands"]
     assert set(child["gc"]) == {"collections", "max_ms", "total_ms"} and child["process_cpu_s"] > 0
+    own = child["setpoint_us"]  # the bridge's own time per answered setpoint, in its process
+    assert own["processing"]["n"] == own["queued"]["n"] == own["read_to_sent"]["n"] == s["bridge"]["commands"]
+    assert own["read_to_sent"]["max"] >= own["processing"]["max"] > 0 and own["processing_cpu"]["n"] > 100
+    cache = child["inference_cache"]
+    assert cache["hits"] + cache["misses"] >= 16 * s["bridge"]["commands"]  # 2 wings × 8 phases per setpoint
 
 
 @pytest.mark.slow

@@ -351,7 +351,9 @@ def _realtime(
     """Send ``fed`` to a bridge process over UDP at fixture time / rate; returns (decoded outputs
     with their arrival time, latencies ms, setpoints without a complete command, late commands,
     the bridge process's summary, wall seconds). Arrival times are the kernel's receive stamps
-    (SO_TIMESTAMPNS), send times are taken right after each send, both on CLOCK_REALTIME."""
+    (SO_TIMESTAMPNS), send times are taken right before each send, both on CLOCK_REALTIME: a stamp
+    taken after ``sendto`` came late whenever the woken bridge preempted this process on a busy
+    machine (the bridge's own read → sent time was then longer than the latency)."""
     if opts.rate is None:
         raise FlapinvError("--rate max needs --lockstep: a real-time replay needs a finite rate (e.g. 1 or 10)")
     rate = float(opts.rate)
@@ -409,9 +411,10 @@ def _realtime(
             delay = due - time.time()
             if delay > 0:
                 time.sleep(delay)
+            t_send = time.time()
             sock.sendto(pkt, ("127.0.0.1", port))
             if inject.msg_id(pkt) in SETPOINT_IDS:
-                sent_at.setdefault(int.from_bytes(pkt[10:14], "little"), time.time())
+                sent_at.setdefault(int.from_bytes(pkt[10:14], "little"), t_send)
             if proc.poll() is not None:
                 raise FlapinvError(f"real-time replay: the bridge process exited (code {proc.returncode})")
         _drain(arrivals, max(sent_at, default=None), n_wings)
