@@ -64,7 +64,7 @@ def bench_allocation(vehicle_name: str, solves: int, seed: int = 0) -> None:
         if np.any(np.abs(np.clip(np.linalg.solve(h, -g), lb, ub) - np.linalg.solve(h, -g)) > 0)
     )
     print(
-        f"allocation {vehicle_name:5s} Python/CasADi DAQP (checked, all levels): "
+        f"allocation {vehicle_name:5s} checked solve, all levels ({alloc.backend}): "
         f"p50 {np.percentile(t, 50):7.1f} µs  "
         f"p99 {np.percentile(t, 99):7.1f} µs  ({solves} solves, {sat} saturated, {st['fallbacks']} fallbacks)"
     )
