@@ -2,14 +2,16 @@
 
 Usage::
 
-    python benchmarks/bench_hotpath.py [--fixture hil_fixtures/hover] [--calls 400]
+    python benchmarks/bench_hotpath.py [--fixture hil_fixtures/hover] [--model PATH] [--calls 400]
 
 Builds the fixture's bridge (its model and characterization, lockstep config) and times, ``--calls``
 times each, min and median µs: the 16 force windows of one wingbeat, the model on 16 windows it
-has already seen (the exact result cache), the whole stroke policy on cached windows, one checked
+has already seen (the exact result cache), the whole stroke policy on cached windows and on new
+ones (both wings at a new lift each call: 8 onnxruntime runs, a miss-heavy setpoint), one checked
 allocation, packing one setpoint's three frames, and decoding one ATTITUDE_QUATERNION datagram.
 Run it on two checkouts in the same minutes to compare them (issue 15's before/after table in
-``benchmarks/results/realtime/``). One thread.
+``benchmarks/results/realtime/``). ``--model`` swaps the fixture's model (e.g. the quick export).
+One thread.
 """
 
 from __future__ import annotations
@@ -47,13 +49,14 @@ def timed(name: str, fn: Callable[[], object], calls: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--fixture", type=Path, default=ROOT / "hil_fixtures" / "hover")
+    ap.add_argument("--model", type=Path, default=None, help="run directory, export folder or .onnx")
     ap.add_argument("--calls", type=int, default=400)
     args = ap.parse_args()
     print(f"# {platform.machine()}, Python {platform.python_version()}, load average {os.getloadavg()[0]:.2f}")
     print(f"# reproduce: python benchmarks/bench_hotpath.py {' '.join(shlex.quote(a) for a in sys.argv[1:])}")
     fx = open_fixture(args.fixture)
     bridge = build_bridge(
-        fx.model,
+        args.model or fx.model,
         fx.meta["autopilot"]["vehicle"],
         BridgeConfig(**dict(fx.meta["bridge"], lockstep=True)),
         fx.characterization,
@@ -80,6 +83,12 @@ def main() -> None:
     timed(f"force windows ({len(windows)})", lambda: policy.phase_windows(lifts, t_beat), args.calls)
     timed(f"model on {len(windows)} cached windows", lambda: policy.model.predict(windows), args.calls)
     timed("stroke policy, all windows cached", lambda: policy.command(lifts, offsets, t_beat), args.calls)
+    fresh = iter(range(1, 10**9))
+
+    def new_windows() -> None:
+        policy.command(lifts * (1.0 + 1e-4 * next(fresh)), offsets, t_beat)
+
+    timed("stroke policy, new windows (8 runs)", new_windows, max(args.calls // 4, 10))
     timed("checked allocation", lambda: chain.allocator.solve(hover), args.calls)
     timed("pack one setpoint's 3 frames", emit, args.calls)
     ts = []

@@ -15,6 +15,8 @@ from __future__ import annotations
 import struct
 from typing import Any
 
+from flapinv.errors import FlapinvError
+
 _HEADER = struct.Struct("<BBBBBBBHB")
 
 
@@ -34,6 +36,8 @@ _crc = _crc_function()
 def pack(mav: Any, cls: Any, *wire_values: Any) -> bytes:
     """The MAVLink 2 frame of message class ``cls`` with payload fields ``wire_values`` (in the
     class's wire order, arrays flattened: the order of its generated ``pack``) from sender ``mav``."""
+    if mav.signing.sign_outgoing:
+        raise FlapinvError("wire.pack writes unsigned frames; pack signed ones with pymavlink (msg.pack(mav))")
     payload = cls.unpacker.pack(*wire_values)
     payload = payload.rstrip(b"\x00") or payload[:1]
     msg_id = cls.id

@@ -10,6 +10,7 @@ import pytest
 
 from flapinv.controller.attitude import euler_to_quat
 from flapinv.controller.sim.plant import quaternion_to_euler
+from flapinv.errors import FlapinvError
 from flapinv.mavlink_bridge import dialect
 from flapinv.mavlink_bridge.assemble import build_bridge
 from flapinv.mavlink_bridge.core import ACTIVE, FAILSAFE, BridgeConfig
@@ -206,3 +207,6 @@ def test_fast_frames_equal_pymavlinks_bytes() -> None:
         mode, lock = (0, 0) if zero else (int(rng.integers(0, 256)), k % 2)
         ref = mav.hil_actuator_controls_encode(ints[0], controls.tolist(), mode, lock).pack(mav)
         assert wire.pack(mav, mod.MAVLink_hil_actuator_controls_message, ints[0], lock, *controls.tolist(), mode) == ref
+    mav.signing.sign_outgoing = True  # signed frames are pymavlink's job, never silently unsigned
+    with pytest.raises(FlapinvError, match="unsigned"):
+        wire.pack(mav, mod.MAVLink_hil_actuator_controls_message, 0, 0, *([0.0] * 16), 0)
