@@ -142,9 +142,9 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
     golden = [g for g in golden if g["t_us"] <= end_us]
     if opts.lockstep:
         bridge = build_bridge(model, vehicle, config, fixture.characterization)
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.thread_time()
         outputs = replay_lockstep(fed, bridge, end_us, opts.rate, start_us)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.thread_time() - cpu0
         decoded = decode_packets(outputs)
         summary = _summary(
             fixture,
@@ -158,6 +158,8 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
             injection,
         )
         summary["latency_ms"] = {"p50": 0.0, "p99": 0.0, "note": "lockstep: simulated time, zero by construction"}
+        summary["cpu_s"] = cpu
+        summary["x_real_time_cpu"] = summary["simulated_s"] / cpu if cpu > 0 else None
         if exact:
             ignore = fixture.meta.get("ignore_fields", [])
             diffs = compare_outputs(
@@ -349,7 +351,9 @@ def _realtime(
     """Send ``fed`` to a bridge process over UDP at fixture time / rate; returns (decoded outputs
     with their arrival time, latencies ms, setpoints without a complete command, late commands,
     the bridge process's summary, wall seconds). Arrival times are the kernel's receive stamps
-    (SO_TIMESTAMPNS), send times are taken right after each send, both on CLOCK_REALTIME."""
+    (SO_TIMESTAMPNS), send times are taken right before each send, both on CLOCK_REALTIME: a stamp
+    taken after ``sendto`` came late whenever the woken bridge preempted this process on a busy
+    machine (the bridge's own read → sent time was then longer than the latency)."""
     if opts.rate is None:
         raise FlapinvError("--rate max needs --lockstep: a real-time replay needs a finite rate (e.g. 1 or 10)")
     rate = float(opts.rate)
@@ -407,9 +411,10 @@ def _realtime(
             delay = due - time.time()
             if delay > 0:
                 time.sleep(delay)
+            t_send = time.time()
             sock.sendto(pkt, ("127.0.0.1", port))
             if inject.msg_id(pkt) in SETPOINT_IDS:
-                sent_at.setdefault(int.from_bytes(pkt[10:14], "little"), time.time())
+                sent_at.setdefault(int.from_bytes(pkt[10:14], "little"), t_send)
             if proc.poll() is not None:
                 raise FlapinvError(f"real-time replay: the bridge process exited (code {proc.returncode})")
         _drain(arrivals, max(sent_at, default=None), n_wings)
