@@ -3,14 +3,21 @@
 Part 1 runs the shipped configs' models on random windows of the right shape (the numbers do
 not depend on the data values), in one process, after warm-up; prints medians.
 
+Part 1 times each model twice, with ``nn.GRU`` in the training step (``recurrence =
+"reference"``) and with :mod:`flapinv.models.fast_gru` (``"fast"``, the trainer's default).
+
 Part 2 (``--trainer``) times the real trainer on bench-air: ``flapinv train`` of the paper
-configuration at batch 64 and 512 for two short epochs (a fixed share of the training windows),
-as one process with one thread (the default: today's trainer), one process with two threads, one
-process with glibc malloc keeping freed memory (the environment ``--nproc`` workers get), and
-``--nproc 2`` data-parallel processes of one thread each; it prints the second epoch's training
-windows/s (validation excluded) and the ratio to the default run, all in this one invocation.
+configuration at batch 64 and 512 for two short epochs (a fixed share of the training windows).
+The baseline is the trainer before the fast recurrence: one process, one thread, ``recurrence =
+"reference"``, glibc's malloc defaults (``FLAPINV_MALLOC=system``). Its other rows: two threads,
+glibc malloc keeping freed memory (what ``--nproc`` workers get), ``--nproc 2`` data-parallel
+processes of one thread each (all with ``nn.GRU``); then today's trainer (fast recurrence, malloc
+kept in-process) with one process and with ``--nproc 2``. It prints the second epoch's training
+windows/s (validation excluded) and the ratio to the baseline, all in this one invocation; with
+``--trainer-repeats R`` every row runs R times, interleaved, and the medians are printed.
 
     python benchmarks/bench_train.py [--batches 3] [--repeats 100] [--threads 1] [--trainer]
+        [--trainer-repeats 1]
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ import argparse
 import json
 import os
 import re
+import shutil
 import statistics
 import subprocess
 import sys
@@ -28,10 +36,12 @@ from pathlib import Path
 
 import torch
 
+from flapinv.models.fast_gru import use_fast_recurrence
 from flapinv.models.registry import build_model, count_parameters
 from flapinv.train.config import load_config
 from flapinv.train.distributed import WORKER_MALLOC_ENV
 from flapinv.train.evaluate import measure_latency
+from flapinv.train.malloc import OPT_OUT
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = (
@@ -59,28 +69,34 @@ def throughput(model: torch.nn.Module, batch: int, h: int, f: int, batches: int)
 
 
 TRAINER_BATCHES = {64: 16, 512: 6}  # batches per timed epoch
-# (label, processes, threads per process, glibc malloc keeps freed memory)
+# (label, processes, threads per process, glibc malloc keeps freed memory, recurrence)
 TRAINER_MODES = (
-    ("1 process x 1 thread (default)", 1, 1, False),
-    ("1 process x 2 threads", 1, 2, False),
-    ("1 process x 1 thread, malloc env", 1, 1, True),
-    ("--nproc 2 x 1 thread", 2, 1, True),
+    ("before: 1 process x 1 thread", 1, 1, False, "reference"),
+    ("before: 1 process x 2 threads", 1, 2, False, "reference"),
+    ("before: 1 x 1 thread, malloc env", 1, 1, True, "reference"),
+    ("before: --nproc 2 x 1 thread", 2, 1, True, "reference"),
+    ("fast GRU: 1 process x 1 thread", 1, 1, True, "fast"),
+    ("fast GRU: --nproc 2 x 1 thread", 2, 1, True, "fast"),
 )
 
 
-def trainer_throughput(batch: int, nproc: int, threads: int, malloc_env: bool, work: Path) -> float:
+def trainer_throughput(batch: int, nproc: int, threads: int, malloc_env: bool, recurrence: str, work: Path) -> float:
     """Training windows/s of the second epoch of ``flapinv train`` (paper config, bench-air)."""
     n_train = 145_732  # bench-air training windows at feature_win 512 (data.json of any run)
     stride = n_train // (TRAINER_BATCHES[batch] * batch)
-    text = (ROOT / "configs/bench-air-seq2seq-asl.toml").read_text(encoding="utf-8")
+    text = f'recurrence = "{recurrence}"\n' + (ROOT / "configs/bench-air-seq2seq-asl.toml").read_text(encoding="utf-8")
     for key, value in (("batch_size", batch), ("stride", stride), ("n_epochs", 2)):
         text = re.sub(rf"^{key} = .*$", f"{key} = {value}", text, flags=re.M)
-    config = work / f"b{batch}-n{nproc}-t{threads}.toml"
+    config = work / f"b{batch}-n{nproc}-t{threads}-{recurrence}.toml"
     config.write_text(text, encoding="utf-8")
     run = work / f"{config.stem}-m{int(malloc_env)}"
-    env = {k: v for k, v in os.environ.items() if k not in WORKER_MALLOC_ENV}
+    if run.exists():
+        shutil.rmtree(run)
+    env = {k: v for k, v in os.environ.items() if k not in WORKER_MALLOC_ENV and k != OPT_OUT}
     if malloc_env:
         env.update(WORKER_MALLOC_ENV)
+    else:
+        env[OPT_OUT] = "system"  # the single-process trainer would keep freed memory itself
     subprocess.run(
         [
             str(Path(sys.executable).parent / "flapinv"),
@@ -102,18 +118,21 @@ def trainer_throughput(batch: int, nproc: int, threads: int, malloc_env: bool, w
     return float(rows[-1]["train_windows_per_s"])
 
 
-def trainer_table() -> None:
+def trainer_table(repeats: int) -> None:
     print(
         f"\ntrainer on bench-air, paper configuration ({TRAINER_BATCHES} batches per epoch), "
-        "training windows/s of epoch 2:"
+        f"training windows/s of epoch 2, median of {repeats} interleaved run(s):"
     )
     print(f"{'batch':>5} {'mode':<32} {'win/s':>8} {'ratio':>6}")
     with tempfile.TemporaryDirectory() as tmp:
         for batch in TRAINER_BATCHES:
-            base = None
-            for label, nproc, threads, malloc_env in TRAINER_MODES:
-                rate = trainer_throughput(batch, nproc, threads, malloc_env, Path(tmp))
-                base = base or rate
+            rates: dict[str, list[float]] = {mode[0]: [] for mode in TRAINER_MODES}
+            for _ in range(repeats):
+                for label, nproc, threads, malloc_env, recurrence in TRAINER_MODES:
+                    rates[label].append(trainer_throughput(batch, nproc, threads, malloc_env, recurrence, Path(tmp)))
+            base = statistics.median(rates[TRAINER_MODES[0][0]])
+            for label, values in rates.items():
+                rate = statistics.median(values)
                 print(f"{batch:>5} {label:<32} {rate:>8.1f} {rate / base:>5.2f}x", flush=True)
 
 
@@ -123,28 +142,34 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=100)
     ap.add_argument("--threads", type=int, default=1, help="torch intra-op threads (flapinv's default is 1)")
     ap.add_argument("--trainer", action="store_true", help="also time the real trainer (part 2, a few minutes)")
+    ap.add_argument("--trainer-repeats", type=int, default=1, help="interleaved runs of every trainer row")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     print(
-        f"{'dataset':<10} {'H':>4} {'params':>9} {'batch':>5} {'train win/s':>12} {'b1 p50 ms':>10} {'b1 p99 ms':>10}"
+        f"{'dataset':<10} {'H':>4} {'params':>9} {'batch':>5} {'train win/s':>12} {'fast GRU':>9} "
+        f"{'b1 p50 ms':>10} {'b1 p99 ms':>10}"
     )
     for name, cfg_path, f, fs in CASES:
         cfg = load_config(ROOT / cfg_path)
         model = build_model(cfg.model_name, cfg.model_args, f, cfg.feature_win, cfg.target_win, fs)
         rate = throughput(model, cfg.batch_size, cfg.feature_win, f, args.batches)
+        use_fast_recurrence(model, True)
+        fast = throughput(model, cfg.batch_size, cfg.feature_win, f, args.batches)
+        use_fast_recurrence(model, False)
         model.eval()
         lat = measure_latency(model, f, cfg.feature_win, repeats=args.repeats)
         print(
             f"{name:<10} {cfg.feature_win:>4} {count_parameters(model):>9,} {cfg.batch_size:>5} "
-            f"{rate:>12.1f} {lat['p50_ms']:>10.3f} {lat['p99_ms']:>10.3f}"
+            f"{rate:>12.1f} {fast / rate:>8.2f}x {lat['p50_ms']:>10.3f} {lat['p99_ms']:>10.3f}"
         )
     if args.trainer:
-        trainer_table()
+        trainer_table(args.trainer_repeats)
     print(
         f"reproduce: python {Path(sys.argv[0]).as_posix()} --batches {args.batches} --repeats {args.repeats} "
         f"--threads {args.threads}{' --trainer' if args.trainer else ''}"
+        f"{f' --trainer-repeats {args.trainer_repeats}' if args.trainer and args.trainer_repeats != 1 else ''}"
     )
     return 0
 

@@ -103,6 +103,18 @@ def test_same_seed_same_weights_other_seed_differs(toy_dataset, tmp_path: Path) 
     assert any(not np.array_equal(a[k].numpy(), c[k].numpy()) for k in a)
 
 
+def test_fast_and_reference_recurrence_train_the_same_weights(toy_dataset, tmp_path: Path) -> None:
+    """``recurrence = "fast"`` (the default) and ``"reference"`` (nn.GRU) take the same steps up to
+    float rounding: after 2 epochs (≈ 10 Adam steps at lr 0.01) the weights agree within 1e-4."""
+    weights = {}
+    for recurrence in ("fast", "reference"):
+        train(small_config(n_epochs=2, recurrence=recurrence), toy_dataset, tmp_path / recurrence, progress=False)
+        weights[recurrence] = load_file(str(tmp_path / recurrence / "model.safetensors"))
+    assert weights["fast"].keys() == weights["reference"].keys()
+    diff = max(float((weights["fast"][k] - weights["reference"][k]).abs().max()) for k in weights["fast"])
+    assert diff < 1e-4, diff
+
+
 @pytest.mark.parametrize(
     ("raw", "message"),
     [
@@ -116,6 +128,7 @@ def test_same_seed_same_weights_other_seed_differs(toy_dataset, tmp_path: Path) 
         ({"augment_gain": 1.5}, "augment_gain"),
         ({"warmup_epochs": 50.0}, "warmup_epochs"),
         ({"grad_clip_norm": -1.0}, "grad_clip_norm"),
+        ({"recurrence": "cudnn"}, "recurrence"),
     ],
 )
 def test_bad_config_is_a_one_line_error(toy_dataset, tmp_path: Path, raw: dict, message: str) -> None:

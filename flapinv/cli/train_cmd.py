@@ -12,6 +12,7 @@ from flapinv.train import distributed
 from flapinv.train import run_dir as rd
 from flapinv.train.config import config_from_dict, load_config
 from flapinv.train.evaluate import evaluate_run, markdown_report, prediction_figure
+from flapinv.train.malloc import keep_freed_memory
 from flapinv.train.trainer import TrainResult, train
 
 
@@ -66,6 +67,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     )
     ds = open_dataset(cfg.dataset, seed=cfg.data_seed, progress=not args.no_progress)
     world = distributed.from_environment()
+    if args.nproc == 1 or world is not None:
+        keep_freed_memory()  # this process trains (the --nproc workers get the same from their environment)
     if world is not None:  # started by torchrun: this process is one rank of its group
         res = train(cfg, ds, out, resume=args.resume, progress=not args.no_progress, world=world)
         if not world.leader:

@@ -18,6 +18,7 @@ from torch.nn import functional as F
 
 from flapinv.errors import FlapinvError
 from flapinv.models.asl import AdaptiveSpectrumLayer, ASLConfig
+from flapinv.models.fast_gru import gru_forward
 
 MAX_ATTENTION_HEADS = 10
 
@@ -174,6 +175,9 @@ class Seq2Seq(nn.Module):
         self.decoder = nn.GRUCell(c.dec_embedding_size + enc_out_size, c.dec_hidden_size)
         self.dec_output = nn.Linear(c.dec_hidden_size + enc_out_size + c.dec_embedding_size, c.dec_output_size)
         self.last_attention: Tensor | None = None
+        # Training steps with gradients run the encoder through flapinv.models.fast_gru (same
+        # weights, same result up to float rounding); set by the trainer's ``recurrence``.
+        self.fast_recurrence = False
 
     def encode(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """x [B, H, F] → (encoder outputs [B, H, hid·D], decoder h0 [B, dec_hid], last input [B, C]).
@@ -189,7 +193,11 @@ class Seq2Seq(nn.Module):
             x = torch.cat([x, a], dim=-1) if self.config.concat_asl else a
         if self.pos_encoding is not None:
             x = x + self.pos_encoding
-        enc_out, h_n = self.encoder(F.relu(self.enc_embedding(x)))
+        emb = F.relu(self.enc_embedding(x))
+        if self.fast_recurrence and self.training and torch.is_grad_enabled():
+            enc_out, h_n = gru_forward(self.encoder, emb)
+        else:
+            enc_out, h_n = self.encoder(emb)
         enc_out = F.relu(enc_out + self.enc_residual(x))
         # h_n is [layers·directions, B, hid]: flatten per sample, never across the batch.
         h0 = torch.tanh(self.enc_to_dec(h_n.transpose(0, 1).reshape(x.shape[0], -1)))

@@ -27,6 +27,7 @@ NORM_METHODS = ("zscore", "minmax", "identity")
 SPLIT_SCHEMES = ("random", "ordered", "published")
 REGULARIZERS = ("none", "l2")
 LR_SCHEDULES = ("constant", "cosine")
+RECURRENCES = ("fast", "reference")
 REQUIRED_KEYS = ("dataset",)  # an empty file would otherwise start a full paper-default run
 MAX_SEED = 2**32 - 1
 _FLOAT_MAX = sys.float_info.max
@@ -56,6 +57,11 @@ class TrainConfig:
     ``warmup_epochs``; ``weight_decay`` is the optimizer's (decoupled with AdamW);
     ``grad_clip_norm`` clips the global gradient norm; ``ema_decay`` keeps an exponential moving
     average of the weights, which is what validation, early stopping and the saved model use.
+
+    ``recurrence`` picks how training steps run a model's GRU encoder: "fast" (the default) is
+    :mod:`flapinv.models.fast_gru`, the same equations with a hand-written backward pass; "reference"
+    is ``torch.nn.GRU`` itself (the trainer before it). Both give the same model up to float
+    rounding; evaluation and export always use ``nn.GRU``.
     """
 
     dataset: str = "bench-air"
@@ -94,6 +100,7 @@ class TrainConfig:
     weight_decay: float = 0.0
     grad_clip_norm: float = 0.0
     ema_decay: float = 0.0
+    recurrence: str = "fast"
 
     def validate(self, source: str = "config") -> None:
         """Raise :class:`FlapinvError` naming the field for any wrong-typed or out-of-range value."""
@@ -115,6 +122,7 @@ class TrainConfig:
             "split_scheme": SPLIT_SCHEMES,
             "regularizer": REGULARIZERS,
             "lr_schedule": LR_SCHEDULES,
+            "recurrence": RECURRENCES,
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:

@@ -84,7 +84,7 @@ def free_port() -> int:
 # glibc's malloc returns every freed block above its mmap threshold to the system, so each
 # training step of the 512-step GRU at batch 512 faults ~0.5 M fresh pages back in (a fifth of the
 # step's CPU time, benchmarks/bench_train.py). Workers keep freed memory instead (RSS stays at the
-# step's peak). Set these variables yourself to get the same in a single-process run.
+# step's peak). A single-process ``flapinv train`` does the same in itself (flapinv/train/malloc.py).
 WORKER_MALLOC_ENV = {"MALLOC_MMAP_THRESHOLD_": str(1 << 30), "MALLOC_TRIM_THRESHOLD_": str(1 << 31)}
 
 

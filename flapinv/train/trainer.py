@@ -29,6 +29,7 @@ from flapinv.atomic import remove_stale_temp_files
 from flapinv.data.dataset import Dataset
 from flapinv.data.windowing import WindowedEvents
 from flapinv.errors import FlapinvError
+from flapinv.models.fast_gru import use_fast_recurrence
 from flapinv.models.registry import build_model, count_parameters
 from flapinv.train import run_dir as rd
 from flapinv.train.augment import SensorAugment
@@ -289,6 +290,7 @@ def train(
         gain=cfg.augment_gain,
     )
     model = build_for_config(cfg, ds)
+    use_fast_recurrence(model, cfg.recurrence == "fast")
     opt = make_optimizer(cfg, model)
     average = make_average(cfg, model)
     criterion = make_criterion(cfg.criterion_name)
