@@ -3,11 +3,12 @@
 Why: on the CPU, ``nn.GRU`` under autograd records about twenty autograd nodes per time step (the
 cell's matmul, chunks and element-wise ops), and its backward replays them one by one: for the
 paper's 512-step encoder at batch 64 the recurrence is mostly dispatch and allocation overhead.
-Here the forward pass runs the same equations without autograd and keeps the gate activations;
-the backward pass folds every element-wise derivative of a step into one coefficient tensor
-computed for all steps at once, so that backpropagation through time costs three operations per
-step (one of them the step's ``dh · W_hh`` product), and the weight gradients are one product
-over all steps.
+Here the forward pass runs the same equations without autograd, in chunks of about
+:data:`CHUNK_ROWS` (step × batch) rows whose buffers stay in cache, and turns each chunk's gate
+activations into the coefficients that map dL/dh' of a step to the gradients of its
+pre-activations, a few vectorised operations per chunk. Backpropagation through time then costs
+four operations per step (one of them the step's ``dG · W_hh`` product), and the weight gradients
+are one product per chunk.
 
 Equations (those of ``nn.GRU``; W and b hold the r, z, n blocks in that order)::
 
@@ -101,8 +102,9 @@ class _GRULayer(torch.autograd.Function):
         dgi = x.new_empty(size, batch, 3, hid)  # and of the input-side ones
         grad_x = x.new_empty(steps, batch, n_in)
         grad_x_t = x.new_empty(n_in, size * batch)
-        # Weight gradients accumulate transposed: x_cᵀ·dgi is several times faster in MKL than dgiᵀ·x_c
-        # for these skinny shapes (measured with benchmarks/bench_train.py's model on this machine).
+        # Weight gradients accumulate transposed, and dx is computed transposed: for these skinny shapes
+        # MKL is several times faster that way on this machine (a 2048-row chunk of the paper's encoder:
+        # x_cᵀ·dgi 0.28 ms against dgiᵀ·x_c 1.4 ms, W_ihᵀ·dgiᵀ 0.34 ms against dgi·W_ih 1.2 ms).
         grad_w_ih_t, grad_w_hh_t = w_ih.new_zeros(n_in, 3 * hid), w_hh.new_zeros(hid, 3 * hid)
         grad_b_ih = w_ih.new_zeros(3 * hid)
         grad_b_hh = w_ih.new_zeros(3 * hid)
@@ -136,8 +138,8 @@ class _GRULayer(torch.autograd.Function):
 def gru_forward(module: nn.GRU, x: Tensor, h0: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """``module(x, h0)`` computed by :class:`_GRULayer` with ``module``'s weights (same outputs, same shapes).
 
-    Supports stacked, bidirectional and batch-first GRUs with biases; ``x`` is unbatched-free
-    (always [B, T, I] or [T, B, I] per ``batch_first``).
+    Supports stacked, bidirectional and batch-first GRUs with biases; ``x`` is batched
+    ([B, T, I] or [T, B, I] per ``batch_first``).
     """
     if not module.bias or module.proj_size:
         raise ValueError("gru_forward: needs a GRU with biases and no projection")
