@@ -64,6 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def cmd_train(args: argparse.Namespace) -> int:
     from flapinv.train import distributed
     from flapinv.train.config import load_config
+    from flapinv.train.malloc import keep_freed_memory
     from flapinv.train.trainer import train
 
     cfg = load_config(args.config, preset=args.preset)
@@ -74,6 +75,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     )
     ds = open_dataset(cfg.dataset, seed=cfg.data_seed, progress=not args.no_progress)
     world = distributed.from_environment()
+    if args.nproc == 1 or world is not None:
+        keep_freed_memory()  # this process trains (the --nproc workers get the same from their environment)
     if world is not None:  # started by torchrun: this process is one rank of its group
         res = train(cfg, ds, out, resume=args.resume, progress=not args.no_progress, world=world)
         if not world.leader:
