@@ -29,7 +29,7 @@ from seeded_runs import flapinv  # noqa: E402
 from flapinv.atomic import write_text_atomic  # noqa: E402
 from flapinv.studies.runs import run_state  # noqa: E402
 from flapinv.studies.sweep import toml_dumps  # noqa: E402
-from flapinv.train import run_dir as rd  # noqa: E402
+from flapinv.train import run_dir as run_files  # noqa: E402
 from flapinv.train.config import config_from_dict, load_config  # noqa: E402
 from flapinv.train.trainer import same_config  # noqa: E402
 
@@ -44,7 +44,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "decimate x10 + cosine": {**DEC, **COS},
     "decimate x10 + EMA 0.99": {**DEC, "ema_decay": 0.99},
     "decimate x10 + cosine + EMA 0.99": {**DEC, **COS, "ema_decay": 0.99},
-    "decimate x10 + cosine + lr 0.006 (quick)": {**DEC, **COS, "learning_rate": 0.006},
+    "decimate x10 + cosine + lr 0.006 (previous quick)": {**DEC, **COS, "learning_rate": 0.006},
     "decimate x10 + cosine + lr 0.006 + EMA 0.99": {**DEC, **COS, "learning_rate": 0.006, "ema_decay": 0.99},
     "decimate x10 + grad clip 1.0": {**DEC, "grad_clip_norm": 1.0},
     "decimate x10 + load-cell augmentation": {
@@ -53,6 +53,20 @@ VARIANTS: dict[str, dict[str, Any]] = {
         "augment_gain": 0.05,
         "augment_offset": 0.002,
         "augment_ramp": 0.002,
+    },
+    "decimate x10 + lr 0.006 + EMA 0.99 (quick)": {**DEC, "learning_rate": 0.006, "ema_decay": 0.99},
+    "decimate x10 + cosine + lr 0.006 + AdamW 0.01": {
+        **DEC,
+        **COS,
+        "learning_rate": 0.006,
+        "optimizer_name": "AdamW",
+        "weight_decay": 0.01,
+    },
+    "decimate x10 + cosine (warm-up 1) + lr 0.008": {
+        **DEC,
+        "lr_schedule": "cosine",
+        "warmup_epochs": 1.0,
+        "learning_rate": 0.008,
     },
 }
 SLUG = {name: i for i, name in enumerate(VARIANTS)}
@@ -75,7 +89,10 @@ def run_variant(name: str, seed: int, out: Path) -> float:
     cfg = variant_config(VARIANTS[name], seed)
     run = out / f"v{SLUG[name]}-s{seed}"
     status = run_state(run)
-    if not (status == "finished" and same_config(rd.read_json(run / rd.CONFIG, "config"), config_from_dict(cfg))):
+    if not (
+        status == "finished"
+        and same_config(run_files.read_json(run / run_files.CONFIG, "config"), config_from_dict(cfg))
+    ):
         path = out / f"v{SLUG[name]}-s{seed}.toml"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(toml_dumps(cfg), encoding="utf-8")
@@ -83,6 +100,22 @@ def run_variant(name: str, seed: int, out: Path) -> float:
     if not (run / "eval" / "test.json").exists():
         flapinv("evaluate", str(run))
     return float(json.loads((run / "eval" / "test.json").read_text())["mae_median"])
+
+
+def merged_rows(previous: Path, rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """``rows`` plus the rows of other variants in an earlier ``recipe.json`` (same variant, same
+    overrides), in table order: a ``--variants`` run adds rows instead of dropping the others."""
+    if not previous.is_file():
+        return rows
+    done = {r["variant"] for r in rows}
+    kept = [
+        r
+        for r in json.loads(previous.read_text())["rows"]
+        if r["variant"] in VARIANTS and r["variant"] not in done and r["overrides"] == VARIANTS[r["variant"]]
+    ]
+    for r in kept:
+        r["index"] = SLUG[r["variant"]]
+    return sorted(rows + kept, key=lambda r: r["index"])
 
 
 def main() -> int:
@@ -118,10 +151,9 @@ def main() -> int:
             + f"  mean {rows[-1]['mean']:.4f} ± {rows[-1]['std']:.4f}",
             flush=True,
         )
+    rows = merged_rows(args.results / "recipe.json", rows)
     base = next((r["mean"] for r in rows if r["index"] == 0), None)
-    command = "python benchmarks/bench_recipe.py" + (
-        f" --variants {' '.join(map(str, args.variants))}" if args.variants else ""
-    )
+    command = "python benchmarks/bench_recipe.py"
     lines = [
         "# Training-recipe ablation: bench-air, paper configuration, quick budget, 3 seeds",
         "",
@@ -150,7 +182,7 @@ def main() -> int:
     ]
     args.results.mkdir(parents=True, exist_ok=True)
     write_text_atomic(args.results / "recipe.md", "\n".join(lines))
-    rd.write_json(args.results / "recipe.json", {"command": command, "seeds": list(SEEDS), "rows": rows})
+    run_files.write_json(args.results / "recipe.json", {"command": command, "seeds": list(SEEDS), "rows": rows})
     fig, ax = plt.subplots(figsize=(7.5, 0.45 * len(rows) + 1.5))
     for i, r in enumerate(rows):
         ax.plot(list(r["per_seed"].values()), [i] * len(SEEDS), "o", color="tab:blue", alpha=0.6)

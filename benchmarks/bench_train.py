@@ -4,7 +4,7 @@ Part 1 runs the shipped configs' models on random windows of the right shape (th
 not depend on the data values), in one process, after warm-up; prints medians.
 
 Part 1 times each model twice, with ``nn.GRU`` in the training step (``recurrence =
-"reference"``) and with :mod:`flapinv.models.fast_gru` (``"fast"``, the trainer's default).
+"reference"``) and with :mod:`flapinv.models.fast_gru` (``"fast"``, opt-in).
 
 Part 2 (``--trainer``) times the real trainer on bench-air: ``flapinv train`` of the paper
 configuration at batch 64 and 512 for two short epochs (a fixed share of the training windows).

@@ -104,7 +104,7 @@ def test_same_seed_same_weights_other_seed_differs(toy_dataset, tmp_path: Path) 
 
 
 def test_fast_and_reference_recurrence_train_the_same_weights(toy_dataset, tmp_path: Path) -> None:
-    """``recurrence = "fast"`` (the default) and ``"reference"`` (nn.GRU) take the same steps up to
+    """``recurrence = "fast"`` and ``"reference"`` (nn.GRU, the default) take the same steps up to
     float rounding: after 2 epochs (≈ 10 Adam steps at lr 0.01) the weights agree within 1e-4."""
     weights = {}
     for recurrence in ("fast", "reference"):

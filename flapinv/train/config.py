@@ -58,10 +58,11 @@ class TrainConfig:
     ``grad_clip_norm`` clips the global gradient norm; ``ema_decay`` keeps an exponential moving
     average of the weights, which is what validation, early stopping and the saved model use.
 
-    ``recurrence`` picks how training steps run a model's GRU encoder: "fast" (the default) is
-    :mod:`flapinv.models.fast_gru`, the same equations with a hand-written backward pass; "reference"
-    is ``torch.nn.GRU`` itself (the trainer before it). Both give the same model up to float
-    rounding; evaluation and export always use ``nn.GRU``.
+    ``recurrence`` picks how training steps run a model's GRU encoder: "reference" (the default) is
+    ``torch.nn.GRU`` itself; "fast" is :mod:`flapinv.models.fast_gru`, the same equations with a
+    hand-written backward pass. Both give the same model up to float rounding, not bit for bit, so the
+    default stays the one every committed result was trained with; evaluation and export always use
+    ``nn.GRU``.
     """
 
     dataset: str = "bench-air"
@@ -100,7 +101,7 @@ class TrainConfig:
     weight_decay: float = 0.0
     grad_clip_norm: float = 0.0
     ema_decay: float = 0.0
-    recurrence: str = "fast"
+    recurrence: str = "reference"
 
     def validate(self, source: str = "config") -> None:
         """Raise :class:`FlapinvError` naming the field for any wrong-typed or out-of-range value."""
