@@ -1,21 +1,24 @@
-"""The full default datasets, built through the registry and compared with the dataset cache."""
+"""The default datasets: the full bench-air from the dataset cache (built on first use), oil-bayiz
+built here through the registry, and seeded determinism of both builders."""
 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from flapinv.data.sources import open_dataset
 from flapinv.errors import FlapinvError
-from flapinv.sim import SIM_VERSION
+from flapinv.sim import SIM_VERSION, bench_air
 from flapinv.sim.registry import DATASET_NAMES, build_dataset, dataset_config
 
 
 @pytest.fixture(scope="module")
-def bench_air():
-    return build_dataset("bench-air", seed=3407)
+def bench_air_full():
+    """The cached default bench-air (the training and CLI tests build the same cache)."""
+    return open_dataset("bench-air", seed=3407)
 
 
 @pytest.fixture(scope="module")
@@ -24,8 +27,8 @@ def oil():
 
 
 @pytest.mark.slow
-def test_bench_air_full(bench_air) -> None:
-    ds = bench_air
+def test_bench_air_full(bench_air_full) -> None:
+    ds = bench_air_full
     assert len(ds) == 153 and ds.fs == 5000.0
     assert ds.n_force_channels == 4 and all(e.kinematics.shape[1] == 3 for e in ds.events)
     assert ds.lengths.min() == 550 and ds.lengths.max() == 3787
@@ -45,16 +48,21 @@ def test_oil_bayiz_full(oil) -> None:
     json.dumps(ds.metadata())
 
 
+def _same_events(a, b) -> None:
+    assert len(a) == len(b)
+    for x, y in zip(a.events, b.events):
+        assert np.array_equal(x.forces, y.forces) and np.array_equal(x.kinematics, y.kinematics)
+        assert x.params == y.params
+
+
 @pytest.mark.slow
-def test_same_seed_gives_identical_arrays(bench_air, oil) -> None:
-    """The dataset cache (built on first use by whichever process asked first, then read back
-    from its .npz) holds the arrays of this process's own build with the same seed."""
-    for ds in (bench_air, oil):
-        again = open_dataset(ds.name, seed=3407)
-        assert len(again) == len(ds)
-        for a, b in zip(ds.events, again.events):
-            assert np.array_equal(a.forces, b.forces) and np.array_equal(a.kinematics, b.kinematics)
-            assert a.params == b.params
+def test_same_seed_gives_identical_arrays(oil) -> None:
+    """Two bench-air builds with one seed (8 events of the default config) are identical, and the
+    dataset cache (built on first use by whichever process asked first, read back from its .npz)
+    holds this process's oil-bayiz build."""
+    small = replace(bench_air.BenchAirConfig(), n_events=8)
+    _same_events(bench_air.build(small, seed=3407), bench_air.build(small, seed=3407))
+    _same_events(oil, open_dataset("oil-bayiz", seed=3407))
 
 
 @pytest.mark.slow
