@@ -16,6 +16,7 @@ import hashlib
 import os
 import subprocess
 import tempfile
+from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -306,19 +307,29 @@ def load_library(n_vars: int) -> ctypes.PyDLL:
             .replace("STEP", step_name(n_vars))
         )
         # the library links (rpath) against this interpreter's CasADi/DAQP: key the cache on that too
-        digest = hashlib.sha256(
+        key = (
             src.read_bytes()
             + step.read_bytes()
             + str(Path(ca.__file__).parent).encode()
             + " ".join(OWN_C_FLAGS).encode()
-        ).hexdigest()[:16]
-        lib = cache_dir() / f"flapinv_alloc_{digest}.so"
-        if not lib.exists():
-            lib.parent.mkdir(parents=True, exist_ok=True)
-            part = lib.with_suffix(f".{os.getpid()}.part")
-            _compile([src], [step], part, shared=True)
-            os.replace(part, lib)
+        )
+        lib = cached_library("flapinv_alloc", key, lambda part: _compile([src], [step], part, shared=True))
     return ctypes.PyDLL(str(lib))
+
+
+def cached_library(stem: str, key: bytes, build: Callable[[Path], None]) -> Path:
+    """``cache_dir()/<stem>_<sha256(key)[:16]>.so``, built on first use by ``build(part)`` into a
+    per-process part file and renamed into place, so concurrent processes never load half a library."""
+    lib = cache_dir() / f"{stem}_{hashlib.sha256(key).hexdigest()[:16]}.so"
+    if not lib.exists():
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        part = lib.with_suffix(f".{os.getpid()}.part")
+        try:
+            build(part)
+            os.replace(part, lib)
+        finally:
+            part.unlink(missing_ok=True)
+    return lib
 
 
 def _compile(generated: list[Path], own: list[Path], out: Path, shared: bool = False) -> None:

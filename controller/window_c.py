@@ -15,15 +15,14 @@ into the flapinv cache (keyed by source and flags); without gcc the numpy path r
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
 import shutil
 import subprocess
 from functools import cache
+from pathlib import Path
 
 import numpy as np
 
-from flapinv.controller.codegen import cache_dir
+from flapinv.controller.codegen import cached_library
 from flapinv.export.c_harness import KERNEL_FLAGS
 
 Array = np.ndarray
@@ -113,21 +112,21 @@ def load_kernel() -> ctypes.PyDLL | None:
     if shutil.which("gcc") is None:
         return None
     flags = (*KERNEL_FLAGS, "-fPIC", "-shared")
-    digest = hashlib.sha256((WINDOWS_C + " ".join(flags)).encode()).hexdigest()[:16]
-    lib = cache_dir() / f"flapinv_windows_{digest}.so"
-    if not lib.exists():
-        lib.parent.mkdir(parents=True, exist_ok=True)
-        src = lib.with_suffix(f".{os.getpid()}.c")
-        part = lib.with_suffix(f".{os.getpid()}.part")
+
+    def build(part: Path) -> None:
+        src = part.with_suffix(".c")
         src.write_text(WINDOWS_C)
         try:
             done = subprocess.run(["gcc", *flags, str(src), "-lm", "-o", str(part)], capture_output=True, text=True)
-            if done.returncode:
-                return None
-            os.replace(part, lib)
         finally:
             src.unlink(missing_ok=True)
-            part.unlink(missing_ok=True)
+        if done.returncode:
+            raise OSError(done.stderr)
+
+    try:
+        lib = cached_library("flapinv_windows", (WINDOWS_C + " ".join(flags)).encode(), build)
+    except OSError:
+        return None
     dll = ctypes.PyDLL(str(lib))
     fn = dll.flapinv_force_windows
     d, lg, p = ctypes.c_double, ctypes.c_long, ctypes.c_void_p
