@@ -39,12 +39,14 @@ import casadi as ca
 import numpy as np
 
 from flapinv.controller.codegen import STEP_REASONS
-from flapinv.controller.effectiveness import vehicle_effectiveness
+from flapinv.controller.effectiveness import split_columns, vehicle_effectiveness
+from flapinv.controller.split_cycle import MAX_SPLIT
 from flapinv.errors import FlapinvError
 
 if TYPE_CHECKING:
     from flapinv.controller.characterization import WingCharacterization
     from flapinv.controller.codegen import CAllocStep
+    from flapinv.controller.split_cycle import SplitSweep
     from flapinv.controller.vehicle import VehicleParams
 
 Array = np.ndarray
@@ -455,8 +457,12 @@ def vehicle_problem(
     max_offset: float = math.radians(10.0),
     change_penalty: float = 1e-3,
     preference_penalty: float = 1e-4,
+    split: SplitSweep | None = None,
+    max_split: float = MAX_SPLIT,
 ) -> AllocationProblem:
-    """The vehicle's allocation problem over u = (lift L_1…L_N in N, stroke offset φ0_1…φ0_N in rad).
+    """The vehicle's allocation problem over u = (lift L_1…L_N in N, stroke offset φ0_1…φ0_N in rad),
+    with a ``split`` sweep also split-cycle δ_1…δ_N (±``max_split``, preferred 0;
+    :func:`flapinv.controller.effectiveness.split_columns`).
 
     Effectiveness, offset, bounds and the hover trim come from
     :func:`flapinv.controller.effectiveness.vehicle_effectiveness`. Axis scales: the weight for thrust,
@@ -466,7 +472,13 @@ def vehicle_problem(
     Preferred trim: hover lift, zero offset (``preference_penalty``).
     """
     eff = vehicle_effectiveness(vehicle, characterization, max_offset)
-    b, lower, upper = eff.matrix, eff.lower, eff.upper
+    b, lower, upper, preferred = eff.matrix, eff.lower, eff.upper, eff.trim
+    if split is not None:
+        n = vehicle.n_wings
+        b = np.concatenate([b, split_columns(vehicle, split)], axis=1)
+        lower = np.concatenate([lower, np.full(n, -max_split)])
+        upper = np.concatenate([upper, np.full(n, max_split)])
+        preferred = np.concatenate([preferred, np.zeros(n)])
     authority = np.abs(b) @ ((upper - lower) / 2.0)
     floor = vehicle.weight * 0.010
     actuated = np.concatenate([[True], authority[1:] >= UNACTUATED_FRACTION * floor])
@@ -479,6 +491,6 @@ def vehicle_problem(
         axis_scale=scale,
         axis_weights=actuated.astype(np.float64),
         change_penalty=change_penalty,
-        preferred=eff.trim,
+        preferred=preferred,
         preference_penalty=preference_penalty,
     )

@@ -50,7 +50,7 @@ class LookupTable:
     def amplitude(self, lift: float) -> float:
         return self.characterization.amplitude_for_lift(lift)
 
-    def command(self, lifts: Array, offsets: Array, t_beat: float) -> StrokeCommand:
+    def command(self, lifts: Array, offsets: Array, t_beat: float, splits: Array | None = None) -> StrokeCommand:
         lifts = np.asarray(lifts, dtype=np.float64)
         amps = np.array([self.amplitude(float(lift)) for lift in lifts])
         bw_k = np.full(len(lifts), self.characterization.bw_k)
@@ -94,7 +94,7 @@ class QuasiSteadyInversion:
         """Φ (rad, unclipped) for a mean lift (N); 0 for lift ≤ 0."""
         return 2.0 * math.sqrt(max(lift, 0.0) / self.lift_per_half_amp2)
 
-    def command(self, lifts: Array, offsets: Array, t_beat: float) -> StrokeCommand:
+    def command(self, lifts: Array, offsets: Array, t_beat: float, splits: Array | None = None) -> StrokeCommand:
         raw = np.array([self.amplitude(float(lift)) for lift in np.asarray(lifts, dtype=np.float64)])
         amps = np.clip(raw, *self.bounds)
         strokes = np.stack([amps, np.full(len(raw), self.bw_k), np.asarray(offsets, dtype=np.float64)], axis=1)

@@ -36,6 +36,7 @@ from flapinv.controller.inverse import (
     TorchInverse,
     check_channels,
 )
+from flapinv.controller.split_cycle import SplitSweep
 from flapinv.controller.vehicle import (
     FORCE_CHANNELS,
     FORCE_FS,
@@ -53,7 +54,8 @@ CONTROLLERS: tuple[str, ...] = ("learned", "qs-inversion", "lookup")
 class ControlChain:
     """The nominal ``vehicle``, its wing ``characterization``, the allocation ``problem`` and
     ``allocator``, the ``table`` and ``qs`` baselines, the model's force ``windows`` and the
-    chosen stroke ``policy``."""
+    chosen stroke ``policy``; with a ``split`` sweep the allocation also has each wing's
+    split-cycle δ (the yaw channel, :mod:`flapinv.controller.split_cycle`)."""
 
     vehicle: VehicleParams
     characterization: WingCharacterization
@@ -63,6 +65,13 @@ class ControlChain:
     qs: QuasiSteadyInversion
     windows: ForceWindows
     policy: StrokePolicy
+    split: SplitSweep | None = None
+
+    def targets(self, u: Array) -> tuple[Array, Array, Array | None]:
+        """Per-wing lift [N], stroke offset [N] and split-cycle δ [N] (None without the yaw
+        channel) of the allocation's variables ``u``."""
+        n = self.vehicle.n_wings
+        return u[:n], u[n : 2 * n], (u[2 * n :] if self.split is not None else None)
 
     def allocate_and_command(
         self, wrench: Array, t_beat: float, trim: Array | None = None
@@ -70,9 +79,9 @@ class ControlChain:
         """Allocate the wrench command (thrust N, roll, pitch, yaw N·m) and turn the per-wing
         targets (lift × ``trim``, offsets) into the stroke command of the wingbeat at ``t_beat``."""
         alloc = self.allocator.solve(np.asarray(wrench, dtype=np.float64))
-        n = self.vehicle.n_wings
-        lifts = alloc.u[:n] if trim is None else alloc.u[:n] * trim
-        return alloc, self.policy.command(lifts, alloc.u[n:], t_beat)
+        lifts, offsets, splits = self.targets(alloc.u)
+        lifts = lifts if trim is None else lifts * trim
+        return alloc, self.policy.command(lifts, offsets, t_beat, splits)
 
 
 def make_policy(
@@ -83,13 +92,15 @@ def make_policy(
     qs: QuasiSteadyInversion,
     predictor: Callable[[Array], Array] | None = None,
     calibration: str = "templates",
+    split: SplitSweep | None = None,
 ) -> StrokePolicy:
     """The stroke policy ``name`` (the learned one needs ``model``; ``predictor`` replaces its
-    prediction function, e.g. by one that fails; ``calibration`` see :class:`LearnedInverse`)."""
+    prediction function, e.g. by one that fails; ``calibration`` see :class:`LearnedInverse`;
+    ``split`` its split-cycle templates)."""
     if name == "learned":
         if model is None:
             raise FlapinvError("the learned controller needs a model: pass --model RUN_DIR|EXPORT_DIR")
-        return LearnedInverse(model, windows, table, predictor=predictor, calibration=calibration)
+        return LearnedInverse(model, windows, table, predictor=predictor, calibration=calibration, split=split)
     if name == "qs-inversion":
         return qs
     if name == "lookup":
@@ -112,19 +123,24 @@ def build_chain(
     calibration: str = "templates",
     source: str = "wing characterization",
     fix: str = "regenerate it with flapinv characterize",
+    split: SplitSweep | None = None,
 ) -> ControlChain:
     """The chain of the vehicle preset ``vehicle`` with the policy ``controller``; ``model`` (loaded)
     must have the vehicle's force channels, units and rate, and sets the training envelope, which
     ``characterization`` (read from ``source``; ``fix`` says how to make a matching one) must have
-    been swept for; ``calibration`` of the learned policy ("templates" or "none")."""
+    been swept for; ``calibration`` of the learned policy ("templates" or "none"); ``split`` the
+    split-cycle sweep of the yaw channel (learned policy only; its δ = 0 column must be
+    ``characterization``)."""
     nominal = vehicle_by_name(vehicle)
     if model is not None:
         check_channels(model.info, FORCE_CHANNELS, FORCE_UNITS, FORCE_FS)
     check_matches(characterization, nominal, training_ranges(model), source, fix)
     hover_check(nominal, characterization)
-    problem = vehicle_problem(nominal, characterization)
+    if split is not None and (controller != "learned" or split.symmetric is not characterization):
+        raise FlapinvError("the split-cycle yaw channel needs the learned controller and its own sweep's δ = 0 column")
+    problem = vehicle_problem(nominal, characterization, split=split)
     table = LookupTable(characterization)
     qs = QuasiSteadyInversion(nominal, table.bounds)
     windows = ForceWindows(characterization, FORCE_FS, model.info.feature_win if model is not None else 512)
-    policy = make_policy(controller, model, windows, table, qs, predictor, calibration)
-    return ControlChain(nominal, characterization, problem, Allocator(problem), table, qs, windows, policy)
+    policy = make_policy(controller, model, windows, table, qs, predictor, calibration, split)
+    return ControlChain(nominal, characterization, problem, Allocator(problem), table, qs, windows, policy, split)

@@ -51,17 +51,23 @@ SPEC = {
 @dataclass(frozen=True)
 class TrainingRanges:
     """Kinematic ranges of the training data (rad, Hz, –): stroke amplitude Φ (peak-to-peak),
-    flapping frequency, Berman–Wang K and stroke offset φ0 ((0, 0): never varied)."""
+    flapping frequency, Berman–Wang K, stroke offset φ0 and split-cycle δ ((0, 0): never varied)."""
 
     stroke_amplitude: tuple[float, float]
     freq_hz: tuple[float, float]
     bw_k: tuple[float, float]
     stroke_offset: tuple[float, float] = (0.0, 0.0)
+    split_cycle: tuple[float, float] = (0.0, 0.0)
 
     @property
     def has_offsets(self) -> bool:
         """Whether the training data varied the stroke offset (so the model learned it)."""
         return self.stroke_offset[1] > self.stroke_offset[0]
+
+    @property
+    def has_splits(self) -> bool:
+        """Whether the training data had split-cycle strokes (so the model can be asked for them)."""
+        return self.split_cycle[1] > self.split_cycle[0]
 
     @classmethod
     def from_provenance(cls, config: dict[str, Any] | None) -> TrainingRanges:
@@ -78,6 +84,7 @@ class TrainingRanges:
             freq_hz=pair("freq_hz", d.freq_hz),
             bw_k=pair("bw_k", d.bw_k),
             stroke_offset=pair("stroke_offset", (0.0, 0.0)),
+            split_cycle=pair("split_cycle", (0.0, 0.0)),
         )
 
     def check_flapping(self, flap_hz: float, bw_k: float) -> None:

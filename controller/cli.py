@@ -74,6 +74,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="learned policy: calibrate the model's stroke amplitude on the steady templates "
         "(templates, default) or fly its raw answer (none)",
     )
+    p.add_argument(
+        "--no-split-cycle",
+        action="store_true",
+        help="learned policy with a model trained on bench-air-split: fly symmetric strokes only "
+        "(no split-cycle yaw channel)",
+    )
     p.set_defaults(func=cmd_simulate)
 
     c = sub.add_parser(
@@ -143,6 +149,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             seed=args.seed,
             wing_spread=args.wing_spread,
             calibration=args.calibration,
+            split_cycle=not args.no_split_cycle,
         )
         res = run(opts, model if controller == "learned" else None)
         out = args.out if len(combos) == 1 else args.out / f"{scenario}-{controller}"
@@ -206,6 +213,8 @@ def _argv(args: argparse.Namespace) -> str:
         parts.append(f"--backend {args.backend}")
         if args.calibration != "templates":
             parts.append(f"--calibration {args.calibration}")
+        if args.no_split_cycle:
+            parts.append("--no-split-cycle")
     parts += [
         f"--vehicle {args.vehicle}",
         f"--seed {args.seed}",

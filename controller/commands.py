@@ -21,7 +21,8 @@ CALIBRATIONS: tuple[str, ...] = ("templates", "none")
 
 @dataclass
 class StrokeCommand:
-    """``strokes`` [N, 3] (Φ rad, K, φ0 rad) for the wingbeat starting at ``t_beat``;
+    """``strokes`` [N, 3] (Φ rad, K, φ0 rad), or [N, 4] with split-cycle δ (the yaw channel),
+    for the wingbeat starting at ``t_beat``;
     ``predicted`` [N, J, 3] angles (φ, θ, ψ rad) the policy expects at wingbeat phases
     ``phases`` [J] (empty for policies that predict none); ``fallback`` [N] wings whose command
     is a fallback; ``clipped`` [N] wings whose command was clipped to the bounds."""
@@ -35,9 +36,10 @@ class StrokeCommand:
 
 
 class StrokePolicy(Protocol):
-    """Lift targets [N] (N) and stroke offsets [N] (rad) → :class:`StrokeCommand` for the
-    wingbeat starting at ``t_beat``."""
+    """Lift targets [N] (N), stroke offsets [N] (rad) and, with the yaw channel, split-cycle
+    targets [N] (–) → :class:`StrokeCommand` for the wingbeat starting at ``t_beat``. A policy
+    without split-cycle strokes (the baselines) ignores ``splits``."""
 
     name: str
 
-    def command(self, lifts: Array, offsets: Array, t_beat: float) -> StrokeCommand: ...
+    def command(self, lifts: Array, offsets: Array, t_beat: float, splits: Array | None = None) -> StrokeCommand: ...

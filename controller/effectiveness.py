@@ -28,6 +28,7 @@ from flapinv.controller.vehicle import body_wrench_command_axes, unit_wrench_to_
 
 if TYPE_CHECKING:
     from flapinv.controller.characterization import WingCharacterization
+    from flapinv.controller.split_cycle import SplitSweep
     from flapinv.controller.vehicle import VehicleParams
 
 Array = np.ndarray
@@ -83,6 +84,13 @@ def vehicle_effectiveness(
         upper=np.concatenate([np.full(n, hi), np.full(n, max_offset)]),
         trim=np.concatenate([np.full(n, _hover_lift(vehicle)), np.zeros(n)]),
     )
+
+
+def split_columns(vehicle: VehicleParams, sweep: SplitSweep) -> Array:
+    """Effectiveness [4, N] of each wing's split-cycle δ (per unit of δ) at the hover lift and
+    δ = 0, from the split sweep's ∂(unit wrench)/∂δ at constant lift (:mod:`flapinv.controller.split_cycle`)."""
+    dw = sweep.split_derivative(_hover_lift(vehicle))
+    return np.stack([body_wrench_command_axes(*unit_wrench_to_body(m, dw[:3], dw[3:])) for m in vehicle.mounts], axis=1)
 
 
 def body_wrench(vehicle: VehicleParams, characterization: WingCharacterization, u: Array) -> Array:

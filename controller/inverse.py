@@ -26,6 +26,13 @@ clipped to the training amplitude range (counted as clipped).
 A non-finite prediction for a wing is replaced by the lookup table's command for its target
 (bounded), counted and reported; the simulation continues.
 The predicted elevation and pitch at the same phases are kept to log against the plant's.
+
+With a split-cycle sweep (:mod:`flapinv.controller.split_cycle`, the pair's yaw channel) each
+wing's window is the wingbeat-resolved force of its allocated (lift, δ), and the stroke command
+gains a fourth column: the split-cycle δ̂ decoded from the same eight predictions by the
+phase-invariant second-harmonic feature, fitted on the sweep's templates when the policy is
+built and clipped to ±``max_split``. The table and the quasi-steady inversion have no such
+column (symmetric strokes); a fallback row flies δ = 0.
 """
 
 from __future__ import annotations
@@ -42,6 +49,13 @@ from flapinv.controller.calibration import AmplitudeCalibration
 from flapinv.controller.characterization import TrainingRanges
 from flapinv.controller.commands import CALIBRATIONS, StrokeCommand
 from flapinv.controller.force_windows import ForceWindows
+from flapinv.controller.split_cycle import (
+    MAX_SPLIT,
+    SplitDecoder,
+    SplitForceWindows,
+    SplitSweep,
+    harmonic_feature,
+)
 from flapinv.controller.window_c import row_keys
 from flapinv.data.normalize import Normalizer
 from flapinv.errors import FlapinvError
@@ -421,6 +435,8 @@ class LearnedInverse:
         fallback: LookupTable,
         predictor: Callable[[Array], Array] | None = None,
         calibration: str = "templates",
+        split: SplitSweep | None = None,
+        max_split: float = MAX_SPLIT,
     ) -> None:
         if calibration not in CALIBRATIONS:
             raise FlapinvError(f"calibration {calibration!r}: choose one of {', '.join(CALIBRATIONS)}")
@@ -432,15 +448,29 @@ class LearnedInverse:
         self._shape_gain = first_harmonic_share(windows.characterization.bw_k)
         self.bounds = fallback.bounds
         self.calibration = self._calibrate() if calibration == "templates" else None
+        self.split = split
+        self.max_split = float(max_split)
+        self.split_windows = SplitForceWindows(split, windows.fs, windows.feature_win) if split is not None else None
+        self.split_decoder: SplitDecoder | None = None
+        self.split_calibrations: tuple[AmplitudeCalibration, ...] = ()
+        if split is not None:
+            self.split_decoder, self.split_calibrations = self._fit_split()
         self.predictor = predictor or model.predict
         self.calls = 0
         self.nan_fallbacks = 0
         self.clipped = 0
 
-    def phase_windows(self, lifts: Array, t_beat: float) -> Array:
-        """The batch of force windows [n·J, H, 4] whose predictions land on :attr:`phases`."""
+    def phase_starts(self, t_beat: float) -> Array:
+        """Start times [J] of the windows whose predictions land on :attr:`phases`."""
         lag = self.model.info.target_lag / self.windows.fs
-        starts = t_beat + self.phases / self.windows.characterization.flap_hz - lag
+        return t_beat + self.phases / self.windows.characterization.flap_hz - lag
+
+    def phase_windows(self, lifts: Array, t_beat: float, splits: Array | None = None) -> Array:
+        """The batch of force windows [n·J, H, 4] whose predictions land on :attr:`phases` (with
+        ``splits`` the split-cycle windows of each wing's (lift, δ))."""
+        starts = self.phase_starts(t_beat)
+        if splits is not None and self.split_windows is not None:
+            return self.split_windows.windows(lifts, splits, starts, t_beat)
         return self.windows.windows(lifts, starts, t_beat)
 
     def decode(self, pred: Array) -> tuple[Array, Array]:
@@ -456,22 +486,54 @@ class LearnedInverse:
         amp, offset = self.decode(pred.reshape(len(lifts), len(self.phases), 3))
         return AmplitudeCalibration.fit(characterization.amplitudes, amp, offset)
 
-    def command(self, lifts: Array, offsets: Array, t_beat: float) -> StrokeCommand:
+    def _fit_split(self) -> tuple[SplitDecoder, tuple[AmplitudeCalibration, ...]]:
+        """Run the model on every sweep column's template at every grid amplitude: fit δ̂ on all
+        of them and one amplitude calibration per column (the raw amplitude answer moves with δ)."""
+        assert self.split is not None
+        features, truth, calibrations = [], [], []
+        for split, column in zip(self.split.splits, self.split.columns, strict=True):
+            deltas = np.full(len(column.lifts), float(split))
+            pred = np.asarray(self.model.predict(self.phase_windows(column.lifts, 0.0, deltas)), dtype=np.float64)
+            pred = pred.reshape(len(column.lifts), len(self.phases), 3)
+            features.append(harmonic_feature(pred[:, :, 0], self.phases))
+            truth.append(deltas)
+            calibrations.append(AmplitudeCalibration.fit(column.amplitudes, *self.decode(pred)))
+        return SplitDecoder.fit(np.concatenate(features), np.concatenate(truth)), tuple(calibrations)
+
+    def _split_amplitude(self, raw: Array, split: Array) -> Array:
+        """The raw amplitude answer through the calibrations of the two sweep columns that
+        bracket each wing's decoded δ, blended linearly in δ."""
+        assert self.split is not None
+        out = np.empty_like(raw)
+        for i, (a, d) in enumerate(zip(raw, split, strict=True)):
+            s, mu = self.split.bracket(float(d))
+            lo, hi = self.split_calibrations[s], self.split_calibrations[s + 1]
+            out[i] = (1.0 - mu) * lo.amplitude(a) + mu * hi.amplitude(a)
+        return out
+
+    def command(self, lifts: Array, offsets: Array, t_beat: float, splits: Array | None = None) -> StrokeCommand:
         lifts = np.asarray(lifts, dtype=np.float64)
         n, j = len(lifts), len(self.phases)
-        pred = np.asarray(self.predictor(self.phase_windows(lifts, t_beat)), dtype=np.float64).reshape(n, j, 3)
+        splits = None if self.split_decoder is None or splits is None else np.asarray(splits, np.float64)
+        windows = self.phase_windows(lifts, t_beat, splits)
+        pred = np.asarray(self.predictor(windows), dtype=np.float64).reshape(n, j, 3)
         self.calls += 1
         bad = ~np.all(np.isfinite(pred), axis=(1, 2))
         amp, _ = self.decode(np.where(bad[:, None, None], 0.0, pred))
+        split_hat = None
+        if splits is not None and self.split_decoder is not None:
+            feature = harmonic_feature(np.where(bad[:, None], 0.0, pred[:, :, 0]), self.phases)
+            split_hat = np.where(bad, 0.0, np.clip(self.split_decoder.split(feature), -self.max_split, self.max_split))
         if self.calibration is not None:
-            amp = self.calibration.amplitude(amp)
+            amp = self.calibration.amplitude(amp) if split_hat is None else self._split_amplitude(amp, split_hat)
         amp_c = np.clip(amp, *self.bounds)
         clipped = ~bad & (amp_c != amp)
         bw_k = np.full(n, self.windows.characterization.bw_k)
-        strokes = np.stack([amp_c, bw_k, np.asarray(offsets, np.float64)], axis=1)
+        columns = [amp_c, bw_k, np.asarray(offsets, np.float64)] + ([] if split_hat is None else [split_hat])
+        strokes = np.stack(columns, axis=1)
         if bad.any():
             table = self.fallback.command(lifts, offsets, t_beat).strokes
-            strokes[bad] = table[bad]
+            strokes[bad, :3] = table[bad]
             self.nan_fallbacks += int(bad.sum())
         self.clipped += int(clipped.sum())
         return StrokeCommand(

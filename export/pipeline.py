@@ -72,7 +72,7 @@ def _check_out_dir(out: Path, run: Path, force: bool) -> None:
         raise FlapinvError(f"-o {out}: already exists; pass --force to replace it")
 
 
-RANGE_KEYS = ("stroke_amplitude", "freq_hz", "bw_k", "stroke_offset")
+RANGE_KEYS = ("stroke_amplitude", "freq_hz", "bw_k", "stroke_offset", "split_cycle")
 
 
 def contract(src: ExportSource) -> dict[str, Any]:

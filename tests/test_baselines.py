@@ -29,7 +29,7 @@ from flapinv.train.config import load_config
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 # (force channels, sampling rate) of the default datasets.
 DATASETS = {"bench-air": (4, 5000.0), "oil-bayiz": (5, 25.0)}
-CONFIG_DATASETS = {**DATASETS, "bench-air-control": (4, 5000.0)}
+CONFIG_DATASETS = {**DATASETS, "bench-air-control": (4, 5000.0), "bench-air-split": (4, 5000.0)}
 MODELS = [*BASELINE_REGISTRY, "seq2seq"]
 H = 64
 

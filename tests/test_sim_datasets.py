@@ -73,14 +73,14 @@ def test_another_seed_gives_different_data(oil) -> None:
 
 
 def test_registry_config_and_names() -> None:
-    assert DATASET_NAMES == ("bench-air", "oil-bayiz", "bench-air-control")
+    assert DATASET_NAMES == ("bench-air", "oil-bayiz", "bench-air-control", "bench-air-split")
     configs = [dataset_config(name) for name in DATASET_NAMES]
     for cfg in configs:
         assert cfg["simulator_version"] == SIM_VERSION
         json.dumps(cfg, sort_keys=True)
-    assert configs[0] != configs[1] and configs[0]["config"] != configs[2]["config"]
+    assert configs[0] != configs[1] and configs[0]["config"] != configs[2]["config"] != configs[3]["config"]
     assert configs[1]["kinematics_sha256"].startswith("ab298181")
-    with pytest.raises(FlapinvError, match="bench-air, oil-bayiz, bench-air-control"):
+    with pytest.raises(FlapinvError, match="bench-air, oil-bayiz, bench-air-control, bench-air-split"):
         build_dataset("nope")
     with pytest.raises(FlapinvError):
         dataset_config("nope")

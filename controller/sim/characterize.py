@@ -28,6 +28,7 @@ from flapinv.controller.chain import ControlChain, build_chain, training_ranges
 from flapinv.controller.characterization import TrainingRanges, WingCharacterization
 from flapinv.controller.inverse import OnnxInverse, TorchInverse, check_channels
 from flapinv.controller.sim.plant import Plant, make_context, stroke_input
+from flapinv.controller.split_cycle import DEFAULT_SPLITS, SplitSweep
 from flapinv.controller.vehicle import (
     FORCE_CHANNELS,
     FORCE_FS,
@@ -71,8 +72,10 @@ def characterize(
     n_grid: int = 17,
     beats: int = 6,
     steps_per_beat: int = 240,
+    split: float = 0.0,
 ) -> WingCharacterization:
-    """Sweep ``n_grid`` amplitudes over ``ranges.stroke_amplitude`` (see the module docstring).
+    """Sweep ``n_grid`` amplitudes over ``ranges.stroke_amplitude`` (see the module docstring),
+    with split-cycle ``split`` δ (0: the symmetric stroke).
 
     Raises :class:`FlapinvError` if ``flap_hz``/``bw_k`` lie outside the training ranges or the
     mean lift does not grow with the amplitude (then lift → amplitude is not a function).
@@ -83,6 +86,8 @@ def characterize(
     amps = np.linspace(lo, hi, n_grid)
     plant = Plant(_sweep_vehicle(wing, flap_hz, bw_k, n_grid, rig), steps_per_beat, compile=False)
     command = np.stack([amps, np.full(n_grid, bw_k), np.zeros(n_grid)], axis=1)
+    if split != 0.0:
+        command = np.concatenate([command, np.full((n_grid, 1), float(split))], axis=1)
     strokes = stroke_input(command, command)
     ctx = make_context(0.0, clamp=True, ramp_start=0.0, ramp_duration=1.0 / flap_hz)
     roll = plant.rollout(plant.initial_state(), strokes, ctx, beats)
@@ -113,17 +118,45 @@ def vehicle_characterization(
     return characterize(nominal or WingUnitParams(), float(vehicle.flap_hz), float(vehicle.bw_k), ranges, vehicle.rig)
 
 
+def split_sweep(
+    vehicle: VehicleParams,
+    ranges: TrainingRanges,
+    symmetric: WingCharacterization,
+    splits: tuple[float, ...] = DEFAULT_SPLITS,
+) -> SplitSweep:
+    """The yaw channel's templates (:mod:`flapinv.controller.split_cycle`): ``symmetric`` (the
+    vehicle's δ = 0 characterization) and :func:`characterize` of the nominal wing at every other
+    split-cycle δ of ``splits``; each δ must lie inside the training data's."""
+    lo, hi = ranges.split_cycle
+    if not all(lo <= s <= hi for s in splits):
+        raise FlapinvError(f"split-cycle sweep {list(splits)} lies outside the training data's δ {lo}–{hi}")
+    f, k = float(vehicle.flap_hz), float(vehicle.bw_k)
+    cols = tuple(
+        symmetric if s == 0.0 else characterize(WingUnitParams(), f, k, ranges, vehicle.rig, split=float(s))
+        for s in splits
+    )
+    return SplitSweep(np.asarray(splits, dtype=np.float64), cols)
+
+
 def swept_chain(
     vehicle: str,
     controller: str,
     model: TorchInverse | OnnxInverse | None = None,
     predictor: Callable[[Array], Array] | None = None,
     calibration: str = "templates",
+    split_cycle: bool = True,
 ) -> ControlChain:
     """:func:`~flapinv.controller.chain.build_chain` with the characterization swept here (for the
-    model's training ranges) instead of read from a file: the offline rig's chain."""
+    model's training ranges) instead of read from a file: the offline rig's chain. The learned
+    controller gets the split-cycle yaw channel when its model was trained on split-cycle strokes
+    and ``split_cycle`` is on (off: the same model flies symmetric strokes)."""
     nominal = vehicle_by_name(vehicle)
     if model is not None:
         check_channels(model.info, FORCE_CHANNELS, FORCE_UNITS, FORCE_FS)
-    characterization = vehicle_characterization(nominal, training_ranges(model))
-    return build_chain(vehicle, controller, characterization, model, predictor, calibration, source="the sweep")
+    ranges = training_ranges(model)
+    characterization = vehicle_characterization(nominal, ranges)
+    use_split = split_cycle and controller == "learned" and ranges.has_splits
+    split = split_sweep(nominal, ranges, characterization) if use_split else None
+    return build_chain(
+        vehicle, controller, characterization, model, predictor, calibration, source="the sweep", split=split
+    )

@@ -53,15 +53,17 @@ from flapinv.data.cache import cache_dir
 from flapinv.sim.aero import BodyLoads, QuasiSteadyModel
 from flapinv.sim.frames import body_accelerations, body_rates, wing_axes
 from flapinv.sim.hinge import GRAVITY, wing_reaction
+from flapinv.sim.kinematics import split_cycle_phase
 from flapinv.sim.loadcell import plate_load
 
 Array = np.ndarray
 
 WING_STATES = ("phi", "phi_d", "theta", "psi", "theta_d", "psi_d", "wake", "peak")
 BODY_STATES = ("qw", "qx", "qy", "qz", "wx", "wy", "wz", "vx", "vy", "vz", "px", "py", "pz", "t")
-N_STROKE_PARAMS = 5
+N_STROKE_PARAMS = 7
 """Per-wing stroke input of a rollout: amplitude Φ (rad, peak-to-peak) at the wingbeat start and
-target, Berman–Wang K (–), offset φ0 (rad) at the start and target (:func:`stroke_input`)."""
+target, Berman–Wang K (–), offset φ0 (rad) at the start and target, split-cycle δ (–) at the
+start and target (:func:`stroke_input`, :func:`split_cycle_phase`)."""
 N_CONTEXT = 4 + 6
 """Context of a rollout: t_beat, clamp, ramp start, ramp duration, disturbance force (world, N)
 and torque (body, N·m)."""
@@ -145,7 +147,7 @@ class Plant:
     """Rollouts of a :class:`VehicleParams` (see the module docstring).
 
     ``rollout(x0, strokes, context, n_beats)`` integrates ``n_beats × steps_per_beat`` RK4 steps
-    with the per-wing stroke input ``strokes`` [N, 5] and the context held constant.
+    with the per-wing stroke input ``strokes`` [N, 7] and the context held constant.
     """
 
     def __init__(self, vehicle: VehicleParams, steps_per_beat: int = 240, compile: bool = True) -> None:
@@ -238,11 +240,16 @@ class Plant:
             outs: list[Any] = []  # per wing: (angles, cells, unit wrench, Ω²) or Ω² alone
             for i, wm in enumerate(self.wings):
                 xw = xs[nw * i : nw * (i + 1)]
-                a0, a1, k_bw, o0, o1 = (u[N_STROKE_PARAMS * i + j] for j in range(N_STROKE_PARAMS))
+                a0, a1, k_bw, o0, o1, s0, s1 = (u[N_STROKE_PARAMS * i + j] for j in range(N_STROKE_PARAMS))
                 k_bw = ca.fmin(ca.fmax(k_bw, 1e-3), 1.0)
                 blend = ca.fmin(ca.fmax((t - t_beat) * v.flap_hz, 0.0), 1.0)
                 blend = 0.5 * (1.0 - ca.cos(math.pi * blend))
-                shape = ca.asin(k_bw * ca.sin(omega_f * (t - t_beat))) / ca.asin(k_bw)
+                split = s0 + blend * (s1 - s0)
+                warped = split_cycle_phase((t - t_beat) * v.flap_hz, split, ca)
+                symmetric = ca.asin(k_bw * ca.sin(omega_f * (t - t_beat))) / ca.asin(k_bw)
+                shape = ca.if_else(
+                    split == 0.0, symmetric, ca.asin(k_bw * ca.sin(2.0 * math.pi * warped)) / ca.asin(k_bw)
+                )
                 cmd = o0 + blend * (o1 - o0) + ramp * 0.5 * (a0 + blend * (a1 - a0)) * shape
                 w_s = wm.servo_omega
                 acc = w_s * w_s * (cmd - xw[0]) - 2.0 * wm.servo_zeta * w_s * xw[1]
@@ -313,7 +320,7 @@ class Plant:
 
     def rollout(self, x0: Array, strokes: Array, context: Array, n_beats: float = 1.0) -> Rollout:
         """Integrate ``n_beats`` wingbeats (a whole number of steps) from ``x0`` with per-wing
-        ``strokes`` [N, 5] (:func:`stroke_input`) and ``context`` (see :data:`N_CONTEXT`; build it
+        ``strokes`` [N, 7] (:func:`stroke_input`) and ``context`` (see :data:`N_CONTEXT`; build it
         with :func:`make_context`)."""
         n = self.n_wings
         n_steps = int(round(self.steps_per_beat * n_beats))
@@ -335,10 +342,17 @@ class Plant:
 
 
 def stroke_input(previous: Array, new: Array) -> Array:
-    """Rollout input [N, 5] from the previous and the new stroke commands [N, 3] (Φ, K, φ0): the
-    amplitude and offset blend from ``previous`` to ``new`` over the wingbeat, K is ``new``'s."""
-    p, q = np.asarray(previous, dtype=np.float64), np.asarray(new, dtype=np.float64)
-    return np.stack([p[:, 0], q[:, 0], q[:, 1], p[:, 2], q[:, 2]], axis=1)
+    """Rollout input [N, 7] from the previous and the new stroke commands [N, 3] (Φ, K, φ0) or
+    [N, 4] (Φ, K, φ0, split-cycle δ; δ = 0 without the column): amplitude, offset and δ blend from
+    ``previous`` to ``new`` over the wingbeat, K is ``new``'s."""
+    p, q = (_with_split(np.asarray(a, dtype=np.float64)) for a in (previous, new))
+    return np.stack([p[:, 0], q[:, 0], q[:, 1], p[:, 2], q[:, 2], p[:, 3], q[:, 3]], axis=1)
+
+
+def _with_split(strokes: Array) -> Array:
+    if strokes.shape[1] == 4:
+        return strokes
+    return np.concatenate([strokes[:, :3], np.zeros((len(strokes), 1))], axis=1)
 
 
 def make_context(

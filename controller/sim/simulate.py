@@ -53,6 +53,7 @@ import numpy as np
 from flapinv.atomic import atomic_path, write_text_atomic
 from flapinv.controller.allocation import AllocationProblem, Allocator
 from flapinv.controller.attitude import AttitudeController, euler_to_quat
+from flapinv.controller.chain import ControlChain
 from flapinv.controller.characterization import WingCharacterization, envelope_summary
 from flapinv.controller.commands import StrokePolicy
 from flapinv.controller.inverse import OnnxInverse, TorchInverse
@@ -85,7 +86,8 @@ class SimOptions:
     steps), ``segments_per_beat`` (plant calls per wingbeat), ``record_every`` (plant steps per
     time-series sample), ``stand_trim`` (trim on the stand before release, see the module
     docstring), ``calibration`` of the learned policy ("templates" or "none", see
-    :mod:`flapinv.controller.calibration`)."""
+    :mod:`flapinv.controller.calibration`), ``split_cycle``: the learned policy's split-cycle yaw
+    channel where its model was trained for it (:mod:`flapinv.controller.split_cycle`)."""
 
     scenario: str = "hover"
     controller: str = "learned"
@@ -99,6 +101,7 @@ class SimOptions:
     record_every: int = 3
     stand_trim: bool = True
     calibration: str = "templates"
+    split_cycle: bool = True
 
 
 @dataclass
@@ -138,12 +141,12 @@ def release_state(x: Array, wrench: Array, dt: float, vehicle: VehicleParams, b0
     return x
 
 
-def stand_trim(problem: AllocationProblem, wrench: Array, u: Array) -> Array:
-    """One stand-trim update per wing: the held wingbeat's mean wrench ``wrench`` [4] is solved
-    (least squares over the actuated axes, offsets as commanded) for the lifts the wings made;
-    the factor is allocated / made (clipped to [0.8, 1.25] per update)."""
+def stand_trim(problem: AllocationProblem, wrench: Array, u: Array, n: int) -> Array:
+    """One stand-trim update per wing of the ``n`` wings: the held wingbeat's mean wrench
+    ``wrench`` [4] is solved (least squares over the actuated axes, offsets and split-cycle δ as
+    commanded) for the lifts the wings made; the factor is allocated / made (clipped to
+    [0.8, 1.25] per update)."""
     b = np.asarray(problem.effectiveness)
-    n = b.shape[1] // 2
     rows = problem.actuated
     scale = np.asarray(problem.axis_scale)[rows]
     rhs = (wrench - problem.offset - b[:, n:] @ u[n:])[rows] / scale
@@ -152,10 +155,15 @@ def stand_trim(problem: AllocationProblem, wrench: Array, u: Array) -> Array:
 
 
 def run(
-    opts: SimOptions, model: TorchInverse | OnnxInverse | None = None, predictor: Callable[[Array], Array] | None = None
+    opts: SimOptions,
+    model: TorchInverse | OnnxInverse | None = None,
+    predictor: Callable[[Array], Array] | None = None,
+    chain: ControlChain | None = None,
 ) -> SimResult:
     """Run one closed-loop simulation (see the module docstring). ``model`` must be loaded
-    (``load()``) for the learned controller; ``predictor`` replaces its prediction function."""
+    (``load()``) for the learned controller; ``predictor`` replaces its prediction function;
+    ``chain`` (built for ``opts.vehicle``) replaces the one swept from ``opts`` (e.g. with another
+    stroke policy)."""
     t_setup = time.perf_counter()
     scenario = scenario_by_name(opts.scenario)
     duration = scenario.duration if opts.duration is None else float(opts.duration)
@@ -163,7 +171,10 @@ def run(
         raise FlapinvError(f"--duration {opts.duration!r}: must be a number of seconds in (0, 600]")
     nominal = vehicle_by_name(opts.vehicle)
     vehicle = nominal.with_wing_spread(opts.seed, opts.wing_spread)
-    chain = swept_chain(opts.vehicle, opts.controller, model, predictor, opts.calibration)
+    if chain is None:
+        chain = swept_chain(opts.vehicle, opts.controller, model, predictor, opts.calibration, opts.split_cycle)
+    elif chain.vehicle.name != nominal.name:
+        raise FlapinvError(f"chain of vehicle {chain.vehicle.name!r} given for --vehicle {opts.vehicle}")
     characterization, problem, allocator, pol = chain.characterization, chain.problem, chain.allocator, chain.policy
     plant = Plant(vehicle, opts.steps_per_beat)
     period = 1.0 / vehicle.flap_hz
@@ -187,6 +198,7 @@ def run(
             "achieved",
             "lift",
             "offset",
+            "split",
             "saturated",
             "alloc_fallback",
             "levels",
@@ -216,10 +228,11 @@ def run(
         q_ref = euler_to_quat(*sp.euler)
         cmd = attitude.command(q, rates, vel, pos, q_ref, sp.rates, sp.altitude, hold=held, saturated=last_saturated)
         alloc = allocator.solve(cmd)
-        last_saturated = bool(alloc.saturated[: vehicle.n_wings].any())
+        last_saturated = bool(alloc.saturated[: vehicle.n_wings].any() or alloc.saturated[2 * vehicle.n_wings :].any())
         t0 = time.perf_counter()
         n = vehicle.n_wings
-        stroke = pol.command(alloc.u[:n] * trim, alloc.u[n:], t_beat)
+        lifts, offsets, splits = chain.targets(alloc.u)
+        stroke = pol.command(lifts * trim, offsets, t_beat, splits)
         policy_s = time.perf_counter() - t0
         inputs = stroke_input(stroke.strokes if previous is None else previous, stroke.strokes)
         previous = stroke.strokes
@@ -246,7 +259,7 @@ def run(
         wrench = wrench_series.mean(axis=0)
         last_states = states
         if held and opts.stand_trim and k >= TRIM_START and (k - TRIM_START) % TRIM_EVERY == 0:
-            trim = trim * stand_trim(problem, body_wrench_command_axes(wrench[:3], wrench[3:]), alloc.u)
+            trim = trim * stand_trim(problem, body_wrench_command_axes(wrench[:3], wrench[3:]), alloc.u, n)
         if k == n_spin - 1:
             x = release_state(x, wrench_series, plant.dt, vehicle, b0)
         if held:
@@ -256,9 +269,11 @@ def run(
         r["command"].append(cmd)
         r["model_wrench"].append(alloc.achieved)
         r["achieved"].append(body_wrench_command_axes(wrench[:3], wrench[3:]))
-        r["lift"].append(alloc.u[:n])
+        r["lift"].append(lifts)
         r["saturated"].append(alloc.saturated)
-        r["offset"].append(alloc.u[n:])
+        r["offset"].append(offsets)
+        if splits is not None:
+            r["split"].append(splits)
         r["alloc_fallback"].append(np.array(alloc.fallback))
         r["levels"].append(np.array(alloc.levels))
         r["strokes"].append(stroke.strokes)
@@ -371,6 +386,15 @@ def _metrics(
     calibration = getattr(policy, "calibration", None)
     if calibration is not None:
         pol["calibration"] = calibration.summary()
+    decoder = getattr(policy, "split_decoder", None)
+    if "split" in beats and beats["strokes"].shape[2] > 3:
+        flown = beats["strokes"][:, :, 3]
+        pol["split_cycle"] = {
+            "decoder_template_rms": None if decoder is None else decoder.residual,
+            "allocated_rms": float(_rms(beats["split"].ravel())),
+            "flown_rms": float(_rms(flown.ravel())),
+            "flown_minus_allocated_rms": float(_rms((flown - beats["split"]).ravel())),
+        }
     if "predicted" in beats:
         mae = np.degrees(np.nanmean(np.abs(beats["predicted"] - beats["plant_at_phases"]), axis=(0, 1, 2)))
         pol["predicted_vs_plant_mae_deg"] = dict(zip(("stroke", "elevation", "pitch"), map(float, mae)))
@@ -444,6 +468,7 @@ def wingbeat_csv(beats: dict[str, Array]) -> str:
             (f"lift_{w}_N", beats["lift"][:, w]),
             (f"amplitude_{w}_rad", beats["strokes"][:, w, 0]),
             (f"offset_{w}_rad", beats["strokes"][:, w, 2]),
+            *([(f"split_cycle_{w}", beats["strokes"][:, w, 3])] if beats["strokes"].shape[2] > 3 else []),
             (f"saturated_{w}", beats["saturated"][:, w]),
             (f"policy_fallback_{w}", beats["policy_fallback"][:, w]),
         ]

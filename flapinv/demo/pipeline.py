@@ -4,8 +4,9 @@ data → train (quick Seq2Seq+ASL on bench-air) → evaluate → export (``flapi
 embedded (the embedded preset: train, evaluate, export — the model sized for a Cortex-M4F) →
 firmware (its int8 C on emulated Cortex-M4F, budget verdict) → controller (the same MCU model
 trained on the controller-grade bench-air-control data, evaluated with the force round trip,
-flown in closed-loop hover and roll step) → hil (lockstep replay of the step-roll fixture through the
-bridge, golden check) → report.
+flown in closed-loop hover and roll step) → yaw (the MCU model trained on bench-air-split flies the
+pair's yaw turn with split-cycle strokes against the symmetric baselines) → hil (lockstep replay of
+the step-roll fixture through the bridge, golden check) → report.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from flapinv.demo.stages import ROOT, Command, Stage
 CONFIG = ROOT / "configs" / "bench-air-seq2seq-asl.toml"
 EMBEDDED_CONFIG = ROOT / "configs" / "bench-air-seq2seq-asl-embedded.toml"
 CONTROL_CONFIG = ROOT / "configs" / "bench-air-control-seq2seq-asl-embedded.toml"
+YAW_CONFIG = ROOT / "configs" / "bench-air-split-seq2seq-asl-embedded.toml"
+DATASETS = ("bench-air", "oil-bayiz", "bench-air-control", "bench-air-split")
 FIXTURE = ROOT / "hil_fixtures" / "step-roll"
 SCENARIOS = ("hover", "step-roll")
 FIRMWARE_TARGET = "cortex-m4"
@@ -48,6 +51,14 @@ class Paths:
     @property
     def control_run(self) -> Path:
         return self.out / "runs" / "bench-air-control-seq2seq-asl-embedded-quick"
+
+    @property
+    def yaw_run(self) -> Path:
+        return self.out / "runs" / "bench-air-split-seq2seq-asl-embedded-quick"
+
+    @property
+    def yaw_sim(self) -> Path:
+        return self.out / "sim-yaw"
 
     @property
     def data(self) -> Path:
@@ -94,7 +105,7 @@ def stages(p: Paths, data: str | None = None) -> list[Stage]:
     from flapinv.demo.report import write_report
 
     data_cmds = [Command(("flapinv", "data", "build", "all", "--no-progress"))]
-    for ds in ("bench-air", "oil-bayiz", "bench-air-control"):
+    for ds in DATASETS:
         data_cmds.append(Command(("flapinv", "data", "info", ds), stdout=p.data / f"{ds}.txt"))
         data_cmds.append(Command(("flapinv", "data", "plot", ds, "--event", "0", "-o", str(p.data / f"{ds}.png"))))
     train_cmd, eval_cmd, export_cmd = _train(CONFIG, p.run, p.export, data)
@@ -122,13 +133,10 @@ def stages(p: Paths, data: str | None = None) -> list[Stage]:
     return [
         Stage(
             "data",
-            "simulate bench-air, oil-bayiz and bench-air-control (cached by parameters), summaries and plots",
+            "simulate bench-air, oil-bayiz, bench-air-control and bench-air-split (cached by parameters), "
+            "summaries and plots",
             tuple(data_cmds),
-            outputs=tuple(
-                p.data / f"{ds}.{ext}"
-                for ds in ("bench-air", "oil-bayiz", "bench-air-control")
-                for ext in ("txt", "png")
-            ),
+            outputs=tuple(p.data / f"{ds}.{ext}" for ds in DATASETS for ext in ("txt", "png")),
         ),
         Stage(
             "train",
@@ -196,6 +204,34 @@ def stages(p: Paths, data: str | None = None) -> list[Stage]:
             inputs=(CONTROL_CONFIG,),
             outputs=(p.control_run / "eval" / "test.json", p.sim / "comparison.json"),
             clean=(p.control_run,),
+        ),
+        Stage(
+            "yaw",
+            "the MCU model trained on bench-air-split (split-cycle strokes), then the pair's yaw turn: "
+            "learned with split-cycle strokes vs the symmetric quasi-steady inversion and lookup table",
+            (
+                Command(
+                    ("flapinv", "train", str(YAW_CONFIG), "--preset", "quick", "--out", str(p.yaw_run)),
+                    resumable=True,
+                ),
+                Command(
+                    (
+                        "flapinv",
+                        "simulate",
+                        "--scenario",
+                        "yaw-turn",
+                        "--controller",
+                        "all",
+                        "--model",
+                        str(p.yaw_run),
+                        "--out",
+                        str(p.yaw_sim),
+                    )
+                ),
+            ),
+            inputs=(YAW_CONFIG,),
+            outputs=(p.yaw_run / "model.safetensors", p.yaw_sim / "comparison.json"),
+            clean=(p.yaw_run,),
         ),
         Stage(
             "hil",

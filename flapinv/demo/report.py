@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from flapinv.atomic import atomic_path, write_text_atomic
-from flapinv.demo.pipeline import CONTROL_CONFIG, FIRMWARE_TARGET, FIXTURE, SCENARIOS, Paths
+from flapinv.demo.pipeline import CONTROL_CONFIG, DATASETS, FIRMWARE_TARGET, FIXTURE, SCENARIOS, YAW_CONFIG, Paths
 from flapinv.demo.stages import ROOT
 from flapinv.errors import FlapinvError
 from flapinv.studies.tables import fmt
@@ -115,7 +115,7 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
         )
     )
     b.append(Block("heading", (2, "Datasets")))
-    for ds in ("bench-air", "oil-bayiz", "bench-air-control"):
+    for ds in DATASETS:
         b.append(Block("code", (p.data / f"{ds}.txt").read_text().strip()))
         image(
             p.data / f"{ds}.png",
@@ -336,6 +336,56 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
         _command(
             f"flapinv simulate --scenario {','.join(SCENARIOS)} --controller all "
             f"--model {_rel(p.control_run)} --out {_rel(p.sim)}"
+        )
+    )
+
+    b.append(Block("heading", (2, "Yaw turn with split-cycle strokes: the MCU model on bench-air-split")))
+    b.append(
+        Block(
+            "text",
+            "The pair cannot yaw with symmetric strokes; a split-cycle stroke (one half-stroke faster "
+            "than the other, δ) can. The same MCU preset trained on bench-air-split is asked for the "
+            "kinematics of split-cycle force windows and decodes δ from its predictions "
+            "(docs/learned-policy.md §8); the quasi-steady inversion and the lookup table fly symmetric "
+            "strokes. benchmarks/results/controller/yaw/ has the comparison over three seeds.",
+        )
+    )
+    yaw_rows = []
+    for ctl in ("learned", "qs-inversion", "lookup"):
+        m = _read(p.yaw_sim / f"yaw-turn-{ctl}" / "metrics.json")
+        att = m["attitude"]
+        split = m["policy"].get("split_cycle") or {}
+        yaw_rows.append(
+            [
+                ctl,
+                _f(att["rms_deg"]["yaw"], ".2f"),
+                _f(att["wingbeat_mean_rms_deg"]["yaw"], ".2f"),
+                _f(att["rms_deg"]["roll"], ".2f"),
+                _f(att["angle_rms_deg"], ".2f"),
+                _f(split.get("flown_rms", 0.0), ".3f"),
+            ]
+        )
+    b.append(
+        Block(
+            "table",
+            (
+                [
+                    "controller",
+                    "yaw RMS [deg]",
+                    "wingbeat-mean yaw RMS [deg]",
+                    "roll RMS [deg]",
+                    "attitude RMS [deg]",
+                    "flown split δ RMS",
+                ],
+                yaw_rows,
+            ),
+        )
+    )
+    image(p.yaw_sim / "yaw-turn-learned" / "attitude.png", "sim-yaw-turn-attitude.png", "yaw turn: attitude", None)
+    b.append(
+        _command(
+            f"flapinv train configs/{YAW_CONFIG.name} --preset quick --out {_rel(p.yaw_run)}; "
+            f"flapinv simulate --scenario yaw-turn --controller all --model {_rel(p.yaw_run)} --out {_rel(p.yaw_sim)}"
         )
     )
 

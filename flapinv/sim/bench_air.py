@@ -37,7 +37,7 @@ from flapinv.sim.aero import AeroParams, QuasiSteadyModel, theoretical_c_rot, wa
 from flapinv.sim.frames import body_accelerations, body_rates, wing_axes
 from flapinv.sim.geometry import MassProperties, Planform, wing_mass
 from flapinv.sim.hinge import GRAVITY, HingeParams, PassiveWing, wing_reaction
-from flapinv.sim.kinematics import ServoParams, berman_wang_angle, start_ramp, stroke_command
+from flapinv.sim.kinematics import ServoParams, berman_wang_angle, split_cycle_phase, start_ramp, stroke_command
 from flapinv.sim.loadcell import (
     AntiAlias,
     CellLayout,
@@ -54,6 +54,7 @@ Range = tuple[float, float]
 
 NAME = "bench-air"
 CONTROL_NAME = "bench-air-control"
+SPLIT_NAME = "bench-air-split"
 FORCE_CHANNELS = ("F1", "F2", "F3", "F4")
 MAX_INTERNAL_DT = 2e-5
 _DEG = math.pi / 180.0
@@ -116,6 +117,7 @@ class BenchAirConfig:
     ramp_cycles: float = 0.5
     segments: tuple[int, int] = (1, 1)
     stroke_offset: Range = (0.0, 0.0)
+    split_cycle: Range = (0.0, 0.0)
     min_segment_cycles: float = 2.0
     transition_cycles: float = 1.0
     servo_hz: Range = (50.0, 150.0)
@@ -192,7 +194,7 @@ class BenchAirConfig:
     @property
     def manoeuvres(self) -> bool:
         """Whether events carry a manoeuvre schedule (more than one segment, or offsets)."""
-        return self.segments[1] > 1 or self.stroke_offset != (0.0, 0.0)
+        return self.segments[1] > 1 or self.stroke_offset != (0.0, 0.0) or self.split_cycle != (0.0, 0.0)
 
     @property
     def dt(self) -> float:
@@ -287,8 +289,10 @@ def draw_parameters(cfg: BenchAirConfig, seed: int) -> dict[str, Array]:
 def draw_schedule(cfg: BenchAirConfig, p: dict[str, Array], rng: np.random.Generator) -> dict[str, Array]:
     """Each event's manoeuvre schedule, padded to ``cfg.segments[1]`` segments: start times
     ``segment_start_s`` [n, S] (s; the first at the end of the fade-in), ``segment_amplitude`` and
-    ``segment_offset`` [n, S] (rad). Unused segments repeat the last one (no change). Segments are
-    at least ``min_segment_cycles`` long where the event allows; a short event gets fewer."""
+    ``segment_offset`` [n, S] (rad), and with a ``split_cycle`` range ``segment_split`` [n, S]
+    (split-cycle δ, drawn last so the other draws do not move). Unused segments repeat the last
+    one (no change). Segments are at least ``min_segment_cycles`` long where the event allows; a
+    short event gets fewer."""
     n, s_max = len(p["freq_hz"]), int(cfg.segments[1])
     period = 1.0 / p["freq_hz"]
     duration = p["length"] / cfg.fs
@@ -309,21 +313,34 @@ def draw_schedule(cfg: BenchAirConfig, p: dict[str, Array], rng: np.random.Gener
         starts[i, c:] = duration[i]
         amps[i, c:] = amps[i, c - 1]
         offsets[i, c:] = offsets[i, c - 1]
-    return {"segment_start_s": starts, "segment_amplitude": amps, "segment_offset": offsets, "n_segments": count}
+    out = {"segment_start_s": starts, "segment_amplitude": amps, "segment_offset": offsets, "n_segments": count}
+    if cfg.split_cycle != (0.0, 0.0):
+        splits = draw_uniform(rng, cfg.split_cycle, n * s_max).reshape(n, s_max)
+        for i in range(n):
+            splits[i, int(count[i]) :] = splits[i, int(count[i]) - 1]
+        out["segment_split"] = splits
+    return out
 
 
 def scheduled_command(t: Array, p: dict[str, Array], ramp: Array, transition_cycles: float) -> Array:
     """Commanded stroke angle (rad) at times ``t`` [T, 1] of events with a manoeuvre schedule:
     the fade-in times the Berman–Wang profile of the current amplitude, plus the current offset;
-    amplitude and offset move between segments along raised-cosine blends."""
+    amplitude, offset and split-cycle δ (where scheduled) move between segments along
+    raised-cosine blends; a split-cycle stroke is the Berman–Wang angle at the warped phase
+    (:func:`~flapinv.sim.kinematics.split_cycle_phase`)."""
     blend = transition_cycles / p["freq_hz"]
     amp = np.broadcast_to(p["segment_amplitude"][:, 0], np.broadcast_shapes(t.shape, p["freq_hz"].shape)).copy()
     offset = np.broadcast_to(p["segment_offset"][:, 0], amp.shape).copy()
+    split = p.get("segment_split")
+    delta = None if split is None else np.broadcast_to(split[:, 0], amp.shape).copy()
     for j in range(1, p["segment_amplitude"].shape[1]):
         w = start_ramp(t - p["segment_start_s"][:, j], blend)
         amp += w * (p["segment_amplitude"][:, j] - p["segment_amplitude"][:, j - 1])
         offset += w * (p["segment_offset"][:, j] - p["segment_offset"][:, j - 1])
-    return start_ramp(t, ramp) * (berman_wang_angle(t, p["freq_hz"], p["bw_k"], amp) + offset)
+        if delta is not None and split is not None:
+            delta += w * (split[:, j] - split[:, j - 1])
+    t_stroke = t if delta is None else split_cycle_phase(t * p["freq_hz"], delta) / p["freq_hz"]
+    return start_ramp(t, ramp) * (berman_wang_angle(t_stroke, p["freq_hz"], p["bw_k"], amp) + offset)
 
 
 @dataclass
@@ -616,6 +633,13 @@ def control_config() -> BenchAirConfig:
         stroke_offset=(-10.0 * deg, 10.0 * deg),
         theta0=(-5.0 * deg, 5.0 * deg),
     )
+
+
+def split_config() -> BenchAirConfig:
+    """The ``bench-air-split`` rig: :func:`control_config` whose manoeuvre segments also draw a
+    split-cycle δ ∈ [−0.35, 0.35] (the half-stroke from the upper to the lower reversal takes
+    (1 + δ)/2 of the wingbeat), the training data of the yaw channel (docs/learned-policy.md §8)."""
+    return dataclasses.replace(control_config(), split_cycle=(-0.35, 0.35))
 
 
 def build(cfg: BenchAirConfig | None = None, seed: int = 3407, progress: bool = False, name: str = NAME) -> Dataset:

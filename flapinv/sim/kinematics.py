@@ -9,6 +9,7 @@ a raised-cosine ramp, and the motor follows it as a second-order position servo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -61,6 +62,24 @@ def berman_wang_angle(t: Array, freq: Array | float, k: Array | float, amplitude
     k_safe = np.where(sine, 0.5, np.minimum(k, 1.0))
     ratio = np.arcsin(np.clip(k_safe * s, -1.0, 1.0)) / np.arcsin(k_safe)
     return 0.5 * np.asarray(amplitude) * np.where(sine, s, ratio)
+
+
+def split_cycle_phase(phase: Any, split: Any, lib: Any = np) -> Any:
+    """The warped wingbeat phase of a split-cycle stroke (Oppenheimer, Doman & Sigthorsson 2011):
+    the half-stroke from the upper reversal (phase ¼ of the Berman–Wang stroke) to the lower one
+    takes the fraction (1 + δ)/2 of the wingbeat instead of ½ and the return stroke the rest, so
+    one half-stroke is faster than the other while amplitude, period and reversal angles stay.
+    ``phase`` in wingbeats (any real), ``split`` δ ∈ (−1, 1); returns the warped phase in [¼, 1¼)
+    (δ = 0: ``phase`` modulo 1, up to rounding). ``lib`` is numpy or casadi (symbolic). The
+    stroke is then the Berman–Wang angle at the warped phase (docs/physics.md §2.3)."""
+    q = phase - 0.25
+    q = q - lib.floor(q)
+    down = 0.5 * (1.0 + split)
+    first = q * 0.5 / down
+    second = 0.5 + (q - down) * 0.5 / (1.0 - down)
+    if lib is np:
+        return np.where(q < down, first, second) + 0.25
+    return lib.if_else(q < down, first, second) + 0.25
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,137 @@
+"""The split-cycle yaw channel: desired (lift, split-cycle δ) → force window, and the model's answer → δ.
+
+Two symmetric wings can barely yaw the pair (≈ 2 % of a useful authority from the lift's tilt):
+a symmetric stroke's drag cancels over the wingbeat. A split-cycle stroke
+(:func:`flapinv.sim.kinematics.split_cycle_phase`) makes one half-stroke faster than the other,
+so each wing's wingbeat-mean force gains a stroke-direction part and its moment about the stroke
+axis a yaw part; opposite δ on the two wings is a yaw torque (docs/learned-policy.md §8). The
+lookup table and the quasi-steady inversion are parametric in (Φ, K, φ0) and stay symmetric; the
+learned policy asks its model for the kinematics of a *wingbeat-resolved* force window, which
+can carry the split.
+
+- :class:`SplitSweep`: the steady characterization of the nominal wing at a few δ (one
+  :class:`~flapinv.controller.characterization.WingCharacterization` per δ, same amplitude grid).
+- :class:`SplitForceWindows`: the force window of a wing asked for mean lift L and split δ: the
+  window of lift L from each of the two sweep columns that bracket δ, blended linearly in δ.
+- :class:`SplitDecoder`: δ from the model's stroke predictions at the policy's wingbeat phases,
+  by least squares on the phase-invariant second-harmonic feature z = c₂·c̄₁²/|c₁|³ (c_k the
+  k-th Fourier coefficient of the predicted φ; a time shift of the whole prediction leaves z
+  unchanged), fitted on the sweep's own templates when the chain is built.
+"""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass
+
+import numpy as np
+
+from flapinv.controller.characterization import WingCharacterization
+from flapinv.controller.force_windows import ForceWindows
+from flapinv.errors import FlapinvError
+
+Array = np.ndarray
+
+DEFAULT_SPLITS: tuple[float, ...] = (-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3)
+"""The sweep's split-cycle δ grid (inside the ±0.35 of the ``bench-air-split`` training data)."""
+
+MAX_SPLIT = 0.3
+"""The largest |δ| the allocation asks for and the policy flies (the sweep's last column)."""
+
+
+@dataclass(frozen=True)
+class SplitSweep:
+    """``columns[s]`` is the steady characterization at split-cycle δ = ``splits[s]`` (increasing,
+    0 among them), all on one amplitude grid, frequency and K."""
+
+    splits: Array
+    columns: tuple[WingCharacterization, ...]
+
+    def __post_init__(self) -> None:
+        s = np.asarray(self.splits, dtype=np.float64)
+        if len(s) != len(self.columns) or len(s) < 2 or np.any(np.diff(s) <= 0) or 0.0 not in s:
+            raise FlapinvError("split sweep: need >= 2 increasing split values including 0, one column each")
+
+    @property
+    def symmetric(self) -> WingCharacterization:
+        """The δ = 0 column (the ordinary characterization)."""
+        return self.columns[int(np.flatnonzero(np.asarray(self.splits) == 0.0)[0])]
+
+    def bracket(self, split: float) -> tuple[int, float]:
+        """Column ``s`` and weight μ ∈ [0, 1] with δ = (1 − μ)δ_s + μδ_{s+1} (clipped to the grid)."""
+        grid = [float(v) for v in self.splits]
+        x = min(max(float(split), grid[0]), grid[-1])
+        s = min(max(bisect.bisect_left(grid, x) - 1, 0), len(grid) - 2)
+        return s, min(max((x - grid[s]) / (grid[s + 1] - grid[s]), 0.0), 1.0)
+
+    def unit_wrench(self, lift: float, split: float) -> Array:
+        """Mean unit wrench [6] of a wing making mean ``lift`` at split ``split`` (bilinear)."""
+        s, mu = self.bracket(split)
+        out = np.zeros(6)
+        for col, w in ((self.columns[s], 1.0 - mu), (self.columns[s + 1], mu)):
+            j, lam = col.bracket(lift)
+            out += w * ((1.0 - lam) * col.unit_wrench[j] + lam * col.unit_wrench[j + 1])
+        return out
+
+    def split_derivative(self, lift: float) -> Array:
+        """∂(mean unit wrench)/∂δ [6] at δ = 0 and constant mean ``lift`` (central difference over
+        the two columns next to δ = 0)."""
+        zero = int(np.flatnonzero(np.asarray(self.splits) == 0.0)[0])
+        lo, hi = max(zero - 1, 0), min(zero + 1, len(self.splits) - 1)
+        d = float(self.splits[hi] - self.splits[lo])
+        return (self.unit_wrench(lift, float(self.splits[hi])) - self.unit_wrench(lift, float(self.splits[lo]))) / d
+
+
+@dataclass(frozen=True)
+class SplitForceWindows:
+    """Force windows of ``feature_win`` samples at ``fs`` Hz for (lift, δ) targets from a sweep."""
+
+    sweep: SplitSweep
+    fs: float
+    feature_win: int
+
+    def columns(self) -> list[ForceWindows]:
+        return [ForceWindows(c, self.fs, self.feature_win) for c in self.sweep.columns]
+
+    def windows(self, lifts: Array, splits: Array, starts: Array, t_beat: float) -> Array:
+        """[len(lifts) · len(starts), H, 4] float32, wing-major as
+        :meth:`ForceWindows.windows`: per wing, the lift windows of the two δ columns that
+        bracket its split, blended linearly."""
+        cols = self.columns()
+        starts = np.asarray(starts, dtype=np.float64)
+        out = []
+        for lift, split in zip(np.asarray(lifts, np.float64), np.asarray(splits, np.float64), strict=True):
+            s, mu = self.sweep.bracket(float(split))
+            a = cols[s].windows(np.array([lift]), starts, t_beat).astype(np.float64)
+            b = cols[s + 1].windows(np.array([lift]), starts, t_beat).astype(np.float64)
+            out.append(((1.0 - mu) * a + mu * b).astype(np.float32))
+        return np.concatenate(out)
+
+
+def harmonic_feature(phi: Array, phases: Array) -> Array:
+    """z = c₂·c̄₁²/|c₁|³ [n] of stroke samples ``phi`` [n, J] at wingbeat ``phases`` [J] (see the
+    module docstring): phase-invariant, ∝ the second harmonic relative to the first."""
+    basis1 = np.exp(-2j * np.pi * phases)
+    c1 = phi @ basis1 / len(phases)
+    c2 = phi @ (basis1**2) / len(phases)
+    mag = np.maximum(np.abs(c1), 1e-12)
+    return c2 * np.conj(c1) ** 2 / mag**3
+
+
+@dataclass(frozen=True)
+class SplitDecoder:
+    """δ ≈ a·Re z + b·Im z + c, the least-squares fit over the sweep's templates (``residual``: its
+    RMS error in δ on them)."""
+
+    coef: Array
+    residual: float
+
+    @classmethod
+    def fit(cls, features: Array, splits: Array) -> SplitDecoder:
+        design = np.stack([features.real, features.imag, np.ones(len(features))], axis=1)
+        coef, *_ = np.linalg.lstsq(design, splits, rcond=None)
+        resid = float(np.sqrt(np.mean((design @ coef - splits) ** 2)))
+        return cls(coef=coef, residual=resid)
+
+    def split(self, features: Array) -> Array:
+        return self.coef[0] * features.real + self.coef[1] * features.imag + self.coef[2]
