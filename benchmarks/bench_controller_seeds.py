@@ -18,13 +18,12 @@ JSON and a figure. Finished runs and exports are reused.
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import time
 from pathlib import Path
 
-from seeded_runs import flapinv, seeded_run
+from seeded_runs import flapinv, seeded_export, seeded_run, seeds_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "bench-air-control-seq2seq-asl-embedded.toml"
@@ -73,13 +72,10 @@ def c_int8_model(run: Path, export: Path):
 def prepared(config: Path, seed: int, out: Path) -> tuple[Path, Path]:
     """Run directory and int8 ONNX file of ``config`` trained with ``seed`` (made unless there)."""
     run = seeded_run(config, seed, out)
-    export = out / f"{config.stem}-s{seed}-export"
     result = run / "eval" / "test.json"
     if not result.exists() or "round_trip" not in json.loads(result.read_text()):
         flapinv("evaluate", str(run), "--round-trip")
-    if not (export / "model_int8.onnx").exists():
-        flapinv("--int8", str(run), "-o", str(export), "--force", tool="flapinv-export")
-    return run, export / "model_int8.onnx"
+    return run, seeded_export(run, config, seed, out)
 
 
 def fly(model, vehicle: str, scenario: str, controller: str, calibration: str = "templates") -> dict:
@@ -157,11 +153,8 @@ def figure(rows: dict, path: Path) -> None:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = seeds_parser(__doc__.splitlines()[0], "out/controller-seeds")
     ap.add_argument("--config", type=Path, default=CONFIG)
-    ap.add_argument("--seeds", type=int, nargs="+", default=[3407, 1, 2])
-    ap.add_argument("--out", type=Path, default=Path("out/controller-seeds"))
-    ap.add_argument("--results", type=Path, default=None, help="also write seeds.md/json/png into this folder")
     args = ap.parse_args()
     import torch
 

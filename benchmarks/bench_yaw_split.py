@@ -20,14 +20,13 @@ scales, which differ once yaw is actuated), a JSON, and two figures. Finished ru
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import statistics
 import time
 from pathlib import Path
 
-from seeded_runs import flapinv, seeded_run
+from seeded_runs import seeded_export, seeded_run, seeds_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "bench-air-split-seq2seq-asl-embedded.toml"
@@ -243,11 +242,7 @@ def figures(rows: dict, seeds: list[int], folder: Path) -> None:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[3407, 1, 2])
-    ap.add_argument("--out", type=Path, default=Path("out/yaw-seeds"))
-    ap.add_argument("--results", type=Path, default=None, help="also write seeds.md/json/png into this folder")
-    args = ap.parse_args()
+    args = seeds_parser(__doc__.splitlines()[0], "out/yaw-seeds").parse_args()
     import torch
 
     from flapinv.controller.inverse import open_model
@@ -257,10 +252,7 @@ def main() -> int:
     models = {}
     for seed in args.seeds:
         run = seeded_run(CONFIG, seed, args.out)
-        export = args.out / f"{CONFIG.stem}-s{seed}-export"
-        if not (export / "model_int8.onnx").exists():
-            flapinv("--int8", str(run), "-o", str(export), "--force", tool="flapinv-export")
-        models[seed] = {"run": open_model(run), "int8": open_model(export / "model_int8.onnx")}
+        models[seed] = {"run": open_model(run), "int8": open_model(seeded_export(run, CONFIG, seed, args.out))}
         for m in models[seed].values():
             m.load()
         print(f"seed {seed}: {run}", flush=True)

@@ -1,9 +1,11 @@
-"""Shared by the benchmarks that repeat a training config over seeds: the CLI runner and one
+"""Shared by the benchmarks that repeat a training config over seeds: the CLI runner, one
 quick-preset run of a config per seed (``<out>/<config stem>-s<seed>``, trained unless its weights
-are there; the seeded copy of the config is written beside it)."""
+are there; the seeded copy of the config is written beside it), its int8 export, and the common
+command-line options."""
 
 from __future__ import annotations
 
+import argparse
 import re
 import subprocess
 import sys
@@ -25,3 +27,20 @@ def seeded_run(config: Path, seed: int, out: Path, preset: str = "quick") -> Pat
         seeded.write_text(re.sub(r"^seed = .*$", f"seed = {seed}", config.read_text(), flags=re.M))
         flapinv("train", str(seeded), "--preset", preset, "--out", str(run), "--no-progress")
     return run
+
+
+def seeded_export(run: Path, config: Path, seed: int, out: Path) -> Path:
+    """The int8 ONNX file of ``flapinv-export --int8`` of the seeded ``run`` (made unless there)."""
+    export = out / f"{config.stem}-s{seed}-export"
+    if not (export / "model_int8.onnx").exists():
+        flapinv("--int8", str(run), "-o", str(export), "--force", tool="flapinv-export")
+    return export / "model_int8.onnx"
+
+
+def seeds_parser(description: str, out: str) -> argparse.ArgumentParser:
+    """``--seeds`` (default 3407 1 2), ``--out`` (default ``out``) and ``--results``."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[3407, 1, 2])
+    ap.add_argument("--out", type=Path, default=Path(out))
+    ap.add_argument("--results", type=Path, default=None, help="also write seeds.md/json/png into this folder")
+    return ap
