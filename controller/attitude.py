@@ -12,8 +12,13 @@ K_d = 2ζIω_c − D and K_p = Iω_c². K_i = K_p·ω_c/``integral_ratio``. Defa
 (4.1 rad/s), ζ = 0.9, integral_ratio = 5 — ω_c is limited by the 12 Hz update with ≈ 1.5
 wingbeats of latency (half a wingbeat of averaging plus the wingbeat the command is held),
 which costs ≈ 30° of phase at ω_c. The attitude reference passes a first-order prefilter at
-ω_c (so the PI zero does not make steps overshoot). Axes the vehicle cannot actuate (``actuated``
-from the allocation problem) get no torque command.
+ω_c (so the PI zero does not make steps overshoot). Nonzero reference body rates ω_ref (the yaw
+turn) are fed forward as D·ω_ref, the damping torque the reference rate needs, which the PI would
+otherwise have to build up from a tracking error (K_d is 0 on the damped axes, so the rate term
+alone carries no feed-forward); with zero reference rates nothing changes. Advancing the
+prefiltered reference with ω_ref as well was tried and not kept: it made the pair's split-cycle
+yaw turn saturate δ and roll more (docs/learned-policy.md §8). Axes the vehicle cannot actuate
+(``actuated`` from the allocation problem) get no torque command.
 Altitude: thrust = m(g + k_p(z_ref − z) − k_d v_z + k_i ∫(z_ref − z)dt)/(R_zz), the same
 second-order design at ω_z = 2π·0.5 Hz, ζ = 0.9. The integrators are frozen while the body is
 held during spin-up.
@@ -101,6 +106,7 @@ class AttitudeController:
         w = 2.0 * math.pi * g.attitude_hz
         inertia = np.asarray(vehicle.inertia, dtype=np.float64)
         damping = np.asarray(vehicle.rate_damping, dtype=np.float64)
+        self.damping = damping
         damped = damping >= 2.0 * inertia * w
         self.kp = np.where(damped, w * (damping - inertia * w), inertia * w * w)
         self.kd = np.where(damped, 0.0, np.maximum(2.0 * g.attitude_zeta * inertia * w - damping, 0.0))
@@ -134,13 +140,17 @@ class AttitudeController:
         q_ref = np.asarray(q_ref, dtype=np.float64)
         if self.q_filtered is None:
             self.q_filtered = q_ref.copy()
+        rates_ref = np.asarray(rates_ref, dtype=np.float64)
+        moving = bool(np.any(rates_ref != 0.0))
         step = attitude_error(q_ref, self.q_filtered)
         self.q_filtered = quat_multiply(self.q_filtered, rotation_quat(self.prefilter * step))
         e = attitude_error(np.asarray(q, dtype=np.float64), self.q_filtered)
         e = np.where(self.torque_axes, e, 0.0)
         if not saturated:
             self.integral += e * self.period
-        torque = -(self.kp * e + self.kd * (np.asarray(rates) - np.asarray(rates_ref)) + self.ki * self.integral)
+        torque = -(self.kp * e + self.kd * (np.asarray(rates) - rates_ref) + self.ki * self.integral)
+        if moving:
+            torque = torque + self.damping * rates_ref
         torque = np.where(self.torque_axes, torque, 0.0)
         ez = z_ref - float(position[2])
         if not saturated:

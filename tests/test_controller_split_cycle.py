@@ -1,5 +1,6 @@
 """The split-cycle yaw channel: the warped stroke, its training data, the plant's yaw torque, the
-allocation's yaw authority and the learned policy's δ decoding."""
+allocation's yaw authority, the learned policy's δ decoding, and the attitude loop's reference-rate
+feed-forward that the yaw turn needs."""
 
 from __future__ import annotations
 
@@ -165,3 +166,16 @@ def test_the_learned_policy_flies_the_allocated_split_from_the_model_answer(gain
     assert list(bad.fallback) == [False, True] and bad.strokes[1, 3] == 0.0  # a fallback row flies δ = 0
     np.testing.assert_array_equal(bad.strokes[1, :3], chain.table.command(lifts, np.zeros(2), 0.0).strokes[1])
     np.testing.assert_allclose(bad.strokes[0], cmd.strokes[0], atol=1e-12)
+
+
+def test_the_attitude_loop_feeds_the_reference_rate_forward_as_its_damping_torque() -> None:
+    from flapinv.controller.attitude import AttitudeController
+
+    vehicle = pair_vehicle()
+    args = (np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+    rates = np.array([0.0, 0.0, math.radians(30.0)])
+    still = AttitudeController(vehicle, 1.0 / vehicle.flap_hz).command(*args, np.zeros(3), 0.0)
+    turning = AttitudeController(vehicle, 1.0 / vehicle.flap_hz).command(*args, rates, 0.0)
+    np.testing.assert_allclose(turning - still, [0.0, 0.0, 0.0, vehicle.rate_damping[2] * rates[2]], atol=1e-18)
+    masked = AttitudeController(vehicle, 1.0 / vehicle.flap_hz, actuated=np.array([True, True, True, False]))
+    assert masked.command(*args, rates, 0.0)[3] == 0.0  # an unactuated axis gets no torque, fed forward or not
