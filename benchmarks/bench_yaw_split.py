@@ -57,11 +57,7 @@ class SweepTable:
         from flapinv.controller.split_cycle import MAX_SPLIT
 
         splits = np.clip(np.zeros(len(lifts)) if splits is None else np.asarray(splits), -MAX_SPLIT, MAX_SPLIT)
-        amps = []
-        for lift, split in zip(lifts, splits, strict=True):
-            s, mu = self.sweep.bracket(float(split))
-            lo, hi = self.sweep.columns[s], self.sweep.columns[s + 1]
-            amps.append((1 - mu) * lo.amplitude_for_lift(lift) + mu * hi.amplitude_for_lift(lift))
+        amps = [self.sweep.amplitude_for_lift(lift, split) for lift, split in zip(lifts, splits, strict=True)]
         n = len(lifts)
         k = np.full(n, self.sweep.symmetric.bw_k)
         strokes = np.stack([np.asarray(amps), k, np.asarray(offsets), splits], axis=1)
@@ -139,6 +135,18 @@ def split_effect(splits: tuple[float, ...] = (0.1, 0.2, 0.3)) -> list[str]:
         )
     lines += ["", "Steady yaw rate: yaw torque / the pair's yaw rate damping (constant amplitude, so lift drops)."]
     return lines
+
+
+def without_traces(rows: dict) -> dict:
+    """``rows`` without the flights' yaw traces (they are in yaw-turn.png; the JSON keeps the figures)."""
+
+    def strip(run: dict) -> dict:
+        return {k: v for k, v in run.items() if k != "trace"}
+
+    return {
+        scenario: {name: [strip(x) for x in v] if isinstance(v, list) else strip(v) for name, v in r.items()}
+        for scenario, r in rows.items()
+    }
 
 
 def spread(values: list[float]) -> tuple[float, float]:
@@ -290,7 +298,8 @@ def main() -> int:
     for folder in filter(None, (args.out, args.results)):
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "seeds.md").write_text(text + "\n")
-        (folder / "seeds.json").write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
+        record = {"command": command, "rows": without_traces(rows)}
+        (folder / "seeds.json").write_text(json.dumps(record, indent=2) + "\n")
         figures(rows, args.seeds, folder)
     return 0
 

@@ -40,13 +40,12 @@ import numpy as np
 
 from flapinv.controller.codegen import STEP_REASONS
 from flapinv.controller.effectiveness import split_columns, vehicle_effectiveness
-from flapinv.controller.split_cycle import MAX_SPLIT
+from flapinv.controller.split_cycle import MAX_SPLIT, SplitSweep
 from flapinv.errors import FlapinvError
 
 if TYPE_CHECKING:
     from flapinv.controller.characterization import WingCharacterization
     from flapinv.controller.codegen import CAllocStep
-    from flapinv.controller.split_cycle import SplitSweep
     from flapinv.controller.vehicle import VehicleParams
 
 Array = np.ndarray

@@ -48,6 +48,15 @@ SPEC = {
 }
 
 
+def grid_bracket(grid: np.ndarray, x: float) -> tuple[int, float]:
+    """Interval ``j`` of the increasing ``grid`` and weight λ ∈ [0, 1] with
+    x = (1 − λ)·grid[j] + λ·grid[j+1], ``x`` clipped to the grid."""
+    x = float(np.clip(x, grid[0], grid[-1]))
+    j = int(np.clip(np.searchsorted(grid, x) - 1, 0, len(grid) - 2))
+    lam = (x - grid[j]) / (grid[j + 1] - grid[j])
+    return j, float(np.clip(lam, 0.0, 1.0))
+
+
 @dataclass(frozen=True)
 class TrainingRanges:
     """Kinematic ranges of the training data (rad, Hz, –): stroke amplitude Φ (peak-to-peak),
@@ -124,11 +133,7 @@ class WingCharacterization:
 
     def bracket(self, lift: float) -> tuple[int, float]:
         """Grid interval ``j`` and weight λ ∈ [0, 1] with lift = (1 − λ)L_j + λL_{j+1} (clipped)."""
-        lifts = self.lifts
-        x = float(np.clip(lift, lifts[0], lifts[-1]))
-        j = int(np.clip(np.searchsorted(lifts, x) - 1, 0, len(lifts) - 2))
-        lam = (x - lifts[j]) / (lifts[j + 1] - lifts[j])
-        return j, float(np.clip(lam, 0.0, 1.0))
+        return grid_bracket(self.lifts, lift)
 
     def amplitude_for_lift(self, lift: float) -> float:
         """Stroke amplitude (rad) whose steady mean lift is ``lift`` (linear interpolation)."""

@@ -21,12 +21,12 @@ can carry the split.
 
 from __future__ import annotations
 
-import bisect
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
-from flapinv.controller.characterization import WingCharacterization
+from flapinv.controller.characterization import WingCharacterization, grid_bracket
 from flapinv.controller.force_windows import ForceWindows
 from flapinv.errors import FlapinvError
 
@@ -59,10 +59,7 @@ class SplitSweep:
 
     def bracket(self, split: float) -> tuple[int, float]:
         """Column ``s`` and weight μ ∈ [0, 1] with δ = (1 − μ)δ_s + μδ_{s+1} (clipped to the grid)."""
-        grid = [float(v) for v in self.splits]
-        x = min(max(float(split), grid[0]), grid[-1])
-        s = min(max(bisect.bisect_left(grid, x) - 1, 0), len(grid) - 2)
-        return s, min(max((x - grid[s]) / (grid[s + 1] - grid[s]), 0.0), 1.0)
+        return grid_bracket(np.asarray(self.splits, dtype=np.float64), split)
 
     def unit_wrench(self, lift: float, split: float) -> Array:
         """Mean unit wrench [6] of a wing making mean ``lift`` at split ``split`` (bilinear)."""
@@ -72,6 +69,13 @@ class SplitSweep:
             j, lam = col.bracket(lift)
             out += w * ((1.0 - lam) * col.unit_wrench[j] + lam * col.unit_wrench[j + 1])
         return out
+
+    def amplitude_for_lift(self, lift: float, split: float) -> float:
+        """Stroke amplitude (rad) whose steady mean lift at split ``split`` is ``lift`` (each
+        bracketing column's amplitude for the lift, blended linearly in δ)."""
+        s, mu = self.bracket(split)
+        lo, hi = self.columns[s], self.columns[s + 1]
+        return (1.0 - mu) * lo.amplitude_for_lift(lift) + mu * hi.amplitude_for_lift(lift)
 
     def split_derivative(self, lift: float) -> Array:
         """∂(mean unit wrench)/∂δ [6] at δ = 0 and constant mean ``lift`` (central difference over
@@ -90,14 +94,16 @@ class SplitForceWindows:
     fs: float
     feature_win: int
 
-    def columns(self) -> list[ForceWindows]:
-        return [ForceWindows(c, self.fs, self.feature_win) for c in self.sweep.columns]
+    @cached_property
+    def columns(self) -> tuple[ForceWindows, ...]:
+        """One :class:`ForceWindows` per sweep column."""
+        return tuple(ForceWindows(c, self.fs, self.feature_win) for c in self.sweep.columns)
 
     def windows(self, lifts: Array, splits: Array, starts: Array, t_beat: float) -> Array:
         """[len(lifts) · len(starts), H, 4] float32, wing-major as
         :meth:`ForceWindows.windows`: per wing, the lift windows of the two δ columns that
         bracket its split, blended linearly."""
-        cols = self.columns()
+        cols = self.columns
         starts = np.asarray(starts, dtype=np.float64)
         out = []
         for lift, split in zip(np.asarray(lifts, np.float64), np.asarray(splits, np.float64), strict=True):

@@ -85,9 +85,7 @@ def characterize(
     lo, hi = ranges.stroke_amplitude
     amps = np.linspace(lo, hi, n_grid)
     plant = Plant(_sweep_vehicle(wing, flap_hz, bw_k, n_grid, rig), steps_per_beat, compile=False)
-    command = np.stack([amps, np.full(n_grid, bw_k), np.zeros(n_grid)], axis=1)
-    if split != 0.0:
-        command = np.concatenate([command, np.full((n_grid, 1), float(split))], axis=1)
+    command = np.stack([amps, np.full(n_grid, bw_k), np.zeros(n_grid), np.full(n_grid, float(split))], axis=1)
     strokes = stroke_input(command, command)
     ctx = make_context(0.0, clamp=True, ramp_start=0.0, ramp_duration=1.0 / flap_hz)
     roll = plant.rollout(plant.initial_state(), strokes, ctx, beats)

@@ -228,7 +228,8 @@ def run(
         q_ref = euler_to_quat(*sp.euler)
         cmd = attitude.command(q, rates, vel, pos, q_ref, sp.rates, sp.altitude, hold=held, saturated=last_saturated)
         alloc = allocator.solve(cmd)
-        last_saturated = bool(alloc.saturated[: vehicle.n_wings].any() or alloc.saturated[2 * vehicle.n_wings :].any())
+        lift_sat, _, split_sat = chain.targets(alloc.saturated)
+        last_saturated = bool(lift_sat.any() or (split_sat is not None and split_sat.any()))
         t0 = time.perf_counter()
         n = vehicle.n_wings
         lifts, offsets, splits = chain.targets(alloc.u)
