@@ -53,9 +53,14 @@ class SplitSweep:
             raise FlapinvError("split sweep: need >= 2 increasing split values including 0, one column each")
 
     @property
+    def zero(self) -> int:
+        """Index of the δ = 0 column."""
+        return int(np.flatnonzero(np.asarray(self.splits) == 0.0)[0])
+
+    @property
     def symmetric(self) -> WingCharacterization:
         """The δ = 0 column (the ordinary characterization)."""
-        return self.columns[int(np.flatnonzero(np.asarray(self.splits) == 0.0)[0])]
+        return self.columns[self.zero]
 
     def bracket(self, split: float) -> tuple[int, float]:
         """Column ``s`` and weight μ ∈ [0, 1] with δ = (1 − μ)δ_s + μδ_{s+1} (clipped to the grid)."""
@@ -80,8 +85,7 @@ class SplitSweep:
     def split_derivative(self, lift: float) -> Array:
         """∂(mean unit wrench)/∂δ [6] at δ = 0 and constant mean ``lift`` (central difference over
         the two columns next to δ = 0)."""
-        zero = int(np.flatnonzero(np.asarray(self.splits) == 0.0)[0])
-        lo, hi = max(zero - 1, 0), min(zero + 1, len(self.splits) - 1)
+        lo, hi = max(self.zero - 1, 0), min(self.zero + 1, len(self.splits) - 1)
         d = float(self.splits[hi] - self.splits[lo])
         return (self.unit_wrench(lift, float(self.splits[hi])) - self.unit_wrench(lift, float(self.splits[lo]))) / d
 
