@@ -15,12 +15,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from flapinv.demo.stages import ROOT, Command, Stage
+from flapinv.sim.registry import DATASET_NAMES as DATASETS
 
 CONFIG = ROOT / "configs" / "bench-air-seq2seq-asl.toml"
 EMBEDDED_CONFIG = ROOT / "configs" / "bench-air-seq2seq-asl-embedded.toml"
 CONTROL_CONFIG = ROOT / "configs" / "bench-air-control-seq2seq-asl-embedded.toml"
 YAW_CONFIG = ROOT / "configs" / "bench-air-split-seq2seq-asl-embedded.toml"
-DATASETS = ("bench-air", "oil-bayiz", "bench-air-control", "bench-air-split")
 FIXTURE = ROOT / "hil_fixtures" / "step-roll"
 SCENARIOS = ("hover", "step-roll")
 FIRMWARE_TARGET = "cortex-m4"

@@ -311,15 +311,21 @@ def draw_schedule(cfg: BenchAirConfig, p: dict[str, Array], rng: np.random.Gener
         lengths = cfg.min_segment_cycles * period[i] + slack * cuts[i, :c] / cuts[i, :c].sum()
         starts[i, :c] = start0[i] + np.concatenate([[0.0], np.cumsum(lengths[:-1])])
         starts[i, c:] = duration[i]
-        amps[i, c:] = amps[i, c - 1]
-        offsets[i, c:] = offsets[i, c - 1]
-    out = {"segment_start_s": starts, "segment_amplitude": amps, "segment_offset": offsets, "n_segments": count}
+    out = {
+        "segment_start_s": starts,
+        "segment_amplitude": _hold_last(amps, count),
+        "segment_offset": _hold_last(offsets, count),
+        "n_segments": count,
+    }
     if cfg.split_cycle != (0.0, 0.0):
-        splits = draw_uniform(rng, cfg.split_cycle, n * s_max).reshape(n, s_max)
-        for i in range(n):
-            splits[i, int(count[i]) :] = splits[i, int(count[i]) - 1]
-        out["segment_split"] = splits
+        out["segment_split"] = _hold_last(draw_uniform(rng, cfg.split_cycle, n * s_max).reshape(n, s_max), count)
     return out
+
+
+def _hold_last(values: Array, count: Array) -> Array:
+    """``values`` [n, S] with every segment past each event's ``count`` set to its last used one."""
+    idx = np.minimum(np.arange(values.shape[1])[None, :], np.asarray(count)[:, None] - 1)
+    return np.take_along_axis(values, idx, axis=1)
 
 
 def scheduled_command(t: Array, p: dict[str, Array], ramp: Array, transition_cycles: float) -> Array:
