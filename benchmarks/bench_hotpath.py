@@ -3,12 +3,15 @@
 Usage::
 
     python benchmarks/bench_hotpath.py [--fixture hil_fixtures/hover] [--model PATH] [--calls 400]
+                                       [--inference auto|onnxruntime|c]
 
 Builds the fixture's bridge (its model and characterization, lockstep config) and times, ``--calls``
 times each, min and median µs: the 16 force windows of one wingbeat, the model on 16 windows it
 has already seen (the exact result cache), the whole stroke policy on cached windows and on new
-ones (both wings at a new lift each call: 8 onnxruntime runs, a miss-heavy setpoint), one checked
+ones (8 or 16 new windows per call, run together: a miss-heavy setpoint), one checked
 allocation, packing one setpoint's three frames, and decoding one ATTITUDE_QUATERNION datagram.
+The model runs as the bridge runs it (``--inference``, default auto: the exported C kernel for the
+fixture's MCU-sized model, onnxruntime for a bigger one).
 Run it on two checkouts in the same minutes to compare them (issue 15's before/after table in
 ``benchmarks/results/realtime/``). ``--model`` swaps the fixture's model (e.g. the quick export).
 One thread.
@@ -51,6 +54,7 @@ def main() -> None:
     ap.add_argument("--fixture", type=Path, default=ROOT / "hil_fixtures" / "hover")
     ap.add_argument("--model", type=Path, default=None, help="run directory, export folder or .onnx")
     ap.add_argument("--calls", type=int, default=400)
+    ap.add_argument("--inference", default="auto", choices=["auto", "onnxruntime", "c"])
     args = ap.parse_args()
     print(f"# {platform.machine()}, Python {platform.python_version()}, load average {os.getloadavg()[0]:.2f}")
     print(f"# reproduce: python benchmarks/bench_hotpath.py {' '.join(shlex.quote(a) for a in sys.argv[1:])}")
@@ -58,7 +62,7 @@ def main() -> None:
     bridge = build_bridge(
         args.model or fx.model,
         fx.meta["autopilot"]["vehicle"],
-        BridgeConfig(**dict(fx.meta["bridge"], lockstep=True)),
+        BridgeConfig(**dict(fx.meta["bridge"], lockstep=True, inference=args.inference)),
         fx.characterization,
     )
     chain, n = bridge.chain, bridge.chain.vehicle.n_wings
@@ -79,6 +83,7 @@ def main() -> None:
         for d in datagrams:
             bridge.receive(d, 0)
 
+    print(f"# inference: {policy.model.backend_used}")
     print(f"\n| piece ({args.calls} calls) | min µs | median µs |\n|---|---|---|")
     timed(f"force windows ({len(windows)})", lambda: policy.phase_windows(lifts, t_beat), args.calls)
     timed(f"model on {len(windows)} cached windows", lambda: policy.model.predict(windows), args.calls)
@@ -88,7 +93,15 @@ def main() -> None:
     def new_windows() -> None:
         policy.command(lifts * (1.0 + 1e-4 * next(fresh)), offsets, t_beat)
 
-    timed("stroke policy, new windows (8 runs)", new_windows, max(args.calls // 4, 10))
+    timed("stroke policy, 8 new windows (both wings at one new lift)", new_windows, max(args.calls // 4, 10))
+
+    def new_windows_each_wing() -> None:
+        k = next(fresh)
+        policy.command(lifts * (1.0 + 1e-4 * k + 1e-5 * np.arange(n)), offsets, t_beat)
+
+    timed(
+        "stroke policy, 16 new windows (each wing at its own new lift)", new_windows_each_wing, max(args.calls // 4, 10)
+    )
     timed("checked allocation", lambda: chain.allocator.solve(hover), args.calls)
     timed("pack one setpoint's 3 frames", emit, args.calls)
     ts = []

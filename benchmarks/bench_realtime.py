@@ -4,11 +4,17 @@ Usage::
 
     python benchmarks/bench_realtime.py [--fixture hil_fixtures/hover] [--model PATH ...]
                                         [--duration 60] [--floor-duration S] [--load N] [--profile]
+                                        [--busy-poll]
 
 1. Floor: a C loop (compiled with gcc at run time in a temporary folder) that sleeps to absolute
    deadlines at the control period (the fixture's setpoint period) with
    ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`` and records how late each wake-up is:
-   the best any process on this machine can do right now.
+   the best any process on this machine can do right now. After each wake-up it runs a fixed
+   piece of work (a dependent floating-point chain sized to ``WORK_MS`` back to back) and
+   records how long it took, once for register-only arithmetic (the core's speed) and once for a
+   walk through a 4 MiB working set (what the caches kept through the sleep): where other
+   tenants of the host reuse the caches while a virtual CPU idles, the same instructions take
+   longer in a 50 Hz loop than in a hot benchmark loop, and this says by how much.
 2. The bridge: a real-time replay of the fixture (``flapinv hil replay --rate 1``) with the
    bridge in its own process (:mod:`flapinv.mavlink_bridge.serve`) and the replayer (the
    autopilot's side) in this one, over UDP on 127.0.0.1; latency = setpoint sent → last wing
@@ -23,7 +29,8 @@ datagram read → the last wing command sent, split into queued and processing),
 end-to-end latency, and the loop thread's CPU time in that processing (what the bridge itself
 costs, which other jobs on the machine do not stretch as they stretch wall time).
 ``--load N`` runs N CPU-bound processes during both measurements. ``--profile``
-adds per-stage timings, GC pauses and CPU per thread from the bridge process.
+adds per-stage timings, GC pauses and CPU per thread from the bridge process. ``--busy-poll``
+makes the bridge poll its socket instead of sleeping (one core at 100 %).
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ import shlex
 import subprocess
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -51,10 +59,71 @@ PROBE_C = r"""
 #include <stdlib.h>
 #include <time.h>
 
+#define CHASE_WORDS ((4L << 20) / 8) /* a 4 MiB working set */
+
+static volatile double sink;
+static long *chain;
+
+static double now_ms(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec * 1e3 + t.tv_nsec * 1e-6;
+}
+
+/* Core speed only: a dependent floating-point chain in registers. */
+static double compute(long n) {
+    double x = 1.0, t0 = now_ms();
+    for (long i = 0; i < n; ++i) x = x * 1.0000001 + 1e-9;
+    sink = x;
+    return now_ms() - t0;
+}
+
+/* Memory: a dependent walk through a random cycle over the working set (caches and TLB). */
+static double memory(long n) {
+    long p = 0;
+    double t0 = now_ms();
+    for (long i = 0; i < n; ++i) p = chain[p];
+    sink = (double)p;
+    return now_ms() - t0;
+}
+
+static int cmp(const void *a, const void *b) {
+    double d = *(const double *)a - *(const double *)b;
+    return (d > 0) - (d < 0);
+}
+
+static long sized(double (*work)(long), double ms) {
+    long n = 100000;
+    for (int k = 0; k < 20; ++k) work(n);
+    return (long)(n * ms / work(n));
+}
+
+static double hot_median(double (*work)(long), long n) {
+    double t[101];
+    for (int k = 0; k < 101; ++k) t[k] = work(n);
+    qsort(t, 101, sizeof(double), cmp);
+    return t[50];
+}
+
+/* out: n lateness (ms), n work times after each wake-up (ms; even wake-ups compute, odd ones
+   memory), then the back-to-back medians of compute and memory. */
 int main(int argc, char **argv) {
-    long period_ns = atol(argv[1]);
-    long n = atol(argv[2]);
-    double *late = malloc(sizeof(double) * n);
+    long period_ns = atol(argv[1]), n = atol(argv[2]);
+    double work_ms = atof(argv[3]);
+    double *out = malloc(sizeof(double) * (2 * n + 2));
+    long *perm = malloc(sizeof(long) * CHASE_WORDS);
+    chain = malloc(sizeof(long) * CHASE_WORDS);
+    srand(1);
+    for (long i = 0; i < CHASE_WORDS; ++i) perm[i] = i;
+    for (long i = CHASE_WORDS - 1; i > 0; --i) {
+        long j = rand() % (i + 1), t = perm[i];
+        perm[i] = perm[j];
+        perm[j] = t;
+    }
+    for (long i = 0; i < CHASE_WORDS; ++i) chain[perm[i]] = perm[(i + 1) % CHASE_WORDS];
+    long n_compute = sized(compute, work_ms), n_memory = sized(memory, work_ms);
+    out[2 * n] = hot_median(compute, n_compute);
+    out[2 * n + 1] = hot_median(memory, n_memory);
     struct timespec next, now;
     clock_gettime(CLOCK_MONOTONIC, &next);
     for (long k = 0; k < n; ++k) {
@@ -62,25 +131,43 @@ int main(int argc, char **argv) {
         while (next.tv_nsec >= 1000000000L) { next.tv_nsec -= 1000000000L; next.tv_sec += 1; }
         clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &next, NULL);
         clock_gettime(CLOCK_MONOTONIC, &now);
-        late[k] = (now.tv_sec - next.tv_sec) * 1e3 + (now.tv_nsec - next.tv_nsec) * 1e-6;
+        out[k] = (now.tv_sec - next.tv_sec) * 1e3 + (now.tv_nsec - next.tv_nsec) * 1e-6;
+        out[n + k] = k % 2 ? memory(n_memory) : compute(n_compute);
     }
-    fwrite(late, sizeof(double), n, stdout);
+    fwrite(out, sizeof(double), 2 * n + 2, stdout);
     return 0;
 }
 """
+WORK_MS = 1.0
 
 
-def floor_probe(period_s: float, duration_s: float) -> np.ndarray:
-    """Wake-up lateness (ms) of the C probe: ``duration_s / period_s`` absolute sleeps."""
+@dataclass
+class Floor:
+    """The machine's floor at the control period: how late each absolute wake-up is (ms), and how
+    long two fixed pieces of work (each ``WORK_MS`` back to back) take right after a wake-up (ms):
+    ``compute`` (registers only: the core's speed) and ``memory`` (a walk through a 4 MiB working
+    set: what the caches kept through the sleep), with their back-to-back medians."""
+
+    lateness: np.ndarray
+    compute: np.ndarray
+    memory: np.ndarray
+    compute_hot: float
+    memory_hot: float
+
+
+def floor_probe(period_s: float, duration_s: float) -> Floor:
+    """The C probe: ``duration_s / period_s`` absolute sleeps, each followed by one of the works."""
     with tempfile.TemporaryDirectory(prefix="flapinv-floor-") as tmp:
         src, exe = Path(tmp) / "probe.c", Path(tmp) / "probe"
         src.write_text(PROBE_C)
         subprocess.run(["gcc", "-O2", str(src), "-o", str(exe)], check=True)
         n = max(int(round(duration_s / period_s)), 10)
         out = subprocess.run(
-            [str(exe), str(int(round(period_s * 1e9))), str(n)], check=True, capture_output=True
+            [str(exe), str(int(round(period_s * 1e9))), str(n), str(WORK_MS)], check=True, capture_output=True
         ).stdout
-    return np.frombuffer(out, dtype=np.float64)
+    v = np.frombuffer(out, dtype=np.float64)
+    work = v[n : 2 * n]
+    return Floor(v[:n], work[0::2], work[1::2], float(v[2 * n]), float(v[2 * n + 1]))
 
 
 def stats(values: np.ndarray) -> dict[str, float]:
@@ -115,6 +202,16 @@ def main() -> None:
     )
     ap.add_argument("--load", type=int, default=0, help="CPU-bound processes running during the measurements")
     ap.add_argument("--profile", action="store_true", help="per-stage timings from the bridge process")
+    ap.add_argument(
+        "--inference",
+        action="append",
+        default=None,
+        choices=["auto", "onnxruntime", "c"],
+        help="what runs the model (repeatable: each model once per choice; default: the fixture's bridge config)",
+    )
+    ap.add_argument(
+        "--busy-poll", action="store_true", help="the bridge polls its socket instead of sleeping (one core at 100 %%)"
+    )
     ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     args = ap.parse_args()
     fixture = open_fixture(args.fixture)
@@ -127,23 +224,42 @@ def main() -> None:
     load = start_load(args.load)
     results: dict[str, object] = {"load_processes": args.load}
     try:
-        floor = stats(floor_probe(period, args.floor_duration or args.duration))
+        probe = floor_probe(period, args.floor_duration or args.duration)
+        floor = stats(probe.lateness)
         results["floor_ms"] = floor
         print(
             f"\nfloor: C clock_nanosleep(TIMER_ABSTIME) every {period * 1e3:g} ms, {floor['n']} wake-ups, "
             f"lateness p50 {floor['p50']:.3f} ms, p99 {floor['p99']:.3f} ms, p99.9 {floor['p99.9']:.3f} ms, "
             f"max {floor['max']:.3f} ms"
         )
+        for kind, after, hot in (
+            ("compute", probe.compute, probe.compute_hot),
+            ("memory", probe.memory, probe.memory_hot),
+        ):
+            w = stats(after)
+            results[f"floor_{kind}_ms"] = {**w, "back_to_back": hot, "slowdown_p50": w["p50"] / hot}
+            print(
+                f"floor, {kind}: C work of {hot:.3f} ms back to back takes after a wake-up p50 {w['p50']:.3f} / "
+                f"p99 {w['p99']:.3f} / max {w['max']:.3f} ms (p50 ×{w['p50'] / hot:.2f})"
+            )
         print(
             "\n| model | setpoints | p50 ms | p99 ms | p99.9 ms | max ms | late | lost | missing | golden "
             "| p99 / floor p99 |"
         )
         print("|---|---|---|---|---|---|---|---|---|---|---|")
         runs = []
-        for model in args.model or [None]:
+        for model, inference in [(m, i) for m in args.model or [None] for i in args.inference or [None]]:
             s = replay(
                 args.fixture,
-                ReplayOptions(lockstep=False, rate=1.0, model=model, duration_s=args.duration, profile=args.profile),
+                ReplayOptions(
+                    lockstep=False,
+                    rate=1.0,
+                    model=model,
+                    duration_s=args.duration,
+                    profile=args.profile,
+                    busy_poll=args.busy_poll,
+                    inference=inference,
+                ),
             )
             lat = stats(np.asarray(s["latencies_ms"])) if s.get("latencies_ms") else s["latency_ms"]
             golden = s.get("golden")
@@ -154,6 +270,7 @@ def main() -> None:
                 else ("match" if not golden["differences"] else f"{len(golden['differences'])} differences")
             )
             name = Path(s["model"]).name if model is not None else f"{fixture.root.name}/{fixture.meta['model']}"
+            name += f" [{s.get('bridge_process', {}).get('inference', '?')}]"
             print(
                 f"| {name} | {s['bridge']['setpoints']} | {lat['p50']:.2f} | {lat['p99']:.2f} | "
                 f"{lat.get('p99.9', float('nan')):.2f} | {lat['max']:.2f} | {s['deadline_misses']} | "
@@ -164,6 +281,7 @@ def main() -> None:
             runs.append(
                 {
                     "model": str(model or fixture.model),
+                    "label": name,
                     "latency_ms": lat,
                     "late": s["deadline_misses"],
                     "lost": s.get("lost_setpoints"),
@@ -192,7 +310,7 @@ def main() -> None:
         lat = r["latency_ms"]
         if rs.get("n"):
             print(
-                f"| {Path(r['model']).name} | {lat['p50']:.2f} | {lat['p99']:.2f} | {lat['max']:.2f} | "
+                f"| {r['label']} | {lat['p50']:.2f} | {lat['p99']:.2f} | {lat['max']:.2f} | "
                 f"{rs['p50'] / 1e3:.3f} | {rs['p99'] / 1e3:.3f} | {rs['p99.9'] / 1e3:.3f} | {rs['max'] / 1e3:.3f} | "
                 f"{pr['p99'] / 1e3:.3f} | {qu['p99'] / 1e3:.3f} | {cpu['p50'] / 1e3:.3f} | {cpu['p99'] / 1e3:.3f} | "
                 f"{cpu['max'] / 1e3:.3f} |"
@@ -201,7 +319,7 @@ def main() -> None:
         proc = r["bridge_process"]
         if proc:
             print(
-                f"\n{Path(r['model']).name}: allocator {proc['allocator']}, inference {proc['inference']}, "
+                f"\n{r['label']}: allocator {proc['allocator']}, inference {proc['inference']}, "
                 f"GC {proc['gc']['collections']} collections (longest {proc['gc']['max_ms']:.2f} ms), "
                 f"result cache {proc.get('inference_cache', {}).get('hits', 0)} hits / "
                 f"{proc.get('inference_cache', {}).get('misses', 0)} misses, "

@@ -50,8 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--backend",
         default="onnxruntime",
-        choices=["onnxruntime", "torch"],
-        help="for a run directory: onnxruntime (in-memory export, checked) or torch",
+        choices=["onnxruntime", "torch", "c", "auto"],
+        help="for a run directory: onnxruntime (in-memory export, checked) or torch; for an fp32 export: "
+        "onnxruntime, c (its exported C kernel) or auto (C for an MCU-sized model)",
     )
     p.add_argument("--vehicle", default="pair", help="pair (default) or quad")
     p.add_argument(

@@ -2,10 +2,11 @@
 
 Models: a PyTorch run directory (``flapinv train``: config.json, data.json, normalizers.json,
 model.safetensors) or an ``flapinv-export`` folder / ``.onnx`` file (fp32 or int8, run with
-onnxruntime, batch 1 per the export contract; input/output names and metadata keys from
-:mod:`flapinv.export.onnx_export`). Either way the model maps a force window F(t … t+H−1) (raw
-sensor units) to the angles K(t + I − 1) in radians; its force channels, units and rate must be
-the vehicle's (F1–F4 in N at 5 kHz), checked before anything runs.
+onnxruntime, every new window of a call in one batched run, :class:`OnnxInverse`; or an MCU-sized
+fp32 export through its exported C kernel, :mod:`flapinv.controller.inverse_c`; input/output
+names and metadata keys from :mod:`flapinv.export.onnx_export`). Either way the model maps a
+force window F(t … t+H−1) (raw sensor units) to the angles K(t + I − 1) in radians; its force
+channels, units and rate must be the vehicle's (F1–F4 in N at 5 kHz), checked before anything runs.
 
 Once per wingbeat (the control period: a stroke command is a per-wingbeat parameter set) the
 policy builds, for every wing, the force windows whose predicted instants fall at the J = 8
@@ -40,7 +41,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -284,15 +285,24 @@ CONTRACT_SPEC = {
 
 
 class OnnxInverse:
-    """An exported ONNX model (raw forces in model order → radians), batch 1 per call."""
+    """An exported ONNX model (raw forces in model order → radians).
+
+    A model with a ``batch`` input dimension (what ``flapinv-export`` writes) runs every window a
+    call has not seen before in one onnxruntime run of at least two rows: onnxruntime gives a
+    row the same bits in any batch of two or more, whatever its batch-mates and position (its
+    matrix products take the one-row GEMV path only at batch 1, ~1e-7 rad apart; both tested), so
+    the result cache stays exact and a replay does not depend on which windows happened to be new
+    together. A lone new window is run next to a copy of itself. An export with a fixed batch of
+    1 (older exports) runs one window per call. Batches above ``max_batch`` are split."""
 
     backend_used = "onnxruntime"
+    max_batch = 32
 
     def __init__(self, path: Path) -> None:
         import onnx
 
         from flapinv import schema
-        from flapinv.export.onnx_export import CONTRACT_KEY, INPUT_NAME, OUTPUT_NAME
+        from flapinv.export.onnx_export import BATCH_DIM, CONTRACT_KEY, INPUT_NAME, OUTPUT_NAME
 
         path = Path(path)
         fix = "give a model.onnx written by flapinv-export (or export the run again)"
@@ -315,12 +325,13 @@ class OnnxInverse:
                 f"and one unit per channel; {fix}"
             )
         inputs = [i for i in model.graph.input if i.name == INPUT_NAME]
-        dims = [d.dim_value for d in inputs[0].type.tensor_type.shape.dim] if inputs else []
-        if dims != [1, c["feature_win"], len(names)]:
+        dims = [d.dim_param or d.dim_value for d in inputs[0].type.tensor_type.shape.dim] if inputs else []
+        if len(dims) != 3 or dims[0] not in (1, BATCH_DIM) or dims[1:] != [c["feature_win"], len(names)]:
             raise FlapinvError(
-                f"{path}: input '{INPUT_NAME}' must be [1, {c['feature_win']}, {len(names)}] as its "
-                f"metadata says, not {dims}; {fix}"
+                f"{path}: input '{INPUT_NAME}' must be [{BATCH_DIM} or 1, {c['feature_win']}, {len(names)}] as "
+                f"its metadata says, not {dims}; {fix}"
             )
+        self.batched = dims[0] == BATCH_DIM
         self.info = ModelInfo(
             kind="onnx",
             source=str(path),
@@ -333,52 +344,88 @@ class OnnxInverse:
             ranges=TrainingRanges.from_provenance(c.get("training_ranges")),
         )
         self._reverse = bool(c["reverse_input"])
+        self._source_run = meta.get("flapinv.source_run_sha256", "")
         self._path, self._in, self._out = path, INPUT_NAME, OUTPUT_NAME
         self._session: InferenceSession | None = None
         self.cache = ResultCache()
 
     def load(self) -> None:
         """An onnxruntime session (:func:`flapinv.export.onnx_export.make_session` with graph
-        optimizations on: one thread, no spinning), bound once to fixed input and output buffers (I/O binding: a run
-        then skips the per-call name lookup and output allocation, ~70 µs of ~160 µs)."""
+        optimizations on: one thread, no spinning), bound once per batch size to slices of fixed
+        input and output buffers (I/O binding: a run then skips the name lookup and the output
+        allocation), and run once at every batch size so that no first-run planning falls into the
+        loop."""
         from flapinv.export.onnx_export import make_session
 
         try:
             session = make_session(self._path, optimized=True)
-            shape_out = tuple(int(d) for d in session.get_outputs()[0].shape)
+            steps = int(session.get_outputs()[0].shape[1])
         except Exception as exc:  # onnxruntime's own errors: an invalid graph or a symbolic output shape
             first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
             raise FlapinvError(
                 f"{self._path}: onnxruntime cannot run this model ({first}); give a model.onnx "
                 "written by flapinv-export"
             ) from None
-        shape_in = (1, self.info.feature_win, len(self.info.force_channels))
-        self._x = np.zeros(shape_in, dtype=np.float32)
-        self._y = np.zeros(shape_out, dtype=np.float32)
+        rows = self.max_batch if self.batched else 1
+        shape_in = (self.info.feature_win, len(self.info.force_channels))
+        self._x = np.zeros((rows, *shape_in), dtype=np.float32)
+        self._y = np.zeros((rows, steps, 3), dtype=np.float32)
         self._session = session
-        self._binding = session.io_binding()
-        self._binding.bind_input(self._in, "cpu", 0, np.float32, list(shape_in), self._x.ctypes.data)
-        self._binding.bind_output(self._out, "cpu", 0, np.float32, list(shape_out), self._y.ctypes.data)
+        self._bindings: dict[int, Any] = {}
+        for n in range(2 if self.batched else 1, rows + 1):
+            binding = session.io_binding()
+            binding.bind_input(self._in, "cpu", 0, np.float32, [n, *shape_in], self._x.ctypes.data)
+            binding.bind_output(self._out, "cpu", 0, np.float32, [n, steps, 3], self._y.ctypes.data)
+            session.run_with_iobinding(binding)
+            self._bindings[n] = binding
+
+    def _ready(self) -> bool:
+        return self._session is not None
+
+    def _run(self, windows: list[Array]) -> Array:
+        """Model-order rows for the given forward-time windows → float64 [n, 3] (at most
+        ``max_batch``; a batched model runs one window as a pair)."""
+        n = len(windows)
+        for i, w in enumerate(windows):
+            self._x[i] = w[::-1] if self._reverse else w
+        if self.batched and n == 1:
+            self._x[1] = self._x[0]
+        session = self._session
+        assert session is not None
+        session.run_with_iobinding(self._bindings[max(n, 2) if self.batched else 1])
+        return self._y[:n, 0].astype(np.float64)
 
     def predict(self, windows: Array) -> Array:
-        """[B, H, F] raw windows → [B, 3] rad, one bound run per window (the export is batch 1)
-        that is not in :attr:`cache`."""
-        session = self._session
-        if session is None:
+        """[B, H, F] raw windows → [B, 3] rad; the windows not in :attr:`cache` (each distinct
+        one once) are run together."""
+        if not self._ready():
             raise FlapinvError(f"{self._path}: predict() before load(); load the model first")
         x = np.ascontiguousarray(windows, dtype=np.float32)
         out = np.empty((len(x), 3), dtype=np.float64)
-        cache, y = self.cache, self._y[0, 0]
+        cache = self.cache
         keys = row_keys(x) or [None] * len(x)
+        new: dict[bytes, list[int]] = {}
         for i in range(len(x)):
             data = x[i].tobytes()  # forward-time bytes: one copy, no reversal unless the model runs
             hit = cache.get(data, keys[i])
-            if hit is None:
-                self._x[0] = x[i, ::-1] if self._reverse else x[i]
-                session.run_with_iobinding(self._binding)
-                hit = y.astype(np.float64)
-                cache.put(data, hit, keys[i])
-            out[i] = hit
+            if hit is not None:
+                out[i] = hit
+                continue
+            rows = new.get(data)
+            if rows is None:
+                new[data] = [i]
+            else:  # a repeat of a window new in this call: answered by its run, a hit
+                rows.append(i)
+                cache.misses -= 1
+                cache.hits += 1
+        pending = list(new.items())
+        step = self.max_batch if self.batched else 1
+        for k in range(0, len(pending), step):
+            chunk = pending[k : k + step]
+            results = self._run([x[rows[0]] for _, rows in chunk])
+            for (data, rows), value in zip(chunk, results):
+                out[rows] = value
+                cache.put(data, value, keys[rows[0]])
         return out
 
 
@@ -391,18 +438,32 @@ def first_harmonic_share(k: float, n: int = 4096) -> float:
     return float(2.0 * np.mean(berman_wang_angle(phase, 1.0, k, 2.0) * np.sin(2.0 * np.pi * phase)))
 
 
+BACKENDS = ("onnxruntime", "torch", "c", "auto")
+"""``backend`` of :func:`open_model`: ``torch`` for a run directory only, ``c`` (the exported C
+kernel, :mod:`flapinv.controller.inverse_c`) for an fp32 export only, ``auto`` = the C kernel for
+an MCU-sized fp32 export (:func:`flapinv.controller.inverse_c.choose_backend`), else onnxruntime."""
+
+
 def open_model(path: Path, backend: str = "onnxruntime") -> TorchInverse | OnnxInverse:
-    """A run directory (run with ``backend``), an export folder (its ``model_fp32.onnx``) or an
-    ``.onnx`` file."""
+    """A run directory (run with ``backend`` onnxruntime or torch; ``auto`` is onnxruntime), an
+    export folder (its ``model_fp32.onnx``) or an ``.onnx`` file (run by onnxruntime, also for
+    ``torch``, which only chooses for a run directory; by the exported C beside it with
+    ``c``/``auto``)."""
+    if backend not in BACKENDS:
+        raise FlapinvError(f"backend {backend!r}: choose one of {', '.join(BACKENDS)}")
     path = Path(path)
-    if path.is_file() and path.suffix == ".onnx":
-        return OnnxInverse(path)
     if path.is_dir() and (path / run_files.CONFIG).exists():
         if not (path / run_files.WEIGHTS).exists():
             raise FlapinvError(f"{path}: run directory has no {run_files.WEIGHTS} (training not finished?)")
-        return TorchInverse(path, backend)
+        if backend == "c":
+            raise FlapinvError(f"{path}: the C kernel runs an export; export the run with flapinv-export first")
+        return TorchInverse(path, "torch" if backend == "torch" else "onnxruntime")
     if path.is_dir() and (path / "model_fp32.onnx").exists():
-        return OnnxInverse(path / "model_fp32.onnx")
+        path = path / "model_fp32.onnx"
+    if path.is_file() and path.suffix == ".onnx":
+        from flapinv.controller.inverse_c import CInverse, choose_backend
+
+        return CInverse(path) if choose_backend(path, backend) == "c" else OnnxInverse(path)
     raise FlapinvError(
         f"{path}: neither a run directory (config.json + {run_files.WEIGHTS}) nor an export folder "
         "(model_fp32.onnx) nor an .onnx file; give the --out of flapinv train or flapinv-export"

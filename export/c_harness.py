@@ -113,6 +113,21 @@ class CKernel:
         self.last_status = int(self._fns[mode](window.ctypes.data_as(ptr), self._out.ctypes.data_as(ptr)))
         return self._out.copy()
 
+    def infer_raw(self, mode: str, raw: np.ndarray) -> np.ndarray:
+        """Raw windows [N, RAW_H, F] float32 in model order → [N, T, O]: the batch front end
+        (``flapinv_frontend_window``) then the inference, per window (a decimating model takes
+        its model-rate window, not the raw one)."""
+        ptr = ctypes.POINTER(ctypes.c_float)
+        front = self.lib.flapinv_frontend_window
+        front.argtypes, front.restype = [ptr, ptr], None
+        w = np.ascontiguousarray(raw, dtype=np.float32)
+        window = np.zeros(self.window_shape, dtype=np.float32)
+        out = np.zeros((len(w), *self.out_shape), dtype=np.float32)
+        for i in range(len(w)):
+            front(w[i].ctypes.data_as(ptr), window.ctypes.data_as(ptr))
+            out[i] = self.infer_one(mode, window)
+        return out
+
     def status(self, window: np.ndarray) -> int:
         """``flapinv_check_window`` of one window [H, F]: 0 ok, 1 not finite, 2 outside the calibrated range."""
         ptr = ctypes.POINTER(ctypes.c_float)

@@ -2,8 +2,10 @@
 
 The graph is exported with the dynamo exporter (``torch.onnx.export(dynamo=True)``;
 onnxscript ≥ 0.7.1 emits the GRU with ``linear_before_reset=1``, which the parity test
-checks anyway) at batch size 1, the deployment contract. Producer fields and metadata
-are fixed strings so the same run exported twice gives the same bytes.
+checks anyway) with a symbolic batch dimension ``batch``: an embedded target runs one window
+(batch 1, the C kernel's contract), a host loop runs all the windows of a control period in one
+call (:class:`flapinv.controller.inverse.OnnxInverse`). Producer fields and metadata are fixed
+strings so the same run exported twice gives the same bytes.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ INPUT_NAME = "forces"
 CONTRACT_KEY = "flapinv.contract"
 """Metadata key of the machine-readable deployment contract (JSON; ``flapinv.export.pipeline.contract``)."""
 OUTPUT_NAME = "kinematics"
+BATCH_DIM = "batch"
 PRODUCER = "flapinv-export"
 
 
@@ -59,6 +62,7 @@ def finalize(model: onnx.ModelProto, metadata: dict[str, str], doc: str) -> onnx
     model.model_version = 1
     model.doc_string = doc
     model.graph.name = "flapinv_seq2seq"
+    del model.graph.metadata_props[:]  # the exporter's notes (range constraints vary from trace to trace)
     del model.metadata_props[:]
     for key in sorted(metadata):
         model.metadata_props.add(key=key, value=metadata[key])
@@ -71,8 +75,9 @@ def finalize(model: onnx.ModelProto, metadata: dict[str, str], doc: str) -> onnx
 
 
 def export_fp32(model: DeployedSeq2Seq, metadata: dict[str, str]) -> onnx.ModelProto:
-    """The deployment form as an ONNX model with input ``forces`` [1, H, F] and output ``kinematics``."""
-    example = torch.zeros(1, model.feature_win, model.n_features)
+    """The deployment form as an ONNX model with input ``forces`` [batch, H, F] and output
+    ``kinematics`` [batch, T, 3] (traced at batch 2, so no step specializes to one window)."""
+    example = torch.zeros(2, model.feature_win, model.n_features)
     with _quiet():
         program = torch.onnx.export(
             model,
@@ -83,6 +88,7 @@ def export_fp32(model: DeployedSeq2Seq, metadata: dict[str, str]) -> onnx.ModelP
             optimize=True,
             input_names=[INPUT_NAME],
             output_names=[OUTPUT_NAME],
+            dynamic_shapes=({0: torch.export.Dim(BATCH_DIM, min=1, max=65536)},),
             external_data=False,
         )
     if program is None:

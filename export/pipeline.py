@@ -100,6 +100,12 @@ def contract(src: ExportSource) -> dict[str, Any]:
     }
 
 
+def _output_steps(src: ExportSource) -> str:
+    """One window's output: ``T, 3] float32 radians (channels); step j = K(t + I - 1 + j)``."""
+    kin = src.data.get("kinematic_channels") or ["stroke", "elevation", "pitch"]
+    return f"{src.cfg.target_win}, 3] float32 radians ({', '.join(kin)}); step j = K(t + {src.cfg.intersect} - 1 + j)"
+
+
 def _metadata(src: ExportSource, digest: str) -> dict[str, str]:
     cfg, data = src.cfg, src.data
     units = ", ".join(f"{c} [{u}]" for c, u in zip(data["force_channels"], data["force_units"]))
@@ -108,15 +114,13 @@ def _metadata(src: ExportSource, digest: str) -> dict[str, str]:
         if cfg.reverse_input
         else "row 0 = oldest sample F(t), row H-1 = newest F(t+H-1) (reverse_input=false)"
     )
-    kin = data.get("kinematic_channels") or ["stroke", "elevation", "pitch"]
     return {
         onnx_export.CONTRACT_KEY: json.dumps(contract(src), sort_keys=True),
-        "flapinv.input": f"{onnx_export.INPUT_NAME} [1, {cfg.feature_win}, {len(data['force_channels'])}] float32, "
-        "raw forces in sensor units (normalization folded in)",
+        "flapinv.input": f"{onnx_export.INPUT_NAME} [{onnx_export.BATCH_DIM}, {cfg.feature_win}, "
+        f"{len(data['force_channels'])}] float32, raw forces in sensor units (normalization folded in)",
         "flapinv.input_channels": units,
         "flapinv.window_order": order,
-        "flapinv.output": f"{onnx_export.OUTPUT_NAME} [1, {cfg.target_win}, 3] float32 radians ({', '.join(kin)}); "
-        f"step j = K(t + {cfg.intersect} - 1 + j)",
+        "flapinv.output": f"{onnx_export.OUTPUT_NAME} [{onnx_export.BATCH_DIM}, {_output_steps(src)}",
         "flapinv.output_units": "rad",
         "flapinv.fs_hz": repr(float(data["fs"])),
         "flapinv.dataset": str(data["name"]),
@@ -132,7 +136,7 @@ def _c_info(src: ExportSource, meta: dict[str, str]) -> dict[str, Any]:
     return {
         "input": meta["flapinv.input_channels"],
         "window order": meta["flapinv.window_order"],
-        "output": meta["flapinv.output"],
+        "output": f"kinematics [{_output_steps(src)} per window",
         "sampling rate [Hz]": meta["flapinv.fs_hz"],
         "source run sha256": meta["flapinv.source_run_sha256"],
         "reverse_input": src.cfg.reverse_input,

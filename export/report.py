@@ -101,12 +101,12 @@ def build_report(
         "source_run": {"path": str(src.run_dir.resolve()), **run_digest},
         "model": {"name": cfg.model_name, "parameters": n_params, "shapes": shapes, "model_args": cfg.model_args},
         "contract": {
-            "input": "forces [1, H, F] float32 raw sensor units, window in model order",
+            "input": "forces [batch, H, F] float32 raw sensor units, window in model order",
             "reverse_input": cfg.reverse_input,
             "intersect": cfg.intersect,
             "force_channels": src.data["force_channels"],
             "force_units": src.data["force_units"],
-            "output": "kinematics [1, T, 3] float32 radians",
+            "output": "kinematics [batch, T, 3] float32 radians",
         },
         "dataset": {
             "name": ds.name,

@@ -36,7 +36,7 @@ def build_bridge(
     vehicle_by_name(vehicle)  # an unknown preset is named before any file is read
     model = None
     if model_path is not None:
-        model = open_model(Path(model_path))
+        model = open_model(Path(model_path), config.inference)
         model.load()
     if characterization is None:
         if model_path is None:

@@ -73,6 +73,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     br.add_argument("--vehicle", default="pair")
     br.add_argument(
+        "--inference",
+        default="auto",
+        choices=["auto", "onnxruntime", "c"],
+        help="what runs an exported model: auto (default: its exported C kernel for an MCU-sized fp32 "
+        "model, else onnxruntime), onnxruntime or c",
+    )
+    br.add_argument(
         "--characterization",
         type=Path,
         default=None,
@@ -80,6 +87,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "beside the model, required without --model)",
     )
     br.add_argument("--duration", type=SECONDS, default=None, help="seconds to run (default: until Ctrl-C)")
+    br.add_argument(
+        "--busy-poll",
+        action="store_true",
+        help="poll the socket instead of sleeping (one core at 100 %%; keeps the loop's caches warm)",
+    )
     br.add_argument("--heartbeat-timeout", type=SECONDS, default=2.0, help="s without a heartbeat → failsafe")
     br.add_argument("--setpoint-timeout", type=SECONDS, default=0.25, help="s without a setpoint → failsafe")
     br.add_argument("--setpoint-rate", type=RATE_HZ, default=50.0, help="Hz the attitude loop is updated at")
@@ -176,13 +188,19 @@ def cmd_bridge(args: argparse.Namespace) -> int:
         heartbeat_timeout_s=args.heartbeat_timeout,
         setpoint_timeout_s=args.setpoint_timeout,
         setpoint_hz=args.setpoint_rate,
+        inference=args.inference,
     )
     core = build_bridge(args.model, args.vehicle, cfg, args.characterization)
     # Ctrl-C (SIGINT) and SIGTERM stop the bridge cleanly, even when it was started with SIGINT
     # ignored (a background job of a non-interactive shell inherits SIG_IGN, and Python keeps it).
     previous = {sig: signal.signal(sig, signal.default_int_handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    link = BridgeLink(core, args.autopilot).start()
-    print(f"bridge: {args.autopilot}, model {core.model_name}, vehicle {args.vehicle}", flush=True)
+    link = BridgeLink(core, args.autopilot, busy_poll=args.busy_poll).start()
+    backend = getattr(core.chain.policy, "model", None)
+    print(
+        f"bridge: {args.autopilot}, model {core.model_name} ({getattr(backend, 'backend_used', 'lookup table')}), "
+        f"vehicle {args.vehicle}",
+        flush=True,
+    )
     t0 = time.monotonic()
     try:
         while args.duration is None or time.monotonic() - t0 < args.duration:

@@ -76,14 +76,20 @@ KINEMATICS_MSG = MAV.MAVLink_flapinv_wing_kinematics_message
 ACTUATORS_MSG = MAV.MAVLink_hil_actuator_controls_message
 
 
+INFERENCE = ("auto", "onnxruntime", "c")
+
+
 @dataclass(frozen=True)
 class BridgeConfig:
     """Ids (``system``/``component`` of the bridge, ``autopilot_system``/``autopilot_component``
     it listens to), timeouts (s), ``failsafe_lift`` (share of the hover lift, –),
     ``setpoint_hz`` (the rate the attitude loop is updated at), ``status_hz``,
-    ``clock_tolerance_s`` (how far a time stamp may lie from the autopilot's clock) and
-    ``lockstep`` (simulated time: status reports no compute time, the mirror sets flag 1).
-    Checked on construction: one-line error naming the field."""
+    ``clock_tolerance_s`` (how far a time stamp may lie from the autopilot's clock),
+    ``lockstep`` (simulated time: status reports no compute time, the mirror sets flag 1) and
+    ``inference`` (what runs an exported model: ``auto``, the exported C kernel for an MCU-sized
+    fp32 model and onnxruntime otherwise; ``onnxruntime``; ``c``; see
+    :func:`flapinv.controller.inverse.open_model`). Checked on construction: one-line error naming
+    the field."""
 
     system: int = 1
     component: int = MAV.MAV_COMP_ID_ONBOARD_COMPUTER
@@ -97,8 +103,11 @@ class BridgeConfig:
     status_hz: float = 2.0
     clock_tolerance_s: float = 0.5
     lockstep: bool = False
+    inference: str = "auto"
 
     def __post_init__(self) -> None:
+        if self.inference not in INFERENCE:
+            raise FlapinvError(f"bridge config: inference = {self.inference!r} must be one of {', '.join(INFERENCE)}")
         for name in ("system", "component", "autopilot_system", "autopilot_component"):
             value = getattr(self, name)
             if not (isinstance(value, int) and 0 <= value <= 255):

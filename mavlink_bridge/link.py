@@ -1,18 +1,17 @@
 """Real-time endpoints over pymavlink UDP connections (loopback in every test).
 
 Each endpoint owns one ``mavutil`` connection (``udpin:HOST:PORT`` listens and answers the peers
-it has heard, ``udpout:HOST:PORT`` talks first; any mavutil URL works) and two threads: a
-reader that stamps each datagram with its arrival time and puts it in a bounded queue (when
-full the oldest datagram is dropped and counted, so a flood never grows memory or stalls the
-reader), and the loop that drains the queue into the clock-free core and runs its timers.
-pymavlink sockets are non-blocking, so sending from the loop never waits on I/O. The heap alive
+it has heard, ``udpout:HOST:PORT`` talks first; any mavutil URL works) and one thread that waits
+on its socket, stamps each datagram with its arrival time as it reads it, hands it to the
+clock-free core and runs the core's timers (:class:`Endpoint`; the kernel's receive buffer is the
+bounded queue). pymavlink sockets are non-blocking, so sending from the loop never waits on I/O. The heap alive
 after set-up is frozen (:func:`freeze_heap`) so garbage collection does not stall the loop.
 """
 
 from __future__ import annotations
 
 import gc
-import queue
+import os
 import select
 import socket
 import threading
@@ -23,7 +22,8 @@ from typing import Any
 from flapinv.errors import FlapinvError
 from flapinv.mavlink_bridge import dialect
 
-QUEUE_SIZE = 1024
+BURST = 64
+DROPS_PERIOD_S = 0.5
 SCHEMES = ("udpin", "udpout", "udp", "tcp", "tcpin")
 
 
@@ -73,9 +73,39 @@ def freeze_heap() -> None:
     gc.freeze()
 
 
+def socket_drops(sock: socket.socket) -> int:
+    """Datagrams the kernel dropped on ``sock`` because its receive buffer was full (the ``drops``
+    column of Linux's /proc/net/udp for the socket's inode; 0 for a stream socket or where the
+    table cannot be read)."""
+    try:
+        inode = os.fstat(sock.fileno()).st_ino
+        with open("/proc/net/udp", encoding="ascii") as table:
+            for line in table.readlines()[1:]:
+                fields = line.split()
+                if len(fields) > 12 and int(fields[9]) == inode:
+                    return int(fields[12])
+    except (OSError, ValueError):
+        pass
+    return 0
+
+
 class Endpoint:
-    """A reader thread feeding ``on_datagram(data, t_arrival)`` and a loop calling ``on_idle(now)``
-    at least every ``poll_s``; ``clock`` gives seconds (monotonic)."""
+    """One loop thread that waits on the connection's socket (``select``), hands each datagram to
+    ``on_datagram(data, t_arrival)`` as it reads it, and calls ``on_idle(now)`` after every burst
+    and at least every ``poll_s``; ``clock`` gives seconds (monotonic).
+
+    One thread, no hand-off: a datagram is processed by the thread that read it, so no second
+    thread has to be woken and given the GIL in between (a reader thread feeding a queue cost the
+    bridge 0.4–0.5 ms p99 between arrival and processing). The kernel's receive buffer is the
+    bounded queue: a flood fills it and the kernel drops (and counts, :attr:`queue_drops`) what
+    does not fit, so memory never grows; at most ``burst`` datagrams are read before the timers
+    run again, so a flood does not starve them either.
+
+    ``busy_poll``: never sleep in ``select`` (poll the socket in a loop; the timers still run every
+    ``poll_s``). It keeps one core at 100 % so that the loop's caches are not handed to other work
+    while it waits: on a virtual machine whose host reuses an idle vCPU's caches, the setpoint that
+    follows a 20 ms sleep is processed ~2× slower than a hot loop would (docs/realtime.md §3). For a
+    dedicated core (a companion computer's); off by default."""
 
     def __init__(
         self,
@@ -84,29 +114,40 @@ class Endpoint:
         on_idle: Callable[[float], None],
         clock: Callable[[], float] = time.monotonic,
         poll_s: float = 0.002,
-        queue_size: int = QUEUE_SIZE,
+        burst: int = BURST,
+        busy_poll: bool = False,
     ) -> None:
         self.conn = conn
         self.on_datagram, self.on_idle, self.clock, self.poll_s = on_datagram, on_idle, clock, poll_s
-        self.rx: queue.Queue[tuple[bytes, float]] = queue.Queue(maxsize=queue_size)
-        self.queue_drops = 0
+        self.burst, self.busy_poll = burst, busy_poll
         self.received = 0
         self.errors: list[BaseException] = []
         self._stop = threading.Event()
-        self._threads = [
-            threading.Thread(target=self._read, daemon=True, name="mav-reader"),
-            threading.Thread(target=self._loop, daemon=True, name="mav-loop"),
-        ]
+        self._thread = threading.Thread(target=self._loop, daemon=True, name="mav-loop")
+        self._drops_base = socket_drops(conn.port)
+        self._drops, self._drops_next = 0, 0.0
+
+    @property
+    def queue_drops(self) -> int:
+        """Datagrams the kernel dropped since the endpoint opened (receive buffer full), read
+        from the kernel at most every ``DROPS_PERIOD_S`` (the loop asks on every timer run)."""
+        now = self.clock()
+        if now >= self._drops_next:
+            self._drops = socket_drops(self.conn.port) - self._drops_base
+            self._drops_next = now + DROPS_PERIOD_S
+        return self._drops
 
     def start(self) -> Endpoint:
-        for th in self._threads:
-            th.start()
+        self._thread.start()
         return self
+
+    def alive(self) -> bool:
+        """Whether the loop thread still runs (it stops on :meth:`stop` or an error)."""
+        return self._thread.is_alive()
 
     def stop(self, timeout: float = 2.0) -> None:
         self._stop.set()
-        for th in self._threads:
-            th.join(timeout)
+        self._thread.join(timeout)
 
     def close(self) -> None:
         self.stop()
@@ -115,40 +156,23 @@ class Endpoint:
     def send(self, packet: bytes) -> None:
         self.conn.write(packet)
 
-    def _read(self) -> None:
-        port = self.conn.port
-        while not self._stop.is_set():
-            ready, _, _ = select.select([port], [], [], 0.05)
-            if not ready:
-                continue
-            while True:
-                data = self.conn.recv()
-                if not data:
-                    break
-                self.received += 1
-                item = (bytes(data), self.clock())
-                try:
-                    self.rx.put_nowait(item)
-                except queue.Full:
-                    try:
-                        self.rx.get_nowait()
-                    except queue.Empty:
-                        pass
-                    self.queue_drops += 1
-                    self.rx.put_nowait(item)
-
     def _loop(self) -> None:
+        port, recv, clock = self.conn.port, self.conn.recv, self.clock
+        wait = 0.0 if self.busy_poll else self.poll_s
+        next_idle = 0.0
         try:
             while not self._stop.is_set():
-                try:
-                    data, t = self.rx.get(timeout=self.poll_s)
-                    self.on_datagram(data, t)
-                    while True:
-                        data, t = self.rx.get_nowait()
-                        self.on_datagram(data, t)
-                except queue.Empty:
-                    pass
-                self.on_idle(self.clock())
+                ready, _, _ = select.select([port], [], [], wait)
+                for _ in range(self.burst if ready else 0):
+                    data = recv()
+                    if not data:
+                        break
+                    self.received += 1
+                    self.on_datagram(bytes(data), clock())
+                now = clock()
+                if ready or now >= next_idle:
+                    self.on_idle(now)
+                    next_idle = now + self.poll_s
         except BaseException as exc:  # reported by the owner; the thread must not die silently
             self.errors.append(exc)
             self._stop.set()
@@ -158,13 +182,13 @@ class BridgeLink:
     """A :class:`~flapinv.mavlink_bridge.core.BridgeCore` served over ``url`` in real time (core
     time = µs of ``clock`` since start × ``rate``)."""
 
-    def __init__(self, core: Any, url: str, rate: float = 1.0, queue_size: int = QUEUE_SIZE) -> None:
+    def __init__(self, core: Any, url: str, rate: float = 1.0, busy_poll: bool = False) -> None:
         self.core = core
         self.rate = rate
         self.conn = connect(url, core.config.system, core.config.component)
         self.t0 = time.monotonic()
         self.lock = threading.Lock()
-        self.endpoint = Endpoint(self.conn, self._datagram, self._idle, queue_size=queue_size)
+        self.endpoint = Endpoint(self.conn, self._datagram, self._idle, busy_poll=busy_poll)
         self.step_times: list[tuple[float, float, float]] = []
 
     def now_us(self, t: float) -> int:

@@ -8,7 +8,8 @@ with one intra/inter-op thread and spinning off (:func:`flapinv.export.onnx_expo
 
 Protocol with the parent: arguments in ``argv[1]`` as JSON (``model``, ``vehicle``,
 ``characterization`` (file), ``config``
-(:class:`~flapinv.mavlink_bridge.core.BridgeConfig` fields), ``port``, ``rate``, ``profile``);
+(:class:`~flapinv.mavlink_bridge.core.BridgeConfig` fields), ``port``, ``rate``, ``profile``,
+``busy_poll``);
 one line ``ready`` on stdout once the bridge listens; the bridge serves until stdin closes, then
 prints one JSON line: the bridge's counters and final state, garbage collections (count,
 longest, total ms), CPU seconds per thread, the bridge's own time per answered setpoint
@@ -135,7 +136,9 @@ def serve(spec: dict[str, Any]) -> dict[str, Any]:
     wing = Path(spec["characterization"]) if spec.get("characterization") else None
     core = build_bridge(model, spec["vehicle"], BridgeConfig(**spec["config"]), wing)
     stages = instrument(core) if spec.get("profile") else None
-    link = BridgeLink(core, f"udpin:127.0.0.1:{int(spec['port'])}", rate=float(spec["rate"]))
+    link = BridgeLink(
+        core, f"udpin:127.0.0.1:{int(spec['port'])}", rate=float(spec["rate"]), busy_poll=bool(spec.get("busy_poll"))
+    )
     link.start()
     gct = GcTimer()
     gc.callbacks.append(gct)

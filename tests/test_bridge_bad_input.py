@@ -358,7 +358,7 @@ def test_bad_content_of_every_field_is_rejected_counted_and_good_setpoints_answe
     assert {0, I64_MIN, I64_MAX} <= echoed  # every tc1 = 0 request answered, ts1 mirrored
     status = [m for m in ap.received if m.get_type() == "FLAPINV_BRIDGE_STATUS"]
     assert status and 0 < status[-1].rejected <= core.stats.rejected
-    assert not link.endpoint.errors and all(t.is_alive() for t in link.endpoint._threads)
+    assert not link.endpoint.errors and link.endpoint.alive()
 
 
 def bad_phase(ap: Autopilot, seconds: float, send: Callable[[int, int], None]) -> list[int]:

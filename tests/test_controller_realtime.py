@@ -3,6 +3,7 @@ batched force windows and the bound, cached onnxruntime model against plain runs
 
 from __future__ import annotations
 
+import re
 import shutil
 from pathlib import Path
 
@@ -124,24 +125,102 @@ def test_batched_force_windows_equal_the_single_windows_bit_for_bit() -> None:
             np.testing.assert_array_equal(batch, single)
 
 
-def test_bound_and_cached_onnx_runs_equal_plain_session_runs() -> None:
+def test_bound_batched_and_cached_onnx_runs_equal_plain_session_runs() -> None:
+    """The loop's onnxruntime model: its new windows in one bound run of two or more rows (one
+    lone window next to a copy of itself), bit-identical to a plain session run of the same
+    windows, within 1e-6 rad of batch-1 runs, and the same again from the cache."""
     import onnxruntime as ort
 
-    model = open_model(FIXTURE_MODEL)
+    model = open_model(FIXTURE_MODEL, "onnxruntime")
     model.load()
+    assert type(model).__name__ == "OnnxInverse" and model.batched
     plain = ort.InferenceSession(str(FIXTURE_MODEL), providers=["CPUExecutionProvider"])
     name = plain.get_inputs()[0].name
     rng = np.random.default_rng(4)
-    windows = (rng.standard_normal((4, model.info.feature_win, 4)) * 0.01 + 0.02).astype(np.float32)
-    x = windows[:, ::-1, :]
-    want = np.concatenate([plain.run(None, {name: np.ascontiguousarray(x[i : i + 1])})[0] for i in range(4)])
-    first = model.predict(windows)
+    windows = (rng.standard_normal((5, model.info.feature_win, 4)) * 0.01 + 0.02).astype(np.float32)
+    x = np.ascontiguousarray(windows[:, ::-1, :])
+    want = plain.run(None, {name: x})[0][:, 0, :].astype(np.float64)
+    single = np.concatenate([plain.run(None, {name: x[i : i + 1]})[0] for i in range(5)])[:, 0, :]
+    lone = model.predict(windows[4:])  # one new window: run as a pair
+    first = model.predict(windows)  # four new ones, one cached
     again = model.predict(windows)
-    np.testing.assert_array_equal(first, want[:, 0, :].astype(np.float64))
+    np.testing.assert_array_equal(first, want)
+    np.testing.assert_array_equal(lone, want[4:])
     np.testing.assert_array_equal(again, first)
-    assert model.cache.hits >= 4
+    assert np.abs(first - single).max() <= 1e-6
+    assert (model.cache.hits, model.cache.misses) == (6, 5)
     again[0, 0] = 99.0  # callers own what they get back
     np.testing.assert_array_equal(model.predict(windows), first)
+
+
+def bridge_windows(n: int, seed: int) -> np.ndarray:
+    """``n`` force windows as the fixture's bridge builds them (random lifts and wingbeats)."""
+    from flapinv.mavlink_bridge.assemble import build_bridge
+    from flapinv.mavlink_bridge.core import BridgeConfig
+
+    bridge = build_bridge(FIXTURE_MODEL, "pair", BridgeConfig(lockstep=True, inference="onnxruntime"))
+    policy = bridge.chain.policy
+    lo, hi = policy.windows.characterization.lift_range
+    rng = np.random.default_rng(seed)
+    out = [policy.phase_windows(rng.uniform(lo, hi, 2), float(rng.uniform(0.0, 60.0))) for _ in range(n // 16 + 1)]
+    return np.concatenate(out)[:n]
+
+
+@needs_gcc
+def test_c_kernel_backend_matches_onnxruntime_and_ignores_batching(tmp_path: Path) -> None:
+    """The exported C fp32 kernel as the loop's model (the fixture's auto choice): within 2e-6 rad
+    of onnxruntime on the bridge's windows, the same bits however the windows are grouped, the
+    same bits as the kernel built with its own -O2 flags (the -O3 -march=native build does not
+    change a float step), and NaN for a window the kernel refuses."""
+    from flapinv.controller.inverse_c import CInverse
+    from flapinv.export import c_harness
+
+    c_model, ort_model = open_model(FIXTURE_MODEL, "auto"), open_model(FIXTURE_MODEL, "onnxruntime")
+    assert isinstance(c_model, CInverse) and c_model.backend_used == "c"
+    c_model.load()
+    ort_model.load()
+    windows = bridge_windows(64, 7)
+    got = c_model.predict(windows)
+    assert np.isfinite(got).all() and np.abs(got - ort_model.predict(windows)).max() <= 2e-6
+    c_model.cache.clear()
+    singles = np.concatenate([c_model.predict(windows[i : i + 1]) for i in range(0, 64, 3)])
+    np.testing.assert_array_equal(singles, got[0:64:3])
+    c_model.cache.clear()
+    np.testing.assert_array_equal(c_model.predict(windows[::-1]), got[::-1])
+    c_dir = FIXTURE_MODEL.with_name("c")
+    header = (c_dir / "flapinv_model.h").read_text()
+    dims = {k: int(v) for k, v in re.findall(r"#define FLAPINV_(H|F|T) (\d+)", header)}
+    lib = c_harness.build_shared(c_dir, tmp_path / "o2-kernel.so")
+    reference = c_harness.CKernel(lib, (dims["H"], dims["F"]), (dims["T"], 3))
+    np.testing.assert_array_equal(reference.infer_raw("f32", windows[:, ::-1, :])[:, 0, :].astype(np.float64), got)
+    bad = windows[:2].copy()
+    bad[1] *= 1e6  # far outside the calibrated input range: refused by the kernel
+    out = c_model.predict(bad)
+    assert np.isfinite(out[0]).all() and np.isnan(out[1]).all()
+
+
+@needs_gcc
+def test_auto_backend_takes_onnxruntime_for_big_models_and_refuses_foreign_c(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from flapinv.controller import inverse_c
+    from flapinv.errors import FlapinvError
+
+    monkeypatch.setattr(inverse_c, "C_MAX_PARAMETERS", 10)
+    assert type(open_model(FIXTURE_MODEL, "auto")).__name__ == "OnnxInverse"
+    monkeypatch.undo()
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    shutil.copy(FIXTURE_MODEL, lone / "model.onnx")
+    assert type(open_model(lone / "model.onnx", "auto")).__name__ == "OnnxInverse"  # no c/ beside it
+    with pytest.raises(FlapinvError, match="needs the fp32 model of an flapinv-export folder"):
+        open_model(lone / "model.onnx", "c")
+    shutil.copytree(FIXTURE_MODEL.with_name("c"), lone / "c")
+    header = lone / "c" / "flapinv_model.h"
+    text = header.read_text()
+    header.write_text(re.sub(r"source run sha256: [0-9a-f]{64}", "source run sha256: " + "0" * 64, text))
+    with pytest.raises(FlapinvError, match="exported from another run"):
+        open_model(lone / "model.onnx", "c")
 
 
 @needs_gcc

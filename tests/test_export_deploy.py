@@ -114,8 +114,8 @@ def test_onnx_fp32_is_valid_opset17plus_with_metadata(onnx_model) -> None:
     assert "GRU" in ops and "DFT" not in ops and "Einsum" not in ops
     (inp,), (out,) = proto.graph.input, proto.graph.output
     assert inp.name == onnx_export.INPUT_NAME and out.name == onnx_export.OUTPUT_NAME
-    assert [d.dim_value for d in inp.type.tensor_type.shape.dim] == [1, 48, 4]
-    assert [d.dim_value for d in out.type.tensor_type.shape.dim] == [1, 2, 3]
+    assert [d.dim_param or d.dim_value for d in inp.type.tensor_type.shape.dim] == [onnx_export.BATCH_DIM, 48, 4]
+    assert [d.dim_param or d.dim_value for d in out.type.tensor_type.shape.dim] == [onnx_export.BATCH_DIM, 2, 3]
     assert all(vi.type.tensor_type.HasField("shape") for vi in proto.graph.value_info)
 
 
@@ -127,6 +127,26 @@ def test_onnxruntime_matches_pytorch_within_1e_5(onnx_model) -> None:
     session = onnx_export.make_session(proto.SerializeToString())
     out = onnx_export.run_session(session, windows)
     assert np.abs(out - reference_predict(model, fnorm, tnorm, windows)).max() <= 1e-5
+
+
+@pytest.mark.slow
+def test_onnx_batches_give_each_window_the_same_bits(onnx_model) -> None:
+    """The symbolic batch: a window's output is the same in any batch of two or more, whatever its
+    batch-mates and their order (what the controller's exact result cache relies on), and within
+    1e-6 rad of its batch-1 run."""
+    proto, *_ = onnx_model
+    rng = np.random.default_rng(8)
+    windows = rng.normal(3.0, 2.0, (9, 48, 4)).astype(np.float32)
+    session = onnx_export.make_session(proto.SerializeToString(), optimized=True)
+
+    def run(x: np.ndarray) -> np.ndarray:
+        return session.run(None, {onnx_export.INPUT_NAME: np.ascontiguousarray(x)})[0]
+
+    full = run(windows)
+    for rows in ([3, 3], [0, 1], [8, 2, 5], [1, 0, 2, 3, 4, 5, 6, 7, 8][::-1]):
+        np.testing.assert_array_equal(run(windows[rows]), full[rows])
+    single = onnx_export.run_session(session, windows)
+    assert np.abs(single - full).max() <= 1e-6
 
 
 @pytest.mark.slow

@@ -193,6 +193,36 @@ def test_fuzzed_frames_are_all_counted_and_control_continues() -> None:
         link.close()
 
 
+def test_a_flood_beyond_the_socket_buffer_is_dropped_by_the_kernel_and_counted() -> None:
+    """The endpoint's one thread reads what the kernel holds; what does not fit in the receive
+    buffer while the loop is busy is dropped there, counted (/proc/net/udp), never queued in Python."""
+    from flapinv.mavlink_bridge.link import Endpoint, connect
+
+    conn = connect(f"udpin:127.0.0.1:{free_port()}", 1, 191)
+    conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    busy = [True]
+
+    def slow(data: bytes, t: float) -> None:
+        while busy[0]:
+            time.sleep(0.001)
+
+    endpoint = Endpoint(conn, slow, lambda now: None).start()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    n = 500
+    try:
+        for _ in range(n):
+            sock.sendto(bytes(200), ("127.0.0.1", conn.port.getsockname()[1]))
+        busy[0] = False
+        deadline = time.monotonic() + 5.0
+        while endpoint.received + endpoint.queue_drops < n and time.monotonic() < deadline:
+            time.sleep(0.6)  # queue_drops is re-read from the kernel at most every 0.5 s
+        assert endpoint.queue_drops > 0 and endpoint.received + endpoint.queue_drops == n
+        assert not endpoint.errors
+    finally:
+        sock.close()
+        endpoint.close()
+
+
 @pytest.mark.slow
 def test_mavproxy_routes_autopilot_and_bridge_and_its_tlog_reads_back(tmp_path: Path) -> None:
     from pymavlink import mavutil

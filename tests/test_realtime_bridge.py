@@ -3,6 +3,7 @@ libraries pinned to one thread, no lost setpoints; a bridge process that cannot 
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
@@ -23,8 +24,8 @@ def test_realtime_replay_runs_the_bridge_in_its_own_pinned_process() -> None:
     child = s["bridge_process"]
     assert set(child["threads_env"].values()) == {"1"}
     assert child["allocator"].startswith("generated C") or child["allocator"] == "CasADi DAQP"
-    assert child["inference"] == "onnxruntime"
-    assert {"mav-loop", "mav-reader"} <= {k.split("#")[0] for k in child["thread_cpu_s"]}
+    assert child["inference"] == ("c" if shutil.which("gcc") else "onnxruntime")  # the fixture's MCU model: auto
+    assert "mav-loop" in {k.split("#")[0] for k in child["thread_cpu_s"]}
     assert child["stages_us"]["control"]["n"] == s["bridge"]["commands"]
     assert set(child["gc"]) == {"collections", "max_ms", "total_ms"} and child["process_cpu_s"] > 0
     own = child["setpoint_us"]  # the bridge's own time per answered setpoint, in its process

@@ -107,6 +107,12 @@ class Fixture:
     def check_model(self) -> None:
         if sha256_file(self.model) != self.meta["model_sha256"]:
             raise FlapinvError(f"{self.model}: sha256 differs from {self.root / META}; regenerate the fixture")
+        if "c_sha256" in self.meta:
+            from flapinv.controller.inverse_c import kernel_digest
+
+            c_dir = self.model.parent / "c"
+            if not c_dir.is_dir() or kernel_digest(c_dir) != self.meta["c_sha256"]:
+                raise FlapinvError(f"{c_dir}: the model's C differs from {self.root / META}; regenerate the fixture")
 
 
 FIX = "regenerate the fixture (hil_fixtures/regenerate.sh)"
@@ -115,6 +121,7 @@ META_SPEC = {
     "format": str,
     "model?": str,
     "model_sha256": str,
+    "c_sha256?": str,
     "end_us": int,
     "mode?": str,
     "autopilot": {"system": int, "component": int, "vehicle": str},

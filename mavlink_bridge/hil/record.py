@@ -2,7 +2,9 @@
 
 The simulated autopilot (plant in the loop) and a bridge with the given model run on one
 simulated clock (:func:`~flapinv.mavlink_bridge.hil.session.record`); the fixture folder gets the
-session tlog, the golden outputs, a copy of the model, the wing characterization the bridge
+session tlog, the golden outputs, a copy of the model (and the fp32 files of its exported C when
+they lie beside it, ``c/``: the bridge's ``auto`` inference runs an MCU-sized model through
+them), the wing characterization the bridge
 read (swept here, through the plant) and ``fixture.json``
 (:mod:`~flapinv.mavlink_bridge.hil.fixture`). Built with :func:`~flapinv.atomic.atomic_dir` (renamed into place), so
 a failed recording leaves the old fixture untouched. Same inputs → byte-identical files. The
@@ -24,6 +26,7 @@ from flapinv.atomic import atomic_dir, check_output_path
 from flapinv.controller.chain import training_ranges
 from flapinv.controller.characterization import write_characterization
 from flapinv.controller.inverse import open_model
+from flapinv.controller.inverse_c import F32_FILES, kernel_digest, kernel_dir
 from flapinv.controller.sim.characterize import vehicle_characterization
 from flapinv.controller.vehicle import vehicle_by_name
 from flapinv.digest import sha256_file
@@ -46,6 +49,7 @@ from flapinv.mavlink_bridge.hil.session import record
 from flapinv.mavlink_bridge.hil.tlog import TlogWriter
 
 MODEL_FILE = "model.onnx"
+KERNEL_DIR = "c"
 
 
 def check_out(out: Path) -> None:
@@ -102,6 +106,11 @@ def record_fixture(
                 f"--out {out}: cannot create the fixture folder ({exc.strerror}); choose a writable folder"
             ) from None
         shutil.copy(model, tmp / MODEL_FILE)
+        c_dir = kernel_dir(model)
+        if c_dir is not None:  # the exported C beside the model: the fixture carries its fp32 path
+            (tmp / KERNEL_DIR).mkdir()
+            for name in F32_FILES:
+                shutil.copy(c_dir / name, tmp / KERNEL_DIR / name)
         write_characterization(tmp / CHARACTERIZATION, wing)
         core = build_bridge(tmp / MODEL_FILE, autopilot.vehicle, bridge_cfg, tmp / CHARACTERIZATION)
         tlog = TlogWriter(tmp / SESSION)
@@ -127,6 +136,7 @@ def record_fixture(
             "end_us": max(t & ~3 for t in sim.tick_times()),
             "model": MODEL_FILE,
             "model_sha256": sha256_file(tmp / MODEL_FILE),
+            **({"c_sha256": kernel_digest(tmp / KERNEL_DIR)} if c_dir is not None else {}),
             "tolerance": {"abs": FLOAT_ABS_TOL, "rel": FLOAT_REL_TOL},
             "ignore_fields": [],
             "outputs": len(outputs),

@@ -68,7 +68,9 @@ class ReplayOptions:
     spec, ``seek_s`` start (s of fixture time), ``duration_s`` (None = to the end), ``types``
     (message types delivered; None = all), ``model`` (None = the fixture's), ``seed`` of the
     injection, ``port`` of the real-time bridge (0 = any free port), ``profile`` (real time: the
-    bridge process times each stage of the hot path)."""
+    bridge process times each stage of the hot path), ``busy_poll`` (real time: the bridge polls its
+    socket instead of sleeping, :class:`~flapinv.mavlink_bridge.link.Endpoint`) and ``inference``
+    (what runs the model, ``BridgeConfig.inference``; None = the fixture's bridge config)."""
 
     lockstep: bool = True
     rate: float | None = None
@@ -80,6 +82,8 @@ class ReplayOptions:
     seed: int = 0
     port: int = 0
     profile: bool = False
+    busy_poll: bool = False
+    inference: str | None = None
 
 
 def autopilot_packets(fixture: Any) -> list[tuple[int, bytes]]:
@@ -134,7 +138,10 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
         ids = _type_ids(opts.types)
         packets = [(t, p) for t, p in packets if inject.msg_id(p) in ids]
     fed = inject.apply(injection, packets, opts.seed) if injection.active else packets
-    config = BridgeConfig(**dict(fixture.meta["bridge"], lockstep=opts.lockstep))
+    bridge_meta = dict(fixture.meta["bridge"], lockstep=opts.lockstep)
+    if opts.inference is not None:
+        bridge_meta["inference"] = opts.inference
+    config = BridgeConfig(**bridge_meta)
     vehicle = fixture.meta["autopilot"]["vehicle"]
     golden = read_golden(fixture.golden)
     # a replay from the start of an unfaulted fixture must reproduce the golden outputs up to its end
@@ -372,6 +379,7 @@ def _realtime(
         "port": port,
         "rate": rate,
         "profile": opts.profile,
+        "busy_poll": opts.busy_poll,
     }
     proc = _start_bridge(spec)
     arrivals: list[tuple[float, bytes]] = []

@@ -1,0 +1,137 @@
+"""Which exact backend runs the inverse model fastest in the loop: onnxruntime or the exported C.
+
+Usage::
+
+    python benchmarks/bench_inference_backends.py EXPORT_DIR [EXPORT_DIR ...] [--fixture hil_fixtures/hover]
+                                                  [--windows 320] [--repeats 5]
+
+For each ``flapinv-export`` folder (its ``model_fp32.onnx`` and ``c/``), on force windows the
+fixture's bridge builds (both wings at random lifts inside the characterization, the eight phases
+of random wingbeats: the windows a cache miss runs), µs per window, median of ``--repeats``:
+
+- onnxruntime, one window per run (the batch-1 contract of older exports; I/O bound);
+- onnxruntime, 2 / 8 / 16 / 32 windows per run (what :class:`flapinv.controller.inverse.OnnxInverse`
+  does with the export's ``batch`` dimension), and the largest difference from the one-window runs;
+- the exported C fp32 kernel through ctypes, built with the kernel's own flags (``-O2
+  -ffp-contract=off``) and with ``-O3 -march=native`` added, front end (decimation) included, and
+  its largest difference from onnxruntime.
+
+One thread everywhere (onnxruntime: one intra-op thread, no spinning).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import re
+import shlex
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from flapinv.controller.inverse import OnnxInverse
+from flapinv.export import c_harness
+from flapinv.export.onnx_export import INPUT_NAME, make_session
+from flapinv.mavlink_bridge.assemble import build_bridge
+from flapinv.mavlink_bridge.core import BridgeConfig
+from flapinv.mavlink_bridge.hil.fixture import open_fixture
+
+ROOT = Path(__file__).resolve().parents[1]
+BATCHES = (2, 8, 16, 32)
+
+
+def loop_windows(fixture: Path, n: int) -> np.ndarray:
+    """``n`` forward-time force windows from the fixture's bridge policy (seeded)."""
+    fx = open_fixture(fixture)
+    bridge = build_bridge(
+        fx.model,
+        fx.meta["autopilot"]["vehicle"],
+        BridgeConfig(**dict(fx.meta["bridge"], lockstep=True)),
+        fx.characterization,
+    )
+    policy, wings = bridge.chain.policy, bridge.chain.vehicle.n_wings
+    lo, hi = policy.windows.characterization.lift_range
+    rng = np.random.default_rng(0)
+    out = []
+    while sum(len(w) for w in out) < n:
+        out.append(policy.phase_windows(rng.uniform(lo, hi, wings), float(rng.uniform(1.0, 60.0))))
+    return np.concatenate(out)[:n]
+
+
+def per_window(fn: Callable[[], object], n: int, repeats: int) -> float:
+    """Median over ``repeats`` of the µs per window of one ``fn()`` covering ``n`` windows."""
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append((time.perf_counter() - t0) / n * 1e6)
+    return statistics.median(ts)
+
+
+def header_int(c_dir: Path, name: str) -> int:
+    m = re.search(rf"#define {name} (\d+)", (c_dir / "flapinv_model.h").read_text())
+    if m is None:
+        raise SystemExit(f"{c_dir / 'flapinv_model.h'}: no {name}; give a flapinv-export folder")
+    return int(m.group(1))
+
+
+def bench(export: Path, forward: np.ndarray, repeats: int) -> None:
+    onnx_file, c_dir = export / "model_fp32.onnx", export / "c"
+    model = OnnxInverse(onnx_file)
+    x = np.ascontiguousarray(forward[:, ::-1] if model._reverse else forward)
+    n = len(x)
+    session = make_session(onnx_file, optimized=True)
+
+    def ort_rows(rows: int) -> np.ndarray:
+        return np.concatenate(
+            [session.run(None, {INPUT_NAME: x[i : i + rows]})[0] for i in range(0, n - rows + 1, rows)]
+        )
+
+    print(f"\n## {export} ({n} windows)\n")
+    print("| backend | µs per window | max abs diff vs onnxruntime batch 1 (rad) |\n|---|---|---|")
+    single = ort_rows(1)
+    print(f"| onnxruntime, 1 window per run | {per_window(lambda: ort_rows(1), n, repeats):.1f} | – |")
+    if model.batched:
+        for rows in BATCHES:
+            m = n - n % rows
+            diff = float(np.abs(ort_rows(rows) - single[:m]).max())
+            us = per_window(lambda r=rows: ort_rows(r), m, repeats)
+            print(f"| onnxruntime, {rows} windows per run | {us:.1f} | {diff:.2e} |")
+    else:
+        print("| onnxruntime, batched | – (export with a fixed batch of 1) | – |")
+    if not c_dir.is_dir():
+        print("| C fp32 kernel | – (no c/ in this folder) | – |")
+        return
+    shapes = ((header_int(c_dir, "FLAPINV_H"), header_int(c_dir, "FLAPINV_F")), (header_int(c_dir, "FLAPINV_T"), 3))
+    with tempfile.TemporaryDirectory(prefix="flapinv-backends-") as tmp:
+        for label, extra in (("-O2", ()), ("-O3 -march=native", c_harness.FAST_FLAGS)):
+            lib = c_harness.build_shared(c_dir, Path(tmp) / f"k{len(extra)}.so", extra=extra)
+            kernel = c_harness.CKernel(lib, *shapes)
+            diff = float(np.abs(kernel.infer_raw("f32", x) - single).max())
+            us = per_window(lambda k=kernel: k.infer_raw("f32", x), n, repeats)
+            print(f"| C fp32 kernel (ctypes, {label}) | {us:.1f} | {diff:.2e} |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("exports", type=Path, nargs="+", help="flapinv-export folders")
+    ap.add_argument("--fixture", type=Path, default=ROOT / "hil_fixtures" / "hover")
+    ap.add_argument("--windows", type=int, default=320)
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    print(f"# {platform.machine()}, Python {platform.python_version()}, load average {os.getloadavg()[0]:.2f}")
+    args_line = " ".join(shlex.quote(a) for a in sys.argv[1:])
+    print(f"# reproduce: python benchmarks/bench_inference_backends.py {args_line}")
+    forward = loop_windows(args.fixture, args.windows)
+    for export in args.exports:
+        bench(export, forward, args.repeats)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,169 @@
+"""The exported C fp32 kernel as the loop's inverse model (ctypes), for models of the MCU class.
+
+An ``flapinv-export`` folder carries, next to ``model_fp32.onnx``, the portable C kernel of the
+same network (``c/``: ``flapinv_infer_f32`` and the decimating front end). In the 50 Hz bridge
+the kernel runs a small model faster than onnxruntime does: onnxruntime's fixed cost per run
+(graph executor, ~90 kernels, arena) is most of a small model's time, and it grows ~2–3× when the
+caches have gone cold over the 20 ms between setpoints, where the kernel's few KiB of code and
+weights do not (``benchmarks/bench_inference_backends.py`` and ``benchmarks/results/realtime/``).
+For a paper-size model the kernel's plain loops are ~10× slower than onnxruntime's
+vectorized GEMMs, so :func:`choose_backend` takes the kernel only up to
+:data:`C_MAX_PARAMETERS` weights.
+
+Exactness: each window runs on its own through the same float32 steps, so its output does not
+depend on what else is in the call (the result cache stays exact), and the library is built with
+the kernel's ``-ffp-contract=off`` (no fused multiply-adds: ``-O3 -march=native`` gives the same
+bits as the kernel's ``-O2``, tested). It matches onnxruntime within ~1e-6 rad (the export's parity
+report; tested here on the bridge's windows). A window the kernel refuses (not finite, or outside
+the calibrated input range) comes back as NaN, which the policy replaces by the lookup table's
+command and counts. Built with gcc on first use into the flapinv cache, keyed by the sources and
+flags.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from flapinv.controller.codegen import cached_library
+from flapinv.controller.inverse import OnnxInverse
+from flapinv.errors import FlapinvError
+from flapinv.export.c_harness import FAST_FLAGS, build_shared
+
+Array = np.ndarray
+
+C_MAX_PARAMETERS = 20_000
+"""Largest model (ONNX weights) the bridge's ``auto`` choice runs in C: the MCU preset (~5,000)
+is 1.3–3× faster in C than through onnxruntime in the 50 Hz loop, the paper-size quick preset
+(~200,000) ~10× slower."""
+
+BATCH_C = r"""
+#include "flapinv.h"
+
+/* n raw windows (FLAPINV_RAW_H x FLAPINV_F floats each, model order) -> n outputs; status[i] is
+   flapinv_infer_f32's (0: out written). */
+void flapinv_batch_f32(const float *raw, long n, float *out, int *status) {
+    static float window[FLAPINV_H * FLAPINV_F];
+    for (long i = 0; i < n; ++i) {
+        flapinv_frontend_window(raw + i * (long)(FLAPINV_RAW_H * FLAPINV_F), window);
+        status[i] = flapinv_infer_f32(window, out + i * (long)(FLAPINV_T * FLAPINV_O));
+    }
+}
+"""
+
+
+F32_FILES = ("README.md", "flapinv.h", "flapinv_model.h", "flapinv_f32.c", "flapinv_ring.c", "flapinv_weights_f32.c")
+"""The files of an export's ``c/`` that the fp32 path builds from (what a HIL fixture carries)."""
+
+
+def kernel_digest(c_dir: Path) -> str:
+    """sha256 over the names and bytes of the C sources and headers in ``c_dir``."""
+    h = hashlib.sha256()
+    for f in sorted([*Path(c_dir).glob("*.c"), *Path(c_dir).glob("*.h")]):
+        h.update(f.name.encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()
+
+
+def kernel_dir(onnx_file: Path) -> Path | None:
+    """The exported C beside an fp32 ONNX file (``c/`` with its ``flapinv_model.h``), if any."""
+    c_dir = Path(onnx_file).parent / "c"
+    return c_dir if (c_dir / "flapinv_model.h").is_file() else None
+
+
+def onnx_parameters(onnx_file: Path) -> int:
+    """Number of weights (initializer elements) of an ONNX model."""
+    import onnx
+
+    model = onnx.load(str(onnx_file), load_external_data=False)
+    return int(sum(int(np.prod(t.dims)) for t in model.graph.initializer))
+
+
+def _is_int8(onnx_file: Path) -> bool:
+    import onnx
+
+    model = onnx.load(str(onnx_file), load_external_data=False)
+    return any(n.op_type in ("QuantizeLinear", "DequantizeLinear") for n in model.graph.node)
+
+
+def choose_backend(onnx_file: Path, backend: str) -> str:
+    """``onnxruntime`` or ``c`` for ``backend`` ``auto``/``onnxruntime``/``c``: ``auto`` takes the
+    C kernel when the fp32 model has its exported C beside it and at most :data:`C_MAX_PARAMETERS`
+    weights and gcc is here; ``c`` without those is a one-line error."""
+    if backend == "onnxruntime":
+        return backend
+    usable = kernel_dir(onnx_file) is not None and not _is_int8(onnx_file) and shutil.which("gcc") is not None
+    if backend == "c":
+        if not usable:
+            raise FlapinvError(
+                f"{onnx_file}: --inference c needs the fp32 model of an flapinv-export folder with its c/ "
+                "folder beside it and gcc; give the export folder or use --inference onnxruntime"
+            )
+        return "c"
+    return "c" if usable and onnx_parameters(onnx_file) <= C_MAX_PARAMETERS else "onnxruntime"
+
+
+class CInverse(OnnxInverse):
+    """An fp32 export run by its C kernel (contract and checks of :class:`OnnxInverse`, read from
+    the ONNX file beside ``c/``); ``predict`` [B, H, F] → [B, 3] rad, new windows in one C call."""
+
+    backend_used = "c"
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(path)
+        c_dir = kernel_dir(self._path)
+        if c_dir is None:
+            raise FlapinvError(f"{self._path}: no exported C (c/flapinv_model.h) beside it; re-export the run")
+        header = (c_dir / "flapinv_model.h").read_text()
+        run = re.search(r"source run sha256: ([0-9a-f]{64})", header)
+        if run is None or run.group(1) != self._source_run:
+            raise FlapinvError(
+                f"{c_dir}: its C was exported from another run than {self._path.name} "
+                "(source run sha256 differs); copy the export folder as flapinv-export wrote it"
+            )
+        self._c_dir = c_dir
+        self._dims = {k: int(v) for k, v in re.findall(r"#define FLAPINV_(RAW_H|T) (\d+)", header)}
+        if self._dims.get("RAW_H") != self.info.feature_win:
+            raise FlapinvError(
+                f"{c_dir}: FLAPINV_RAW_H {self._dims.get('RAW_H')} is not the model's feature_win "
+                f"{self.info.feature_win}; copy the export folder as flapinv-export wrote it"
+            )
+        self.batched = True
+
+    def load(self) -> None:
+        """Build (or find in the cache) the kernel's shared library with the batch entry point."""
+        key = "\n".join([BATCH_C, kernel_digest(self._c_dir), *FAST_FLAGS]).encode()
+
+        def build(part: Path) -> None:
+            batch = part.with_name(part.name + ".batch.c")
+            batch.write_text(BATCH_C)
+            try:
+                build_shared(self._c_dir, part, extra=(*FAST_FLAGS, str(batch)))
+            finally:
+                batch.unlink(missing_ok=True)
+
+        lib = ctypes.CDLL(str(cached_library("flapinv_kernel_f32", key, build)))
+        fn = lib.flapinv_batch_f32
+        fn.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
+        fn.restype = None
+        self._fn = fn
+        rows, steps = self.max_batch, self._dims["T"]
+        self._x = np.zeros((rows, self.info.feature_win, len(self.info.force_channels)), dtype=np.float32)
+        self._y = np.zeros((rows, steps, 3), dtype=np.float32)
+        self._status = np.zeros(rows, dtype=np.intc)
+
+    def _ready(self) -> bool:
+        return hasattr(self, "_fn")
+
+    def _run(self, windows: list[Array]) -> Array:
+        n = len(windows)
+        for i, w in enumerate(windows):
+            self._x[i] = w[::-1] if self._reverse else w
+        self._fn(self._x.ctypes.data, n, self._y.ctypes.data, self._status.ctypes.data)
+        out = self._y[:n, 0].astype(np.float64)
+        out[self._status[:n] != 0] = np.nan
+        return out
