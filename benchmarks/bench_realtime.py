@@ -213,6 +213,7 @@ def main() -> None:
         "--busy-poll", action="store_true", help="the bridge polls its socket instead of sleeping (one core at 100 %%)"
     )
     ap.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
+    ap.add_argument("--plot", type=Path, default=None, help="also draw the latency distributions (PNG)")
     args = ap.parse_args()
     fixture = open_fixture(args.fixture)
     period = 1.0 / float(fixture.meta["bridge"]["setpoint_hz"])
@@ -282,6 +283,7 @@ def main() -> None:
                 {
                     "model": str(model or fixture.model),
                     "label": name,
+                    "latencies_ms": list(s.get("latencies_ms") or []),
                     "latency_ms": lat,
                     "late": s["deadline_misses"],
                     "lost": s.get("lost_setpoints"),
@@ -331,7 +333,44 @@ def main() -> None:
                     print(f"  {stage:10s} p50 {st['p50']:8.1f} µs  p99 {st['p99']:8.1f} µs  max {st['max']:8.1f} µs")
     print(f"\n# load average at end {os.getloadavg()[0]:.2f}")
     if args.json:
-        args.json.write_text(json.dumps(results, indent=2) + "\n")
+        slim = {**results, "runs": [{k: v for k, v in r.items() if k != "latencies_ms"} for r in runs]}
+        args.json.write_text(json.dumps(slim, indent=2) + "\n")
+    if args.plot:
+        plot(args.plot, runs, probe, " ".join(sys.argv[1:]))
+
+
+def plot(path: Path, runs: list[dict], probe: Floor, command: str) -> None:
+    """Exceedance curves (share of setpoints slower than x) of each run's end-to-end latency and
+    of the floor probe's wake-up lateness and work-after-wake-up times."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+
+    def curve(values: np.ndarray, label: str, **kw: object) -> None:
+        v = np.sort(np.asarray(values, dtype=np.float64))
+        ax.step(v, 1.0 - np.arange(v.size) / v.size, where="post", label=label, **kw)
+
+    for r in runs:
+        if r["latencies_ms"]:
+            curve(np.asarray(r["latencies_ms"]), f"{r['label']}: setpoint → last wing command")
+    curve(probe.lateness, "floor: wake-up lateness (C)", color="0.3", linestyle=":")
+    curve(probe.memory, "floor: 4 MiB walk after wake-up (C; 1 ms back to back)", color="0.5", linestyle="--")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_ylim(1e-4, 1.0)
+    ax.axhline(0.01, color="0.8", linewidth=0.8)
+    ax.set_xlabel("ms")
+    ax.set_ylabel("share of samples slower than x")
+    ax.set_title(f"bench_realtime.py {command}", fontsize=8)
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)
 
 
 if __name__ == "__main__":

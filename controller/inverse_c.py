@@ -100,8 +100,8 @@ def choose_backend(onnx_file: Path, backend: str) -> str:
     if backend == "c":
         if not usable:
             raise FlapinvError(
-                f"{onnx_file}: --inference c needs the fp32 model of an flapinv-export folder with its c/ "
-                "folder beside it and gcc; give the export folder or use --inference onnxruntime"
+                f"{onnx_file}: the C kernel backend needs the fp32 model of an flapinv-export folder with its "
+                "c/ folder beside it and gcc; give the export folder or choose onnxruntime"
             )
         return "c"
     return "c" if usable and onnx_parameters(onnx_file) <= C_MAX_PARAMETERS else "onnxruntime"
