@@ -43,6 +43,7 @@ import shlex
 import subprocess
 import sys
 import tempfile
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -336,7 +337,8 @@ def main() -> None:
         slim = {**results, "runs": [{k: v for k, v in r.items() if k != "latencies_ms"} for r in runs]}
         args.json.write_text(json.dumps(slim, indent=2) + "\n")
     if args.plot:
-        plot(args.plot, runs, probe, " ".join(sys.argv[1:]))
+        shown = [a for a in sys.argv[1:] if a not in (str(args.plot), str(args.json), "--plot", "--json")]
+        plot(args.plot, runs, probe, " ".join(shown))
 
 
 def plot(path: Path, runs: list[dict], probe: Floor, command: str) -> None:
@@ -364,7 +366,7 @@ def plot(path: Path, runs: list[dict], probe: Floor, command: str) -> None:
     ax.axhline(0.01, color="0.8", linewidth=0.8)
     ax.set_xlabel("ms")
     ax.set_ylabel("share of samples slower than x")
-    ax.set_title(f"bench_realtime.py {command}", fontsize=8)
+    ax.set_title(textwrap.fill(f"bench_realtime.py {command}", 100), fontsize=7)
     ax.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
     tmp = path.with_suffix(".tmp.png")
