@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flapinv.controller.commands import EXPORT_BACKENDS
 from flapinv.mavlink_bridge.assemble import build_bridge
 from flapinv.mavlink_bridge.core import BridgeConfig
 from flapinv.mavlink_bridge.hil.fixture import open_fixture
@@ -54,7 +55,7 @@ def main() -> None:
     ap.add_argument("--fixture", type=Path, default=ROOT / "hil_fixtures" / "hover")
     ap.add_argument("--model", type=Path, default=None, help="run directory, export folder or .onnx")
     ap.add_argument("--calls", type=int, default=400)
-    ap.add_argument("--inference", default="auto", choices=["auto", "onnxruntime", "c"])
+    ap.add_argument("--inference", default="auto", choices=list(EXPORT_BACKENDS))
     args = ap.parse_args()
     print(f"# {platform.machine()}, Python {platform.python_version()}, load average {os.getloadavg()[0]:.2f}")
     print(f"# reproduce: python benchmarks/bench_hotpath.py {' '.join(shlex.quote(a) for a in sys.argv[1:])}")

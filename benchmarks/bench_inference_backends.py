@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import re
 import shlex
 import statistics
 import sys
@@ -36,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from flapinv.controller.inverse import OnnxInverse
+from flapinv.controller.inverse_c import kernel_dims
 from flapinv.export import c_harness
 from flapinv.export.onnx_export import INPUT_NAME, make_session
 from flapinv.mavlink_bridge.assemble import build_bridge
@@ -74,13 +74,6 @@ def per_window(fn: Callable[[], object], n: int, repeats: int) -> float:
     return statistics.median(ts)
 
 
-def header_int(c_dir: Path, name: str) -> int:
-    m = re.search(rf"#define {name} (\d+)", (c_dir / "flapinv_model.h").read_text())
-    if m is None:
-        raise SystemExit(f"{c_dir / 'flapinv_model.h'}: no {name}; give a flapinv-export folder")
-    return int(m.group(1))
-
-
 def bench(export: Path, forward: np.ndarray, repeats: int) -> None:
     onnx_file, c_dir = export / "model_fp32.onnx", export / "c"
     model = OnnxInverse(onnx_file)
@@ -108,7 +101,8 @@ def bench(export: Path, forward: np.ndarray, repeats: int) -> None:
     if not c_dir.is_dir():
         print("| C fp32 kernel | – (no c/ in this folder) | – |")
         return
-    shapes = ((header_int(c_dir, "FLAPINV_H"), header_int(c_dir, "FLAPINV_F")), (header_int(c_dir, "FLAPINV_T"), 3))
+    dims = kernel_dims(c_dir)
+    shapes = ((dims["H"], dims["F"]), (dims["T"], 3))
     with tempfile.TemporaryDirectory(prefix="flapinv-backends-") as tmp:
         for label, extra in (("-O2", ()), ("-O3 -march=native", c_harness.FAST_FLAGS)):
             lib = c_harness.build_shared(c_dir, Path(tmp) / f"k{len(extra)}.so", extra=extra)

@@ -49,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flapinv.controller.commands import EXPORT_BACKENDS
 from flapinv.mavlink_bridge.hil.fixture import open_fixture
 from flapinv.mavlink_bridge.hil.replay import ReplayOptions, replay
 
@@ -207,7 +208,7 @@ def main() -> None:
         "--inference",
         action="append",
         default=None,
-        choices=["auto", "onnxruntime", "c"],
+        choices=list(EXPORT_BACKENDS),
         help="what runs the model (repeatable: each model once per choice; default: the fixture's bridge config)",
     )
     ap.add_argument(

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from flapinv.atomic import write_text_atomic
 from flapinv.cli.argtypes import finite_float, non_negative_int, output_dir, output_file, positive_int
-from flapinv.controller.commands import CALIBRATIONS
+from flapinv.controller.commands import BACKENDS, CALIBRATIONS
 from flapinv.errors import FlapinvError
 
 DEFAULT_OUT = Path("sim")
@@ -50,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--backend",
         default="onnxruntime",
-        choices=["onnxruntime", "torch", "c", "auto"],
+        choices=list(BACKENDS),
         help="for a run directory: onnxruntime (in-memory export, checked) or torch; for an fp32 export: "
         "onnxruntime, c (its exported C kernel) or auto (C for an MCU-sized model)",
     )

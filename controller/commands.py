@@ -17,6 +17,13 @@ import numpy as np
 Array = np.ndarray
 CALIBRATIONS: tuple[str, ...] = ("templates", "none")
 """How the learned policy treats the model's amplitude: calibrated on the steady templates, or raw."""
+EXPORT_BACKENDS: tuple[str, ...] = ("auto", "onnxruntime", "c")
+"""What runs the learned policy's exported model: ``auto`` = the exported C kernel for an
+MCU-sized fp32 export (:func:`flapinv.controller.inverse_c.choose_backend`), else onnxruntime;
+``c`` the C kernel (:mod:`flapinv.controller.inverse_c`, fp32 exports only)."""
+BACKENDS: tuple[str, ...] = ("onnxruntime", "torch", "c", "auto")
+"""``backend`` of :func:`flapinv.controller.inverse.open_model`: :data:`EXPORT_BACKENDS` and
+``torch`` (a run directory only)."""
 
 
 @dataclass

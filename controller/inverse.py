@@ -48,7 +48,7 @@ import numpy as np
 from flapinv.controller.baselines import LookupTable
 from flapinv.controller.calibration import AmplitudeCalibration
 from flapinv.controller.characterization import TrainingRanges
-from flapinv.controller.commands import CALIBRATIONS, StrokeCommand
+from flapinv.controller.commands import BACKENDS, CALIBRATIONS, StrokeCommand
 from flapinv.controller.force_windows import ForceWindows
 from flapinv.controller.split_cycle import (
     MAX_SPLIT,
@@ -382,12 +382,16 @@ class OnnxInverse:
     def _ready(self) -> bool:
         return self._session is not None
 
+    def _fill(self, windows: list[Array]) -> int:
+        """Copy forward-time windows into the input buffer in model order; how many."""
+        for i, w in enumerate(windows):
+            self._x[i] = w[::-1] if self._reverse else w
+        return len(windows)
+
     def _run(self, windows: list[Array]) -> Array:
         """Model-order rows for the given forward-time windows → float64 [n, 3] (at most
         ``max_batch``; a batched model runs one window as a pair)."""
-        n = len(windows)
-        for i, w in enumerate(windows):
-            self._x[i] = w[::-1] if self._reverse else w
+        n = self._fill(windows)
         if self.batched and n == 1:
             self._x[1] = self._x[0]
         session = self._session
@@ -436,12 +440,6 @@ def first_harmonic_share(k: float, n: int = 4096) -> float:
 
     phase = (np.arange(n) + 0.5) / n
     return float(2.0 * np.mean(berman_wang_angle(phase, 1.0, k, 2.0) * np.sin(2.0 * np.pi * phase)))
-
-
-BACKENDS = ("onnxruntime", "torch", "c", "auto")
-"""``backend`` of :func:`open_model`: ``torch`` for a run directory only, ``c`` (the exported C
-kernel, :mod:`flapinv.controller.inverse_c`) for an fp32 export only, ``auto`` = the C kernel for
-an MCU-sized fp32 export (:func:`flapinv.controller.inverse_c.choose_backend`), else onnxruntime."""
 
 
 def open_model(path: Path, backend: str = "onnxruntime") -> TorchInverse | OnnxInverse:

@@ -75,19 +75,21 @@ def kernel_dir(onnx_file: Path) -> Path | None:
     return c_dir if (c_dir / "flapinv_model.h").is_file() else None
 
 
-def onnx_parameters(onnx_file: Path) -> int:
-    """Number of weights (initializer elements) of an ONNX model."""
+def kernel_dims(c_dir: Path) -> dict[str, int]:
+    """The ``#define FLAPINV_<NAME> <int>`` dimensions of an export's ``flapinv_model.h``
+    (``RAW_H``, ``H``, ``F``, ``T``, ``O``, …), by name without the prefix."""
+    header = (Path(c_dir) / "flapinv_model.h").read_text()
+    return {k: int(v) for k, v in re.findall(r"#define FLAPINV_(\w+) (\d+)\b", header)}
+
+
+def _fp32_parameters(onnx_file: Path) -> int | None:
+    """Number of weights (initializer elements) of an fp32 ONNX model; None for a quantized one."""
     import onnx
 
     model = onnx.load(str(onnx_file), load_external_data=False)
+    if any(n.op_type in ("QuantizeLinear", "DequantizeLinear") for n in model.graph.node):
+        return None
     return int(sum(int(np.prod(t.dims)) for t in model.graph.initializer))
-
-
-def _is_int8(onnx_file: Path) -> bool:
-    import onnx
-
-    model = onnx.load(str(onnx_file), load_external_data=False)
-    return any(n.op_type in ("QuantizeLinear", "DequantizeLinear") for n in model.graph.node)
 
 
 def choose_backend(onnx_file: Path, backend: str) -> str:
@@ -96,7 +98,8 @@ def choose_backend(onnx_file: Path, backend: str) -> str:
     weights and gcc is here; ``c`` without those is a one-line error."""
     if backend == "onnxruntime":
         return backend
-    usable = kernel_dir(onnx_file) is not None and not _is_int8(onnx_file) and shutil.which("gcc") is not None
+    weights = _fp32_parameters(onnx_file) if kernel_dir(onnx_file) is not None else None
+    usable = weights is not None and shutil.which("gcc") is not None
     if backend == "c":
         if not usable:
             raise FlapinvError(
@@ -104,7 +107,7 @@ def choose_backend(onnx_file: Path, backend: str) -> str:
                 "c/ folder beside it and gcc; give the export folder or choose onnxruntime"
             )
         return "c"
-    return "c" if usable and onnx_parameters(onnx_file) <= C_MAX_PARAMETERS else "onnxruntime"
+    return "c" if usable and weights is not None and weights <= C_MAX_PARAMETERS else "onnxruntime"
 
 
 class CInverse(OnnxInverse):
@@ -126,7 +129,7 @@ class CInverse(OnnxInverse):
                 "(source run sha256 differs); copy the export folder as flapinv-export wrote it"
             )
         self._c_dir = c_dir
-        self._dims = {k: int(v) for k, v in re.findall(r"#define FLAPINV_(RAW_H|T) (\d+)", header)}
+        self._dims = kernel_dims(c_dir)
         if self._dims.get("RAW_H") != self.info.feature_win:
             raise FlapinvError(
                 f"{c_dir}: FLAPINV_RAW_H {self._dims.get('RAW_H')} is not the model's feature_win "
@@ -160,9 +163,7 @@ class CInverse(OnnxInverse):
         return hasattr(self, "_fn")
 
     def _run(self, windows: list[Array]) -> Array:
-        n = len(windows)
-        for i, w in enumerate(windows):
-            self._x[i] = w[::-1] if self._reverse else w
+        n = self._fill(windows)
         self._fn(self._x.ctypes.data, n, self._y.ctypes.data, self._status.ctypes.data)
         out = self._y[:n, 0].astype(np.float64)
         out[self._status[:n] != 0] = np.nan

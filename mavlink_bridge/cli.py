@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 from flapinv.atomic import write_text_atomic
 from flapinv.cli.argtypes import finite_float, from_flapinv_error, non_negative_int, output_file
+from flapinv.controller.commands import EXPORT_BACKENDS
 
 if TYPE_CHECKING:
     from flapinv.mavlink_bridge.hil.autopilot import AutopilotConfig
@@ -75,7 +76,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     br.add_argument(
         "--inference",
         default="auto",
-        choices=["auto", "onnxruntime", "c"],
+        choices=list(EXPORT_BACKENDS),
         help="what runs an exported model: auto (default: its exported C kernel for an MCU-sized fp32 "
         "model, else onnxruntime), onnxruntime or c",
     )

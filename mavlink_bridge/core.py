@@ -51,7 +51,7 @@ import numpy as np
 
 from flapinv.controller.attitude import AttitudeController
 from flapinv.controller.chain import ControlChain
-from flapinv.controller.commands import StrokeCommand
+from flapinv.controller.commands import EXPORT_BACKENDS, StrokeCommand
 from flapinv.errors import FlapinvError
 from flapinv.mavlink_bridge import checks, dialect, wire
 
@@ -74,9 +74,6 @@ F_NO_PREDICTION = MAV.FLAPINV_WING_FLAGS_NO_PREDICTION
 WRENCH_HOLD = MAV.FLAPINV_WRENCH_FLAGS_HOLD
 KINEMATICS_MSG = MAV.MAVLink_flapinv_wing_kinematics_message
 ACTUATORS_MSG = MAV.MAVLink_hil_actuator_controls_message
-
-
-INFERENCE = ("auto", "onnxruntime", "c")
 
 
 @dataclass(frozen=True)
@@ -106,8 +103,10 @@ class BridgeConfig:
     inference: str = "auto"
 
     def __post_init__(self) -> None:
-        if self.inference not in INFERENCE:
-            raise FlapinvError(f"bridge config: inference = {self.inference!r} must be one of {', '.join(INFERENCE)}")
+        if self.inference not in EXPORT_BACKENDS:
+            raise FlapinvError(
+                f"bridge config: inference = {self.inference!r} must be one of {', '.join(EXPORT_BACKENDS)}"
+            )
         for name in ("system", "component", "autopilot_system", "autopilot_component"):
             value = getattr(self, name)
             if not (isinstance(value, int) and 0 <= value <= 255):

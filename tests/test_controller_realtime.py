@@ -172,7 +172,7 @@ def test_c_kernel_backend_matches_onnxruntime_and_ignores_batching(tmp_path: Pat
     of onnxruntime on the bridge's windows, the same bits however the windows are grouped, the
     same bits as the kernel built with its own -O2 flags (the -O3 -march=native build does not
     change a float step), and NaN for a window the kernel refuses."""
-    from flapinv.controller.inverse_c import CInverse
+    from flapinv.controller.inverse_c import CInverse, kernel_dims
     from flapinv.export import c_harness
 
     c_model, ort_model = open_model(FIXTURE_MODEL, "auto"), open_model(FIXTURE_MODEL, "onnxruntime")
@@ -188,8 +188,7 @@ def test_c_kernel_backend_matches_onnxruntime_and_ignores_batching(tmp_path: Pat
     c_model.cache.clear()
     np.testing.assert_array_equal(c_model.predict(windows[::-1]), got[::-1])
     c_dir = FIXTURE_MODEL.with_name("c")
-    header = (c_dir / "flapinv_model.h").read_text()
-    dims = {k: int(v) for k, v in re.findall(r"#define FLAPINV_(H|F|T) (\d+)", header)}
+    dims = kernel_dims(c_dir)
     lib = c_harness.build_shared(c_dir, tmp_path / "o2-kernel.so")
     reference = c_harness.CKernel(lib, (dims["H"], dims["F"]), (dims["T"], 3))
     np.testing.assert_array_equal(reference.infer_raw("f32", windows[:, ::-1, :])[:, 0, :].astype(np.float64), got)

@@ -108,11 +108,13 @@ class Fixture:
         if sha256_file(self.model) != self.meta["model_sha256"]:
             raise FlapinvError(f"{self.model}: sha256 differs from {self.root / META}; regenerate the fixture")
         if "c_sha256" in self.meta:
-            from flapinv.controller.inverse_c import kernel_digest
+            from flapinv.controller.inverse_c import kernel_digest, kernel_dir
 
-            c_dir = self.model.parent / "c"
-            if not c_dir.is_dir() or kernel_digest(c_dir) != self.meta["c_sha256"]:
-                raise FlapinvError(f"{c_dir}: the model's C differs from {self.root / META}; regenerate the fixture")
+            c_dir = kernel_dir(self.model)
+            if c_dir is None or kernel_digest(c_dir) != self.meta["c_sha256"]:
+                raise FlapinvError(
+                    f"{self.model.parent / 'c'}: the model's C differs from {self.root / META}; regenerate the fixture"
+                )
 
 
 FIX = "regenerate the fixture (hil_fixtures/regenerate.sh)"
