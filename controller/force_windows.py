@@ -17,11 +17,12 @@ from __future__ import annotations
 
 import bisect
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from flapinv.controller.characterization import WingCharacterization
-from flapinv.controller.window_c import blend, resample
+from flapinv.controller.window_c import PhaseWindows, blend
 
 Array = np.ndarray
 
@@ -64,13 +65,24 @@ class ForceWindows:
     def windows(self, lifts: Array, starts: Array, t_beat: float) -> Array:
         """Windows for every wing and start time: [len(lifts) · len(starts), H, 4], wing-major;
         the same numbers as :meth:`window` per pair, one waveform per wing and one phase grid
-        for all starts; the resampling runs in C (:mod:`flapinv.controller.window_c`, the same
-        float64 steps, bit-identical) when gcc is available, else :meth:`windows_numpy`."""
-        starts = np.asarray(starts, dtype=np.float64)
-        fast = resample(
-            self._waveforms(lifts), starts, self.feature_win, self.fs, self.characterization.flap_hz, t_beat
-        )
-        return self.windows_numpy(lifts, starts, t_beat) if fast is None else fast
+        for all starts; in C (:mod:`flapinv.controller.window_c`, the same float64 steps,
+        bit-identical) when gcc is available, else :meth:`windows_numpy`."""
+        return self.keyed_windows(lifts, starts, t_beat)[0]
+
+    def keyed_windows(self, lifts: Array, starts: Array, t_beat: float) -> tuple[Array, list[int] | None]:
+        """:meth:`windows` and their :func:`~flapinv.controller.window_c.row_keys` (None on the
+        numpy path), made in one C call."""
+        kernel = self._kernel
+        if not kernel.available():
+            return self.windows_numpy(lifts, starts, t_beat), None
+        rows, weights = self._brackets(lifts)
+        waves = None if kernel.c_blend else self._waveforms_numpy(rows, weights)
+        return kernel(rows, weights, starts, t_beat, waves)
+
+    @cached_property
+    def _kernel(self) -> PhaseWindows:
+        c = self.characterization
+        return PhaseWindows(c.cell_waveforms, c.mean_cells, self.feature_win, self.fs, c.flap_hz)
 
     def windows_numpy(self, lifts: Array, starts: Array, t_beat: float) -> Array:
         """:meth:`windows` in numpy (the reference the C resampling is tested against)."""
@@ -96,16 +108,21 @@ class ForceWindows:
 
     def _brackets(self, lifts: Array) -> tuple[Array, Array]:
         """The template row below each lift (clipped to the grid) and its blend weight."""
-        grid = self.characterization.lifts
-        lo, hi, last = float(grid[0]), float(grid[-1]), len(grid) - 2
+        grid = self._grid
+        lo, hi, last = grid[0], grid[-1], len(grid) - 2
         js, lams = [], []
         for lift in lifts:
             x = min(max(float(lift), lo), hi)
             j = min(max(bisect.bisect_left(grid, x) - 1, 0), last)
             lam = (x - grid[j]) / (grid[j + 1] - grid[j])
             js.append(j)
-            lams.append(min(max(float(lam), 0.0), 1.0))
+            lams.append(min(max(lam, 0.0), 1.0))
         return np.asarray(js, dtype=np.int64), np.asarray(lams, dtype=np.float64)
+
+    @cached_property
+    def _grid(self) -> tuple[float, ...]:
+        """The template lifts as Python floats (bisect on a numpy array indexes it per probe)."""
+        return tuple(float(v) for v in self.characterization.lifts)
 
     def _waveforms_numpy(self, rows: Array, lams: Array) -> Array:
         """The blends of :meth:`_waveforms` in numpy (the reference of the C blend)."""

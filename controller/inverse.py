@@ -256,9 +256,10 @@ class TorchInverse:
         x = windows[:, ::-1, :] if self._cfg.reverse_input else windows
         return np.ascontiguousarray(x, dtype=np.float32)
 
-    def predict(self, windows: Array) -> Array:
+    def predict(self, windows: Array, keys: list[int] | None = None) -> Array:
         """[B, H, F] raw windows → [B, 3] rad; a batch already seen comes from :attr:`cache`
-        (keyed by the whole batch: a different batch size may round differently)."""
+        (keyed by the whole batch: a different batch size may round differently, so the
+        per-window ``keys`` of :meth:`OnnxInverse.predict` are not used)."""
         x = np.ascontiguousarray(windows)
         key = x.tobytes() + bytes(f"{x.dtype}{x.shape}", "ascii")
         hit = self.cache.get(key)
@@ -399,29 +400,36 @@ class OnnxInverse:
         session.run_with_iobinding(self._bindings[max(n, 2) if self.batched else 1])
         return self._y[:n, 0].astype(np.float64)
 
-    def predict(self, windows: Array) -> Array:
+    def predict(self, windows: Array, keys: list[int] | None = None) -> Array:
         """[B, H, F] raw windows → [B, 3] rad; the windows not in :attr:`cache` (each distinct
-        one once) are run together."""
+        one once) are run together. ``keys``: the windows' :func:`row_keys` when the caller made
+        them with the windows (:meth:`ForceWindows.keyed_windows`)."""
         if not self._ready():
             raise FlapinvError(f"{self._path}: predict() before load(); load the model first")
         x = np.ascontiguousarray(windows, dtype=np.float32)
-        out = np.empty((len(x), 3), dtype=np.float64)
-        cache = self.cache
-        keys = row_keys(x) or [None] * len(x)
+        if keys is None:
+            keys = row_keys(x) or [None] * len(x)
+        get = self.cache.get
+        found: list[Array | None] = []
         new: dict[bytes, list[int]] = {}
-        for i in range(len(x)):
+        for i, key in enumerate(keys):
             data = x[i].tobytes()  # forward-time bytes: one copy, no reversal unless the model runs
-            hit = cache.get(data, keys[i])
+            hit = get(data, key)
+            found.append(hit)
+            if hit is None:
+                rows = new.get(data)
+                if rows is None:
+                    new[data] = [i]
+                else:  # a repeat of a window new in this call: answered by its run, a hit
+                    rows.append(i)
+                    self.cache.misses -= 1
+                    self.cache.hits += 1
+        if not new:
+            return np.array(found, dtype=np.float64).reshape(len(x), 3)
+        out = np.empty((len(x), 3), dtype=np.float64)
+        for i, hit in enumerate(found):
             if hit is not None:
                 out[i] = hit
-                continue
-            rows = new.get(data)
-            if rows is None:
-                new[data] = [i]
-            else:  # a repeat of a window new in this call: answered by its run, a hit
-                rows.append(i)
-                cache.misses -= 1
-                cache.hits += 1
         pending = list(new.items())
         step = self.max_batch if self.batched else 1
         for k in range(0, len(pending), step):
@@ -429,7 +437,7 @@ class OnnxInverse:
             results = self._run([x[rows[0]] for _, rows in chunk])
             for (data, rows), value in zip(chunk, results):
                 out[rows] = value
-                cache.put(data, value, keys[rows[0]])
+                self.cache.put(data, value, keys[rows[0]])
         return out
 
 
@@ -515,6 +523,8 @@ class LearnedInverse:
         if split is not None:
             self.split_decoder, self.split_calibrations = self._fit_split()
         self.predictor = predictor or model.predict
+        self.keyed = predictor is None
+        """Whether :attr:`predictor` takes the windows' cache keys too (the model's own predict does)."""
         self.calls = 0
         self.nan_fallbacks = 0
         self.clipped = 0
@@ -527,10 +537,16 @@ class LearnedInverse:
     def phase_windows(self, lifts: Array, t_beat: float, splits: Array | None = None) -> Array:
         """The batch of force windows [n·J, H, 4] whose predictions land on :attr:`phases` (with
         ``splits`` the split-cycle windows of each wing's (lift, δ))."""
+        return self.keyed_phase_windows(lifts, t_beat, splits)[0]
+
+    def keyed_phase_windows(
+        self, lifts: Array, t_beat: float, splits: Array | None = None
+    ) -> tuple[Array, list[int] | None]:
+        """:meth:`phase_windows` and their cache keys when they were made in C (else None)."""
         starts = self.phase_starts(t_beat)
         if splits is not None and self.split_windows is not None:
-            return self.split_windows.windows(lifts, splits, starts, t_beat)
-        return self.windows.windows(lifts, starts, t_beat)
+            return self.split_windows.windows(lifts, splits, starts, t_beat), None
+        return self.windows.keyed_windows(lifts, starts, t_beat)
 
     def decode(self, pred: Array) -> tuple[Array, Array]:
         """Stroke amplitude 2|c1|/h1(K) and offset (mean) of predictions [n, J, 3] at :attr:`phases`."""
@@ -574,8 +590,9 @@ class LearnedInverse:
         lifts = np.asarray(lifts, dtype=np.float64)
         n, j = len(lifts), len(self.phases)
         splits = None if self.split_decoder is None or splits is None else np.asarray(splits, np.float64)
-        windows = self.phase_windows(lifts, t_beat, splits)
-        pred = np.asarray(self.predictor(windows), dtype=np.float64).reshape(n, j, 3)
+        windows, keys = self.keyed_phase_windows(lifts, t_beat, splits)
+        pred = self.predictor(windows, keys) if self.keyed else self.predictor(windows)
+        pred = np.asarray(pred, dtype=np.float64).reshape(n, j, 3)
         self.calls += 1
         bad = ~np.all(np.isfinite(pred), axis=(1, 2))
         amp, _ = self.decode(np.where(bad[:, None, None], 0.0, pred))

@@ -26,6 +26,7 @@ import ctypes
 import hashlib
 import re
 import shutil
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +57,9 @@ void flapinv_batch_f32(const float *raw, long n, float *out, int *status) {
 }
 """
 
+
+LANES_C = resources.files("flapinv.controller") / "c_src" / "flapinv_f32_lanes.c"
+"""The reference fp32 path for eight windows at once (bit-identical per window, ~2× faster here)."""
 
 F32_FILES = ("README.md", "flapinv.h", "flapinv_model.h", "flapinv_f32.c", "flapinv_ring.c", "flapinv_weights_f32.c")
 """The files of an export's ``c/`` that the fp32 path builds from (what a HIL fixture carries)."""
@@ -116,8 +120,10 @@ class CInverse(OnnxInverse):
 
     backend_used = "c"
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, lanes: bool = True) -> None:
         super().__init__(path)
+        self.lanes = lanes
+        """Run the eight-lane form of the kernel (False: the reference loop, window by window)."""
         c_dir = kernel_dir(self._path)
         if c_dir is None:
             raise FlapinvError(f"{self._path}: no exported C (c/flapinv_model.h) beside it; re-export the run")
@@ -138,22 +144,28 @@ class CInverse(OnnxInverse):
         self.batched = True
 
     def load(self) -> None:
-        """Build (or find in the cache) the kernel's shared library with the batch entry point."""
-        key = "\n".join([BATCH_C, kernel_digest(self._c_dir), *FAST_FLAGS]).encode()
+        """Build (or find in the cache) the kernel's shared library with the batch entry points."""
+        lanes = LANES_C.read_text()
+        key = "\n".join([BATCH_C, lanes, kernel_digest(self._c_dir), *FAST_FLAGS]).encode()
 
         def build(part: Path) -> None:
             batch = part.with_name(part.name + ".batch.c")
+            lanes_c = part.with_name(part.name + ".lanes.c")
             batch.write_text(BATCH_C)
+            lanes_c.write_text(lanes)
             try:
-                build_shared(self._c_dir, part, extra=(*FAST_FLAGS, str(batch)))
+                build_shared(self._c_dir, part, extra=(*FAST_FLAGS, str(batch), str(lanes_c)))
             finally:
                 batch.unlink(missing_ok=True)
+                lanes_c.unlink(missing_ok=True)
 
         lib = ctypes.CDLL(str(cached_library("flapinv_kernel_f32", key, build)))
-        fn = lib.flapinv_batch_f32
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
-        fn.restype = None
-        self._fn = fn
+        for name in ("flapinv_batch_f32", "flapinv_batch_f32_lanes"):
+            fn = getattr(lib, name)
+            fn.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
+            fn.restype = None
+        self._reference = lib.flapinv_batch_f32
+        self._fn = lib.flapinv_batch_f32_lanes if self.lanes else self._reference
         rows, steps = self.max_batch, self._dims["T"]
         self._x = np.zeros((rows, self.info.feature_win, len(self.info.force_channels)), dtype=np.float32)
         self._y = np.zeros((rows, steps, 3), dtype=np.float32)

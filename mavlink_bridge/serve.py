@@ -82,6 +82,7 @@ def instrument(core: Any) -> dict[str, list[float]]:
                 "characterization": windows.characterization,
                 "fs": windows.fs,
                 "windows": staticmethod(_timed(windows.windows, t["windows"])),
+                "keyed_windows": staticmethod(_timed(windows.keyed_windows, t["windows"])),
             },
         )()
     core._emit_command = _timed(core._emit_command, t["packing"])

@@ -199,6 +199,28 @@ def test_c_kernel_backend_matches_onnxruntime_and_ignores_batching(tmp_path: Pat
 
 
 @needs_gcc
+def test_eight_lane_kernel_gives_every_window_the_reference_bits() -> None:
+    """The kernel's eight-lane form against its reference loop, window by window, for every call
+    size from 1 to 19 (full groups, padded groups, the reference's remainder), refused windows
+    (NaN, far out of range) among accepted ones in the same group."""
+    from flapinv.controller.inverse_c import CInverse
+
+    lanes, reference = CInverse(FIXTURE_MODEL), CInverse(FIXTURE_MODEL, lanes=False)
+    lanes.load()
+    reference.load()
+    assert lanes._fn is not lanes._reference and reference._fn is reference._reference
+    windows = bridge_windows(19, 11)
+    windows[5, 100, 2] = np.nan
+    windows[13] *= 1e6
+    for n in range(1, 20):
+        rows = list(windows[:n])
+        got, want = lanes._run(rows), reference._run(rows)
+        np.testing.assert_array_equal(got, want)  # NaN rows compare equal
+        refused = [i for i in (5, 13) if i < n]
+        assert np.isnan(got[refused]).all() and np.isfinite(np.delete(got, refused, axis=0)).all()
+
+
+@needs_gcc
 def test_auto_backend_takes_onnxruntime_for_big_models_and_refuses_foreign_c(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
