@@ -190,6 +190,7 @@ class BridgeCore:
         self.mod = dialect.load()
         self.mav = dialect.mavlink(cfg.system, cfg.component)
         self.parser = dialect.mavlink(cfg.system, cfg.component)
+        self.decoder = wire.FrameDecoder(self.parser, self.mod)
         vehicle = chain.vehicle
         self.period_us = 1e6 / vehicle.flap_hz
         self.attitude = self._attitude_controller()
@@ -252,15 +253,15 @@ class BridgeCore:
 
     def _one_frame(self, data: bytes) -> list[Any] | None:
         """A datagram that is exactly one unsigned MAVLink 2 frame, decoded as the robust parser
-        does it (a MAVError → BAD_DATA) without its byte-wise buffering (~40 µs a message);
-        None for anything else, which goes through the parser."""
+        does it (a MAVError → BAD_DATA) without its byte-wise buffering (~40 µs a message), by
+        :class:`~flapinv.mavlink_bridge.wire.FrameDecoder`; None for anything else, which goes
+        through the parser."""
         if len(data) < 12 or data[0] != 0xFD or data[2] != 0 or len(data) != data[1] + 12 or self.parser.buf_len():
             return None
-        frame = bytearray(data)
         try:
-            return [self.parser.decode(frame)]
+            return [self.decoder.decode(data)]
         except self.mod.MAVError as exc:
-            return [self.mod.MAVLink_bad_data(frame, exc.message)]
+            return [self.mod.MAVLink_bad_data(bytearray(data), exc.message)]
 
     def _dispatch(self, msg: Any, now_us: int) -> None:
         kind = msg.get_type()
@@ -359,46 +360,48 @@ class BridgeCore:
             self._control_failed(now_us)
             return
         n = self.chain.vehicle.n_wings
-        self.last_saturated = bool(alloc.saturated[:n].any())
-        flags = np.zeros(n, dtype=np.int64)
-        flags |= np.where(alloc.saturated[:n], F_SATURATED, 0)
+        saturated = alloc.saturated[:n].tolist()
+        self.last_saturated = any(saturated)
         if alloc.fallback:
-            flags |= F_ALLOC_FALLBACK
             self.stats.allocation_fallbacks += 1
+        common = F_ALLOC_FALLBACK if alloc.fallback else 0
+        flags = [common | (F_SATURATED if s else 0) for s in saturated]
         self._emit_command(stroke, alloc.u[:n], flags, k, setpoint_ms, now_us)
         self.last_step_us = 0 if self.config.lockstep else int((time.perf_counter() - t0) * 1e6)
 
     def _emit_command(
-        self, stroke: StrokeCommand, lifts: Array, flags: Array, k: int, setpoint_ms: int, now_us: int
+        self, stroke: StrokeCommand, lifts: Array, flags: list[int], k: int, setpoint_ms: int, now_us: int
     ) -> None:
-        n = len(lifts)
+        """The wing commands and the actuator controls of one control step into the outbox (per-wing
+        values as Python floats: a few wings, where numpy's per-call cost would dominate)."""
+        wing_flags = list(flags)
         if stroke.fallback is not None:
-            flags = flags | np.where(stroke.fallback, F_POLICY_FALLBACK, 0)
-            self.stats.policy_fallbacks += int(np.sum(stroke.fallback))
+            fallback = stroke.fallback.tolist()
+            wing_flags = [f | (F_POLICY_FALLBACK if b else 0) for f, b in zip(wing_flags, fallback, strict=True)]
+            self.stats.policy_fallbacks += sum(fallback)
         if stroke.clipped is not None:
-            flags = flags | np.where(stroke.clipped, F_CLIPPED, 0)
-        phases = np.array([0.25, 0.75])
+            wing_flags = [f | (F_CLIPPED if b else 0) for f, b in zip(wing_flags, stroke.clipped.tolist(), strict=True)]
+        at = [0.25, 0.75]
+        predicted = None
         if stroke.predicted is None:
-            flags = flags | F_NO_PREDICTION
-        else:
-            pick = np.argmin(np.abs(np.asarray(stroke.phases)[None, :] - phases[:, None]), axis=1)
-            phases = np.asarray(stroke.phases, dtype=np.float64)[pick]
+            wing_flags = [f | F_NO_PREDICTION for f in wing_flags]
+        else:  # the predicted phases nearest to 1/4 and 3/4 of the wingbeat (the first of a tie)
+            phases = np.asarray(stroke.phases, dtype=np.float64).tolist()
+            pick = [min(range(len(phases)), key=lambda i, a=a: abs(phases[i] - a)) for a in at]
+            at = [phases[i] for i in pick]
+            predicted = [[wing[i] for i in pick] for wing in stroke.predicted.tolist()]
         t_us = self.boot_time_us(now_us)
         f = self.chain.vehicle.flap_hz
+        weight = self.chain.vehicle.weight
         beat_us = self.beat_start_us(k)
         seq = self.seq & 0xFFFFFFFF
-        at = phases.tolist()
-        predicted = None if stroke.predicted is None else stroke.predicted[:, pick, :].tolist()
-        strokes = stroke.strokes.tolist()
-        controls = np.zeros(16)
-        for w in range(n):
-            amp, shape, offset = (float(v) for v in strokes[w])
+        controls = [0.0] * 16
+        for w, ((amp, shape, offset, *_), lift) in enumerate(zip(stroke.strokes.tolist(), lifts.tolist(), strict=True)):
             if predicted is None:
                 stroke_at, elev, pitch = [offset + 0.5 * amp, offset - 0.5 * amp], [0.0, 0.0], [0.0, 0.0]
             else:
                 (s0, e0, p0), (s1, e1, p1) = predicted[w]
                 stroke_at, elev, pitch = [s0, s1], [e0, e1], [p0, p1]
-            lift = float(lifts[w])
             self.outbox.append(
                 wire.pack(
                     self.mav,
@@ -417,23 +420,18 @@ class BridgeCore:
                     *elev,
                     *pitch,
                     w,
-                    int(flags[w]),
+                    wing_flags[w],
                 )
             )
             if w < 4:
-                controls[4 * w : 4 * w + 4] = [
-                    amp / np.pi,
-                    shape,
-                    offset / (np.pi / 2.0),
-                    lift / self.chain.vehicle.weight,
-                ]
+                controls[4 * w : 4 * w + 4] = [amp / np.pi, shape, offset / (np.pi / 2.0), lift / weight]
         self.outbox.append(
             wire.pack(
                 self.mav,
                 ACTUATORS_MSG,
                 t_us,
                 1 if self.config.lockstep else 0,
-                *np.clip(controls, -1.0, 1.0).tolist(),
+                *[min(max(v, -1.0), 1.0) for v in controls],  # np.clip's result, NaN kept
                 HIL_MODE,
             )
         )
@@ -500,7 +498,7 @@ class BridgeCore:
         lift = self.config.failsafe_lift * self.chain.vehicle.weight / n
         lifts = np.full(n, lift)
         stroke = self.chain.table.command(lifts, np.zeros(n), k * self.period_us * 1e-6)
-        self._emit_command(stroke, lifts, np.full(n, F_FAILSAFE), k, 0, now_us)
+        self._emit_command(stroke, lifts, [F_FAILSAFE] * n, k, 0, now_us)
 
     def status_message(self, now_us: int) -> Any:
         s = self.stats

@@ -1,4 +1,5 @@
-"""MAVLink 2 frames of the bridge's per-setpoint messages, packed without pymavlink's objects.
+"""MAVLink 2 frames of the bridge's per-setpoint messages, packed and parsed without pymavlink's
+per-byte machinery.
 
 pymavlink packs a message by building a message object, a header object and a bytearray
 (~40 µs per wing command on this machine, three per setpoint). :func:`pack` writes the same frame
@@ -8,6 +9,12 @@ sender's ``seq``/system/component, and the CRC-16/MCRF4XX over header, payload a
 ``crc_extra`` (fastcrc when pymavlink uses it, else pymavlink's own accumulator). Frames are
 unsigned, as the bridge sends them. Byte-identical to ``cls(...).pack(mav)`` (tested on random
 values for every message type used here); the HIL fixtures' golden outputs check it too.
+
+:class:`FrameDecoder` is the other direction: one whole unsigned MAVLink 2 frame → the message
+object ``MAVLink.decode`` makes of it (same class, fields, header, CRC and buffer; tested against
+it), ~3× faster: the header and CRC from the bytes directly, the payload's field order planned
+once per message type. A CRC mismatch raises the same ``MAVError``; a signed frame, an unknown
+message id or a frame whose length field disagrees go to ``MAVLink.decode`` itself.
 """
 
 from __future__ import annotations
@@ -46,3 +53,63 @@ def pack(mav: Any, cls: Any, *wire_values: Any) -> bytes:
         + payload
     )
     return frame + struct.pack("<H", _crc(frame[1:] + bytes((cls.crc_extra,))))
+
+
+class FrameDecoder:
+    """``MAVLink.decode`` of one unsigned MAVLink 2 frame for the receiving link ``mav`` (see the
+    module docstring); the message plan of each type is made on its first frame."""
+
+    def __init__(self, mav: Any, mod: Any) -> None:
+        self._mav = mav
+        self._mod = mod
+        self._plans: dict[int, tuple[list[tuple[int, int | None]], list[int]]] = {}
+
+    def decode(self, frame: bytes) -> Any:
+        """The message of ``frame``; raises the dialect's ``MAVError`` for a bad CRC."""
+        mod, mav = self._mod, self._mav
+        if frame[0] != 0xFD or frame[2] or mav.signing.secret_key is not None or len(frame) != frame[1] + 12:
+            return mav.decode(bytearray(frame))
+        _, mlen, _, compat, seq, system, component, low, high = _HEADER.unpack_from(frame)
+        msg_id = low | high << 16
+        cls = mod.mavlink_map.get(msg_id)
+        if cls is None:
+            return mav.decode(bytearray(frame))
+        crc = frame[-2] | frame[-1] << 8
+        want = _crc(frame[1:-2] + bytes((cls.crc_extra,)))
+        if crc != want and not mod.MAVLINK_IGNORE_CRC:  # pymavlink's message text
+            raise mod.MAVError(f"invalid MAVLink CRC in msgID {msg_id} 0x{crc:04x} should be 0x{want:04x}")
+        unpacker = cls.unpacker
+        payload = frame[10:-2]
+        if len(payload) < unpacker.size:
+            payload += bytes(unpacker.size - len(payload))
+        values = unpacker.unpack(payload[: unpacker.size])
+        plan = self._plans.get(msg_id)
+        if plan is None:
+            plan = self._plans[msg_id] = _plan(cls, values)
+        fields, strings = plan
+        args = [values[a] if b is None else list(values[a:b]) for a, b in fields]
+        for i in strings:
+            args[i] = args[i].rstrip(b"\x00")
+        msg = cls(*args)
+        msg._signed = False
+        msg._msgbuf = bytearray(frame)
+        msg._payload = msg._msgbuf[6:-2]
+        msg._crc = crc
+        msg._header = mod.MAVLink_header(msg_id, 0, compat, mlen, seq, system, component)
+        return msg
+
+
+def _plan(cls: Any, values: tuple[Any, ...]) -> tuple[list[tuple[int, int | None]], list[int]]:
+    """Where each constructor argument of ``cls`` lies in its unpacked wire tuple ``values``:
+    ``(first, None)`` for a single value or a string, ``(first, end)`` for an array (pymavlink's
+    decode rule), and which arguments are strings (NUL-terminated on the wire)."""
+    lengths = cls.lengths
+    fields: list[tuple[int, int | None]] = []
+    strings = []
+    for i, order in enumerate(cls.orders):
+        n = lengths[order]
+        tip = sum(lengths[:order])
+        if isinstance(values[tip], bytes):
+            strings.append(i)
+        fields.append((tip, None) if n == 1 or isinstance(values[tip], bytes) else (tip, tip + n))
+    return fields, strings

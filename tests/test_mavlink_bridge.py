@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -177,6 +178,38 @@ def test_injection_is_seeded_and_counts_what_it_did() -> None:
     originals = {q for _, q in pkts}
     alien = sum(p not in originals for _, p in out_a)  # corrupted packets (and copies of them)
     assert 0 < a.counts["corrupt"] <= alien <= a.counts["corrupt"] + a.counts["duplicate"]
+
+
+def test_frame_decoder_gives_pymavlinks_messages() -> None:
+    """:class:`wire.FrameDecoder` against ``MAVLink.decode``: every frame of a HIL fixture's
+    session log (both directions), a string message, zero-stripped payloads, and corrupted CRCs
+    (the same MAVError text)."""
+    from flapinv.mavlink_bridge import wire
+
+    mod = dialect.load()
+    mav = dialect.mavlink(1, 1)
+    decoder = wire.FrameDecoder(mav, mod)
+    frames = [p for _, p in read_tlog(Path(__file__).parents[1] / "hil_fixtures" / "hover" / "session.tlog")][:3000]
+    frames.append(mod.MAVLink_statustext_message(4, b"wing 1 hinge hot", 7, 2).pack(dialect.mavlink(3, 4)))
+    frames.append(mod.MAVLink_heartbeat_message(0, 0, 0, 0, 0, 0).pack(dialect.mavlink(9, 1)))  # zero tail
+    assert len({wire_id(f) for f in frames}) >= 5
+
+    def view(msg: Any) -> tuple[Any, ...]:
+        return (type(msg), msg.to_dict(), vars(msg._header), msg._crc, msg._msgbuf, msg._payload, msg._signed)
+
+    for frame in frames:
+        assert view(decoder.decode(frame)) == view(mav.decode(bytearray(frame)))
+    for frame in frames[:50]:
+        bad = frame[:-1] + bytes(((frame[-1] + 1) % 256,))
+        with pytest.raises(mod.MAVError) as fast:
+            decoder.decode(bad)
+        with pytest.raises(mod.MAVError) as ref:
+            mav.decode(bytearray(bad))
+        assert fast.value.message == ref.value.message
+
+
+def wire_id(frame: bytes) -> int:
+    return frame[7] | frame[8] << 8 | frame[9] << 16
 
 
 def test_fast_frames_equal_pymavlinks_bytes() -> None:
