@@ -27,6 +27,7 @@ held during spin-up.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,17 +51,21 @@ class AttitudeGains:
     integral_ratio: float = 5.0
 
 
-def quat_multiply(a: Array, b: Array) -> Array:
-    """Hamilton product of quaternions (w, x, y, z)."""
+Quat = tuple[float, float, float, float]
+Vec = tuple[float, float, float]
+
+
+def quat_multiply(a: Sequence[float], b: Sequence[float]) -> Quat:
+    """Hamilton product of quaternions (w, x, y, z). The helpers of this loop work on Python
+    floats: a few values per call, where numpy's per-call cost would dominate (the same IEEE
+    operations in the same order, so the same bits as their array form)."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
     )
 
 
@@ -79,19 +84,22 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> Array:
     )
 
 
-def rotation_quat(v: Array) -> Array:
+def rotation_quat(v: Sequence[float]) -> Quat:
     """Quaternion of the rotation vector ``v`` (rad)."""
-    angle = float(np.linalg.norm(v))
+    x, y, z = (float(c) for c in v)
+    angle = float(np.linalg.norm(np.array([x, y, z])))  # numpy's norm (its dot's summation)
     if angle < 1e-12:
-        return np.array([1.0, *(0.5 * np.asarray(v))])
-    return np.array([math.cos(angle / 2), *(math.sin(angle / 2) * np.asarray(v) / angle)])
+        return (1.0, 0.5 * x, 0.5 * y, 0.5 * z)
+    s = math.sin(angle / 2)
+    return (math.cos(angle / 2), s * x / angle, s * y / angle, s * z / angle)
 
 
-def attitude_error(q: Array, q_ref: Array) -> Array:
+def attitude_error(q: Sequence[float], q_ref: Sequence[float]) -> Vec:
     """Body-frame rotation vector (rad, small-angle) from the reference to the current attitude."""
-    q_ref_inv = q_ref * np.array([1.0, -1.0, -1.0, -1.0])
-    e = quat_multiply(q_ref_inv, q)
-    return 2.0 * math.copysign(1.0, e[0]) * e[1:]
+    rw, rx, ry, rz = q_ref
+    e = quat_multiply((rw, -rx, -ry, -rz), q)
+    sign = 2.0 * math.copysign(1.0, e[0])
+    return (sign * e[1], sign * e[2], sign * e[3])
 
 
 class AttitudeController:
@@ -113,11 +121,13 @@ class AttitudeController:
         self.ki = self.kp * w / g.integral_ratio
         wz = 2.0 * math.pi * g.altitude_hz
         self.kp_z, self.kd_z, self.ki_z = wz * wz, 2.0 * g.altitude_zeta * wz, wz**3 / g.integral_ratio
-        self.integral = np.zeros(3)
+        self.integral = [0.0, 0.0, 0.0]
         self.integral_z = 0.0
         self.torque_axes = np.ones(3, bool) if actuated is None else np.asarray(actuated[1:], bool)
         self.prefilter = 1.0 - math.exp(-w * period)
-        self.q_filtered: Array | None = None
+        self.q_filtered: Quat | None = None
+        self._kp, self._kd, self._ki = self.kp.tolist(), self.kd.tolist(), self.ki.tolist()
+        self._damping, self._axes = self.damping.tolist(), self.torque_axes.tolist()
 
     def command(
         self,
@@ -137,26 +147,29 @@ class AttitudeController:
         weight = self.vehicle.weight
         if hold:
             return np.array([weight, 0.0, 0.0, 0.0])
-        q_ref = np.asarray(q_ref, dtype=np.float64)
+        q_ref = tuple(float(c) for c in q_ref)
         if self.q_filtered is None:
-            self.q_filtered = q_ref.copy()
-        rates_ref = np.asarray(rates_ref, dtype=np.float64)
-        moving = bool(np.any(rates_ref != 0.0))
+            self.q_filtered = q_ref
+        rr = [float(c) for c in rates_ref]
+        moving = any(c != 0.0 for c in rr)
         step = attitude_error(q_ref, self.q_filtered)
-        self.q_filtered = quat_multiply(self.q_filtered, rotation_quat(self.prefilter * step))
-        e = attitude_error(np.asarray(q, dtype=np.float64), self.q_filtered)
-        e = np.where(self.torque_axes, e, 0.0)
+        self.q_filtered = quat_multiply(self.q_filtered, rotation_quat([self.prefilter * c for c in step]))
+        axes = self._axes
+        e = [c if on else 0.0 for c, on in zip(attitude_error([float(c) for c in q], self.q_filtered), axes)]
         if not saturated:
-            self.integral += e * self.period
-        torque = -(self.kp * e + self.kd * (np.asarray(rates) - rates_ref) + self.ki * self.integral)
+            self.integral = [i + c * self.period for i, c in zip(self.integral, e)]
+        torque = [
+            -(kp * c + kd * (float(r) - r_ref) + ki * i)
+            for kp, kd, ki, c, r, r_ref, i in zip(self._kp, self._kd, self._ki, e, rates, rr, self.integral)
+        ]
         if moving:
-            torque = torque + self.damping * rates_ref
-        torque = np.where(self.torque_axes, torque, 0.0)
+            torque = [t + d * r_ref for t, d, r_ref in zip(torque, self._damping, rr)]
+        torque = [t if on else 0.0 for t, on in zip(torque, axes)]
         ez = z_ref - float(position[2])
         if not saturated:
             self.integral_z += ez * self.period
         az = self.kp_z * ez - self.kd_z * float(velocity[2]) + self.ki_z * self.integral_z
-        w, x, y, _ = q
+        w, x, y, _ = (float(c) for c in q)
         r_zz = max(1.0 - 2.0 * (x * x + y * y), 0.5)
         thrust = self.vehicle.mass * (GRAVITY + az) / r_zz
         return np.array([thrust, *torque])

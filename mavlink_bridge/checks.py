@@ -27,12 +27,11 @@ from __future__ import annotations
 
 import math
 import statistics
+import sys
 from collections import deque
 from typing import Any
 
 import numpy as np
-
-from flapinv.mavlink_bridge.frames import flip_quaternion, flip_vector
 
 Array = np.ndarray
 QUAT_NORM_TOL = 0.1
@@ -53,62 +52,67 @@ class Rejected(Exception):
 
 def _finite(kind: str, fields: dict[str, float], limit: float | None = None, unit: str = "") -> None:
     """Raise :class:`Rejected` for the first field that is not finite or beyond ±``limit``."""
+    bound = sys.float_info.max if limit is None else limit
     for name, value in fields.items():
-        if not math.isfinite(value):
-            raise Rejected(f"{kind}.{name}: not finite")
-        if limit is not None and abs(value) > limit:
+        if not abs(value) <= bound:  # one comparison passes a good value (NaN compares false)
+            if not math.isfinite(value):
+                raise Rejected(f"{kind}.{name}: not finite")
             raise Rejected(f"{kind}.{name}: beyond ±{limit:g} {unit}".rstrip())
 
 
-def _unit_quaternion(kind: str, name: str, components: dict[str, float]) -> Array:
-    """The quaternion ``components`` (w, x, y, z; NED/FRD) as a normalised NWU/FLU quaternion;
-    Rejected if a component is not finite or the quaternion is not a unit one (field ``name``)."""
+def _unit_quaternion(kind: str, name: str, components: dict[str, float]) -> tuple[float, ...]:
+    """The quaternion ``components`` (w, x, y, z; NED/FRD) as a normalised NWU/FLU quaternion
+    (:func:`~flapinv.mavlink_bridge.frames.flip_quaternion`, in floats); Rejected if a component
+    is not finite or the quaternion is not a unit one (field ``name``)."""
     _finite(kind, components)
-    q = list(components.values())
-    norm = math.sqrt(sum(v * v for v in q))
+    w, x, y, z = components.values()
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
     if not abs(norm - 1.0) <= QUAT_NORM_TOL:
         raise Rejected(f"{kind}.{name}: not a unit quaternion")
-    return flip_quaternion(q) / norm
+    return (w / norm, x / norm, -y / norm, -z / norm)
 
 
-def attitude_state(msg: Any) -> tuple[Array, Array]:
+def _flip(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """:func:`~flapinv.mavlink_bridge.frames.flip_vector` of one vector, in floats."""
+    return (float(x), -float(y), -float(z))
+
+
+def attitude_state(msg: Any) -> tuple[tuple[float, ...], tuple[float, float, float]]:
     """(attitude quaternion, body rates rad/s) of an ATTITUDE_QUATERNION, NWU/FLU."""
     kind = "ATTITUDE_QUATERNION"
     q = _unit_quaternion(kind, "q1..q4", {"q1": msg.q1, "q2": msg.q2, "q3": msg.q3, "q4": msg.q4})
     rates = {"rollspeed": msg.rollspeed, "pitchspeed": msg.pitchspeed, "yawspeed": msg.yawspeed}
     _finite(kind, rates, MAX_RATE, "rad/s")
-    return q, flip_vector(list(rates.values()))
+    return q, _flip(*rates.values())
 
 
-def position_state(msg: Any) -> tuple[Array, Array]:
+def position_state(msg: Any) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """(position m, velocity m/s) of a LOCAL_POSITION_NED, NWU."""
     kind = "LOCAL_POSITION_NED"
     _finite(kind, {"x": msg.x, "y": msg.y, "z": msg.z}, MAX_POSITION, "m")
     _finite(kind, {"vx": msg.vx, "vy": msg.vy, "vz": msg.vz}, MAX_SPEED, "m/s")
-    return flip_vector([msg.x, msg.y, msg.z]), flip_vector([msg.vx, msg.vy, msg.vz])
+    return _flip(msg.x, msg.y, msg.z), _flip(msg.vx, msg.vy, msg.vz)
 
 
-def attitude_setpoint(msg: Any) -> tuple[Array, Array, float | None]:
+def attitude_setpoint(msg: Any) -> tuple[tuple[float, ...], tuple[float, float, float], float | None]:
     """(attitude reference, body-rate reference rad/s, normalised thrust or None if ignored) of a
     SET_ATTITUDE_TARGET, NWU/FLU; an ignored body rate is 0."""
     kind = "SET_ATTITUDE_TARGET"
     mask = int(msg.type_mask)
     if mask & IGNORE_ATTITUDE:
         raise Rejected(f"{kind}.type_mask: attitude ignored (bit 128); the bridge needs an attitude")
-    q_ref = _unit_quaternion(kind, "q", {f"q[{i}]": v for i, v in enumerate(msg.q)})
-    rates = {}
-    for name, bit in (
-        ("body_roll_rate", IGNORE_ROLL_RATE),
-        ("body_pitch_rate", IGNORE_PITCH_RATE),
-        ("body_yaw_rate", IGNORE_YAW_RATE),
-    ):
-        rates[name] = 0.0 if mask & bit else getattr(msg, name)
+    q_ref = _unit_quaternion(kind, "q", dict(zip(("q[0]", "q[1]", "q[2]", "q[3]"), msg.q, strict=True)))
+    rates = {
+        "body_roll_rate": 0.0 if mask & IGNORE_ROLL_RATE else msg.body_roll_rate,
+        "body_pitch_rate": 0.0 if mask & IGNORE_PITCH_RATE else msg.body_pitch_rate,
+        "body_yaw_rate": 0.0 if mask & IGNORE_YAW_RATE else msg.body_yaw_rate,
+    }
     _finite(kind, rates, MAX_RATE, "rad/s")
     thrust = None
     if not mask & IGNORE_THROTTLE:
         _finite(kind, {"thrust": msg.thrust}, 1.0, "(normalised)")
         thrust = float(msg.thrust)
-    return q_ref, flip_vector(list(rates.values())), thrust
+    return q_ref, _flip(*rates.values()), thrust
 
 
 def wrench_setpoint(msg: Any, axis_scale: Array) -> Array:

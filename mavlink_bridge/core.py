@@ -203,8 +203,8 @@ class BridgeCore:
         self.clock = checks.BootClock(cfg.clock_tolerance_s * 1e6)
         self.last_heartbeat_us: int | None = None
         self.last_setpoint_us: int | None = None
-        self.attitude_state: tuple[int, Array, Array] | None = None
-        self.position_state: tuple[int, Array, Array] | None = None
+        self.attitude_state: tuple[int, tuple[float, ...], tuple[float, ...]] | None = None
+        self.position_state: tuple[int, tuple[float, ...], tuple[float, ...]] | None = None
         self.last_saturated = False
         self.seq = 0
         self.next_heartbeat_us = 0
