@@ -523,8 +523,9 @@ class LearnedInverse:
         if split is not None:
             self.split_decoder, self.split_calibrations = self._fit_split()
         self.predictor = predictor or model.predict
-        self.keyed = predictor is None
-        """Whether :attr:`predictor` takes the windows' cache keys too (the model's own predict does)."""
+        self.keyed = predictor is None and isinstance(model, (OnnxInverse, TorchInverse))
+        """Whether :attr:`predictor` takes the windows' cache keys too (the model's own predict
+        does; a stand-in with the model interface need not)."""
         self.calls = 0
         self.nan_fallbacks = 0
         self.clipped = 0
@@ -551,7 +552,11 @@ class LearnedInverse:
     def decode(self, pred: Array) -> tuple[Array, Array]:
         """Stroke amplitude 2|c1|/h1(K) and offset (mean) of predictions [n, J, 3] at :attr:`phases`."""
         phi = pred[:, :, 0]
-        return 2.0 * np.abs(phi @ self._harmonic) / self._shape_gain, phi.mean(axis=1)
+        return self._amplitude(phi), phi.mean(axis=1)
+
+    def _amplitude(self, phi: Array) -> Array:
+        """:meth:`decode`'s amplitude of the strokes ``phi`` [n, J]."""
+        return 2.0 * np.abs(phi @ self._harmonic) / self._shape_gain
 
     def _calibrate(self) -> AmplitudeCalibration:
         """Run the model on the steady template of every grid amplitude and fit the calibration."""
@@ -594,24 +599,29 @@ class LearnedInverse:
         pred = self.predictor(windows, keys) if self.keyed else self.predictor(windows)
         pred = np.asarray(pred, dtype=np.float64).reshape(n, j, 3)
         self.calls += 1
-        bad = ~np.all(np.isfinite(pred), axis=(1, 2))
-        amp, _ = self.decode(np.where(bad[:, None, None], 0.0, pred))
+        finite = bool(np.isfinite(pred).all())
+        bad = np.zeros(n, dtype=bool) if finite else ~np.all(np.isfinite(pred), axis=(1, 2))
+        amp = self._amplitude((pred if finite else np.where(bad[:, None, None], 0.0, pred))[:, :, 0])
         split_hat = None
         if splits is not None and self.split_decoder is not None:
             feature = harmonic_feature(np.where(bad[:, None], 0.0, pred[:, :, 0]), self.phases)
             split_hat = np.where(bad, 0.0, np.clip(self.split_decoder.split(feature), -self.max_split, self.max_split))
         if self.calibration is not None:
             amp = self.calibration.amplitude(amp) if split_hat is None else self._split_amplitude(amp, split_hat)
-        amp_c = np.clip(amp, *self.bounds)
+        lo, hi = self.bounds
+        amp_c = np.minimum(np.maximum(amp, lo), hi)  # np.clip's values (NaN kept), without its overhead
         clipped = ~bad & (amp_c != amp)
-        bw_k = np.full(n, self.windows.characterization.bw_k)
-        columns = [amp_c, bw_k, np.asarray(offsets, np.float64)] + ([] if split_hat is None else [split_hat])
-        strokes = np.stack(columns, axis=1)
-        if bad.any():
+        strokes = np.empty((n, 3 if split_hat is None else 4))
+        strokes[:, 0] = amp_c
+        strokes[:, 1] = self.windows.characterization.bw_k
+        strokes[:, 2] = offsets
+        if split_hat is not None:
+            strokes[:, 3] = split_hat
+        if not finite:
             table = self.fallback.command(lifts, offsets, t_beat).strokes
             strokes[bad, :3] = table[bad]
             self.nan_fallbacks += int(bad.sum())
-        self.clipped += int(clipped.sum())
+        self.clipped += int(np.count_nonzero(clipped))
         return StrokeCommand(
             strokes=strokes, t_beat=t_beat, phases=self.phases, predicted=pred, fallback=bad, clipped=clipped
         )
