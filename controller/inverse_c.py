@@ -33,6 +33,7 @@ import numpy as np
 
 from flapinv.controller.codegen import cached_library
 from flapinv.controller.inverse import OnnxInverse
+from flapinv.controller.window_c import row_keys
 from flapinv.errors import FlapinvError
 from flapinv.export.c_harness import FAST_FLAGS, build_shared
 
@@ -60,6 +61,56 @@ void flapinv_batch_f32(const float *raw, long n, float *out, int *status) {
 
 LANES_C = resources.files("flapinv.controller") / "c_src" / "flapinv_f32_lanes.c"
 """The reference fp32 path for eight windows at once (bit-identical per window, ~2× faster here)."""
+
+CACHE_C = resources.files("flapinv.controller") / "c_src" / "flapinv_result_cache.c"
+"""The C backend's result cache (exact: a hit is confirmed on the window's bytes)."""
+
+
+class _CacheMemory(ctypes.Structure):
+    """``flapinv_cache`` of :data:`CACHE_C`: the addresses of :class:`KernelCache`'s arrays."""
+
+    _fields_ = [
+        (name, ctypes.c_long if name == "sets" else ctypes.c_void_p)
+        for name in ("sets", "keys", "filled", "windows", "outputs", "status", "next", "counts")
+    ]
+
+
+class KernelCache:
+    """The memory of the C result cache, owned here (numpy arrays, ``entries`` windows of
+    ``window_shape`` float32 and ``out_size`` outputs; the pages of the windows are touched only
+    when filled), with :class:`~flapinv.controller.inverse.ResultCache`'s ``hits``, ``misses``
+    and ``clear``. Four entries per set, replaced oldest first."""
+
+    WAYS = 4
+
+    def __init__(self, entries: int, window_shape: tuple[int, ...], out_size: int) -> None:
+        sets = 1 << max(0, (max(entries, self.WAYS) // self.WAYS).bit_length() - 1)
+        n = sets * self.WAYS
+        self.size = n
+        self._arrays = {
+            "keys": np.zeros(n, dtype=np.uint64),
+            "filled": np.zeros(n, dtype=np.uint8),
+            "windows": np.zeros((n, *window_shape), dtype=np.float32),
+            "outputs": np.zeros((n, out_size), dtype=np.float32),
+            "status": np.zeros(n, dtype=np.intc),
+            "next": np.zeros(sets, dtype=np.uint8),
+            "counts": np.zeros(2, dtype=np.int64),
+        }
+        self.memory = _CacheMemory(sets, *(a.ctypes.data for a in self._arrays.values()))
+
+    @property
+    def hits(self) -> int:
+        return int(self._arrays["counts"][0])
+
+    @property
+    def misses(self) -> int:
+        return int(self._arrays["counts"][1])
+
+    def clear(self) -> None:
+        """Forget every entry (the hit and miss counts stay)."""
+        self._arrays["filled"][:] = 0
+        self._arrays["next"][:] = 0
+
 
 F32_FILES = ("README.md", "flapinv.h", "flapinv_model.h", "flapinv_f32.c", "flapinv_ring.c", "flapinv_weights_f32.c")
 """The files of an export's ``c/`` that the fp32 path builds from (what a HIL fixture carries)."""
@@ -120,10 +171,11 @@ class CInverse(OnnxInverse):
 
     backend_used = "c"
 
-    def __init__(self, path: Path, lanes: bool = True) -> None:
+    def __init__(self, path: Path, fast: bool = True) -> None:
         super().__init__(path)
-        self.lanes = lanes
-        """Run the eight-lane form of the kernel (False: the reference loop, window by window)."""
+        self.fast = fast
+        """The eight-lane kernel behind the C result cache (:data:`CACHE_C`); False: the reference
+        kernel, window by window, behind the Python :class:`ResultCache`."""
         c_dir = kernel_dir(self._path)
         if c_dir is None:
             raise FlapinvError(f"{self._path}: no exported C (c/flapinv_model.h) beside it; re-export the run")
@@ -145,31 +197,74 @@ class CInverse(OnnxInverse):
 
     def load(self) -> None:
         """Build (or find in the cache) the kernel's shared library with the batch entry points."""
-        lanes = LANES_C.read_text()
-        key = "\n".join([BATCH_C, lanes, kernel_digest(self._c_dir), *FAST_FLAGS]).encode()
+        sources = {"batch": BATCH_C, "lanes": LANES_C.read_text(), "cache": CACHE_C.read_text()}
+        key = "\n".join([*sources.values(), kernel_digest(self._c_dir), *FAST_FLAGS]).encode()
 
         def build(part: Path) -> None:
-            batch = part.with_name(part.name + ".batch.c")
-            lanes_c = part.with_name(part.name + ".lanes.c")
-            batch.write_text(BATCH_C)
-            lanes_c.write_text(lanes)
+            files = [part.with_name(f"{part.name}.{name}.c") for name in sources]
+            for f, text in zip(files, sources.values(), strict=True):
+                f.write_text(text)
             try:
-                build_shared(self._c_dir, part, extra=(*FAST_FLAGS, str(batch), str(lanes_c)))
+                build_shared(self._c_dir, part, extra=(*FAST_FLAGS, *map(str, files)))
             finally:
-                batch.unlink(missing_ok=True)
-                lanes_c.unlink(missing_ok=True)
+                for f in files:
+                    f.unlink(missing_ok=True)
 
         lib = ctypes.CDLL(str(cached_library("flapinv_kernel_f32", key, build)))
+        p = ctypes.c_void_p
         for name in ("flapinv_batch_f32", "flapinv_batch_f32_lanes"):
             fn = getattr(lib, name)
-            fn.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
+            fn.argtypes = [p, ctypes.c_long, p, p]
             fn.restype = None
+        cached = lib.flapinv_cached_f32
+        cached.argtypes = [ctypes.POINTER(_CacheMemory), p, p, p, p, p, p, p, p, ctypes.c_long]
+        cached.restype = None
         self._reference = lib.flapinv_batch_f32
-        self._fn = lib.flapinv_batch_f32_lanes if self.lanes else self._reference
+        self._fn = lib.flapinv_batch_f32_lanes if self.fast else self._reference
+        self._cached = cached
         rows, steps = self.max_batch, self._dims["T"]
-        self._x = np.zeros((rows, self.info.feature_win, len(self.info.force_channels)), dtype=np.float32)
+        shape = (self.info.feature_win, len(self.info.force_channels))
+        self._x = np.zeros((rows, *shape), dtype=np.float32)
         self._y = np.zeros((rows, steps, 3), dtype=np.float32)
         self._status = np.zeros(rows, dtype=np.intc)
+        if self.fast:
+            self.cache = KernelCache(self.cache.size, shape, steps * 3)
+        self._buffers: tuple[dict[str, Array], tuple[int, ...]] | None = None
+
+    def _work(self, n: int) -> tuple[dict[str, Array], tuple[int, ...]]:
+        """The C call's buffers for at least ``n`` windows (made once, grown when needed) and the
+        addresses it takes (keys, out, status, scratch, todo, result, codes)."""
+        if self._buffers is None or len(self._buffers[0]["keys"]) < n:
+            size = max(n, self.max_batch)
+            shape, steps = self._x.shape[1:], self._y.shape[1:]
+            work = {
+                "keys": np.zeros(size, dtype=np.uint64),
+                "out": np.zeros((size, *steps), dtype=np.float32),
+                "status": np.zeros(size, dtype=np.intc),
+                "scratch": np.zeros((size, *shape), dtype=np.float32),
+                "todo": np.zeros(size, dtype=np.int_),
+                "result": np.zeros((size, *steps), dtype=np.float32),
+                "codes": np.zeros(size, dtype=np.intc),
+            }
+            self._buffers = work, tuple(a.ctypes.data for a in work.values())
+        return self._buffers
+
+    def predict(self, windows: Array, keys: list[int] | None = None) -> Array:
+        """[B, H, F] raw windows → [B, 3] rad: the cache and the new windows' runs in one C call
+        (the Python cache of :class:`OnnxInverse` when not :attr:`fast`)."""
+        if not self.fast or not self._ready():
+            return super().predict(windows, keys)
+        x = np.ascontiguousarray(windows, dtype=np.float32)
+        n = len(x)
+        if x.shape[1:] != self._x.shape[1:]:
+            raise FlapinvError(f"{self._path}: windows of shape {x.shape[1:]}, the model takes {self._x.shape[1:]}")
+        work, at = self._work(n)
+        work["keys"][:n] = row_keys(x) if keys is None else keys
+        self._cached(ctypes.byref(self.cache.memory), x.ctypes.data, *at, n)
+        out, status = work["out"][:n], work["status"][:n]
+        pred = out[:, 0].astype(np.float64)
+        pred[status != 0] = np.nan
+        return pred
 
     def _ready(self) -> bool:
         return hasattr(self, "_fn")

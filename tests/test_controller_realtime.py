@@ -205,7 +205,7 @@ def test_eight_lane_kernel_gives_every_window_the_reference_bits() -> None:
     (NaN, far out of range) among accepted ones in the same group."""
     from flapinv.controller.inverse_c import CInverse
 
-    lanes, reference = CInverse(FIXTURE_MODEL), CInverse(FIXTURE_MODEL, lanes=False)
+    lanes, reference = CInverse(FIXTURE_MODEL), CInverse(FIXTURE_MODEL, fast=False)
     lanes.load()
     reference.load()
     assert lanes._fn is not lanes._reference and reference._fn is reference._reference
@@ -218,6 +218,37 @@ def test_eight_lane_kernel_gives_every_window_the_reference_bits() -> None:
         np.testing.assert_array_equal(got, want)  # NaN rows compare equal
         refused = [i for i in (5, 13) if i < n]
         assert np.isnan(got[refused]).all() and np.isfinite(np.delete(got, refused, axis=0)).all()
+
+
+@needs_gcc
+def test_c_result_cache_answers_exactly_what_a_run_gives() -> None:
+    """The C backend's cache (four-way sets, oldest replaced) against the reference kernel behind
+    the Python cache: the same bits for new, repeated, in-call duplicate and refused windows, when
+    entries are evicted (a cache of 8 entries fed 40 distinct windows), after ``clear``; hits and
+    misses counted as the Python cache counts them."""
+    from flapinv.controller.inverse_c import CInverse, KernelCache
+
+    fast, reference = CInverse(FIXTURE_MODEL), CInverse(FIXTURE_MODEL, fast=False)
+    fast.load()
+    reference.load()
+    assert isinstance(fast.cache, KernelCache)
+    windows = bridge_windows(40, 12)
+    windows[6] = windows[2]  # an in-call duplicate
+    windows[9, 3, 0] = np.inf  # refused
+    calls = [windows[:12], windows[:12], windows[4:20], windows[::-1]]
+    for rows in calls:
+        np.testing.assert_array_equal(fast.predict(rows), reference.predict(rows))
+    assert (fast.cache.hits, fast.cache.misses) == (reference.cache.hits, reference.cache.misses)
+    small = CInverse(FIXTURE_MODEL)
+    small.cache.size = 8
+    small.load()
+    assert small.cache.size == 8
+    for rows in [*calls, windows, windows[::3]]:
+        np.testing.assert_array_equal(small.predict(rows), reference.predict(rows))
+    small.cache.clear()
+    misses = small.cache.misses
+    np.testing.assert_array_equal(small.predict(windows[:5]), reference.predict(windows[:5]))
+    assert small.cache.misses == misses + 5
 
 
 @needs_gcc
