@@ -191,6 +191,7 @@ class BridgeCore:
         self.mav = dialect.mavlink(cfg.system, cfg.component)
         self.parser = dialect.mavlink(cfg.system, cfg.component)
         self.decoder = wire.FrameDecoder(self.parser, self.mod)
+        self._picks: dict[tuple[float, ...], list[int]] = {}  # decoded phases → the two sent
         vehicle = chain.vehicle
         self.period_us = 1e6 / vehicle.flap_hz
         self.attitude = self._attitude_controller()
@@ -386,8 +387,11 @@ class BridgeCore:
         if stroke.predicted is None:
             wing_flags = [f | F_NO_PREDICTION for f in wing_flags]
         else:  # the predicted phases nearest to 1/4 and 3/4 of the wingbeat (the first of a tie)
-            phases = np.asarray(stroke.phases, dtype=np.float64).tolist()
-            pick = [min(range(len(phases)), key=lambda i, a=a: abs(phases[i] - a)) for a in at]
+            phases = tuple(np.asarray(stroke.phases, dtype=np.float64).tolist())
+            pick = self._picks.get(phases)
+            if pick is None:
+                nearest = [min(range(len(phases)), key=lambda i, a=a: abs(phases[i] - a)) for a in at]
+                pick = self._picks[phases] = nearest
             at = [phases[i] for i in pick]
             predicted = [[wing[i] for i in pick] for wing in stroke.predicted.tolist()]
         t_us = self.boot_time_us(now_us)
@@ -431,7 +435,8 @@ class BridgeCore:
                 ACTUATORS_MSG,
                 t_us,
                 1 if self.config.lockstep else 0,
-                *[min(max(v, -1.0), 1.0) for v in controls],  # np.clip's result, NaN kept
+                *[min(max(v, -1.0), 1.0) for v in controls[: 4 * len(wing_flags)]],  # np.clip's, NaN kept
+                *controls[4 * len(wing_flags) :],
                 HIL_MODE,
             )
         )
