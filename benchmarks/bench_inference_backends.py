@@ -14,7 +14,10 @@ of random wingbeats: the windows a cache miss runs), µs per window, median of `
   does with the export's ``batch`` dimension), and the largest difference from the one-window runs;
 - the exported C fp32 kernel through ctypes, built with the kernel's own flags (``-O2
   -ffp-contract=off``) and with ``-O3 -march=native`` added, front end (decimation) included, and
-  its largest difference from onnxruntime.
+  its largest difference from onnxruntime;
+- the loop's C backend (:class:`flapinv.controller.inverse_c.CInverse`: the eight-lane form of
+  the same kernel, ``-O3 -march=native``), 8 and 16 windows per call, the cache bypassed, and
+  whether it gives the ``-O2`` kernel's bits.
 
 One thread everywhere (onnxruntime: one intra-op thread, no spinning).
 """
@@ -35,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from flapinv.controller.inverse import OnnxInverse
-from flapinv.controller.inverse_c import kernel_dims
+from flapinv.controller.inverse_c import CInverse, kernel_dims
 from flapinv.export import c_harness
 from flapinv.export.onnx_export import INPUT_NAME, make_session
 from flapinv.mavlink_bridge.assemble import build_bridge
@@ -110,6 +113,20 @@ def bench(export: Path, forward: np.ndarray, repeats: int) -> None:
             diff = float(np.abs(kernel.infer_raw("f32", x) - single).max())
             us = per_window(lambda k=kernel: k.infer_raw("f32", x), n, repeats)
             print(f"| C fp32 kernel (ctypes, {label}) | {us:.1f} | {diff:.2e} |")
+            if not extra:
+                reference = kernel.infer_raw("f32", x)[:, 0].astype(np.float64)
+    lanes = CInverse(onnx_file)
+    lanes.load()
+    for rows in (8, 16):
+        m = n - n % rows
+
+        def run(r: int = rows, m: int = m) -> np.ndarray:
+            return np.concatenate([lanes._run(list(forward[i : i + r])) for i in range(0, m, r)])
+
+        same = "same bits as -O2" if np.array_equal(run(), reference[:m]) else "DIFFERS from -O2"
+        diff = float(np.abs(run()[:, None, :] - single[:m]).max())
+        us = per_window(run, m, repeats)
+        print(f"| C eight-lane kernel, {rows} windows per call ({same}) | {us:.1f} | {diff:.2e} |")
 
 
 def main() -> None:

@@ -6,18 +6,25 @@ the kernel runs a small model faster than onnxruntime does: onnxruntime's fixed 
 (graph executor, ~90 kernels, arena) is most of a small model's time, and it grows ~2–3× when the
 caches have gone cold over the 20 ms between setpoints, where the kernel's few KiB of code and
 weights do not (``benchmarks/bench_inference_backends.py`` and ``benchmarks/results/realtime/``).
-For a paper-size model the kernel's plain loops are ~10× slower than onnxruntime's
-vectorized GEMMs, so :func:`choose_backend` takes the kernel only up to
+For a paper-size model the kernel (even in its eight-lane form, below) is ~2.4× slower than
+onnxruntime's blocked GEMMs, so :func:`choose_backend` takes the kernel only up to
 :data:`C_MAX_PARAMETERS` weights.
 
-Exactness: each window runs on its own through the same float32 steps, so its output does not
-depend on what else is in the call (the result cache stays exact), and the library is built with
-the kernel's ``-ffp-contract=off`` (no fused multiply-adds: ``-O3 -march=native`` gives the same
-bits as the kernel's ``-O2``, tested). It matches onnxruntime within ~1e-6 rad (the export's parity
-report; tested here on the bridge's windows). A window the kernel refuses (not finite, or outside
-the calibrated input range) comes back as NaN, which the policy replaces by the lookup table's
-command and counts. Built with gcc on first use into the flapinv cache, keyed by the sources and
-flags.
+The loop's form (:attr:`CInverse.fast`, the default) adds two host-side files of
+``controller/c_src/`` to the export's C: the reference path for eight windows at once
+(``flapinv_f32_lanes.c``: the window as the innermost index of every activation, so each
+multiply-add of the latency-bound reference becomes one vector operation in the reference's
+order; ~2× faster here) behind a result cache in C (``flapinv_result_cache.c``), so one C call
+answers a setpoint's windows.
+
+Exactness: each window's output has the reference's bits whatever else is in the call (the lanes
+never mix; fewer than four new windows run through the reference itself), so the result cache
+stays exact, and the library is built with the kernel's ``-ffp-contract=off`` (no fused
+multiply-adds: ``-O3 -march=native`` gives the same bits as the kernel's ``-O2``, tested). It
+matches onnxruntime within ~1e-6 rad (the export's parity report; tested here on the bridge's
+windows). A window the kernel refuses (not finite, or outside the calibrated input range) comes
+back as NaN, which the policy replaces by the lookup table's command and counts. Built with gcc
+on first use into the flapinv cache, keyed by the sources and flags.
 """
 
 from __future__ import annotations
@@ -40,9 +47,9 @@ from flapinv.export.c_harness import FAST_FLAGS, build_shared
 Array = np.ndarray
 
 C_MAX_PARAMETERS = 20_000
-"""Largest model (ONNX weights) the bridge's ``auto`` choice runs in C: the MCU preset (~5,000)
-is 1.3–3× faster in C than through onnxruntime in the 50 Hz loop, the paper-size quick preset
-(~200,000) ~10× slower."""
+"""Largest model (ONNX weights) the bridge's ``auto`` choice runs in C: 16 new windows of the MCU
+preset (~4,200) take ~0.5 ms in the eight-lane kernel and ~1 ms through onnxruntime, those of the
+paper-size quick preset (~195,000) ~5.9 ms and ~2.5 ms (hot loop, dev VM)."""
 
 BATCH_C = r"""
 #include "flapinv.h"
@@ -60,7 +67,7 @@ void flapinv_batch_f32(const float *raw, long n, float *out, int *status) {
 
 
 LANES_C = resources.files("flapinv.controller") / "c_src" / "flapinv_f32_lanes.c"
-"""The reference fp32 path for eight windows at once (bit-identical per window, ~2× faster here)."""
+"""The reference fp32 path for eight windows at once (each window the reference's bits)."""
 
 CACHE_C = resources.files("flapinv.controller") / "c_src" / "flapinv_result_cache.c"
 """The C backend's result cache (exact: a hit is confirmed on the window's bytes)."""

@@ -104,7 +104,7 @@ class Endpoint:
     ``busy_poll``: never sleep in ``select`` (poll the socket in a loop; the timers still run every
     ``poll_s``). It keeps one core at 100 % so that the loop's caches are not handed to other work
     while it waits: on a virtual machine whose host reuses an idle vCPU's caches, the setpoint that
-    follows a 20 ms sleep is processed ~2× slower than a hot loop would (docs/realtime.md §3). For a
+    follows a 20 ms sleep is processed ~2× slower than a hot loop would (docs/realtime.md §4). For a
     dedicated core (a companion computer's); off by default."""
 
     def __init__(
