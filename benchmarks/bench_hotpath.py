@@ -6,8 +6,9 @@ Usage::
                                        [--inference auto|onnxruntime|c]
 
 Builds the fixture's bridge (its model and characterization, lockstep config) and times, ``--calls``
-times each, min and median µs: the 16 force windows of one wingbeat, the model on 16 windows it
-has already seen (the exact result cache), the whole stroke policy on cached windows and on new
+times each, min and median µs: the 16 force windows of one wingbeat (with their cache keys), the
+model on 16 windows it has already seen (the exact result cache), the whole stroke policy on cached
+windows and on new
 ones (8 or 16 new windows per call, run together: a miss-heavy setpoint), one checked
 allocation, packing one setpoint's three frames, and decoding one ATTITUDE_QUATERNION datagram.
 The model runs as the bridge runs it (``--inference``, default auto: the exported C kernel for the
@@ -69,10 +70,10 @@ def main() -> None:
     chain, n = bridge.chain, bridge.chain.vehicle.n_wings
     policy = chain.policy
     lifts, offsets, t_beat = np.full(n, chain.vehicle.weight / n), np.zeros(n), 12.5
-    windows = policy.phase_windows(lifts, t_beat)
-    policy.model.predict(windows)
+    windows, keys = policy.keyed_phase_windows(lifts, t_beat)
+    policy.model.predict(windows, keys)
     stroke = policy.command(lifts, offsets, t_beat)
-    flags = np.zeros(n, dtype=np.int64)
+    flags = [0] * n
     hover = np.array([chain.vehicle.weight, 0.0, 0.0, 0.0])
     datagrams = [p for _, p in autopilot_packets(fx) if p[7] == ATTITUDE_QUATERNION][:200]
 
@@ -86,8 +87,8 @@ def main() -> None:
 
     print(f"# inference: {policy.model.backend_used}")
     print(f"\n| piece ({args.calls} calls) | min µs | median µs |\n|---|---|---|")
-    timed(f"force windows ({len(windows)})", lambda: policy.phase_windows(lifts, t_beat), args.calls)
-    timed(f"model on {len(windows)} cached windows", lambda: policy.model.predict(windows), args.calls)
+    timed(f"force windows and keys ({len(windows)})", lambda: policy.keyed_phase_windows(lifts, t_beat), args.calls)
+    timed(f"model on {len(windows)} cached windows", lambda: policy.model.predict(windows, keys), args.calls)
     timed("stroke policy, all windows cached", lambda: policy.command(lifts, offsets, t_beat), args.calls)
     fresh = iter(range(1, 10**9))
 

@@ -382,7 +382,7 @@ class Allocator:
         """Allocate the wrench ``command`` (thrust N, roll/pitch/yaw N·m); raises
         :class:`FlapinvError` for a non-finite command."""
         v = np.asarray(command, dtype=np.float64).reshape(-1)
-        if v.shape != (4,) or not np.isfinite(v).all():
+        if v.shape != (4,) or not all(map(math.isfinite, v.tolist())):
             raise FlapinvError(
                 f"allocation: wrench command {v.tolist()} must be 4 finite numbers (thrust N, roll/pitch/yaw N·m)"
             )
@@ -406,7 +406,7 @@ class Allocator:
         self.solve_times.append(elapsed)
         self.previous = x
         achieved_s = self._b @ x + self._c0
-        feasible = bool(np.max(np.abs(achieved_s - vs)) <= self.feasible_tol)
+        feasible = bool(np.abs(achieved_s - vs).max() <= self.feasible_tol)
         saturated = self._at_bound(x)
         achieved = achieved_s * self.problem.axis_scale
         return AllocationResult(

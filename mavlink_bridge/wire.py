@@ -62,7 +62,7 @@ class FrameDecoder:
     def __init__(self, mav: Any, mod: Any) -> None:
         self._mav = mav
         self._mod = mod
-        self._plans: dict[int, tuple[list[tuple[int, int | None]], list[int]]] = {}
+        self._plans: dict[int, Plan] = {}
 
     def decode(self, frame: bytes) -> Any:
         """The message of ``frame``; raises the dialect's ``MAVError`` for a bad CRC."""
@@ -86,23 +86,36 @@ class FrameDecoder:
         plan = self._plans.get(msg_id)
         if plan is None:
             plan = self._plans[msg_id] = _plan(cls, values)
-        fields, strings = plan
+        fields, strings, names, constant = plan
         args = [values[a] if b is None else list(values[a:b]) for a, b in fields]
         for i in strings:
             args[i] = args[i].rstrip(b"\x00")
-        msg = cls(*args)
-        msg._signed = False
-        msg._msgbuf = bytearray(frame)
-        msg._payload = msg._msgbuf[6:-2]
-        msg._crc = crc
-        msg._header = mod.MAVLink_header(msg_id, 0, compat, mlen, seq, system, component)
+        if constant is None:
+            msg = cls(*args)
+            msg._signed = False
+        else:  # the constructor's attributes without it: its constant ones, then the fields
+            msg = cls.__new__(cls)
+            msg.__dict__.update(constant)
+            msg.__dict__.update(zip(names, args))
+        attrs = msg.__dict__
+        msgbuf = bytearray(frame)
+        attrs["_msgbuf"] = msgbuf
+        attrs["_payload"] = msgbuf[6:-2]
+        attrs["_crc"] = crc
+        attrs["_header"] = mod.MAVLink_header(msg_id, 0, compat, mlen, seq, system, component)
         return msg
 
 
-def _plan(cls: Any, values: tuple[Any, ...]) -> tuple[list[tuple[int, int | None]], list[int]]:
+Plan = tuple[list[tuple[int, int | None]], list[int], list[str], dict[str, Any] | None]
+
+
+def _plan(cls: Any, values: tuple[Any, ...]) -> Plan:
     """Where each constructor argument of ``cls`` lies in its unpacked wire tuple ``values``:
     ``(first, None)`` for a single value or a string, ``(first, end)`` for an array (pymavlink's
-    decode rule), and which arguments are strings (NUL-terminated on the wire)."""
+    decode rule); which arguments are strings (NUL-terminated on the wire); the argument names;
+    and the attributes the constructor sets that do not depend on the message (made once from an
+    instance: class constants, ``None``s, ``_signed`` False as decode sets it), or None where the
+    constructor derives more (a string field's raw bytes), so that it runs for each message."""
     lengths = cls.lengths
     fields: list[tuple[int, int | None]] = []
     strings = []
@@ -112,4 +125,16 @@ def _plan(cls: Any, values: tuple[Any, ...]) -> tuple[list[tuple[int, int | None
         if isinstance(values[tip], bytes):
             strings.append(i)
         fields.append((tip, None) if n == 1 or isinstance(values[tip], bytes) else (tip, tip + n))
-    return fields, strings
+    names = list(cls.fieldnames)
+    template = cls(*[values[a] if b is None else list(values[a:b]) for a, b in fields])
+    extra = set(vars(template)) - {*names, "_header", "_msgbuf", "_payload", "_crc"}
+    if strings or not extra <= _CONSTANT_ATTRS:  # e.g. a string's raw bytes: the constructor runs
+        return fields, strings, names, None
+    constant = {k: getattr(template, k) for k in sorted(extra)}
+    constant["_signed"] = False
+    return fields, strings, names, constant
+
+
+_CONSTANT_ATTRS = {"_fieldnames", "_type", "_signed", "_link_id", "_instances", "_instance_field", "_instance_offset"}
+"""Attributes pymavlink's message constructors set from the class alone (``MAVLink_message`` and
+the generated classes)."""

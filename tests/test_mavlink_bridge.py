@@ -195,7 +195,8 @@ def test_frame_decoder_gives_pymavlinks_messages() -> None:
     assert len({wire_id(f) for f in frames}) >= 5
 
     def view(msg: Any) -> tuple[Any, ...]:
-        return (type(msg), msg.to_dict(), vars(msg._header), msg._crc, msg._msgbuf, msg._payload, msg._signed)
+        attrs = {k: v for k, v in vars(msg).items() if k != "_header"}
+        return type(msg), msg.to_dict(), vars(msg._header), attrs
 
     for frame in frames:
         assert view(decoder.decode(frame)) == view(mav.decode(bytearray(frame)))
