@@ -42,7 +42,7 @@ from flapinv.controller.codegen import cached_library
 from flapinv.controller.inverse import OnnxInverse
 from flapinv.controller.window_c import row_keys
 from flapinv.errors import FlapinvError
-from flapinv.export.c_harness import FAST_FLAGS, build_shared
+from flapinv.export.c_harness import FAST_FLAGS, build_shared, native_cpu
 
 Array = np.ndarray
 
@@ -205,7 +205,7 @@ class CInverse(OnnxInverse):
     def load(self) -> None:
         """Build (or find in the cache) the kernel's shared library with the batch entry points."""
         sources = {"batch": BATCH_C, "lanes": LANES_C.read_text(), "cache": CACHE_C.read_text()}
-        key = "\n".join([*sources.values(), kernel_digest(self._c_dir), *FAST_FLAGS]).encode()
+        key = "\n".join([*sources.values(), kernel_digest(self._c_dir), *FAST_FLAGS, native_cpu()]).encode()
 
         def build(part: Path) -> None:
             files = [part.with_name(f"{part.name}.{name}.c") for name in sources]

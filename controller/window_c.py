@@ -29,7 +29,7 @@ import numpy as np
 
 from flapinv.controller.codegen import cached_library
 from flapinv.errors import FlapinvError
-from flapinv.export.c_harness import FAST_FLAGS, KERNEL_FLAGS
+from flapinv.export.c_harness import FAST_FLAGS, KERNEL_FLAGS, native_cpu
 
 Array = np.ndarray
 
@@ -143,7 +143,7 @@ def load_kernel() -> ctypes.PyDLL | None:
             raise OSError(done.stderr)
 
     try:
-        lib = cached_library("flapinv_windows", (WINDOWS_C + " ".join(flags)).encode(), build)
+        lib = cached_library("flapinv_windows", (WINDOWS_C + " ".join(flags) + native_cpu()).encode(), build)
     except OSError:
         return None
     dll = ctypes.PyDLL(str(lib))

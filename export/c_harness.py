@@ -8,9 +8,12 @@ path's float boundary steps; a compile error is a bug in the emitter and is rais
 from __future__ import annotations
 
 import ctypes
+import hashlib
+import platform
 import shutil
 import subprocess
 import tempfile
+from functools import cache
 from importlib import resources
 from pathlib import Path
 
@@ -26,6 +29,20 @@ ARM_FLAGS = (*KERNEL_FLAGS, "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-
 ARM_CC = "arm-none-eabi-gcc"
 ARM_SIZE = "arm-none-eabi-size"
 FAST_FLAGS = ("-O3", "-march=native")
+
+
+@cache
+def native_cpu() -> str:
+    """A tag of what ``-march=native`` compiles for here (the CPU's model and feature flags), for
+    the cache keys of libraries built with :data:`FAST_FLAGS`: a cache shared between machines
+    never hands one CPU a build for another."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or platform.machine()
+    keys = ("model name", "flags", "Features")
+    lines = {ln.split(":", 1)[1].strip() for ln in info.splitlines() if ln.startswith(keys)}
+    return hashlib.sha256("\n".join(sorted(lines)).encode()).hexdigest()[:16]
 
 
 def have_compiler(cc: str = "gcc") -> bool:
