@@ -147,15 +147,15 @@ class AttitudeController:
         weight = self.vehicle.weight
         if hold:
             return np.array([weight, 0.0, 0.0, 0.0])
-        q_ref = tuple(float(c) for c in q_ref)
-        if self.q_filtered is None:
-            self.q_filtered = q_ref
+        w_ref, x_ref, y_ref, z_q = (float(c) for c in q_ref)
+        reference: Quat = (w_ref, x_ref, y_ref, z_q)
+        filtered = reference if self.q_filtered is None else self.q_filtered
         rr = [float(c) for c in rates_ref]
         moving = any(c != 0.0 for c in rr)
-        step = attitude_error(q_ref, self.q_filtered)
-        self.q_filtered = quat_multiply(self.q_filtered, rotation_quat([self.prefilter * c for c in step]))
+        step = attitude_error(reference, filtered)
+        filtered = self.q_filtered = quat_multiply(filtered, rotation_quat([self.prefilter * c for c in step]))
         axes = self._axes
-        e = [c if on else 0.0 for c, on in zip(attitude_error([float(c) for c in q], self.q_filtered), axes)]
+        e = [c if on else 0.0 for c, on in zip(attitude_error([float(c) for c in q], filtered), axes)]
         if not saturated:
             self.integral = [i + c * self.period for i, c in zip(self.integral, e)]
         torque = [

@@ -522,7 +522,7 @@ class LearnedInverse:
         self.split_calibrations: tuple[AmplitudeCalibration, ...] = ()
         if split is not None:
             self.split_decoder, self.split_calibrations = self._fit_split()
-        self.predictor = predictor or model.predict
+        self.predictor: Callable[..., Array] = predictor or model.predict
         self.keyed = predictor is None and isinstance(model, (OnnxInverse, TorchInverse))
         """Whether :attr:`predictor` takes the windows' cache keys too (the model's own predict
         does; a stand-in with the model interface need not)."""

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from flapinv.controller.codegen import cached_library
-from flapinv.controller.inverse import OnnxInverse
+from flapinv.controller.inverse import OnnxInverse, ResultCache
 from flapinv.controller.window_c import row_keys
 from flapinv.errors import FlapinvError
 from flapinv.export.c_harness import FAST_FLAGS, build_shared, native_cpu
@@ -94,7 +94,7 @@ class KernelCache:
         sets = 1 << max(0, (max(entries, self.WAYS) // self.WAYS).bit_length() - 1)
         n = sets * self.WAYS
         self.size = n
-        self._arrays = {
+        self._arrays: dict[str, Array] = {
             "keys": np.zeros(n, dtype=np.uint64),
             "filled": np.zeros(n, dtype=np.uint8),
             "windows": np.zeros((n, *window_shape), dtype=np.float32),
@@ -235,7 +235,7 @@ class CInverse(OnnxInverse):
         self._y = np.zeros((rows, steps, 3), dtype=np.float32)
         self._status = np.zeros(rows, dtype=np.intc)
         if self.fast:
-            self.cache = KernelCache(self.cache.size, shape, steps * 3)
+            self.cache: ResultCache | KernelCache = KernelCache(self.cache.size, shape, steps * 3)
         self._buffers: tuple[dict[str, Array], tuple[int, ...]] | None = None
 
     def _work(self, n: int) -> tuple[dict[str, Array], tuple[int, ...]]:

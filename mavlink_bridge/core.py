@@ -157,6 +157,11 @@ class BridgeStats:
         return d
 
 
+def _nearest(values: tuple[float, ...], target: float) -> int:
+    """The index of the value nearest to ``target`` (the first of a tie, as ``np.argmin``)."""
+    return min(range(len(values)), key=lambda i: abs(values[i] - target))
+
+
 def reset_parser(parser: Any) -> None:
     """Drop a partial frame from a pymavlink parser (its state after construction)."""
     parser.buf = bytearray()
@@ -390,7 +395,7 @@ class BridgeCore:
             phases = tuple(np.asarray(stroke.phases, dtype=np.float64).tolist())
             pick = self._picks.get(phases)
             if pick is None:
-                nearest = [min(range(len(phases)), key=lambda i, a=a: abs(phases[i] - a)) for a in at]
+                nearest = [_nearest(phases, a) for a in at]
                 pick = self._picks[phases] = nearest
             at = [phases[i] for i in pick]
             predicted = [[wing[i] for i in pick] for wing in stroke.predicted.tolist()]

@@ -87,7 +87,7 @@ class FrameDecoder:
         if plan is None:
             plan = self._plans[msg_id] = _plan(cls, values)
         fields, strings, names, constant = plan
-        args = [values[a] if b is None else list(values[a:b]) for a, b in fields]
+        args: list[Any] = [values[a] if b is None else list(values[a:b]) for a, b in fields]
         for i in strings:
             args[i] = args[i].rstrip(b"\x00")
         if constant is None:
