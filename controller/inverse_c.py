@@ -6,7 +6,7 @@ the kernel runs a small model faster than onnxruntime does: onnxruntime's fixed 
 (graph executor, ~90 kernels, arena) is most of a small model's time, and it grows ~2–3× when the
 caches have gone cold over the 20 ms between setpoints, where the kernel's few KiB of code and
 weights do not (``benchmarks/bench_inference_backends.py`` and ``benchmarks/results/realtime/``).
-For a paper-size model the kernel (even in its eight-lane form, below) is ~2.4× slower than
+For a paper-size model the kernel (even in its eight-lane form, below) is ~2.6× slower than
 onnxruntime's blocked GEMMs, so :func:`choose_backend` takes the kernel only up to
 :data:`C_MAX_PARAMETERS` weights.
 
@@ -14,7 +14,7 @@ The loop's form (:attr:`CInverse.fast`, the default) adds two host-side files of
 ``controller/c_src/`` to the export's C: the reference path for eight windows at once
 (``flapinv_f32_lanes.c``: the window as the innermost index of every activation, so each
 multiply-add of the latency-bound reference becomes one vector operation in the reference's
-order; ~2× faster here) behind a result cache in C (``flapinv_result_cache.c``), so one C call
+order; ~2.4× faster here) behind a result cache in C (``flapinv_result_cache.c``), so one C call
 answers a setpoint's windows.
 
 Exactness: each window's output has the reference's bits whatever else is in the call (the lanes
@@ -47,9 +47,9 @@ from flapinv.export.c_harness import FAST_FLAGS, build_shared, native_cpu
 Array = np.ndarray
 
 C_MAX_PARAMETERS = 20_000
-"""Largest model (ONNX weights) the bridge's ``auto`` choice runs in C: 16 new windows of the MCU
-preset (~4,200) take ~0.5 ms in the eight-lane kernel and ~1 ms through onnxruntime, those of the
-paper-size quick preset (~195,000) ~5.9 ms and ~2.5 ms (hot loop, dev VM)."""
+"""Largest model (ONNX weights) the bridge's ``auto`` choice runs in C: per window, 16 per call, the
+MCU preset (~4,200) takes 35 µs in the eight-lane kernel and 44 µs through onnxruntime, the
+paper-size quick preset (~195,000) 371 µs and 142 µs (``bench_inference_backends.py``, dev VM)."""
 
 BATCH_C = r"""
 #include "flapinv.h"

@@ -3,8 +3,9 @@
 :meth:`flapinv.controller.force_windows.ForceWindows.windows` spends ~0.6–1 ms per wingbeat in
 numpy blending each wing's two bracketing templates, building the phase grid and gathering and
 blending the two template samples of every window sample (16 windows × 512 samples × 4 channels,
-eight float64 temporaries). One call of :func:`phase_windows` does it all (~20 µs for 16 windows
-of 512 samples on the dev VM), with the cache keys of the windows (:func:`row_keys`). The
+eight float64 temporaries). One C call of :class:`PhaseWindows` does it all, with the cache keys
+of the windows (:func:`row_keys`): 42 µs for 16 windows of 512 samples with its Python wrapper
+(``benchmarks/bench_hotpath.py``, dev VM). The
 arithmetic per element is numpy's — ``x = (t − t_beat)·f`` with ``t = start + n/fs``,
 ``phase = mod(x, 1)·P`` (numpy's ``mod``, computed as ``x − floor(x)``: the same correctly rounded
 value), ``k0 = floor(phase) mod P``, ``frac = phase − floor(phase)``,
@@ -185,10 +186,11 @@ def blend(templates: Array, means: Array, rows: Array, weights: Array) -> Array 
 
 
 class PhaseWindows:
-    """:func:`phase_windows` of one characterization's ``templates`` [rows, P, 4] and ``means``
-    [rows, 4], for windows of ``feature_win`` samples at ``fs`` Hz and ``flap_hz``: their
-    addresses and the small input buffers per (wings, starts) shape are made once, so a call
-    costs one C call and the fresh output array (a ctypes address lookup is ~1.4 µs)."""
+    """The C call ``flapinv_phase_windows`` (blend, windows, keys) for one characterization's
+    ``templates`` [rows, P, 4] and ``means`` [rows, 4] and windows of ``feature_win`` samples at
+    ``fs`` Hz and ``flap_hz``: their addresses and the small input buffers per (wings, starts)
+    shape are made once, so a call costs the C call and the fresh output array (a ctypes address
+    lookup costs about a microsecond)."""
 
     def __init__(self, templates: Array, means: Array, feature_win: int, fs: float, flap_hz: float) -> None:
         self.c_blend = c_blends(templates)

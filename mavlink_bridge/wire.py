@@ -12,7 +12,8 @@ values for every message type used here); the HIL fixtures' golden outputs check
 
 :class:`FrameDecoder` is the other direction: one whole unsigned MAVLink 2 frame → the message
 object ``MAVLink.decode`` makes of it (same class, fields, header, CRC and buffer; tested against
-it), ~3× faster: the header and CRC from the bytes directly, the payload's field order planned
+it; a received datagram 28 → 12 µs in ``benchmarks/bench_hotpath.py``): the header and CRC from
+the bytes directly, the payload's field order and the constructor's constant attributes planned
 once per message type. A CRC mismatch raises the same ``MAVError``; a signed frame, an unknown
 message id or a frame whose length field disagrees go to ``MAVLink.decode`` itself.
 """
