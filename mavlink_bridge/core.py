@@ -395,8 +395,7 @@ class BridgeCore:
             phases = tuple(np.asarray(stroke.phases, dtype=np.float64).tolist())
             pick = self._picks.get(phases)
             if pick is None:
-                nearest = [_nearest(phases, a) for a in at]
-                pick = self._picks[phases] = nearest
+                pick = self._picks[phases] = [_nearest(phases, a) for a in at]
             at = [phases[i] for i in pick]
             predicted = [[wing[i] for i in pick] for wing in stroke.predicted.tolist()]
         t_us = self.boot_time_us(now_us)
