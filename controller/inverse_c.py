@@ -51,23 +51,9 @@ C_MAX_PARAMETERS = 20_000
 MCU preset (~4,200) takes 35 µs in the eight-lane kernel and 44 µs through onnxruntime, the
 paper-size quick preset (~195,000) 371 µs and 142 µs (``bench_inference_backends.py``, dev VM)."""
 
-BATCH_C = r"""
-#include "flapinv.h"
-
-/* n raw windows (FLAPINV_RAW_H x FLAPINV_F floats each, model order) -> n outputs; status[i] is
-   flapinv_infer_f32's (0: out written). */
-void flapinv_batch_f32(const float *raw, long n, float *out, int *status) {
-    static float window[FLAPINV_H * FLAPINV_F];
-    for (long i = 0; i < n; ++i) {
-        flapinv_frontend_window(raw + i * (long)(FLAPINV_RAW_H * FLAPINV_F), window);
-        status[i] = flapinv_infer_f32(window, out + i * (long)(FLAPINV_T * FLAPINV_O));
-    }
-}
-"""
-
-
 LANES_C = resources.files("flapinv.controller") / "c_src" / "flapinv_f32_lanes.c"
-"""The reference fp32 path for eight windows at once (each window the reference's bits)."""
+"""The reference fp32 path for eight windows at once (each window the reference's bits), and the
+reference's own batch entry."""
 
 CACHE_C = resources.files("flapinv.controller") / "c_src" / "flapinv_result_cache.c"
 """The C backend's result cache (exact: a hit is confirmed on the window's bytes)."""
@@ -204,7 +190,7 @@ class CInverse(OnnxInverse):
 
     def load(self) -> None:
         """Build (or find in the cache) the kernel's shared library with the batch entry points."""
-        sources = {"batch": BATCH_C, "lanes": LANES_C.read_text(), "cache": CACHE_C.read_text()}
+        sources = {"lanes": LANES_C.read_text(), "cache": CACHE_C.read_text()}
         key = "\n".join([*sources.values(), kernel_digest(self._c_dir), *FAST_FLAGS, native_cpu()]).encode()
 
         def build(part: Path) -> None:

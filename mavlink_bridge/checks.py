@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from flapinv.mavlink_bridge.frames import flip_wxyz, flip_xyz
+
 Array = np.ndarray
 QUAT_NORM_TOL = 0.1
 MAX_RATE = 100.0
@@ -62,19 +64,14 @@ def _finite(kind: str, fields: dict[str, float], limit: float | None = None, uni
 
 def _unit_quaternion(kind: str, name: str, components: dict[str, float]) -> tuple[float, ...]:
     """The quaternion ``components`` (w, x, y, z; NED/FRD) as a normalised NWU/FLU quaternion
-    (:func:`~flapinv.mavlink_bridge.frames.flip_quaternion`, in floats); Rejected if a component
+    (:func:`~flapinv.mavlink_bridge.frames.flip_wxyz`); Rejected if a component
     is not finite or the quaternion is not a unit one (field ``name``)."""
     _finite(kind, components)
     w, x, y, z = components.values()
     norm = math.sqrt(w * w + x * x + y * y + z * z)
     if not abs(norm - 1.0) <= QUAT_NORM_TOL:
         raise Rejected(f"{kind}.{name}: not a unit quaternion")
-    return (w / norm, x / norm, -y / norm, -z / norm)
-
-
-def _flip(x: float, y: float, z: float) -> tuple[float, float, float]:
-    """:func:`~flapinv.mavlink_bridge.frames.flip_vector` of one vector, in floats."""
-    return (float(x), -float(y), -float(z))
+    return tuple(c / norm for c in flip_wxyz(w, x, y, z))
 
 
 def attitude_state(msg: Any) -> tuple[tuple[float, ...], tuple[float, float, float]]:
@@ -83,7 +80,7 @@ def attitude_state(msg: Any) -> tuple[tuple[float, ...], tuple[float, float, flo
     q = _unit_quaternion(kind, "q1..q4", {"q1": msg.q1, "q2": msg.q2, "q3": msg.q3, "q4": msg.q4})
     rates = {"rollspeed": msg.rollspeed, "pitchspeed": msg.pitchspeed, "yawspeed": msg.yawspeed}
     _finite(kind, rates, MAX_RATE, "rad/s")
-    return q, _flip(*rates.values())
+    return q, flip_xyz(*rates.values())
 
 
 def position_state(msg: Any) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
@@ -91,7 +88,7 @@ def position_state(msg: Any) -> tuple[tuple[float, float, float], tuple[float, f
     kind = "LOCAL_POSITION_NED"
     _finite(kind, {"x": msg.x, "y": msg.y, "z": msg.z}, MAX_POSITION, "m")
     _finite(kind, {"vx": msg.vx, "vy": msg.vy, "vz": msg.vz}, MAX_SPEED, "m/s")
-    return _flip(msg.x, msg.y, msg.z), _flip(msg.vx, msg.vy, msg.vz)
+    return flip_xyz(msg.x, msg.y, msg.z), flip_xyz(msg.vx, msg.vy, msg.vz)
 
 
 def attitude_setpoint(msg: Any) -> tuple[tuple[float, ...], tuple[float, float, float], float | None]:
@@ -112,7 +109,7 @@ def attitude_setpoint(msg: Any) -> tuple[tuple[float, ...], tuple[float, float, 
     if not mask & IGNORE_THROTTLE:
         _finite(kind, {"thrust": msg.thrust}, 1.0, "(normalised)")
         thrust = float(msg.thrust)
-    return q_ref, _flip(*rates.values()), thrust
+    return q_ref, flip_xyz(*rates.values()), thrust
 
 
 def wrench_setpoint(msg: Any, axis_scale: Array) -> Array:

@@ -23,3 +23,14 @@ def flip_vector(v: Array) -> Array:
 def flip_quaternion(q: Array) -> Array:
     """An attitude quaternion (w, x, y, z) between NED→FRD and NWU→FLU (its own inverse)."""
     return np.asarray(q, dtype=np.float64) * _FLIP_Q
+
+
+def flip_xyz(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """:func:`flip_vector` of one vector in Python floats (the same values, for the bridge's
+    per-message checks, where an array's per-call cost dominates)."""
+    return (float(x), -float(y), -float(z))
+
+
+def flip_wxyz(w: float, x: float, y: float, z: float) -> tuple[float, float, float, float]:
+    """:func:`flip_quaternion` of one quaternion in Python floats."""
+    return (float(w), float(x), -float(y), -float(z))

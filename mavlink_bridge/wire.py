@@ -41,6 +41,12 @@ def _crc_function() -> Any:
 _crc = _crc_function()
 
 
+def _checksum(body: bytes, cls: Any) -> int:
+    """The frame checksum of ``body`` (header after the magic byte, and payload) of message class
+    ``cls``: the CRC over it and the class's ``crc_extra``."""
+    return _crc(body + bytes((cls.crc_extra,)))
+
+
 def pack(mav: Any, cls: Any, *wire_values: Any) -> bytes:
     """The MAVLink 2 frame of message class ``cls`` with payload fields ``wire_values`` (in the
     class's wire order, arrays flattened: the order of its generated ``pack``) from sender ``mav``."""
@@ -53,7 +59,7 @@ def pack(mav: Any, cls: Any, *wire_values: Any) -> bytes:
         _HEADER.pack(253, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16)
         + payload
     )
-    return frame + struct.pack("<H", _crc(frame[1:] + bytes((cls.crc_extra,))))
+    return frame + struct.pack("<H", _checksum(frame[1:], cls))
 
 
 class FrameDecoder:
@@ -76,7 +82,7 @@ class FrameDecoder:
         if cls is None:
             return mav.decode(bytearray(frame))
         crc = frame[-2] | frame[-1] << 8
-        want = _crc(frame[1:-2] + bytes((cls.crc_extra,)))
+        want = _checksum(frame[1:-2], cls)
         if crc != want and not mod.MAVLINK_IGNORE_CRC:  # pymavlink's message text
             raise mod.MAVError(f"invalid MAVLink CRC in msgID {msg_id} 0x{crc:04x} should be 0x{want:04x}")
         unpacker = cls.unpacker

@@ -12,7 +12,8 @@
  * (each still sums its taps oldest sample first, as flapinv_fir_output does).
  *
  * flapinv_batch_f32_lanes: n raw windows (FLAPINV_RAW_H x FLAPINV_F floats each, model order)
- * -> n outputs (FLAPINV_T x FLAPINV_O), status[i] as flapinv_infer_f32 returns it (0: written).
+ * -> n outputs (FLAPINV_T x FLAPINV_O), status[i] as flapinv_infer_f32 returns it (0: written);
+ * flapinv_batch_f32: the same through the reference, window by window.
  * A last group of 4 to 7 windows is padded with copies of its last window; fewer than 4 run
  * through the reference (the same bits).
  * Static buffers: not reentrant.
@@ -322,5 +323,17 @@ void flapinv_batch_f32_lanes(const float *raw, long n, float *out, int *status)
                 memcpy(out + (i0 + l) * (long)(FLAPINV_T * O), y[l], sizeof y[l]);
             }
         }
+    }
+}
+
+/* The reference itself, window by window (the export's own front end and flapinv_infer_f32): what
+ * the lanes are tested against, and the C backend's path when asked for the reference. */
+void flapinv_batch_f32(const float *raw, long n, float *out, int *status)
+{
+    static float window[H * F];
+    long i;
+    for (i = 0; i < n; ++i) {
+        flapinv_frontend_window(raw + i * (long)(FLAPINV_RAW_H * F), window);
+        status[i] = flapinv_infer_f32(window, out + i * (long)(FLAPINV_T * O));
     }
 }
