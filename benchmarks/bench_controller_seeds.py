@@ -3,13 +3,16 @@
 For each seed the controller's model (default: the MCU preset on bench-air-control,
 ``configs/bench-air-control-seq2seq-asl-embedded.toml``, quick preset) is trained, evaluated with
 the force round trip (``flapinv evaluate --round-trip``) and exported (``flapinv-export --int8``);
-then every (vehicle, scenario) is flown in closed loop by the learned policy — the PyTorch model
-(run through onnxruntime after an in-memory export checked against PyTorch) calibrated on the
-steady templates, the same model uncalibrated, the exported int8 ONNX model calibrated and the C
-int8 kernel's arithmetic calibrated (``export/golden.py``, bit-identical to the exported C; rebuilt
-from the run as the export builds it) — and
+then every (vehicle, scenario) is flown in closed loop by the learned policy on the model's own
+answer (nothing fitted on the plant's sweep) — the PyTorch model (run through onnxruntime after an
+in-memory export checked against PyTorch), the exported int8 ONNX model and the C int8 kernel's
+arithmetic (``export/golden.py``, bit-identical to the exported C; rebuilt from the run as the
+export builds it) — by the config's under-trained control (``flapinv train --control``: 1 epoch on
+1/256 of the windows) the same way, by the PyTorch model calibrated on the plant's steady templates
+(a separate, labelled column), and
 once by each baseline (they do not depend on the seed). Prints and writes mean ± spread (sample
-standard deviation) over seeds with the done-criteria verdicts of each row, per-seed numbers, a
+standard deviation) over seeds with the done-criteria verdicts of each row, the control/learned ratio
+("model not in the loop" below ×2), per-seed numbers, a
 JSON and a figure. Finished runs and exports are reused.
 
     python benchmarks/bench_controller_seeds.py [--seeds 3407 1 2] [--out out/controller-seeds]
@@ -30,11 +33,16 @@ CONFIG = ROOT / "configs" / "bench-air-control-seq2seq-asl-embedded.toml"
 SCENARIOS = ("hover", "step-roll", "step-pitch", "gust")
 VEHICLES = ("pair", "quad")
 LEARNED = {
-    "learned": ("run", "templates"),
-    "learned, raw": ("run", "none"),
-    "learned int8": ("int8", "templates"),
-    "learned C int8": ("c_int8", "templates"),
+    "learned": ("run", "learned"),
+    "learned int8": ("int8", "learned"),
+    "learned C int8": ("c_int8", "learned"),
+    "control": ("control", "learned"),
+    "sweep-calibrated": ("run", "learned-calibrated"),
 }
+"""Columns: the model's own answer (PyTorch, ONNX int8, the C int8 kernel's arithmetic), the
+under-trained control's own answer, and the PyTorch model's answer calibrated on the plant's sweep."""
+CRITERION = ("learned", "learned int8", "learned C int8")
+"""The columns the done criterion (≤ QS inversion and ≤ 1.5× table) is checked on."""
 
 
 def c_int8_model(run: Path, export: Path):
@@ -78,16 +86,23 @@ def prepared(config: Path, seed: int, out: Path) -> tuple[Path, Path]:
     return run, seeded_export(run, config, seed, out)
 
 
-def fly(model, vehicle: str, scenario: str, controller: str, calibration: str = "templates") -> dict:
+def fly(model, vehicle: str, scenario: str, controller: str) -> dict:
+    from flapinv.controller.chain import LEARNED as LEARNED_CONTROLLERS
     from flapinv.controller.sim.simulate import SimOptions, run
 
     m = run(
-        SimOptions(
-            scenario=scenario, controller=controller, vehicle=vehicle, seed=0, wing_spread=0.05, calibration=calibration
-        ),
-        model if controller == "learned" else None,
+        SimOptions(scenario=scenario, controller=controller, vehicle=vehicle, seed=0, wing_spread=0.05),
+        model if controller in LEARNED_CONTROLLERS else None,
     ).metrics
     return {"wrench": m["wrench"]["tracking_error"], "attitude": m["attitude"]["angle_rms_deg"]}
+
+
+def loop_verdict(row: dict) -> tuple[float, str]:
+    """Mean control / mean learned wrench error of a row and whether the model is in the loop."""
+    from flapinv.train.control import in_the_loop
+
+    trained = spread([s["learned"]["wrench"] for s in row["seeds"]])[0]
+    return in_the_loop(trained, spread([s["control"]["wrench"] for s in row["seeds"]])[0])
 
 
 def spread(values: list[float]) -> tuple[float, float]:
@@ -98,8 +113,8 @@ def table(rows: dict, seeds: list[int]) -> list[str]:
     lines = [
         "| vehicle | scenario | QS inversion | lookup table | "
         + " | ".join(LEARNED)
-        + " | learned ≤ QS and ≤ 1.5× table (both metrics) |",
-        "|---|---|---|---|" + "---|" * (len(LEARNED) + 1),
+        + " | ≤ QS and ≤ 1.5× table (both metrics) | control / learned wrench error |",
+        "|---|---|---|---|" + "---|" * (len(LEARNED) + 2),
     ]
     for key, r in rows.items():
         vehicle, scenario = key.split("/")
@@ -111,12 +126,22 @@ def table(rows: dict, seeds: list[int]) -> list[str]:
             ok = all(
                 v[0] <= min(r["qs-inversion"][k], 1.5 * r["lookup"][k]) for v, k in ((w, "wrench"), (a, "attitude"))
             )
-            verdicts.append(f"{name}: {'yes' if ok else 'no'}")
-        lines.append(f"| {vehicle} | {scenario} | " + " | ".join(cells) + " | " + ", ".join(verdicts) + " |")
+            if name in CRITERION or name == "sweep-calibrated":
+                verdicts.append(f"{name}: {'yes' if ok else 'no'}")
+        ratio, verdict = loop_verdict(r)
+        lines.append(
+            f"| {vehicle} | {scenario} | "
+            + " | ".join(cells)
+            + " | "
+            + ", ".join(verdicts)
+            + f" | ×{ratio:.1f} ({verdict}) |"
+        )
     lines.append("")
     lines.append(
-        f"Each cell: wrench tracking error / attitude RMS; learned columns mean ± sample standard deviation "
-        f"over seeds {', '.join(map(str, seeds))}."
+        "Each cell: wrench tracking error / attitude RMS; model columns mean ± sample standard deviation "
+        f"over seeds {', '.join(map(str, seeds))}. learned: the model's own answer (nothing fitted on the "
+        "plant's sweep); control: the same config trained 1 epoch on 1/256 of the windows, flown the same way; "
+        "sweep-calibrated: the amplitude calibration fitted on the plant's templates (a correction, not the model)."
     )
     return lines
 
@@ -165,7 +190,13 @@ def main() -> int:
     models, evals = {}, {}
     for seed in args.seeds:
         run, int8 = prepared(args.config, seed, args.out)
-        models[seed] = {"run": open_model(run), "int8": open_model(int8), "c_int8": c_int8_model(run, int8.parent)}
+        control = seeded_run(args.config, seed, args.out, control=True)
+        models[seed] = {
+            "run": open_model(run),
+            "int8": open_model(int8),
+            "c_int8": c_int8_model(run, int8.parent),
+            "control": open_model(control),
+        }
         for m in models[seed].values():
             m.load()
         ev = json.loads((run / "eval" / "test.json").read_text())
@@ -179,8 +210,8 @@ def main() -> int:
             for seed in args.seeds:
                 r["seeds"].append(
                     {
-                        name: fly(models[seed][kind], vehicle, scenario, "learned", cal)
-                        for name, (kind, cal) in LEARNED.items()
+                        name: fly(models[seed][kind], vehicle, scenario, controller)
+                        for name, (kind, controller) in LEARNED.items()
                     }
                 )
             rows[f"{vehicle}/{scenario}"] = r
@@ -204,8 +235,9 @@ def main() -> int:
         "",
         *table(rows, args.seeds),
         "",
-        f"Pair hover wrench error of the calibrated learned policy: {m:.4f} ± {sd:.4f} "
-        f"(spread {100 * sd / m:.1f} % of the mean).",
+        f"Pair hover wrench error of the learned policy (the model's own answer): {m:.4f} ± {sd:.4f} "
+        f"(spread {100 * sd / m:.1f} % of the mean); the control's is ×{loop_verdict(rows['pair/hover'])[0]:.1f} "
+        f"({loop_verdict(rows['pair/hover'])[1]}).",
         "",
         "| seed | test median MAE [rad] | round-trip lift error [mN] (mean over events) | force error | moment error |",
         "|---|---|---|---|---|",

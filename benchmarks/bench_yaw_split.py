@@ -3,16 +3,18 @@ the learned policy with split-cycle force windows against the same model on symm
 quasi-steady inversion and the lookup table (both symmetric: the pair cannot yaw with them).
 
 For each seed the yaw channel's MCU model (``configs/bench-air-split-seq2seq-asl-embedded.toml``,
-quick preset) is trained and exported (``flapinv-export --int8``); then each scenario is flown (pair,
-plant seed 0, 5 % wing spread) by the learned policy — PyTorch model through onnxruntime, and the
-exported int8 ONNX model — with the split-cycle channel, by the PyTorch model without it
-(``--no-split-cycle``), once by each baseline, and once by a split-cycle lookup table: the
-sweep itself interpolated in (lift, δ) and flying the allocated δ (:class:`SweepTable`, an oracle
-of the same templates the learned policy is asked about, to tell the model's share of the yaw
-tracking from the plant's). Prints and writes mean ± sample standard
-deviation over seeds of the attitude RMS per axis and of the per-axis wrench error in physical
-units (the wrench tracking error of ``flapinv simulate`` is normalised by each chain's own axis
-scales, which differ once yaw is actuated), a JSON, and two figures. Finished runs are reused.
+quick preset) is trained and exported (``flapinv-export --int8``); then each scenario is flown
+(pair, plant seed 0, 5 % wing spread) by the learned policy on the model's own answer (amplitude and
+δ decoded by the stroke formula) — PyTorch model through onnxruntime, and the exported int8 ONNX
+model — with the split-cycle channel, by the config's under-trained control (``flapinv train
+--control``) the same way, by the PyTorch model calibrated on the plant's sweep (labelled), by the
+PyTorch model without the channel (``--no-split-cycle``), once by each baseline, and once by a
+split-cycle lookup table: the sweep itself interpolated in (lift, δ) and flying the allocated δ
+(:class:`SweepTable`, an oracle of the same templates the learned policy is asked about, to tell the
+model's share of the yaw tracking from the plant's). Prints and writes mean ± sample standard
+deviation over seeds of the attitude RMS per axis and of the per-axis wrench error in physical units
+(the wrench tracking error of ``flapinv simulate`` is normalised by each chain's own axis scales,
+which differ once yaw is actuated), a JSON, and two figures. Finished runs are reused.
 
     python benchmarks/bench_yaw_split.py [--seeds 3407 1 2] [--out out/yaw-seeds]
         [--results benchmarks/results/controller/yaw]
@@ -32,10 +34,16 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "bench-air-split-seq2seq-asl-embedded.toml"
 SCENARIOS = ("yaw-turn", "hover", "step-roll")
 LEARNED = {
-    "learned, split-cycle": ("run", True),
-    "learned int8, split-cycle": ("int8", True),
-    "learned, symmetric": ("run", False),
+    "learned, split-cycle": ("run", "learned", True),
+    "learned int8, split-cycle": ("int8", "learned", True),
+    "control, split-cycle": ("control", "learned", True),
+    "sweep-calibrated, split-cycle": ("run", "learned-calibrated", True),
+    "learned, symmetric": ("run", "learned", False),
 }
+"""Rows flown by a model: its own answer (amplitude and δ decoded by the stroke formula; PyTorch and
+the int8 ONNX model), the under-trained control's own answer, the answer calibrated on the plant's
+sweep (amplitude per sweep column and the δ decoder fitted on its templates), and the own answer on
+symmetric strokes."""
 BASELINES = ("qs-inversion", "lookup")
 ORACLE = "split-cycle table (sweep oracle)"
 
@@ -80,7 +88,7 @@ def fly(model, scenario: str, controller: str, split_cycle: bool = True, oracle:
     if oracle:
         chain = swept_chain("pair", "learned", model)
         chain = dataclasses.replace(chain, policy=SweepTable(chain.split))
-    res = run(opts, model if controller == "learned" else None, chain=chain)
+    res = run(opts, model if controller in ("learned", "learned-calibrated") else None, chain=chain)
     m = res.metrics
     return {
         "attitude_rms_deg": m["attitude"]["rms_deg"],
@@ -147,6 +155,21 @@ def without_traces(rows: dict) -> dict:
         scenario: {name: [strip(x) for x in v] if isinstance(v, list) else strip(v) for name, v in r.items()}
         for scenario, r in rows.items()
     }
+
+
+def control_line(row: dict) -> str:
+    """The yaw turn's control / learned yaw RMS and whether the model is in the loop."""
+    from flapinv.train.control import in_the_loop
+
+    learned, control = (spread([x["attitude_rms_deg"]["yaw"] for x in row[n]])[0] for n in LEARNED_VS_CONTROL)
+    ratio, verdict = in_the_loop(learned, control)
+    return (
+        f"Yaw turn: the control (1 epoch on 1/256 of the windows) flies at {control:.2f}° yaw RMS, ×{ratio:.1f} the "
+        f"learned policy's {learned:.2f}° ({verdict})."
+    )
+
+
+LEARNED_VS_CONTROL = ("learned, split-cycle", "control, split-cycle")
 
 
 def spread(values: list[float]) -> tuple[float, float]:
@@ -260,15 +283,19 @@ def main() -> int:
     models = {}
     for seed in args.seeds:
         run = seeded_run(CONFIG, seed, args.out)
-        models[seed] = {"run": open_model(run), "int8": open_model(seeded_export(run, CONFIG, seed, args.out))}
+        models[seed] = {
+            "run": open_model(run),
+            "int8": open_model(seeded_export(run, CONFIG, seed, args.out)),
+            "control": open_model(seeded_run(CONFIG, seed, args.out, control=True)),
+        }
         for m in models[seed].values():
             m.load()
         print(f"seed {seed}: {run}", flush=True)
     rows: dict = {}
     for scenario in SCENARIOS:
         r: dict = {b: fly(None, scenario, b) for b in BASELINES}
-        for name, (kind, split) in LEARNED.items():
-            r[name] = [fly(models[s][kind], scenario, "learned", split) for s in args.seeds]
+        for name, (kind, controller, split) in LEARNED.items():
+            r[name] = [fly(models[s][kind], scenario, controller, split) for s in args.seeds]
         r[ORACLE] = fly(models[args.seeds[0]]["run"], scenario, "learned", oracle=True)
         rows[scenario] = r
         print(
@@ -290,6 +317,8 @@ def main() -> int:
             "5 % wing spread.",
             "",
             *table(rows, args.seeds),
+            "",
+            control_line(rows["yaw-turn"]),
             "",
             *split_effect(),
         ]

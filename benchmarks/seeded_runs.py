@@ -17,15 +17,17 @@ def flapinv(*args: str, tool: str = "flapinv") -> None:
     subprocess.run([str(Path(sys.executable).parent / tool), *args], check=True, stdout=subprocess.DEVNULL)
 
 
-def seeded_run(config: Path, seed: int, out: Path, preset: str = "quick") -> Path:
-    """The ``preset`` run of ``config`` with ``seed`` (its ``seed = …`` line replaced)."""
+def seeded_run(config: Path, seed: int, out: Path, preset: str = "quick", control: bool = False) -> Path:
+    """The ``preset`` run of ``config`` with ``seed`` (its ``seed = …`` line replaced); ``control``:
+    its under-trained control instead (``flapinv train --control``, :mod:`flapinv.train.control`)."""
     stem = config.stem if preset == "quick" else f"{config.stem}-{preset}"
-    run = out / f"{stem}-s{seed}"
+    run = out / f"{stem}-s{seed}{'-control' if control else ''}"
     if not (run / "model.safetensors").exists():
         seeded = out / f"{stem}-s{seed}.toml"
         seeded.parent.mkdir(parents=True, exist_ok=True)
         seeded.write_text(re.sub(r"^seed = .*$", f"seed = {seed}", config.read_text(), flags=re.M))
-        flapinv("train", str(seeded), "--preset", preset, "--out", str(run), "--no-progress")
+        extra = ["--control"] if control else []
+        flapinv("train", str(seeded), "--preset", preset, *extra, "--out", str(run), "--no-progress")
     return run
 
 

@@ -47,7 +47,9 @@ from flapinv.controller.vehicle import (
 from flapinv.errors import FlapinvError
 
 Array = np.ndarray
-CONTROLLERS: tuple[str, ...] = ("learned", "qs-inversion", "lookup")
+CONTROLLERS: tuple[str, ...] = ("learned", "learned-calibrated", "qs-inversion", "lookup")
+LEARNED: tuple[str, ...] = ("learned", "learned-calibrated")
+"""The policies that fly a model: its own answer, and the answer calibrated on the plant's sweep."""
 
 
 @dataclass
@@ -91,15 +93,16 @@ def make_policy(
     table: LookupTable,
     qs: QuasiSteadyInversion,
     predictor: Callable[[Array], Array] | None = None,
-    calibration: str = "templates",
     split: SplitSweep | None = None,
 ) -> StrokePolicy:
     """The stroke policy ``name`` (the learned one needs ``model``; ``predictor`` replaces its
-    prediction function, e.g. by one that fails; ``calibration`` see :class:`LearnedInverse`;
-    ``split`` its split-cycle templates)."""
-    if name == "learned":
+    prediction function, e.g. by one that fails; ``split`` its split-cycle templates). "learned" flies
+    the model's own answer, "learned-calibrated" the answer calibrated on the templates
+    (:class:`LearnedInverse`'s ``calibration``)."""
+    if name in LEARNED:
         if model is None:
-            raise FlapinvError("the learned controller needs a model: pass --model RUN_DIR|EXPORT_DIR")
+            raise FlapinvError(f"the {name} controller needs a model: pass --model RUN_DIR|EXPORT_DIR")
+        calibration = "templates" if name == "learned-calibrated" else "none"
         return LearnedInverse(model, windows, table, predictor=predictor, calibration=calibration, split=split)
     if name == "qs-inversion":
         return qs
@@ -120,7 +123,6 @@ def build_chain(
     characterization: WingCharacterization,
     model: TorchInverse | OnnxInverse | None = None,
     predictor: Callable[[Array], Array] | None = None,
-    calibration: str = "templates",
     source: str = "wing characterization",
     fix: str = "regenerate it with flapinv characterize",
     split: SplitSweep | None = None,
@@ -128,19 +130,19 @@ def build_chain(
     """The chain of the vehicle preset ``vehicle`` with the policy ``controller``; ``model`` (loaded)
     must have the vehicle's force channels, units and rate, and sets the training envelope, which
     ``characterization`` (read from ``source``; ``fix`` says how to make a matching one) must have
-    been swept for; ``calibration`` of the learned policy ("templates" or "none"); ``split`` the
-    split-cycle sweep of the yaw channel (learned policy only; its δ = 0 column must be
+    been swept for; ``split`` the split-cycle sweep of the yaw channel (learned policies only; its δ = 0
+    column must be
     ``characterization``)."""
     nominal = vehicle_by_name(vehicle)
     if model is not None:
         check_channels(model.info, FORCE_CHANNELS, FORCE_UNITS, FORCE_FS)
     check_matches(characterization, nominal, training_ranges(model), source, fix)
     hover_check(nominal, characterization)
-    if split is not None and (controller != "learned" or split.symmetric is not characterization):
+    if split is not None and (controller not in LEARNED or split.symmetric is not characterization):
         raise FlapinvError("the split-cycle yaw channel needs the learned controller and its own sweep's δ = 0 column")
     problem = vehicle_problem(nominal, characterization, split=split)
     table = LookupTable(characterization)
     qs = QuasiSteadyInversion(nominal, table.bounds)
     windows = ForceWindows(characterization, FORCE_FS, model.info.feature_win if model is not None else 512)
-    policy = make_policy(controller, model, windows, table, qs, predictor, calibration, split)
+    policy = make_policy(controller, model, windows, table, qs, predictor, split)
     return ControlChain(nominal, characterization, problem, Allocator(problem), table, qs, windows, policy, split)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from flapinv.atomic import write_text_atomic
 from flapinv.cli.argtypes import finite_float, non_negative_int, output_dir, output_file, positive_int
-from flapinv.controller.commands import BACKENDS, CALIBRATIONS
+from flapinv.controller.commands import BACKENDS
 from flapinv.errors import FlapinvError
 
 DEFAULT_OUT = Path("sim")
@@ -39,7 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--controller",
         default=None,
-        help="learned, qs-inversion, lookup; a comma list or 'all' (default: learned with --model, else lookup)",
+        help="learned (the model's own answer), learned-calibrated (calibrated on the plant's sweep), "
+        "qs-inversion, lookup; a comma list or 'all' (default: learned with --model, else lookup)",
     )
     p.add_argument(
         "--model",
@@ -68,13 +69,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--threads", type=positive_int, default=1, help="torch intra-op threads (default 1)")
-    p.add_argument(
-        "--calibration",
-        choices=CALIBRATIONS,
-        default="templates",
-        help="learned policy: calibrate the model's stroke amplitude on the steady templates "
-        "(templates, default) or fly its raw answer (none)",
-    )
     p.add_argument(
         "--no-split-cycle",
         action="store_true",
@@ -116,7 +110,7 @@ def _names(value: str, allowed: tuple[str, ...], what: str) -> list[str]:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from flapinv.controller.chain import CONTROLLERS
+    from flapinv.controller.chain import CONTROLLERS, LEARNED
     from flapinv.controller.inverse import check_channels, open_model
     from flapinv.controller.sim.compare import comparison_markdown
     from flapinv.controller.sim.scenarios import SCENARIO_NAMES
@@ -129,7 +123,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise FlapinvError(f"unknown vehicle {args.vehicle!r}; choose one of {', '.join(VEHICLES)}")
     if args.wing_spread >= 0.5:
         raise FlapinvError(f"--wing-spread {args.wing_spread}: must lie in [0, 0.5); give a smaller spread")
-    if "learned" in controllers and args.model is None:
+    if set(LEARNED) & set(controllers) and args.model is None:
         raise FlapinvError("the learned controller needs a model: pass --model RUN_DIR|EXPORT_DIR")
     import torch
 
@@ -149,15 +143,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             duration=args.duration,
             seed=args.seed,
             wing_spread=args.wing_spread,
-            calibration=args.calibration,
             split_cycle=not args.no_split_cycle,
         )
-        res = run(opts, model if controller == "learned" else None)
+        res = run(opts, model if controller in LEARNED else None)
         out = args.out if len(combos) == 1 else args.out / f"{scenario}-{controller}"
         write_outputs(res, out, plots=not args.no_plots)
         m = res.metrics
         print(
-            f"{scenario:10s} {controller:12s} wrench error {m['wrench']['tracking_error']:.3f}  attitude RMS "
+            f"{scenario:10s} {controller:18s} wrench error {m['wrench']['tracking_error']:.3f}  attitude RMS "
             f"{m['attitude']['angle_rms_deg']:.2f}°  alloc fallbacks {m['allocation']['fallbacks']}  "
             f"policy NaN fallbacks {m['policy']['nan_fallbacks']}  {m['speed']['x_real_time']:.1f}× real time "
             f"-> {out}"
@@ -212,8 +205,6 @@ def _argv(args: argparse.Namespace) -> str:
     if args.model:
         parts.append(f"--model {shlex.quote(str(args.model))}")
         parts.append(f"--backend {args.backend}")
-        if args.calibration != "templates":
-            parts.append(f"--calibration {args.calibration}")
         if args.no_split_cycle:
             parts.append("--no-split-cycle")
     parts += [

@@ -15,8 +15,11 @@ from typing import Protocol
 import numpy as np
 
 Array = np.ndarray
-CALIBRATIONS: tuple[str, ...] = ("templates", "none")
-"""How the learned policy treats the model's amplitude: calibrated on the steady templates, or raw."""
+CALIBRATIONS: tuple[str, ...] = ("none", "templates")
+"""What the learned policy flies: ``none`` the model's own answer (the amplitude and split-cycle δ
+decoded from its predictions by the stroke formula, the default: the closed loop measures the
+model), ``templates`` the sweep-calibrated answer (amplitude calibration, δ decoder and per-split
+calibration fitted on the plant's steady templates; a separate, labelled row)."""
 EXPORT_BACKENDS: tuple[str, ...] = ("auto", "onnxruntime", "c")
 """What runs the learned policy's exported model: ``auto`` = the exported C kernel for an
 MCU-sized fp32 export (:func:`flapinv.controller.inverse_c.choose_backend`), else onnxruntime;

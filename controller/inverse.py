@@ -16,14 +16,16 @@ of φ̂ over the J phases (phase-independent, so the servo's lag does not matter
 amplitude Φ̂ = 2|c1| / h1(K), with h1(K) the first-harmonic share of the Berman–Wang shape
 (1 for a sine), and the mean gives φ̂0; the vehicle's K is kept. Eight phases instead of the two
 stroke extremes average the model's (and the int8 model's quantization) noise down.
-By default Φ̂ goes through the monotone calibration
-made on the chain's steady templates when the chain is built (:mod:`flapinv.controller.calibration`;
-``calibration="none"`` flies the raw answer). The force windows are built from the zero-offset
-steady templates, so the model is asked for the amplitude only: the commanded stroke offset is the
-allocated one (a separate bias channel, see :func:`flapinv.controller.allocation.vehicle_problem`),
-and the model's φ̂0 — a bias of up to a degree, worth ~13 % of the pair's pitch authority per
-degree — is logged and reported (the calibration's ``decoded_offset_deg``), never flown. Φ is
-clipped to the training amplitude range (counted as clipped).
+By default (``calibration="none"``) the policy flies this, the model's own answer: nothing fitted on
+the plant is applied, so the closed loop measures the model. ``calibration="templates"`` is the
+sweep-calibrated policy, a separate labelled row: Φ̂ goes through the monotone calibration made on
+the chain's steady templates when the chain is built (:mod:`flapinv.controller.calibration`). The
+force windows are built from the zero-offset steady templates, so the model is asked for the
+amplitude only: the commanded stroke offset is the allocated one (a separate bias channel, see
+:func:`flapinv.controller.allocation.vehicle_problem`), and the model's φ̂0 — a bias of up to a
+degree, worth ~13 % of the pair's pitch authority per degree — is logged and reported (the
+calibration's ``decoded_offset_deg``), never flown. Φ is clipped to the training amplitude range
+(counted as clipped).
 A non-finite prediction for a wing is replaced by the lookup table's command for its target
 (bounded), counted and reported; the simulation continues.
 The predicted elevation and pitch at the same phases are kept to log against the plant's.
@@ -31,9 +33,12 @@ The predicted elevation and pitch at the same phases are kept to log against the
 With a split-cycle sweep (:mod:`flapinv.controller.split_cycle`, the pair's yaw channel) each
 wing's window is the wingbeat-resolved force of its allocated (lift, δ), and the stroke command
 gains a fourth column: the split-cycle δ̂ decoded from the same eight predictions by the
-phase-invariant second-harmonic feature, fitted on the sweep's templates when the policy is
-built and clipped to ±``max_split``. The table and the quasi-steady inversion have no such
-column (symmetric strokes); a fallback row flies δ = 0.
+phase-invariant second-harmonic feature, clipped to ±``max_split``. The own answer maps the feature
+to δ by the split-cycle stroke formula (the predicted stroke's own half-stroke timing,
+:meth:`~flapinv.controller.split_cycle.SplitDecoder.kinematic`) and divides |c₁| by that stroke's
+first-harmonic share h1(K, δ̂); the sweep-calibrated policy fits the map on the model's answers to
+the sweep's templates and calibrates the amplitude per sweep column. The table and the
+quasi-steady inversion have no such column (symmetric strokes); a fallback row flies δ = 0.
 """
 
 from __future__ import annotations
@@ -55,6 +60,7 @@ from flapinv.controller.split_cycle import (
     SplitDecoder,
     SplitForceWindows,
     SplitSweep,
+    first_harmonic_gain,
     harmonic_feature,
 )
 from flapinv.controller.window_c import row_keys
@@ -490,8 +496,6 @@ class LearnedInverse:
     """The learned policy (see the module docstring). ``predictor`` defaults to the model's
     ``predict``; tests pass one that returns NaN."""
 
-    name = "learned"
-
     PHASES = tuple(k / 8 for k in range(8))
     """Wingbeat phases of the decoded predictions: the whole wingbeat, equally spaced."""
 
@@ -501,12 +505,13 @@ class LearnedInverse:
         windows: ForceWindows,
         fallback: LookupTable,
         predictor: Callable[[Array], Array] | None = None,
-        calibration: str = "templates",
+        calibration: str = "none",
         split: SplitSweep | None = None,
         max_split: float = MAX_SPLIT,
     ) -> None:
         if calibration not in CALIBRATIONS:
             raise FlapinvError(f"calibration {calibration!r}: choose one of {', '.join(CALIBRATIONS)}")
+        self.name = "learned-calibrated" if calibration == "templates" else "learned"
         self.model = model
         self.windows = windows
         self.fallback = fallback
@@ -520,8 +525,13 @@ class LearnedInverse:
         self.split_windows = SplitForceWindows(split, windows.fs, windows.feature_win) if split is not None else None
         self.split_decoder: SplitDecoder | None = None
         self.split_calibrations: tuple[AmplitudeCalibration, ...] = ()
-        if split is not None:
+        if split is not None and calibration == "templates":
             self.split_decoder, self.split_calibrations = self._fit_split()
+        elif split is not None:
+            bw_k = windows.characterization.bw_k
+            self.split_decoder = SplitDecoder.kinematic(bw_k, self.phases)
+            grid = np.linspace(-self.max_split, self.max_split, 61)
+            self._split_gain = (grid, self._shape_gain / first_harmonic_gain(bw_k, grid))
         self.predictor: Callable[..., Array] = predictor or model.predict
         self.keyed = predictor is None and isinstance(model, (OnnxInverse, TorchInverse))
         """Whether :attr:`predictor` takes the windows' cache keys too (the model's own predict
@@ -608,6 +618,8 @@ class LearnedInverse:
             split_hat = np.where(bad, 0.0, np.clip(self.split_decoder.split(feature), -self.max_split, self.max_split))
         if self.calibration is not None:
             amp = self.calibration.amplitude(amp) if split_hat is None else self._split_amplitude(amp, split_hat)
+        elif split_hat is not None:  # the own answer: the first-harmonic share of the decoded split's stroke
+            amp = amp * np.interp(split_hat, *self._split_gain)
         lo, hi = self.bounds
         amp_c = np.minimum(np.maximum(amp, lo), hi)  # np.clip's values (NaN kept), without its overhead
         clipped = ~bad & (amp_c != amp)

@@ -16,7 +16,10 @@ can carry the split.
 - :class:`SplitDecoder`: δ from the model's stroke predictions at the policy's wingbeat phases,
   by least squares on the phase-invariant second-harmonic feature z = c₂·c̄₁²/|c₁|³ (c_k the
   k-th Fourier coefficient of the predicted φ; a time shift of the whole prediction leaves z
-  unchanged), fitted on the sweep's own templates when the chain is built.
+  unchanged). :meth:`SplitDecoder.kinematic` fits it on the split-cycle stroke *formula* itself
+  (the predicted stroke's own half-stroke timing: the model's own answer, nothing from the plant);
+  :meth:`SplitDecoder.fit` on the model's answers to the sweep's templates (a correction fitted on
+  the plant's sweep, flown only by the sweep-calibrated policy).
 """
 
 from __future__ import annotations
@@ -143,5 +146,37 @@ class SplitDecoder:
         resid = float(np.sqrt(np.mean((design @ coef - splits) ** 2)))
         return cls(coef=coef, residual=resid)
 
+    @classmethod
+    def kinematic(cls, bw_k: float, phases: Array, max_split: float = 0.35, n_split: int = 15) -> SplitDecoder:
+        """The fit on the Berman–Wang split-cycle strokes of shape ``bw_k`` at δ ∈ ±``max_split``,
+        sampled at ``phases`` under 16 time shifts each (sampled at J phases the feature is
+        phase-invariant only up to aliasing; the shifts average that out)."""
+        splits = np.linspace(-max_split, max_split, n_split)
+        shifts = np.arange(16) / (16 * len(phases))
+        features, truth = [], []
+        for split in splits:
+            phi = np.stack([split_stroke(np.asarray(phases) + s, bw_k, float(split)) for s in shifts])
+            features.append(harmonic_feature(phi, np.asarray(phases)))
+            truth.append(np.full(len(shifts), split))
+        return cls.fit(np.concatenate(features), np.concatenate(truth))
+
     def split(self, features: Array) -> Array:
         return self.coef[0] * features.real + self.coef[1] * features.imag + self.coef[2]
+
+
+def split_stroke(phase: Array, bw_k: float, split: float) -> Array:
+    """The stroke of unit peak-to-peak amplitude, shape ``bw_k`` and split-cycle ``split`` at wingbeat
+    ``phase`` (the plant's command formula, :func:`flapinv.sim.kinematics.split_cycle_phase`)."""
+    from flapinv.sim.kinematics import berman_wang_angle, split_cycle_phase
+
+    warped = split_cycle_phase(np.asarray(phase, dtype=np.float64), split) if split != 0.0 else phase
+    return berman_wang_angle(np.asarray(warped, dtype=np.float64), 1.0, bw_k, 1.0)
+
+
+def first_harmonic_gain(bw_k: float, splits: Array, n: int = 4096) -> Array:
+    """h1(K, δ) [len(splits)]: 2|c₁| of :func:`split_stroke` (its first-harmonic amplitude per unit
+    half-amplitude: 1 for a sine, 8/π² for a triangle), so that Φ̂ = 2|c₁(φ̂)| / h1 decodes a
+    prediction's amplitude whatever its split."""
+    phase = (np.arange(n) + 0.5) / n
+    basis = np.exp(-2j * np.pi * phase)
+    return np.array([4.0 * abs(np.mean(split_stroke(phase, bw_k, float(d)) * basis)) for d in splits])

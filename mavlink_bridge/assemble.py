@@ -50,7 +50,7 @@ def build_bridge(
     wing = read_characterization(characterization, fix)
     chain = build_chain(
         vehicle,
-        "learned" if model is not None else "lookup",
+        "learned-calibrated" if model is not None else "lookup",
         wing,
         model,
         source=f"{characterization}: wing characterization",

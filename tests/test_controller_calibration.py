@@ -93,8 +93,8 @@ class _Model:
 def test_the_calibrated_policy_commands_the_template_amplitude_and_the_allocated_offset(offsets) -> None:
     chain = swept_chain("pair", "lookup")
     model = _Model(chain, offsets)
-    policy = LearnedInverse(model, chain.windows, chain.table)
-    raw = LearnedInverse(model, chain.windows, chain.table, calibration="none")
+    policy = LearnedInverse(model, chain.windows, chain.table, calibration="templates")
+    raw = LearnedInverse(model, chain.windows, chain.table)
     lifts = 0.5 * (chain.characterization.lifts[[2, 5]] + chain.characterization.lifts[[3, 6]])
     allocated = np.array([0.05, -0.03])
     model.queue += [lifts, lifts]
@@ -111,13 +111,13 @@ def test_the_calibrated_policy_commands_the_template_amplitude_and_the_allocated
 
 def test_an_unknown_calibration_is_refused() -> None:
     chain = swept_chain("pair", "lookup")
-    with pytest.raises(FlapinvError, match="templates, none"):
+    with pytest.raises(FlapinvError, match="none, templates"):
         LearnedInverse(_Model(chain, (0.0, 0.0)), chain.windows, chain.table, calibration="linear")
     model = _Model(chain, (0.0, 0.0))
     model.queue = [np.full(9, np.nan)]
     model.predict = lambda w: np.full((len(w), 3), np.nan)
     with pytest.raises(FlapinvError, match="non-finite"):
-        LearnedInverse(model, chain.windows, chain.table)
+        LearnedInverse(model, chain.windows, chain.table, calibration="templates")
 
 
 @pytest.mark.parametrize("k, share", [(0.0, 1.0), (1.0, 8.0 / math.pi**2)])

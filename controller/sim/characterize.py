@@ -24,7 +24,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from flapinv.controller.chain import ControlChain, build_chain, training_ranges
+from flapinv.controller.chain import LEARNED, ControlChain, build_chain, training_ranges
 from flapinv.controller.characterization import TrainingRanges, WingCharacterization
 from flapinv.controller.inverse import OnnxInverse, TorchInverse, check_channels
 from flapinv.controller.sim.plant import Plant, make_context, stroke_input
@@ -141,7 +141,6 @@ def swept_chain(
     controller: str,
     model: TorchInverse | OnnxInverse | None = None,
     predictor: Callable[[Array], Array] | None = None,
-    calibration: str = "templates",
     split_cycle: bool = True,
 ) -> ControlChain:
     """:func:`~flapinv.controller.chain.build_chain` with the characterization swept here (for the
@@ -153,8 +152,6 @@ def swept_chain(
         check_channels(model.info, FORCE_CHANNELS, FORCE_UNITS, FORCE_FS)
     ranges = training_ranges(model)
     characterization = vehicle_characterization(nominal, ranges)
-    use_split = split_cycle and controller == "learned" and ranges.has_splits
+    use_split = split_cycle and controller in LEARNED and ranges.has_splits
     split = split_sweep(nominal, ranges, characterization) if use_split else None
-    return build_chain(
-        vehicle, controller, characterization, model, predictor, calibration, source="the sweep", split=split
-    )
+    return build_chain(vehicle, controller, characterization, model, predictor, source="the sweep", split=split)

@@ -80,13 +80,13 @@ TRIM_EVERY = 2
 
 @dataclass(frozen=True)
 class SimOptions:
-    """One closed-loop run: ``scenario``, ``controller`` (learned, qs-inversion, lookup),
+    """One closed-loop run: ``scenario``, ``controller`` (learned: the model's own answer; learned-calibrated: the
+    answer calibrated on the plant's sweep, :mod:`flapinv.controller.calibration`; qs-inversion, lookup),
     ``vehicle`` preset, ``duration`` (s; None = the scenario's default), ``seed`` (plant wing
     spread), ``wing_spread`` (relative, –), ``spinup_beats``, ``steps_per_beat`` (plant RK4
     steps), ``segments_per_beat`` (plant calls per wingbeat), ``record_every`` (plant steps per
     time-series sample), ``stand_trim`` (trim on the stand before release, see the module
-    docstring), ``calibration`` of the learned policy ("templates" or "none", see
-    :mod:`flapinv.controller.calibration`), ``split_cycle``: the learned policy's split-cycle yaw
+    docstring), ``split_cycle``: the learned policy's split-cycle yaw
     channel where its model was trained for it (:mod:`flapinv.controller.split_cycle`)."""
 
     scenario: str = "hover"
@@ -100,7 +100,6 @@ class SimOptions:
     segments_per_beat: int = 4
     record_every: int = 3
     stand_trim: bool = True
-    calibration: str = "templates"
     split_cycle: bool = True
 
 
@@ -172,7 +171,7 @@ def run(
     nominal = vehicle_by_name(opts.vehicle)
     vehicle = nominal.with_wing_spread(opts.seed, opts.wing_spread)
     if chain is None:
-        chain = swept_chain(opts.vehicle, opts.controller, model, predictor, opts.calibration, opts.split_cycle)
+        chain = swept_chain(opts.vehicle, opts.controller, model, predictor, opts.split_cycle)
     elif chain.vehicle.name != nominal.name:
         raise FlapinvError(f"chain of vehicle {chain.vehicle.name!r} given for --vehicle {opts.vehicle}")
     characterization, problem, allocator, pol = chain.characterization, chain.problem, chain.allocator, chain.policy

@@ -27,6 +27,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     tr.add_argument("--data", default=None, help="dataset file/folder or default name (overrides config)")
     tr.add_argument("--out", type=output_dir, default=None, help="run directory (default runs/<config>[-<preset>])")
     tr.add_argument("--resume", action="store_true", help="continue a killed run from its last epoch")
+    tr.add_argument(
+        "--control",
+        action="store_true",
+        help="train the config's under-trained control instead (1 epoch on 1/256 of the windows, same "
+        "seed): what a closed-loop benchmark must tell apart from the trained model",
+    )
     tr.add_argument("--no-progress", action="store_true")
     tr.add_argument(
         "--nproc",
@@ -70,9 +76,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, preset=args.preset)
     if args.data is not None:
         cfg.dataset = args.data
-    out = args.out or check_output_path(
-        Path("runs") / (args.config.stem + (f"-{args.preset}" if args.preset else "")), "dir", "--out (default)"
-    )
+    if args.control:
+        from flapinv.train.control import control_config
+
+        cfg = control_config(cfg)
+    stem = args.config.stem + (f"-{args.preset}" if args.preset else "") + ("-control" if args.control else "")
+    out = args.out or check_output_path(Path("runs") / stem, "dir", "--out (default)")
     ds = open_dataset(cfg.dataset, seed=cfg.data_seed, progress=not args.no_progress)
     world = distributed.from_environment()
     if args.nproc == 1 or world is not None:

@@ -53,6 +53,23 @@ class Paths:
         return self.out / "runs" / "bench-air-control-seq2seq-asl-embedded-quick"
 
     @property
+    def control_model(self) -> Path:
+        """The controller config's under-trained control (:mod:`flapinv.train.control`)."""
+        return self.out / "runs" / "bench-air-control-seq2seq-asl-embedded-quick-control"
+
+    @property
+    def sim_control(self) -> Path:
+        return self.out / "sim-control"
+
+    @property
+    def yaw_control(self) -> Path:
+        return self.out / "runs" / "bench-air-split-seq2seq-asl-embedded-quick-control"
+
+    @property
+    def yaw_sim_control(self) -> Path:
+        return self.out / "sim-yaw-control"
+
+    @property
     def yaw_run(self) -> Path:
         return self.out / "runs" / "bench-air-split-seq2seq-asl-embedded-quick"
 
@@ -99,6 +116,18 @@ def _common_instants(run: Path, other: Path, data: str | None) -> tuple[Command,
     )
 
 
+def _control(config: Path, run: Path, scenarios: str, out: Path) -> tuple[Command, Command]:
+    """Train ``config``'s under-trained control into ``run`` and fly its own answer in ``scenarios``:
+    what the learned row must be told apart from (:mod:`flapinv.train.control`)."""
+    return (
+        Command(("flapinv", "train", str(config), "--preset", "quick", "--control", "--out", str(run)), resumable=True),
+        Command(
+            ("flapinv", "simulate", "--scenario", scenarios, "--controller", "learned", "--model", str(run))
+            + ("--no-plots", "--out", str(out))
+        ),
+    )
+
+
 def stages(p: Paths, data: str | None = None) -> list[Stage]:
     """The demo's stages for outputs under ``p.out``; ``data`` (a recording in a supported format)
     replaces the simulated bench-air data for training, evaluation and export."""
@@ -129,6 +158,7 @@ def stages(p: Paths, data: str | None = None) -> list[Stage]:
                 str(p.sim),
             )
         ),
+        *_control(CONTROL_CONFIG, p.control_model, ",".join(SCENARIOS), p.sim_control),
     ]
     return [
         Stage(
@@ -202,8 +232,12 @@ def stages(p: Paths, data: str | None = None) -> list[Stage]:
             "and roll step against the physics plant, learned vs quasi-steady inversion vs lookup table",
             tuple(sim),
             inputs=(CONTROL_CONFIG,),
-            outputs=(p.control_run / "eval" / "test.json", p.sim / "comparison.json"),
-            clean=(p.control_run,),
+            outputs=(
+                p.control_run / "eval" / "test.json",
+                p.sim / "comparison.json",
+                p.sim_control / "comparison.json",
+            ),
+            clean=(p.control_run, p.control_model),
         ),
         Stage(
             "yaw",
@@ -228,10 +262,15 @@ def stages(p: Paths, data: str | None = None) -> list[Stage]:
                         str(p.yaw_sim),
                     )
                 ),
+                *_control(YAW_CONFIG, p.yaw_control, "yaw-turn", p.yaw_sim_control),
             ),
             inputs=(YAW_CONFIG,),
-            outputs=(p.yaw_run / "model.safetensors", p.yaw_sim / "comparison.json"),
-            clean=(p.yaw_run,),
+            outputs=(
+                p.yaw_run / "model.safetensors",
+                p.yaw_sim / "comparison.json",
+                p.yaw_sim_control / "metrics.json",
+            ),
+            clean=(p.yaw_run, p.yaw_control),
         ),
         Stage(
             "hil",

@@ -23,6 +23,15 @@ from flapinv.demo.pipeline import CONTROL_CONFIG, DATASETS, FIRMWARE_TARGET, FIX
 from flapinv.demo.stages import ROOT
 from flapinv.errors import FlapinvError
 from flapinv.studies.tables import fmt
+from flapinv.train.control import in_the_loop
+
+CONTROLLER_ROWS = ("learned", "learned-calibrated", "qs-inversion", "lookup")
+"""The closed-loop rows of the report (then the control), in this order."""
+CONTROLLER_LABELS = {
+    "learned": "learned (the model's own answer)",
+    "learned-calibrated": "learned, sweep-calibrated",
+    "control": "control (1 epoch on 1/256 of the windows)",
+}
 
 PARITY_ORDER = (
     "pytorch_fp32",
@@ -283,13 +292,17 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
         )
     )
     rows = []
+    ratios = []
     for sc in SCENARIOS:
-        for ctl in ("learned", "qs-inversion", "lookup"):
-            m = _read(p.sim / f"{sc}-{ctl}" / "metrics.json")
+        for ctl in (*CONTROLLER_ROWS, "control"):
+            m = _read((p.sim_control / f"{sc}-learned" if ctl == "control" else p.sim / f"{sc}-{ctl}") / "metrics.json")
+            if ctl == "control":
+                trained = _read(p.sim / f"{sc}-learned" / "metrics.json")["wrench"]["tracking_error"]
+                ratios.append((sc, *in_the_loop(trained, m["wrench"]["tracking_error"])))
             rows.append(
                 [
                     sc,
-                    ctl,
+                    CONTROLLER_LABELS.get(ctl, ctl),
                     _f(m["wrench"]["tracking_error"], ".3f"),
                     _f(m["attitude"]["angle_rms_deg"], ".2f"),
                     _f(m["attitude"]["angle_max_deg"], ".2f"),
@@ -318,24 +331,36 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
             ),
         )
     )
-    cal = _read(p.sim / f"{SCENARIOS[0]}-learned" / "metrics.json")["policy"].get("calibration")
-    if cal:
-        b.append(
-            Block(
-                "text",
-                f"The learned policy decodes the model's stroke over 8 phases of each wingbeat and "
-                f"calibrates it on the steady templates: raw answer ≈ {cal['slope']:.2f}·Φ + "
-                f"{cal['intercept_deg']:.1f}° (largest correction {cal['max_correction_deg']:.1f}°). "
-                "benchmarks/results/controller/ has the comparison over three seeds, raw and int8.",
+    cal = _read(p.sim / f"{SCENARIOS[0]}-learned-calibrated" / "metrics.json")["policy"].get("calibration")
+    b.append(
+        Block(
+            "text",
+            "The learned row is the model's own answer: its stroke predictions at 8 phases of each "
+            "wingbeat decoded by the stroke formula, nothing fitted on the plant. Control: the same "
+            "config trained 1 epoch on 1/256 of the windows, flown the same way; its wrench error is "
+            + ", ".join(f"×{r:.1f} the learned row's in {sc} ({v})" for sc, r, v in ratios)
+            + "."
+            + (
+                f" The sweep-calibrated row maps the answer through a calibration fitted on the plant's "
+                f"steady templates (the raw answer ≈ {cal['slope']:.2f}·Φ + {cal['intercept_deg']:.1f}°, "
+                f"largest correction {cal['max_correction_deg']:.1f}°): a correction of the plant's, not the "
+                "model."
+                if cal
+                else ""
             )
+            + " benchmarks/results/controller/ has the comparison over three seeds, with int8.",
         )
+    )
     for sc in SCENARIOS:
         for fig in ("attitude", "wrench"):
             image(p.sim / f"{sc}-learned" / f"{fig}.png", f"sim-{sc}-{fig}.png", f"{sc}: {fig}", None)
     b.append(
         _command(
             f"flapinv simulate --scenario {','.join(SCENARIOS)} --controller all "
-            f"--model {_rel(p.control_run)} --out {_rel(p.sim)}"
+            f"--model {_rel(p.control_run)} --out {_rel(p.sim)}; "
+            f"flapinv train configs/{CONTROL_CONFIG.name} --preset quick --control --out {_rel(p.control_model)}; "
+            f"flapinv simulate --scenario {','.join(SCENARIOS)} --controller learned "
+            f"--model {_rel(p.control_model)} --no-plots --out {_rel(p.sim_control)}"
         )
     )
 
@@ -351,13 +376,15 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
         )
     )
     yaw_rows = []
-    for ctl in ("learned", "qs-inversion", "lookup"):
-        m = _read(p.yaw_sim / f"yaw-turn-{ctl}" / "metrics.json")
+    for ctl in (*CONTROLLER_ROWS, "control"):
+        m = _read(
+            p.yaw_sim_control / "metrics.json" if ctl == "control" else p.yaw_sim / f"yaw-turn-{ctl}" / "metrics.json"
+        )
         att = m["attitude"]
         split = m["policy"].get("split_cycle") or {}
         yaw_rows.append(
             [
-                ctl,
+                CONTROLLER_LABELS.get(ctl, ctl),
                 _f(att["rms_deg"]["yaw"], ".2f"),
                 _f(att["wingbeat_mean_rms_deg"]["yaw"], ".2f"),
                 _f(att["rms_deg"]["roll"], ".2f"),
@@ -381,11 +408,25 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
             ),
         )
     )
+    yaw_trained = _read(p.yaw_sim / "yaw-turn-learned" / "metrics.json")["attitude"]["rms_deg"]["yaw"]
+    yaw_ratio, yaw_verdict = in_the_loop(
+        yaw_trained, _read(p.yaw_sim_control / "metrics.json")["attitude"]["rms_deg"]["yaw"]
+    )
+    b.append(
+        Block(
+            "text",
+            f"The learned row flies the model's own split answer (δ from its predicted stroke's half-stroke "
+            f"timing); the control's yaw RMS is ×{yaw_ratio:.1f} the learned row's ({yaw_verdict}).",
+        )
+    )
     image(p.yaw_sim / "yaw-turn-learned" / "attitude.png", "sim-yaw-turn-attitude.png", "yaw turn: attitude", None)
     b.append(
         _command(
             f"flapinv train configs/{YAW_CONFIG.name} --preset quick --out {_rel(p.yaw_run)}; "
-            f"flapinv simulate --scenario yaw-turn --controller all --model {_rel(p.yaw_run)} --out {_rel(p.yaw_sim)}"
+            f"flapinv simulate --scenario yaw-turn --controller all --model {_rel(p.yaw_run)} --out {_rel(p.yaw_sim)}; "
+            f"flapinv train configs/{YAW_CONFIG.name} --preset quick --control --out {_rel(p.yaw_control)}; "
+            f"flapinv simulate --scenario yaw-turn --controller learned --model {_rel(p.yaw_control)} "
+            f"--no-plots --out {_rel(p.yaw_sim_control)}"
         )
     )
 

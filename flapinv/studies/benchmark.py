@@ -33,6 +33,7 @@ from flapinv.studies.tables import benchmark_table, fmt, markdown_table
 from flapinv.train import round_trip as rt
 from flapinv.train import run_dir as run_files
 from flapinv.train.config import TrainConfig, load_config
+from flapinv.train.control import control_config
 from flapinv.train.evaluate import evaluate_run
 
 REFERENCE = "seq2seq-asl"
@@ -201,7 +202,9 @@ def run_benchmark(
         records.append(summarize(name, res, val, action, train_s, run))
         if closed_loop:
             records[-1]["round_trip"] = res.get("round_trip")
-            records[-1]["closed_loop"] = cl.fly(run)
+            control = Path(out) / f"{name}-control"
+            ensure_trained(control_config(cfg), ds, control)
+            records[-1]["closed_loop"] = cl.fly(run, control)
             log(f"{name}: closed loop " + ", ".join(f"{h} {c}" for h, c in zip(cl.HEADER, cl.cells(records[-1]))))
         log(
             f"{name}: {action} ({train_s:.0f} s), test MAE mean {res['mae_mean']:.4f} median "
@@ -291,7 +294,8 @@ def markdown_report(report: dict[str, Any]) -> str:
     if any("closed_loop" in m for m in report["models"]):
         lines += [markdown_table(["model", *cl.HEADER], [[m["model"], *cl.cells(m)] for m in report["models"]]), ""]
         lines += [
-            f"- Closed loop: each model as the learned policy (calibrated on the steady templates), "
+            f"- Closed loop: each model as the learned policy on its own answer (nothing fitted on the plant), "
+            "and its config's under-trained control (1 epoch on 1/256 of the windows) the same way, "
             f"{cl.VEHICLE} vehicle, seed 0, 5 % wing spread; round trip: wingbeat-mean lift error of the "
             "predicted kinematics played back through the physics (`flapinv evaluate --round-trip`)."
         ]

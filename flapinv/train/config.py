@@ -63,6 +63,10 @@ class TrainConfig:
     hand-written backward pass. Both give the same model up to float rounding, not bit for bit, so the
     default stays the one every committed result was trained with; evaluation and export always use
     ``nn.GRU``.
+
+    ``elevation_loss_weight`` / ``pitch_loss_weight`` weigh the elevation θ and pitch ψ errors
+    against the stroke φ's (weight 1) in the loss: the controller flies only the stroke, so a small
+    model can spend its capacity there (1 and 1: the paper's unweighted loss).
     """
 
     dataset: str = "bench-air"
@@ -102,6 +106,8 @@ class TrainConfig:
     grad_clip_norm: float = 0.0
     ema_decay: float = 0.0
     recurrence: str = "reference"
+    elevation_loss_weight: float = 1.0
+    pitch_loss_weight: float = 1.0
 
     def validate(self, source: str = "config") -> None:
         """Raise :class:`FlapinvError` naming the field for any wrong-typed or out-of-range value."""
@@ -151,6 +157,8 @@ class TrainConfig:
             "warmup_epochs",
             "weight_decay",
             "grad_clip_norm",
+            "elevation_loss_weight",
+            "pitch_loss_weight",
         ):
             if getattr(self, name) < 0:
                 raise FlapinvError(f"{source}: {name} = {getattr(self, name)} must be >= 0")

@@ -70,8 +70,31 @@ class TrainResult:
     n_parameters: int
 
 
-def make_criterion(name: str) -> torch.nn.Module:
-    return {"L1Loss": torch.nn.L1Loss, "MSELoss": torch.nn.MSELoss, "HuberLoss": torch.nn.HuberLoss}[name]()
+class AngleWeightedLoss(torch.nn.Module):
+    """``base`` (an unreduced elementwise criterion) averaged with per-angle weights over the last
+    axis, normalized by their mean (equal weights give the plain mean)."""
+
+    def __init__(self, base: torch.nn.Module, weights: tuple[float, ...]) -> None:
+        super().__init__()
+        self.base = base
+        self.weights = torch.tensor(weights, dtype=torch.float32)
+
+    def forward(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        w = self.weights
+        return (self.base(pred, target) * w).mean() / w.mean()
+
+
+def make_criterion(name: str, weights: tuple[float, ...] = (1.0, 1.0, 1.0)) -> torch.nn.Module:
+    """The loss ``name``, per-angle weighted (φ, θ, ψ) unless every weight is 1 (the paper's loss)."""
+    cls = {"L1Loss": torch.nn.L1Loss, "MSELoss": torch.nn.MSELoss, "HuberLoss": torch.nn.HuberLoss}[name]
+    if all(w == 1.0 for w in weights):
+        return cls()
+    return AngleWeightedLoss(cls(reduction="none"), weights)
+
+
+def angle_weights(cfg: TrainConfig) -> tuple[float, float, float]:
+    """The loss weights of the stroke, elevation and pitch angles."""
+    return (1.0, cfg.elevation_loss_weight, cfg.pitch_loss_weight)
 
 
 def make_optimizer(cfg: TrainConfig, model: torch.nn.Module) -> torch.optim.Optimizer:
@@ -293,7 +316,7 @@ def train(
     use_fast_recurrence(model, cfg.recurrence == "fast")
     opt = make_optimizer(cfg, model)
     average = make_average(cfg, model)
-    criterion = make_criterion(cfg.criterion_name)
+    criterion = make_criterion(cfg.criterion_name, angle_weights(cfg))
     n_params = count_parameters(model)
     net: torch.nn.Module = model
     if world.size > 1:
