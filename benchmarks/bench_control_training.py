@@ -53,7 +53,12 @@ NO_DRIFT = ("θ, ψ weight 0.03, no load-cell drift",)
 
 
 def slug(name: str) -> str:
-    return "".join(c if c.isalnum() else "-" for c in name.lower()).strip("-").replace("--", "-")
+    """An ASCII folder name for variant ``name``."""
+    name = name.lower().replace("θ", "theta").replace("ψ", "psi").replace("×", "x")
+    out = "".join(c if c.isascii() and c.isalnum() else "-" for c in name)
+    while "--" in out:
+        out = out.replace("--", "-")
+    return out.strip("-")
 
 
 def no_drift_dataset(out: Path) -> Path:

@@ -70,7 +70,7 @@ def c_int8_model(run: Path, export: Path):
         def load(self) -> None:
             pass
 
-        def predict(self, windows):
+        def predict(self, windows, keys=None):
             x = np.ascontiguousarray(windows[:, ::-1, :] if self._reverse else windows, dtype=np.float32)
             return run_int8(int_model, model_windows(deployed, x, self._reverse))[:, 0, :].astype(np.float64)
 

@@ -150,7 +150,7 @@ def test_the_learned_policy_flies_the_allocated_split_from_the_model_answer(gain
     chain = swept_chain("pair", "lookup")
     sweep = split_sweep(pair_vehicle(), SPLIT_RANGES, chain.characterization)
     model = _SplitModel(chain, gain)
-    policy = LearnedInverse(model, chain.windows, chain.table, split=sweep)
+    policy = LearnedInverse(model, chain.windows, chain.table, calibration="templates", split=sweep)
     assert not model.queue and policy.split_decoder is not None and policy.split_decoder.residual < 0.01
     lifts = chain.characterization.lifts[[5, 7]]
     splits = np.array([0.12, -0.4])
@@ -166,6 +166,23 @@ def test_the_learned_policy_flies_the_allocated_split_from_the_model_answer(gain
     assert list(bad.fallback) == [False, True] and bad.strokes[1, 3] == 0.0  # a fallback row flies δ = 0
     np.testing.assert_array_equal(bad.strokes[1, :3], chain.table.command(lifts, np.zeros(2), 0.0).strokes[1])
     np.testing.assert_allclose(bad.strokes[0], cmd.strokes[0], atol=1e-12)
+
+
+@pytest.mark.parametrize("gain", [1.0, 0.5])
+def test_the_own_answer_flies_the_split_the_model_answers(gain: float) -> None:
+    """Without the sweep's fit the policy flies the δ of the predicted stroke's own half-stroke
+    timing: the allocated one for a model that answers the truth, half of it for one that halves it."""
+    chain = swept_chain("pair", "lookup")
+    sweep = split_sweep(pair_vehicle(), SPLIT_RANGES, chain.characterization)
+    model = _SplitModel(chain, gain)
+    model.queue = []  # the own answer runs nothing on the templates
+    policy = LearnedInverse(model, chain.windows, chain.table, split=sweep)
+    lifts = chain.characterization.lifts[[5, 7]]
+    splits = np.array([0.2, -0.12])
+    model.queue.append((lifts, splits))
+    cmd = policy.command(lifts, np.zeros(2), 0.0, splits)
+    np.testing.assert_allclose(cmd.strokes[:, 3], gain * splits, atol=0.015)
+    np.testing.assert_allclose(cmd.strokes[:, 0], chain.characterization.amplitudes[[5, 7]], rtol=0.01)
 
 
 def test_the_attitude_loop_feeds_the_reference_rate_forward_as_its_damping_torque() -> None:
