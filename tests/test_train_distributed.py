@@ -24,7 +24,8 @@ stride = 2
 eval_stride = 2
 batch_size = 32
 n_epochs = 2
-learning_rate = 0.01
+optimizer_name = "SGD"
+learning_rate = 0.1
 [model_args]
 enc_embedding_size = 8
 enc_hidden_size = 16
@@ -34,7 +35,11 @@ dec_hidden_size = 16
 freq_threshold = 100.0
 dropout = 0.0
 """
-TOLERANCE = 1e-4  # max |Δw| after 2 epochs (≈ 10 Adam steps at lr 0.01): float rounding of the split sums
+TOLERANCE = 1e-5
+"""max |Δw| after 2 epochs of plain SGD: the two runs differ only by the float32 rounding of the
+split gradient sums (≈ 1e-7 relative), times lr, per step. SGD, not Adam: Adam divides each step by
+the gradient's running RMS, so rounding in a near-zero gradient moves a weight by up to lr per step
+and the bound says nothing (9.3e-4 with Adam on AVX-512 and under ATEN_CPU_CAPABILITY=default)."""
 
 
 def test_world_rows_cover_a_batch_once_in_order() -> None:
