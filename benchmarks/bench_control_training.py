@@ -39,7 +39,7 @@ QUICK = {"stride": 32, "eval_stride": 16, "batch_size": 64, "learning_rate": 0.0
 LIGHT = {"elevation_loss_weight": 0.1, "pitch_loss_weight": 0.1}
 VARIANTS: dict[str, dict] = {
     "baseline": dict(QUICK, elevation_loss_weight=1.0, pitch_loss_weight=1.0),
-    "control": dict(QUICK, elevation_loss_weight=1.0, pitch_loss_weight=1.0, stride=256, n_epochs=1, patience=1),
+    "control": dict(QUICK, elevation_loss_weight=1.0, pitch_loss_weight=1.0),
     "stroke only": dict(QUICK, elevation_loss_weight=0.0, pitch_loss_weight=0.0),
     "θ, ψ weight 0.03": dict(QUICK, elevation_loss_weight=0.03, pitch_loss_weight=0.03),
     "θ, ψ weight 0.1": dict(QUICK, **LIGHT),
@@ -50,6 +50,9 @@ VARIANTS: dict[str, dict] = {
     "θ, ψ weight 0.03, no load-cell drift": dict(QUICK, elevation_loss_weight=0.03, pitch_loss_weight=0.03),
 }
 NO_DRIFT = ("θ, ψ weight 0.03, no load-cell drift",)
+CONTROL = "control"
+"""The baseline's budget through :func:`flapinv.train.control.control_config`, as every closed-loop
+benchmark makes its control."""
 
 
 def slug(name: str) -> str:
@@ -79,6 +82,7 @@ def variant_run(name: str, seed: int, out: Path) -> Path:
     from flapinv.data.sources import open_dataset
     from flapinv.studies.runs import ensure_trained
     from flapinv.train.config import config_from_dict, read_toml
+    from flapinv.train.control import control_config
 
     raw = read_toml(CONFIG)
     raw.pop("presets", None)
@@ -86,6 +90,8 @@ def variant_run(name: str, seed: int, out: Path) -> Path:
     if name in NO_DRIFT:
         raw["dataset"] = str(no_drift_dataset(out))
     cfg = config_from_dict(raw)
+    if name == CONTROL:
+        cfg = control_config(cfg)
     run = out / f"{slug(name)}-s{seed}"
     ensure_trained(cfg, open_dataset(cfg.dataset, seed=cfg.data_seed), run)
     result = run / "eval" / "test.json"

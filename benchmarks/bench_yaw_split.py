@@ -80,6 +80,7 @@ def fly(model, scenario: str, controller: str, split_cycle: bool = True, oracle:
 
     import numpy as np
 
+    from flapinv.controller.chain import LEARNED as LEARNED_CONTROLLERS
     from flapinv.controller.sim.characterize import swept_chain
     from flapinv.controller.sim.simulate import SimOptions, run
 
@@ -88,7 +89,7 @@ def fly(model, scenario: str, controller: str, split_cycle: bool = True, oracle:
     if oracle:
         chain = swept_chain("pair", "learned", model)
         chain = dataclasses.replace(chain, policy=SweepTable(chain.split))
-    res = run(opts, model if controller in ("learned", "learned-calibrated") else None, chain=chain)
+    res = run(opts, model if controller in LEARNED_CONTROLLERS else None, chain=chain)
     m = res.metrics
     return {
         "attitude_rms_deg": m["attitude"]["rms_deg"],

@@ -296,8 +296,9 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
     for sc in SCENARIOS:
         for ctl in (*CONTROLLER_ROWS, "control"):
             m = _read((p.sim_control / f"{sc}-learned" if ctl == "control" else p.sim / f"{sc}-{ctl}") / "metrics.json")
-            if ctl == "control":
-                trained = _read(p.sim / f"{sc}-learned" / "metrics.json")["wrench"]["tracking_error"]
+            if ctl == "learned":
+                trained = m["wrench"]["tracking_error"]
+            elif ctl == "control":
                 ratios.append((sc, *in_the_loop(trained, m["wrench"]["tracking_error"])))
             rows.append(
                 [
@@ -376,11 +377,13 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
         )
     )
     yaw_rows = []
+    yaw_rms = {}
     for ctl in (*CONTROLLER_ROWS, "control"):
         m = _read(
             p.yaw_sim_control / "metrics.json" if ctl == "control" else p.yaw_sim / f"yaw-turn-{ctl}" / "metrics.json"
         )
         att = m["attitude"]
+        yaw_rms[ctl] = att["rms_deg"]["yaw"]
         split = m["policy"].get("split_cycle") or {}
         yaw_rows.append(
             [
@@ -408,10 +411,7 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
             ),
         )
     )
-    yaw_trained = _read(p.yaw_sim / "yaw-turn-learned" / "metrics.json")["attitude"]["rms_deg"]["yaw"]
-    yaw_ratio, yaw_verdict = in_the_loop(
-        yaw_trained, _read(p.yaw_sim_control / "metrics.json")["attitude"]["rms_deg"]["yaw"]
-    )
+    yaw_ratio, yaw_verdict = in_the_loop(yaw_rms["learned"], yaw_rms["control"])
     b.append(
         Block(
             "text",
