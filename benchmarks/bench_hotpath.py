@@ -64,7 +64,9 @@ def main() -> None:
     bridge = build_bridge(
         args.model or fx.model,
         fx.meta["autopilot"]["vehicle"],
-        BridgeConfig(**dict(fx.meta["bridge"], lockstep=True, inference=args.inference)),
+        BridgeConfig.from_dict(
+            dict(fx.meta["bridge"], lockstep=True, inference=args.inference), "fixture.json: bridge"
+        ),
         fx.characterization,
     )
     chain, n = bridge.chain, bridge.chain.vehicle.n_wings

@@ -55,7 +55,7 @@ def loop_windows(fixture: Path, n: int) -> np.ndarray:
     bridge = build_bridge(
         fx.model,
         fx.meta["autopilot"]["vehicle"],
-        BridgeConfig(**dict(fx.meta["bridge"], lockstep=True)),
+        BridgeConfig.from_dict(dict(fx.meta["bridge"], lockstep=True), "fixture.json: bridge"),
         fx.characterization,
     )
     policy, wings = bridge.chain.policy, bridge.chain.vehicle.n_wings

@@ -43,7 +43,7 @@ import hashlib
 import math
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -123,6 +123,19 @@ class BridgeConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise FlapinvError(f"bridge config: {name} = {value!r} must be a finite number > 0")
+
+    @classmethod
+    def from_dict(cls, table: dict[str, Any], where: str) -> BridgeConfig:
+        """The config of a recorded ``table`` (``where`` names it in errors): an unknown
+        field is a one-line error listing the known ones, not a ``TypeError``."""
+        known = [f.name for f in fields(cls)]
+        unknown = sorted(set(table) - set(known))
+        if unknown:
+            raise FlapinvError(
+                f"{where}: unknown field {unknown[0]!r} (known: {', '.join(known)}); regenerate the fixture "
+                "(hil_fixtures/regenerate.sh) or remove the field"
+            )
+        return cls(**table)
 
 
 @dataclass

@@ -19,7 +19,8 @@ folder: ``chattr +i`` as root, mode 0555 otherwise), ``json`` (wrong-typed, inco
 non-UTF-8 or malformed JSON in run directories, export reports, HIL fixtures and wing
 characterizations), ``onnx``
 (corrupt, empty, truncated or foreign ``.onnx`` passed to ``--model``), ``number`` (NaN, ±Inf, 0,
-negative or non-numeric values of every numeric option), ``encoding`` (non-UTF-8 TOML configs
+negative or non-numeric values of every numeric option; a model too large for the machine's
+memory; a dataset of single samples or too short for the asked window), ``encoding`` (non-UTF-8 TOML configs
 and C headers), ``missing`` (inputs that do not exist or are the wrong kind of path), ``choice``
 (names outside an option's choices: scenarios, modes, vehicles, targets, models, presets, …).
 ``output-collision`` also holds work that fails after it started (a storage that is no
@@ -32,13 +33,13 @@ class              cases
 =================  =====
 choice             24
 encoding           5
-json               72
+json               77
 missing            16
-number             107
+number             110
 onnx               24
 output-collision   60
 output-readonly    20
-total              328
+total              336
 =================  =====
 """
 
@@ -245,6 +246,12 @@ class World:
         save_dataset(toy, self.npz)
         self.cfg = w / "toy.toml"
         self.cfg.write_text(TOY_CONFIG.replace('"toy"', json.dumps(str(self.npz))))
+        self.single_samples = w / "single-samples.npz"
+        save_dataset(make_toy_dataset(n_events=4, lengths=(1, 2)), self.single_samples)
+        self.short_events = w / "short-events.npz"
+        save_dataset(make_toy_dataset(n_events=4, lengths=(20, 40)), self.short_events)
+        self.huge_cfg = w / "huge.toml"
+        self.huge_cfg.write_text(self.cfg.read_text().replace("enc_hidden_size = 8", "enc_hidden_size = 10000000"))
         self.latin1 = w / "latin1.toml"
         self.latin1.write_bytes(TOY_CONFIG.replace("dataset", "# caf\xe9 config\ndataset").encode("latin-1"))
         self.configs_latin1 = w / "configs-latin1"
@@ -340,6 +347,10 @@ class World:
             "config-list": (raw("config.json", b"[1, 2]"), "config.json"),
             "config-lr-string": (set_json("config.json", lambda o: o.update(learning_rate="fast")), "learning_rate"),
             "config-truncated": (raw("config.json", b'{"feature_win": 3'), "config.json"),
+            "config-feature-win-string": (
+                set_json("config.json", lambda o: o.update(feature_win="512")),
+                "feature_win",
+            ),
             "config-latin1": (raw("config.json", '{"dataset": "caf\xe9"}'.encode("latin-1")), "UTF-8"),
             "data-fs-string": (set_json("data.json", lambda o: o.update(fs="fast")), "'fs'"),
             "data-no-split": (set_json("data.json", lambda o: o.pop("split")), "'split'"),
@@ -422,12 +433,17 @@ class World:
             "meta-tolerance-string": (dict(meta, tolerance="tight"), "tolerance"),
             "meta-autopilot-system": (dict(meta, autopilot=dict(meta["autopilot"], system=None)), "autopilot.system"),
             "meta-latin1": (None, "UTF-8"),
+            "meta-bridge-unknown": (dict(meta, bridge=dict(meta["bridge"], bogus=1)), "bogus"),
+            "session-empty": (meta, "session.tlog"),
         }
         for name, (obj, needle) in variants.items():
             root = self.root / "variants" / f"fixture-{name}"
             root.mkdir(parents=True)
-            for f in ("session.tlog", "golden.json.gz", "model.onnx", "characterization.json"):
-                os.symlink(HOVER / f, root / f)
+            for f in ("session.tlog", "golden.json.gz", "model.onnx", "characterization.json", "c"):
+                if f == "session.tlog" and name == "session-empty":
+                    (root / f).write_bytes(b"")
+                else:
+                    os.symlink(HOVER / f, root / f)
             data = '{"format": "caf\xe9"}'.encode("latin-1") if obj is None else json.dumps(obj).encode()
             (root / "fixture.json").write_bytes(data)
             out[name] = (root, needle)
@@ -713,6 +729,9 @@ def build_cases(w: World) -> list[Case]:
     add("missing", ["characterize", "--model", missing], missing)
     add("missing", ["characterize"], "-o/--out")
     add("missing", ["data", "info", missing], missing)
+    add("number", ["data", "info", S(w.single_samples)], S(w.single_samples), "single sample")
+    add("number", ["data", "info", S(w.short_events), "--feature-win", "256"], S(w.short_events), "feature_win")
+    add("number", ["train", S(w.huge_cfg), "--out", S(w.root / "never"), "--no-progress"], "model_args", "parameters")
     add("missing", ["sweep", missing, "--trials", "1", "--out", S(w.root / "never")], missing)
     return cases
 
@@ -820,6 +839,37 @@ def test_killed_swaps_and_writes_are_cleaned_up_on_the_next_run(tmp_path: Path) 
     removed = remove_stale_temp_files(run) + remove_stale_temp_files(run / "state")
     assert sorted(removed) == sorted(stale)
     assert fresh.exists() and all(p.exists() for p in keep)
+
+
+def test_an_export_killed_mid_run_leaves_a_temp_folder_the_next_export_removes(world: World, tmp_path: Path) -> None:
+    """SIGKILL an export while it writes its temporary folder: the previous export stays intact and
+    the next export to the same target removes the killed one's ``.NAME.XXXXXXXX.tmp``."""
+    import signal
+    import time
+
+    from flapinv.atomic import temp_dir_pattern
+
+    out = tmp_path / "export"
+    exe = [str(Path(sys.executable).parent / "flapinv-export"), str(world.run), "-o", str(out), "--force"]
+    subprocess.run(exe, check=True, capture_output=True, timeout=300)
+    before = (out / "report.json").read_bytes()
+    pattern = temp_dir_pattern(out)
+
+    def temps() -> list[Path]:
+        return [p for p in tmp_path.iterdir() if pattern.fullmatch(p.name)]
+
+    proc = subprocess.Popen(exe, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not temps() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.005)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait(timeout=60)
+    assert temps(), "the export finished before it could be killed"
+    assert (out / "report.json").read_bytes() == before
+    subprocess.run(exe, check=True, capture_output=True, timeout=300)
+    assert not temps() and (out / "report.json").exists()
 
 
 def test_console_scripts_behave_as_main(world: World) -> None:

@@ -7,11 +7,11 @@ import shutil
 import time
 
 from flapinv.atomic import atomic_path
-from flapinv.cli.argtypes import non_negative_int, output_dir, output_file
+from flapinv.cli.argtypes import non_negative_int, output_dir, output_file, positive_int
 from flapinv.data.npz_format import load_npz
 from flapinv.data.plot import plot_event
 from flapinv.data.sources import DEFAULT_SEED, ensure_built, open_dataset
-from flapinv.data.summary import summarize
+from flapinv.data.summary import check_trainable, summarize
 from flapinv.sim.registry import DATASET_NAMES
 
 
@@ -29,6 +29,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     info = dsub.add_parser("info", help="summarize a dataset (file or default name)")
     info.add_argument("path", help="a dataset file/folder, or bench-air / oil-bayiz")
+    info.add_argument(
+        "--feature-win",
+        type=positive_int,
+        default=None,
+        help="also check that some event is long enough for this window (samples); exit 2 if none is",
+    )
     info.set_defaults(func=cmd_info)
 
     plot = dsub.add_parser("plot", help="plot one event: forces above, angles below")
@@ -56,7 +62,9 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    print(summarize(open_dataset(args.path)))
+    ds = open_dataset(args.path)
+    check_trainable(ds, args.path, args.feature_win)
+    print(summarize(ds))
     return 0
 
 

@@ -14,14 +14,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from flapinv.demo.stages import ROOT, Command, Stage
+from flapinv.demo.stages import Command, Stage
+from flapinv.resources import CONFIGS, FIXTURES, package_dir
 from flapinv.sim.registry import DATASET_NAMES as DATASETS
 
-CONFIG = ROOT / "configs" / "bench-air-seq2seq-asl.toml"
-EMBEDDED_CONFIG = ROOT / "configs" / "bench-air-seq2seq-asl-embedded.toml"
-CONTROL_CONFIG = ROOT / "configs" / "bench-air-control-seq2seq-asl-embedded.toml"
-YAW_CONFIG = ROOT / "configs" / "bench-air-split-seq2seq-asl-embedded.toml"
-FIXTURE = ROOT / "hil_fixtures" / "step-roll"
+CONFIG = CONFIGS / "bench-air-seq2seq-asl.toml"
+EMBEDDED_CONFIG = CONFIGS / "bench-air-seq2seq-asl-embedded.toml"
+CONTROL_CONFIG = CONFIGS / "bench-air-control-seq2seq-asl-embedded.toml"
+YAW_CONFIG = CONFIGS / "bench-air-split-seq2seq-asl-embedded.toml"
+FIXTURE = FIXTURES / "step-roll"
 SCENARIOS = ("hover", "step-roll")
 FIRMWARE_TARGET = "cortex-m4"
 
@@ -283,7 +284,7 @@ def stages(p: Paths, data: str | None = None) -> list[Stage]:
             "report",
             "report/index.md + PNGs and a self-contained report/index.html",
             (),
-            inputs=(ROOT / "flapinv" / "demo",),
+            inputs=(package_dir("flapinv.demo"),),
             outputs=(p.report / "index.md", p.report / "index.html"),
             python=lambda: write_report(p),
         ),

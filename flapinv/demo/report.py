@@ -20,7 +20,6 @@ from typing import Any
 
 from flapinv.atomic import atomic_path, write_text_atomic
 from flapinv.demo.pipeline import CONTROL_CONFIG, DATASETS, FIRMWARE_TARGET, FIXTURE, SCENARIOS, YAW_CONFIG, Paths
-from flapinv.demo.stages import ROOT
 from flapinv.errors import FlapinvError
 from flapinv.studies.tables import fmt
 from flapinv.train.control import in_the_loop
@@ -46,9 +45,9 @@ PARITY_ORDER = (
 
 
 def _rel(path: Path) -> str:
-    """``path`` relative to the repository when inside it (commands to paste from its root)."""
+    """``path`` relative to the working directory when inside it (commands to paste from there)."""
     try:
-        return str(Path(path).resolve().relative_to(ROOT))
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
     except ValueError:
         return str(path)
 
@@ -465,7 +464,7 @@ def build(p: Paths) -> tuple[list[Block], list[Path]]:
             ),
         )
     )
-    b.append(_command(f"flapinv hil replay {FIXTURE.relative_to(FIXTURE.parents[1])} --lockstep"))
+    b.append(_command(f"flapinv hil replay {_rel(FIXTURE)} --lockstep"))
     return b, images
 
 

@@ -29,9 +29,9 @@ from typing import IO
 
 from flapinv.atomic import write_text_atomic
 from flapinv.errors import FlapinvError
+from flapinv.resources import package_dir
 
-ROOT = Path(__file__).resolve().parents[2]
-SOURCE_DIRS = ("flapinv", "export", "controller", "firmware_sim", "mavlink_bridge")
+SOURCE_PACKAGES = ("flapinv", "flapinv.export", "flapinv.controller", "flapinv.firmware_sim", "flapinv.mavlink_bridge")
 SOURCE_SUFFIXES = (".py", ".c", ".h", ".toml", ".xml", ".ld")
 PROGRESS_S = 30.0
 
@@ -85,14 +85,16 @@ class Stage:
 
 
 def source_hash() -> str:
-    """sha256 over flapinv's source files but the demo's own (a code change reruns every stage;
-    the report stage lists ``flapinv/demo`` as an input instead)."""
+    """sha256 over flapinv's source files but the demo's own, wherever the packages are (a checkout
+    or an installed wheel): a code change reruns every stage; the report stage lists the demo's
+    folder as an input instead."""
     h = hashlib.sha256()
-    demo = ROOT / "flapinv" / "demo"
-    for d in SOURCE_DIRS:
-        for p in sorted((ROOT / d).rglob("*")):
+    demo = package_dir("flapinv.demo")
+    for package in SOURCE_PACKAGES:
+        base = package_dir(package)
+        for p in sorted(base.rglob("*")):
             if p.is_file() and p.suffix in SOURCE_SUFFIXES and "__pycache__" not in p.parts and demo not in p.parents:
-                h.update(str(p.relative_to(ROOT)).encode())
+                h.update(f"{package}/{p.relative_to(base)}".encode())
                 h.update(p.read_bytes())
     return h.hexdigest()
 
@@ -227,7 +229,7 @@ class Runner:
         last line (the command's progress bar or message). Returns (exit code, stdout if kept)."""
         keep = cmd.stdout is not None
         proc = subprocess.Popen(
-            cmd.resolved(resuming), stdout=subprocess.PIPE if keep else log, stderr=log, text=True, env=env, cwd=ROOT
+            cmd.resolved(resuming), stdout=subprocess.PIPE if keep else log, stderr=log, text=True, env=env
         )
         if keep:
             out, _ = proc.communicate()

@@ -19,6 +19,7 @@ from flapinv.atomic import write_text_atomic
 from flapinv.errors import FlapinvError
 from flapinv.models.asl import retained_bins
 from flapinv.models.registry import MODEL_REGISTRY, model_config_from_dict
+from flapinv.resources import CONFIGS
 from flapinv.studies.benchmark import REFERENCE, DatasetCache, Log, load_model_config
 from flapinv.studies.catalog import variants
 from flapinv.studies.runs import ensure_trained
@@ -62,7 +63,7 @@ def run_ablations(
     preset: str | None,
     out: Path,
     results: Path,
-    config_dir: Path = Path("configs"),
+    config_dir: Path = CONFIGS,
     data: str | None = None,
     only: Sequence[str] | None = None,
     log: Log = print,

@@ -25,6 +25,7 @@ from flapinv.atomic import write_text_atomic
 from flapinv.data.dataset import Dataset
 from flapinv.data.sources import open_dataset
 from flapinv.errors import FlapinvError
+from flapinv.resources import CONFIGS
 from flapinv.studies import closed_loop as cl
 from flapinv.studies import figures
 from flapinv.studies.runs import ensure_trained
@@ -168,7 +169,7 @@ def run_benchmark(
     models: Sequence[str],
     out: Path,
     results: Path,
-    config_dir: Path = Path("configs"),
+    config_dir: Path = CONFIGS,
     data: str | None = None,
     scaling: Sequence[float] = (),
     latency_repeats: int = 100,

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from flapinv.cli.argtypes import OneLineParser, output_dir, output_file, positive_float, positive_int
 from flapinv.errors import FlapinvError
+from flapinv.resources import CONFIGS
 from flapinv.studies.catalog import DATASETS, MODELS, variants
 
 # The studies (and with them torch and matplotlib) are imported by the commands that run them.
@@ -57,7 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     bm.add_argument(
         "--results", type=output_dir, default=Path("benchmarks/results"), help="where tables and figures go"
     )
-    bm.add_argument("--configs", type=Path, default=Path("configs"), help="folder of <dataset>-<model>.toml configs")
+    bm.add_argument("--configs", type=Path, default=CONFIGS, help="folder of <dataset>-<model>.toml configs")
     bm.add_argument("--data", default=None, help="dataset file to use instead of the configs' dataset")
     bm.add_argument(
         "--scaling",
@@ -104,7 +105,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="root of the run directories <out>/<dataset>-<preset>/<variant> (default out/ablate)",
     )
     ab.add_argument("--results", type=output_dir, default=Path("benchmarks/results"))
-    ab.add_argument("--configs", type=Path, default=Path("configs"))
+    ab.add_argument("--configs", type=Path, default=CONFIGS)
     ab.add_argument("--data", default=None, help="dataset file to use instead of the config's dataset")
     ab.set_defaults(func=cmd_ablate)
 

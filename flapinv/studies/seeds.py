@@ -24,6 +24,7 @@ from typing import Any
 
 from flapinv.atomic import write_text_atomic
 from flapinv.errors import FlapinvError
+from flapinv.resources import CONFIGS
 from flapinv.studies.benchmark import DatasetCache, Log, epoch_seconds, load_model_config
 from flapinv.studies.figures import seeds_figure
 from flapinv.studies.runs import ensure_trained
@@ -181,7 +182,7 @@ def run_seed_benchmark(
     n_seeds: int,
     out: Path,
     results: Path,
-    config_dir: Path = Path("configs"),
+    config_dir: Path = CONFIGS,
     data: str | None = None,
     storage: str | None = None,
     reference: str = "seq2seq-asl",

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import time
 from collections.abc import Callable
@@ -152,6 +153,25 @@ def build_for_config(cfg: TrainConfig, ds: Dataset) -> torch.nn.Module:
         target_win=cfg.target_win,
         fs=ds.fs,
     )
+
+
+TRAINING_BYTES_PER_PARAMETER = 16
+"""float32 weights, gradients and the optimizer's two moments (Adam's; SGD needs fewer)."""
+
+
+def check_model_fits(cfg: TrainConfig, ds: Dataset) -> None:
+    """Refuse, before anything is allocated, a model whose weights, gradients and optimizer state
+    alone exceed this machine's memory (the model is built on torch's ``meta`` device to count)."""
+    with torch.device("meta"):
+        n = count_parameters(build_for_config(cfg, ds), trainable_only=False)
+    need = n * TRAINING_BYTES_PER_PARAMETER
+    have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > have:
+        raise FlapinvError(
+            f"config model_args: the {cfg.model_name} model would have {n:,} parameters, "
+            f"{need / 2**30:,.1f} GiB for weights, gradients and optimizer state, more than this machine's "
+            f"{have / 2**30:.1f} GiB; make the model_args sizes (hidden, embedding) smaller"
+        )
 
 
 def evaluate_loss(
@@ -293,6 +313,7 @@ def train(
     cfg.validate()
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % 2**32)
+    check_model_fits(cfg, ds)
     prep: Prepared = prepare(cfg, ds)
     train_w = prep.windows(cfg, "train", 1)
     per_epoch = math.ceil(len(train_w) / cfg.stride)

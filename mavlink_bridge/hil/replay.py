@@ -49,6 +49,7 @@ from flapinv.mavlink_bridge.core import (
 from flapinv.mavlink_bridge.hil import inject
 from flapinv.mavlink_bridge.hil.fixture import (
     EPOCH_US,
+    META,
     compare_outputs,
     decode_packets,
     open_fixture,
@@ -94,6 +95,11 @@ def autopilot_packets(fixture: Any) -> list[tuple[int, bytes]]:
     for ts, pkt in read_tlog(fixture.session):
         if pkt[0] == 0xFD and pkt[5] == sys_id and pkt[6] == comp_id:
             out.append((ts - EPOCH_US, pkt))
+    if not out:
+        raise FlapinvError(
+            f"{fixture.session}: no packet of the autopilot (system {sys_id}, component {comp_id}) in the "
+            "session; not a recorded fixture — regenerate it (hil_fixtures/regenerate.sh)"
+        )
     return out
 
 
@@ -141,7 +147,7 @@ def replay(path: Path, opts: ReplayOptions) -> dict[str, Any]:
     bridge_meta = dict(fixture.meta["bridge"], lockstep=opts.lockstep)
     if opts.inference is not None:
         bridge_meta["inference"] = opts.inference
-    config = BridgeConfig(**bridge_meta)
+    config = BridgeConfig.from_dict(bridge_meta, f"{fixture.root / META}: bridge")
     vehicle = fixture.meta["autopilot"]["vehicle"]
     golden = read_golden(fixture.golden)
     # a replay from the start of an unfaulted fixture must reproduce the golden outputs up to its end
