@@ -14,7 +14,10 @@ evaluated with the force round trip (``flapinv evaluate --round-trip``) and then
 
 The ``control`` variant is the under-trained control every closed-loop benchmark flies
 (:mod:`flapinv.train.control`); ``no-drift`` trains on a copy of bench-air-control whose load cells
-do not drift (a diagnostic of what drift costs, not a recipe: a real rig drifts). Finished runs
+do not drift (a diagnostic of what drift costs, not a recipe: a real rig drifts). The config's
+front end removes each window's mean (``model_args.decimation.remove_mean``); only the
+:data:`WINDOW_MEAN` variants keep that, the others see the window's level as when they were
+measured. Finished runs
 are reused when their recorded config is the variant's. Prints and writes a Markdown table and JSON.
 
     python benchmarks/bench_control_training.py [--variants NAME ...] [--seeds 3407 1 2]
@@ -34,8 +37,16 @@ from seeded_runs import flapinv
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "bench-air-control-seq2seq-asl-embedded.toml"
-QUICK = {"stride": 32, "eval_stride": 16, "batch_size": 64, "learning_rate": 0.003, "n_epochs": 10, "patience": 5}
-"""The quick preset the config had before this benchmark (the baseline's budget)."""
+QUICK = {
+    "stride": 32,
+    "eval_stride": 16,
+    "batch_size": 64,
+    "learning_rate": 0.003,
+    "n_epochs": 10,
+    "patience": 5,
+    "ema_decay": 0.0,
+}
+"""The quick preset the config had before this benchmark (the baseline's budget, no weight average)."""
 LIGHT = {"elevation_loss_weight": 0.1, "pitch_loss_weight": 0.1}
 VARIANTS: dict[str, dict] = {
     "baseline": dict(QUICK, elevation_loss_weight=1.0, pitch_loss_weight=1.0),
@@ -48,8 +59,25 @@ VARIANTS: dict[str, dict] = {
     "θ, ψ weight 0.1, 4× windows, EMA 0.999": dict(QUICK, **LIGHT, stride=8, ema_decay=0.999),
     "θ, ψ weight 0.03, 4× windows": dict(QUICK, elevation_loss_weight=0.03, pitch_loss_weight=0.03, stride=8),
     "θ, ψ weight 0.03, no load-cell drift": dict(QUICK, elevation_loss_weight=0.03, pitch_loss_weight=0.03),
+    "θ, ψ weight 0.1, 4× windows, window mean removed": dict(QUICK, **LIGHT, stride=8),
+    "θ, ψ weight 0.03, 4× windows, window mean removed": dict(
+        QUICK, elevation_loss_weight=0.03, pitch_loss_weight=0.03, stride=8
+    ),
+    "θ, ψ weight 0.1, 4× windows, window mean removed, EMA 0.999": dict(QUICK, **LIGHT, stride=8, ema_decay=0.999),
+    "θ, ψ weight 0.1, window mean removed, 480 events, stride 32": dict(QUICK, **LIGHT),
+    "θ, ψ weight 0.1, window mean removed, 1,920 events, stride 128": dict(QUICK, **LIGHT, stride=128),
+    "θ, ψ weight 0.1, window mean removed, 480 events, stride 32, EMA 0.999": dict(QUICK, **LIGHT, ema_decay=0.999),
 }
-NO_DRIFT = ("θ, ψ weight 0.03, no load-cell drift",)
+WINDOW_MEAN = tuple(name for name in VARIANTS if "window mean removed" in name)
+"""The variants with the config's front end, which removes each window's mean
+(``model_args.decimation.remove_mean``); the others see the window's level, as they were measured."""
+DATASETS: dict[str, tuple[str, dict]] = {
+    "θ, ψ weight 0.03, no load-cell drift": ("no-drift", {"drift": (0.0, 0.0), "tare_error": False}),
+    "θ, ψ weight 0.1, window mean removed, 480 events, stride 32": ("480-events", {"n_events": 480}),
+    "θ, ψ weight 0.1, window mean removed, 1,920 events, stride 128": ("1920-events", {"n_events": 1920}),
+    "θ, ψ weight 0.1, window mean removed, 480 events, stride 32, EMA 0.999": ("480-events", {"n_events": 480}),
+}
+"""Variants trained on a changed copy of bench-air-control: (file suffix, rig fields replaced)."""
 CONTROL = "control"
 """The baseline's budget through :func:`flapinv.train.control.control_config`, as every closed-loop
 benchmark makes its control."""
@@ -64,14 +92,15 @@ def slug(name: str) -> str:
     return out.strip("-")
 
 
-def no_drift_dataset(out: Path) -> Path:
-    """bench-air-control with drift and tare residual off (everything else, the seed included, kept)."""
-    path = out / "bench-air-control-no-drift.npz"
+def variant_dataset(out: Path, suffix: str, fields: dict) -> Path:
+    """bench-air-control with the rig ``fields`` replaced (everything else, the seed included, kept)."""
+    path = out / f"bench-air-control-{suffix}.npz"
     if not path.exists():
         from flapinv.data.npz_format import save_dataset
         from flapinv.sim import bench_air
 
-        cfg = dataclasses.replace(bench_air.control_config(), drift=(0.0, 0.0), tare_error=False)
+        cfg = dataclasses.replace(bench_air.control_config(), **fields)
+        path.parent.mkdir(parents=True, exist_ok=True)
         save_dataset(bench_air.build(cfg, seed=3407, name=bench_air.CONTROL_NAME), path)
     return path
 
@@ -87,8 +116,10 @@ def variant_run(name: str, seed: int, out: Path) -> Path:
     raw = read_toml(CONFIG)
     raw.pop("presets", None)
     raw.update(VARIANTS[name], seed=seed)
-    if name in NO_DRIFT:
-        raw["dataset"] = str(no_drift_dataset(out))
+    if name not in WINDOW_MEAN:
+        raw["model_args"]["decimation"].pop("remove_mean")
+    if name in DATASETS:
+        raw["dataset"] = str(variant_dataset(out, *DATASETS[name]))
     cfg = config_from_dict(raw)
     if name == CONTROL:
         cfg = control_config(cfg)

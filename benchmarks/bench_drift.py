@@ -24,7 +24,7 @@ def shifts(path: str) -> tuple[float, dict[str, float]]:
     """Raw Φ̂ (deg) of the middle template and its shift under each drift (deg)."""
     model = open_model(path)
     model.load()
-    policy = swept_chain("pair", "learned", model, calibration="none").policy
+    policy = swept_chain("pair", "learned", model).policy
     lifts = policy.windows.characterization.lifts
     base = policy.phase_windows(np.array([lifts[len(lifts) // 2]]), 0.0)
     ramp = np.linspace(0.0, DRIFT_N, base.shape[1], dtype=np.float32)[None, :, None]

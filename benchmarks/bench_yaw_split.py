@@ -274,7 +274,9 @@ def figures(rows: dict, seeds: list[int], folder: Path) -> None:
 
 
 def main() -> int:
-    args = seeds_parser(__doc__.splitlines()[0], "out/yaw-seeds").parse_args()
+    ap = seeds_parser(__doc__.splitlines()[0], "out/yaw-seeds")
+    ap.add_argument("--config", type=Path, default=CONFIG)
+    args = ap.parse_args()
     import torch
 
     from flapinv.controller.inverse import open_model
@@ -283,11 +285,11 @@ def main() -> int:
     t0 = time.perf_counter()
     models = {}
     for seed in args.seeds:
-        run = seeded_run(CONFIG, seed, args.out)
+        run = seeded_run(args.config, seed, args.out)
         models[seed] = {
             "run": open_model(run),
-            "int8": open_model(seeded_export(run, CONFIG, seed, args.out)),
-            "control": open_model(seeded_run(CONFIG, seed, args.out, control=True)),
+            "int8": open_model(seeded_export(run, args.config, seed, args.out)),
+            "control": open_model(seeded_run(args.config, seed, args.out, control=True)),
         }
         for m in models[seed].values():
             m.load()
@@ -308,11 +310,13 @@ def main() -> int:
             flush=True,
         )
     command = "python benchmarks/bench_yaw_split.py --seeds " + " ".join(map(str, args.seeds))
+    if args.config != CONFIG:
+        command += f" --config {args.config}"
     if args.results is not None:
         command += f" --results {args.results}"
     text = "\n".join(
         [
-            f"# Split-cycle yaw channel over {len(args.seeds)} training seeds (`{CONFIG.name}`, quick preset)",
+            f"# Split-cycle yaw channel over {len(args.seeds)} training seeds (`{args.config.name}`, quick preset)",
             "",
             f"Command: `{command}` ({time.perf_counter() - t0:.0f} s on this machine). Pair vehicle, plant seed 0, "
             "5 % wing spread.",

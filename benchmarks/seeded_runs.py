@@ -1,12 +1,14 @@
 """Shared by the benchmarks that repeat a training config over seeds: the CLI runner, one
-quick-preset run of a config per seed (``<out>/<config stem>-s<seed>``, trained unless its weights
-are there; the seeded copy of the config is written beside it), its int8 export, and the common
+quick-preset run of a config per seed (``<out>/<config stem>-s<seed>``, trained unless a finished
+run of the same seeded config is there; the seeded copy of the config is written beside it and
+kept in the run), its int8 export (remade when older than the run's weights), and the common
 command-line options."""
 
 from __future__ import annotations
 
 import argparse
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -17,24 +19,33 @@ def flapinv(*args: str, tool: str = "flapinv") -> None:
     subprocess.run([str(Path(sys.executable).parent / tool), *args], check=True, stdout=subprocess.DEVNULL)
 
 
+SEEDED_CONFIG = "seeded-config.toml"
+"""The seeded config text a run was trained from (kept in the run, compared before reuse)."""
+
+
 def seeded_run(config: Path, seed: int, out: Path, preset: str = "quick", control: bool = False) -> Path:
     """The ``preset`` run of ``config`` with ``seed`` (its ``seed = …`` line replaced); ``control``:
     its under-trained control instead (``flapinv train --control``, :mod:`flapinv.train.control`)."""
     stem = config.stem if preset == "quick" else f"{config.stem}-{preset}"
     run = out / f"{stem}-s{seed}{'-control' if control else ''}"
-    if not (run / "model.safetensors").exists():
+    text = re.sub(r"^seed = .*$", f"seed = {seed}", config.read_text(), flags=re.M)
+    stamp = run / SEEDED_CONFIG
+    if not ((run / "model.safetensors").exists() and stamp.exists() and stamp.read_text() == text):
+        shutil.rmtree(run, ignore_errors=True)  # absent, unfinished or another config's: trained anew
         seeded = out / f"{stem}-s{seed}.toml"
         seeded.parent.mkdir(parents=True, exist_ok=True)
-        seeded.write_text(re.sub(r"^seed = .*$", f"seed = {seed}", config.read_text(), flags=re.M))
+        seeded.write_text(text)
         extra = ["--control"] if control else []
         flapinv("train", str(seeded), "--preset", preset, *extra, "--out", str(run), "--no-progress")
+        stamp.write_text(text)
     return run
 
 
 def seeded_export(run: Path, config: Path, seed: int, out: Path) -> Path:
     """The int8 ONNX file of ``flapinv-export --int8`` of the seeded ``run`` (made unless there)."""
     export = out / f"{config.stem}-s{seed}-export"
-    if not (export / "model_int8.onnx").exists():
+    onnx = export / "model_int8.onnx"
+    if not onnx.exists() or onnx.stat().st_mtime < (run / "model.safetensors").stat().st_mtime:
         flapinv("--int8", str(run), "-o", str(export), "--force", tool="flapinv-export")
     return export / "model_int8.onnx"
 

@@ -80,15 +80,19 @@ def _f32(t: Any) -> np.ndarray:
 FLT_MAX = float(np.finfo(np.float32).max)
 
 
-def input_range(forces: np.ndarray | None, n_channels: int) -> tuple[np.ndarray, np.ndarray]:
+def input_range(forces: np.ndarray | None, n_channels: int, centred: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """The calibrated input range per channel: the range of ``forces`` [N, F] (training samples,
     sensor units) widened by its span on each side (by the magnitude, or 1, for a constant
-    channel); without ``forces`` every finite float32 (only NaN/Inf are refused)."""
+    channel); without ``forces`` every finite float32 (only NaN/Inf are refused). ``centred``:
+    for windows less their mean (a ``remove_mean`` front end), whose values lie within ± the
+    span, widened the same way."""
     if forces is None or not len(forces):
         return np.full(n_channels, -FLT_MAX, np.float32), np.full(n_channels, FLT_MAX, np.float32)
     lo, hi = np.min(forces, axis=0).astype(np.float64), np.max(forces, axis=0).astype(np.float64)
     span = hi - lo
     margin = np.where(span > 0, span, np.maximum(np.abs(hi), 1.0))
+    if centred:
+        lo, hi = -span, span
     return (
         np.clip(lo - margin, -FLT_MAX, FLT_MAX).astype(np.float32),
         np.clip(hi + margin, -FLT_MAX, FLT_MAX).astype(np.float32),
@@ -237,7 +241,11 @@ def model_header(model: DeployedSeq2Seq, info: dict[str, Any], arrays: list[CArr
     for k, v in _dims(shape, model).items():
         lines.append(f"#define FLAPINV_{k} {v}")
     flags = {C_FLAG_NAMES[k]: v for k, v in shape.layer_flags().items()}
-    flags.update(REVERSE_INPUT=bool(info.get("reverse_input", True)), HAS_INT8=int_model is not None)
+    flags.update(
+        REVERSE_INPUT=bool(info.get("reverse_input", True)),
+        HAS_INT8=int_model is not None,
+        REMOVE_MEAN=model.frontend is not None and model.frontend.config.remove_mean,
+    )
     lines += [f"#define FLAPINV_{k} {int(v)}" for k, v in flags.items()]
     if int_model is not None:
         lines.append("")

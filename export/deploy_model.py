@@ -15,6 +15,8 @@ Input/output contract of :class:`DeployedSeq2Seq` (also the ONNX and C contract)
   With a decimating front end (``model_args.decimation``) H is still the raw window
   (``feature_win``); the model proper runs on ``model_win`` decimated rows, and the C
   kernel's inference functions take that decimated window (see ``docs/decimation.md``).
+  A front end with ``remove_mean`` also subtracts each channel's window mean, and the C
+  inference functions take that centred window (the folded feature shift is then zero).
 - output ``kinematics`` [B, target_win, 3] float32 in radians (stroke φ, elevation θ,
   pitch ψ), step j being K(t + intersect − 1 + j).
 
@@ -100,6 +102,8 @@ class PlainASL(nn.Module):
         self.hidden_size = asl.hidden_size
         self.n_features = asl.n_features
         fwd, inv = dft_bases(asl.history_size, asl.n_bins)
+        if asl.centred_input:
+            fwd[:, 0] = 0.0  # the DC bin of a centred window is exactly 0 (as the training layer)
         self.register_buffer("dft_forward", torch.tensor(fwd, dtype=torch.float32))
         self.register_buffer("dft_inverse", torch.tensor(inv, dtype=torch.float32))
         self.register_buffer("bin_frequencies", asl.bin_frequencies.clone())
@@ -188,7 +192,10 @@ class DeployedSeq2Seq(nn.Module):
         self.n_features = model.n_features
         inv = 1.0 / np.asarray(features.scale, dtype=np.float64)
         self.register_buffer("in_scale", torch.tensor(inv, dtype=torch.float32))
-        self.register_buffer("in_shift", torch.tensor(-np.asarray(features.shift) * inv, dtype=torch.float32))
+        shift = -np.asarray(features.shift) * inv
+        if frontend is not None and frontend.config.remove_mean:
+            shift = np.zeros_like(shift)  # a constant per channel leaves with the window mean
+        self.register_buffer("in_shift", torch.tensor(shift, dtype=torch.float32))
         self.register_buffer("out_scale", torch.tensor(np.asarray(targets.scale), dtype=torch.float32))
         self.register_buffer("out_shift", torch.tensor(np.asarray(targets.shift), dtype=torch.float32))
         self.asl = PlainASL(model.asl) if model.asl is not None else None

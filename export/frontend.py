@@ -4,7 +4,9 @@
 decimated row as ``acc = 0; acc += fir[m] * x[oldest + m]`` for m = 0 … taps−1 in float32
 without fused multiply-adds (the kernel is built with ``-ffp-contract=off``). The same
 sequence of IEEE float32 operations here gives the same bits, so the golden int8 model and
-the C fp32/int8 paths can be fed identical model-rate windows.
+the C fp32/int8 paths can be fed identical model-rate windows. A front end with
+``remove_mean`` then subtracts each channel's mean as ``flapinv_remove_window_mean`` does: the
+rows summed in float32 in window order (row 0 first), divided by the row count, subtracted.
 """
 
 from __future__ import annotations
@@ -28,9 +30,18 @@ def decimate_windows(fir: np.ndarray, factor: int, raw: np.ndarray, reverse_inpu
     return acc
 
 
+def remove_window_mean(windows: np.ndarray) -> np.ndarray:
+    """Model-rate windows [N, H, F] less each channel's window mean (float32, C's order)."""
+    acc = np.zeros((windows.shape[0], 1, windows.shape[2]), dtype=np.float32)
+    for t in range(windows.shape[1]):
+        acc[:, 0] += windows[:, t]
+    return windows - acc / np.float32(windows.shape[1])
+
+
 def model_windows(model: DeployedSeq2Seq, raw: np.ndarray, reverse_input: bool) -> np.ndarray:
     """What the C inference functions take for raw windows ``raw`` (a copy without decimation)."""
     fe = model.frontend
     if fe is None:
         return np.ascontiguousarray(raw, dtype=np.float32)
-    return decimate_windows(fe.fir.numpy(), fe.factor, raw, reverse_input)
+    windows = decimate_windows(fe.fir.numpy(), fe.factor, raw, reverse_input)
+    return remove_window_mean(windows) if fe.config.remove_mean else windows

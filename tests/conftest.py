@@ -73,13 +73,14 @@ def toy_dataset() -> Dataset:
 
 
 EMBEDDED = Path(__file__).resolve().parents[1] / "configs" / "bench-air-seq2seq-asl-embedded.toml"
+CONTROLLER_MCU = Path(__file__).resolve().parents[1] / "configs" / "bench-air-control-seq2seq-asl-embedded.toml"
 BENCH_AIR_FS = 5000.0
 
 
-def embedded_shape_config(data: Path, fs: float) -> dict:
-    """The embedded preset's window and model (front end included), with the ASL cut-off
+def embedded_shape_config(data: Path, fs: float, preset: Path = EMBEDDED) -> dict:
+    """The embedded ``preset``'s window and model (front end included), with the ASL cut-off
     scaled so that a toy at ``fs`` keeps the same bins; a short training budget."""
-    raw = tomllib.loads(EMBEDDED.read_text())
+    raw = tomllib.loads(preset.read_text())
     args = copy.deepcopy(raw["model_args"])
     args["asl"]["freq_threshold"] = raw["model_args"]["asl"]["freq_threshold"] * fs / BENCH_AIR_FS
     return dict(
@@ -122,3 +123,12 @@ def embedded_export(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("embedded_export")
     toy = embedded_toy_dataset()
     return train_and_export(toy, root, embedded_shape_config(root / "toy.npz", toy.fs))
+
+
+@pytest.fixture(scope="session")
+def controller_mcu_export(tmp_path_factory) -> Path:
+    """The controller's MCU preset's shapes (its front end removes the window mean) trained briefly
+    on a toy and exported once per session."""
+    root = tmp_path_factory.mktemp("controller_mcu_export")
+    toy = embedded_toy_dataset()
+    return train_and_export(toy, root, embedded_shape_config(root / "toy.npz", toy.fs, CONTROLLER_MCU))

@@ -92,9 +92,10 @@ def test_the_own_answer_decodes_a_split_stroke_by_its_formula(split: float, shif
 
 
 def test_the_control_config_trains_one_epoch_on_a_256th_of_the_windows() -> None:
-    cfg = TrainConfig(n_epochs=30, stride=32, warmup_epochs=2.0, seed=7, learning_rate=0.003)
+    cfg = TrainConfig(n_epochs=30, stride=32, warmup_epochs=2.0, seed=7, learning_rate=0.003, ema_decay=0.999)
     ctl = control_config(cfg)
     assert (ctl.n_epochs, ctl.stride, ctl.seed, ctl.learning_rate) == (1, 256, 7, 0.003)
+    assert ctl.ema_decay == 0.0  # its last step's weights, not an average that barely left the initial ones
     ctl.validate()
 
 

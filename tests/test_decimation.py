@@ -117,13 +117,14 @@ class DecimatedExport:
 
     H_RAW, F = 172, 4  # factor 5, auto taps 42 → 27 model steps
 
-    def __init__(self, root: Path, reverse_input: bool = True) -> None:
+    def __init__(self, root: Path, reverse_input: bool = True, remove_mean: bool = False) -> None:
         rng = np.random.default_rng(3)
         self.reverse_input = reverse_input
         self.fnorm = Normalizer("zscore").fit([rng.normal(3.0, 2.0, (400, self.F))])
         self.tnorm = Normalizer("zscore").fit([rng.normal(0.1, 0.5, (400, 3))])
         torch.manual_seed(3)
-        self.model = build_model("seq2seq", {**SMALL, "decimation": {"factor": 5}}, self.F, self.H_RAW, 1, FS).eval()
+        decimation = {"factor": 5, "remove_mean": remove_mean}
+        self.model = build_model("seq2seq", {**SMALL, "decimation": decimation}, self.F, self.H_RAW, 1, FS).eval()
         self.deployed = deploy(self.model, self.fnorm, self.tnorm)
         t = np.arange(self.H_RAW)[None, :, None] / FS
         phase = rng.uniform(0, 2 * np.pi, (48, 1, self.F))
@@ -144,6 +145,49 @@ class DecimatedExport:
 @pytest.fixture(scope="module")
 def dec_export(tmp_path_factory) -> DecimatedExport:
     return DecimatedExport(tmp_path_factory.mktemp("decimated"))
+
+
+@pytest.fixture(scope="module")
+def centred_export(tmp_path_factory) -> DecimatedExport:
+    """The same model with ``remove_mean``: the front end subtracts each channel's window mean."""
+    return DecimatedExport(tmp_path_factory.mktemp("centred"), remove_mean=True)
+
+
+def test_remove_mean_needs_the_front_end() -> None:
+    with pytest.raises(FlapinvError, match="remove_mean needs the decimating front end"):
+        DecimationConfig(factor=1, remove_mean=True)
+    fe = DecimatingFrontEnd(DecimationConfig(factor=5, remove_mean=True), 3, 172, FS)
+    y = fe(torch.randn(4, 172, 3) + 7.0)
+    assert torch.abs(y.mean(dim=1)).max() <= 1e-5
+
+
+@needs_gcc
+def test_remove_mean_makes_every_path_blind_to_a_load_cell_offset(centred_export, dec_export) -> None:
+    """A tare offset per channel (constant over the window) moves the training model, its
+    deployment form, ONNX and the C fp32 kernel by float rounding only, and the int8 golden model
+    (bit-equal to the C int8 kernel) by at most a few quantization steps; the same model without
+    ``remove_mean`` (the control) moves by far more."""
+    offset = np.array([0.8, -1.5, 2.0, 0.4], np.float32)
+    moved: dict[str, float] = {}
+    for name, d in (("centred", centred_export), ("plain", dec_export)):
+        shifted = d.windows + offset
+        ref = reference_predict(d.model, d.fnorm, d.tnorm, d.windows)
+        ref_shifted = reference_predict(d.model, d.fnorm, d.tnorm, shifted)
+        moved[name] = float(np.abs(ref_shifted - ref).max())
+        if name == "plain":
+            continue
+        assert moved[name] <= 1e-5
+        assert np.abs(run_deployed(d.deployed, shifted) - ref).max() <= 1e-5
+        onnx_out = run_session(make_session(export_fp32(d.deployed, {}).SerializeToString()), shifted)
+        assert np.abs(onnx_out - ref).max() <= 1e-5
+        x_shifted = model_windows(d.deployed, shifted, d.reverse_input)
+        assert np.abs(x_shifted.mean(axis=1)).max() <= 1e-5
+        assert np.abs(d.kernel.infer("f32", x_shifted) - ref).max() <= 1e-4
+        g, g_shifted = golden.run_int8(d.int_model, d.model_x), golden.run_int8(d.int_model, x_shifted)
+        assert np.array_equal(d.kernel.infer("s8", x_shifted).view(np.uint32), g_shifted.view(np.uint32))
+        moved["int8"] = float(np.abs(g_shifted - g).max())
+    assert moved["int8"] <= 0.02
+    assert moved["plain"] >= 10 * max(moved["int8"], 1e-3), moved
 
 
 @pytest.mark.slow
@@ -167,9 +211,11 @@ def test_c_paths_on_decimated_windows(dec_export: DecimatedExport) -> None:
 
 @pytest.mark.slow
 @needs_gcc
-@pytest.mark.parametrize("reverse_input", [True, False])
-def test_c_streaming_front_end_equals_batch_and_numpy_bit_for_bit(tmp_path: Path, reverse_input: bool) -> None:
-    d = DecimatedExport(tmp_path, reverse_input=reverse_input)
+@pytest.mark.parametrize(("reverse_input", "remove_mean"), [(True, False), (False, False), (True, True)])
+def test_c_streaming_front_end_equals_batch_and_numpy_bit_for_bit(
+    tmp_path: Path, reverse_input: bool, remove_mean: bool
+) -> None:
+    d = DecimatedExport(tmp_path, reverse_input=reverse_input, remove_mean=remove_mean)
     exe = c_harness.build_harness(
         d.c_dir, tmp_path / "harness", extra=("-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all")
     )

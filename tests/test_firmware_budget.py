@@ -19,7 +19,14 @@ from flapinv.errors import FlapinvError
 from flapinv.firmware_sim import build as fw_build
 from flapinv.firmware_sim.build import build_firmware, have_arm_toolchain, have_qemu, load_budgets
 from flapinv.firmware_sim.cli import main as fw_main
-from flapinv.firmware_sim.report import BudgetError, check_budget, latency_item, memory_items, recorded_windows
+from flapinv.firmware_sim.report import (
+    BudgetError,
+    check_budget,
+    firmware_report,
+    latency_item,
+    memory_items,
+    recorded_windows,
+)
 from flapinv.firmware_sim.run import run_firmware
 
 from conftest import embedded_shape_config, train_and_export
@@ -66,6 +73,22 @@ def test_embedded_preset_fits_latency_and_memory_budgets(embedded: Path, tmp_pat
     ms = 1e3 * insn.max() * budget["cpi"] / budget["clock_hz"]
     assert ms <= budget["control"]["inference_ms_aim"], f"{target}: {ms:.3f} ms over the aim"
     assert budget["cpi_source"]
+
+
+def test_controller_preset_removing_the_window_mean_fits_the_m4f_bit_identical(
+    controller_mcu_export: Path, tmp_path: Path
+) -> None:
+    """The controller's MCU model streams through the ring with the window mean removed on the
+    emulated M4F: bit-identical to the golden int8 model, within the budgets and the 2 ms aim."""
+    header = (controller_mcu_export / "c" / "flapinv_model.h").read_text()
+    assert "#define FLAPINV_REMOVE_MEAN 1" in header
+    rep = firmware_report(controller_mcu_export, "cortex-m4", "int8", events=6)
+    assert rep["parity_vs_golden"]["bit_identical"] and rep["parity_vs_golden"]["ok"]
+    img = build_firmware(controller_mcu_export, "cortex-m4", tmp_path / "img", "int8")
+    insn = _instructions(controller_mcu_export, "cortex-m4", tmp_path)
+    check_budget("cortex-m4", memory_items(img) + [latency_item(img, int(insn.max()))])
+    ms = 1e3 * insn.max() * img.budget["cpi"] / img.budget["clock_hz"]
+    assert ms <= img.budget["control"]["inference_ms_aim"], f"{ms:.3f} ms over the aim"
 
 
 def test_instruction_counts_repeat_exactly(embedded: Path, tmp_path: Path) -> None:

@@ -211,7 +211,7 @@ static void attend(void)
 }
 
 /* flapinv_frontend_window of one raw window: every (row, channel) accumulator advanced tap by
- * tap, each summing its taps in the reference's order (tap 0 first). */
+ * tap, each summing its taps in the reference's order (tap 0 first); then the same mean removal. */
 static void frontend_window(const float *raw, float *window)
 {
 #if FLAPINV_DECIMATE > 1
@@ -229,6 +229,9 @@ static void frontend_window(const float *raw, float *window)
         }
     }
     memcpy(window, acc, sizeof acc);
+#if FLAPINV_REMOVE_MEAN
+    flapinv_remove_window_mean(window);
+#endif
 #else
     memcpy(window, raw, sizeof(float) * H * F);
 #endif

@@ -15,6 +15,8 @@
  * inference functions take. Build that window from a raw stream with the ring helpers
  * (each raw sample is filtered once, when it arrives) or from a raw window with
  * flapinv_frontend_window. Without decimation FLAPINV_RAW_H == FLAPINV_H and both are copies.
+ * With FLAPINV_REMOVE_MEAN both also subtract each channel's mean over the window (the model
+ * reads the waveform, not the level a load cell's tare drift moves).
  *
  * Output: FLAPINV_T steps x FLAPINV_O angles (stroke, elevation, pitch) in radians,
  * out[j * FLAPINV_O + k]; step 0 is the kinematics at the oldest window sample (intersect 1).
@@ -68,6 +70,8 @@ int flapinv_ring_count(void);
 int flapinv_ring_window(float *window);
 /* Batch front end: a raw window of FLAPINV_RAW_H rows (model order) -> FLAPINV_H rows. */
 void flapinv_frontend_window(const float *raw_window, float *window);
+/* Subtracts each channel's mean over a model window in place (FLAPINV_REMOVE_MEAN front ends). */
+void flapinv_remove_window_mean(float *window);
 
 #ifdef __cplusplus
 }

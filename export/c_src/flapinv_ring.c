@@ -7,7 +7,8 @@
  * computed from that history and stored in a ring of the latest FLAPINV_H outputs, so an
  * inference touches only the decimated window. flapinv_frontend_window() is the same filter
  * applied to a whole raw window; both sum the products oldest sample first, so a window
- * streamed sample by sample equals the batch result bit for bit.
+ * streamed sample by sample equals the batch result bit for bit. With FLAPINV_REMOVE_MEAN both
+ * end by subtracting each channel's window mean (flapinv_remove_window_mean).
  */
 #include <stdint.h>
 #include <string.h>
@@ -119,6 +120,21 @@ int flapinv_ring_count(void)
     return ring_count;
 }
 
+void flapinv_remove_window_mean(float *window)
+{
+    int t, c;
+    for (c = 0; c < FLAPINV_F; ++c) {
+        float acc = 0.0f, mean;
+        for (t = 0; t < FLAPINV_H; ++t) {
+            acc += window[t * FLAPINV_F + c];
+        }
+        mean = acc / (float)FLAPINV_H;
+        for (t = 0; t < FLAPINV_H; ++t) {
+            window[t * FLAPINV_F + c] -= mean;
+        }
+    }
+}
+
 int flapinv_ring_window(float *window)
 {
     int i;
@@ -131,6 +147,9 @@ int flapinv_ring_window(float *window)
         int slot = (ring_next + age) % FLAPINV_H;
         memcpy(&window[i * FLAPINV_F], &ring[slot * FLAPINV_F], sizeof(float) * FLAPINV_F);
     }
+#if FLAPINV_REMOVE_MEAN
+    flapinv_remove_window_mean(window);
+#endif
     return 0;
 }
 
@@ -146,6 +165,9 @@ void flapinv_frontend_window(const float *raw_window, float *window)
             fir_output(raw_window, lo, 1, 0, &window[k * FLAPINV_F]);
         }
     }
+#if FLAPINV_REMOVE_MEAN
+    flapinv_remove_window_mean(window);
+#endif
 #else
     memcpy(window, raw_window, sizeof(float) * FLAPINV_H * FLAPINV_F);
 #endif

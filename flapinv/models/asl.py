@@ -162,11 +162,17 @@ class AdaptiveSpectrumLayer(nn.Module):
         self.gate_fc = nn.Linear(self.n_bins * hidden_size, self.n_bins)
         self.complexifier = PerBinLinear(self.n_bins, hidden_size, 2) if config.complexify else None
         self.last_weights: Tensor | None = None
+        # Set by the model registry behind a ``remove_mean`` front end: the input's mean is zero by
+        # construction, so the DC bin is taken as exactly 0 (its phase would be rounding noise).
+        self.centred_input = False
 
     def _spectrum(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """Real and imaginary parts [B, Nf, F] of the retained orthonormal rfft bins (+ CSD)."""
         spec = torch.fft.rfft(x, dim=1, norm="ortho")[:, : self.n_bins, :]
         re, im = spec.real, spec.imag
+        if self.centred_input:
+            re = torch.cat([torch.zeros_like(re[:, :1]), re[:, 1:]], dim=1)
+            im = torch.cat([torch.zeros_like(im[:, :1]), im[:, 1:]], dim=1)
         if self.config.cross_spectral_density:
             re = re + self.cross_spectral_density(re, im)
         return re, im

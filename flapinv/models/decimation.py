@@ -41,13 +41,16 @@ class DecimationConfig:
     """``[model_args.decimation]``: ``factor`` D (1 = off), FIR ``taps`` (0 = auto), ``cutoff``.
 
     ``cutoff`` is the filter's −6 dB frequency as a fraction of the decimated Nyquist
-    fs/(2D); ``window`` the design window of the windowed-sinc FIR.
+    fs/(2D); ``window`` the design window of the windowed-sinc FIR. ``remove_mean`` subtracts
+    each channel's mean over the decimated window: the model then reads the force waveform, not
+    its level, so a load cell's tare residual or drift (constant over a window) moves nothing.
     """
 
     factor: int = 1
     taps: int = 0
     cutoff: float = 0.6
     window: str = "hamming"
+    remove_mean: bool = False
 
     def __post_init__(self) -> None:
         if not (isinstance(self.factor, int) and self.factor >= 1):
@@ -58,6 +61,12 @@ class DecimationConfig:
             raise FlapinvError(
                 f"model_args.decimation.cutoff: {self.cutoff!r} must be in (0, 1] "
                 "(a fraction of the decimated Nyquist frequency)"
+            )
+        if not isinstance(self.remove_mean, bool):
+            raise FlapinvError(f"model_args.decimation.remove_mean: {self.remove_mean!r} must be true or false")
+        if self.remove_mean and self.factor < 2:
+            raise FlapinvError(
+                "model_args.decimation.remove_mean needs the decimating front end (factor >= 2), which removes it"
             )
         if self.window not in WINDOWS:
             raise FlapinvError(f"model_args.decimation.window: {self.window!r}; choose one of {', '.join(WINDOWS)}")
@@ -119,7 +128,8 @@ def gain_db(h: np.ndarray, freqs_hz: np.ndarray, fs: float) -> np.ndarray:
 
 
 class DecimatingFrontEnd(nn.Module):
-    """[B, feature_win, F] → [B, model_win, F]: depthwise FIR, stride ``factor``, valid part only."""
+    """[B, feature_win, F] → [B, model_win, F]: depthwise FIR, stride ``factor``, valid part only,
+    then (``remove_mean``) each channel's window mean subtracted."""
 
     fir: Tensor  # buffers: the low-pass taps and the depthwise conv weight made from them
     kernel: Tensor
@@ -140,8 +150,10 @@ class DecimatingFrontEnd(nn.Module):
         self.register_buffer("kernel", self.fir.flip(0).expand(n_features, 1, self.taps).clone(), persistent=False)
 
     def forward(self, x: Tensor) -> Tensor:
-        y = F.conv1d(x.transpose(1, 2), self.kernel, stride=self.factor, groups=self.n_features)
-        return y.transpose(1, 2)
+        y = F.conv1d(x.transpose(1, 2), self.kernel, stride=self.factor, groups=self.n_features).transpose(1, 2)
+        if self.config.remove_mean:
+            y = y - y.mean(dim=1, keepdim=True)
+        return y
 
 
 class DecimatedModel(nn.Module):

@@ -14,6 +14,7 @@ from typing import Any, Literal, Union
 from torch import nn
 
 from flapinv.errors import FlapinvError
+from flapinv.models.asl import AdaptiveSpectrumLayer
 from flapinv.models.baselines import BASELINE_REGISTRY
 from flapinv.models.decimation import DecimatedModel, DecimatingFrontEnd, DecimationConfig
 from flapinv.models.seq2seq import Seq2Seq, Seq2SeqConfig
@@ -118,6 +119,10 @@ def build_model(
         )
     frontend = DecimatingFrontEnd(decimation, n_features, feature_win, fs)
     inner = model_cls(config, n_features, frontend.model_win, target_win, frontend.fs_out)
+    if decimation.remove_mean:
+        for layer in inner.modules():
+            if isinstance(layer, AdaptiveSpectrumLayer):
+                layer.centred_input = True
     return DecimatedModel(frontend, inner)
 
 

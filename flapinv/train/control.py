@@ -22,9 +22,16 @@ NOT_IN_LOOP_RATIO = 2.0
 
 def control_config(cfg: TrainConfig) -> TrainConfig:
     """``cfg`` trained for :data:`CONTROL_EPOCHS` epoch on 1/:data:`CONTROL_STRIDE` of its training
-    windows (no warm-up, no early stopping to speak of); everything else, the seed included, kept."""
+    windows (no warm-up, no early stopping to speak of, and its last step's weights: over so few
+    steps a moving average of the weights would stay near their initial values and make the control
+    weaker than under-trained); everything else, the seed included, kept."""
     return dataclasses.replace(
-        cfg, n_epochs=CONTROL_EPOCHS, stride=CONTROL_STRIDE, warmup_epochs=0.0, patience=CONTROL_EPOCHS
+        cfg,
+        n_epochs=CONTROL_EPOCHS,
+        stride=CONTROL_STRIDE,
+        warmup_epochs=0.0,
+        patience=CONTROL_EPOCHS,
+        ema_decay=0.0,
     )
 
 
