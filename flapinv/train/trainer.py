@@ -170,7 +170,8 @@ def check_model_fits(cfg: TrainConfig, ds: Dataset) -> None:
         raise FlapinvError(
             f"config model_args: the {cfg.model_name} model would have {n:,} parameters, "
             f"{need / 2**30:,.1f} GiB for weights, gradients and optimizer state, more than this machine's "
-            f"{have / 2**30:.1f} GiB; make the model_args sizes (hidden, embedding) smaller"
+            f"{have / 2**30:.1f} GiB; make the model_args sizes (hidden, embedding) or feature_win (the ASL's "
+            "bins) smaller"
         )
 
 
@@ -313,7 +314,6 @@ def train(
     cfg.validate()
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed % 2**32)
-    check_model_fits(cfg, ds)
     prep: Prepared = prepare(cfg, ds)
     train_w = prep.windows(cfg, "train", 1)
     per_epoch = math.ceil(len(train_w) / cfg.stride)
@@ -323,6 +323,7 @@ def train(
             f"config: no {'training' if len(train_w) == 0 else 'validation'} windows with feature_win="
             f"{cfg.feature_win}, target_win={cfg.target_win}; lower the windows or raise val_percent"
         )
+    check_model_fits(cfg, ds)
     augment = SensorAugment(
         cfg.augment_offset,
         cfg.augment_ramp,
