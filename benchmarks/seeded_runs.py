@@ -1,8 +1,7 @@
 """Shared by the benchmarks that repeat a training config over seeds: the CLI runner, one
 quick-preset run of a config per seed (``<out>/<config stem>-s<seed>``, trained unless a finished
-run of the same seeded config is there; the seeded copy of the config is written beside it and
-kept in the run), its int8 export (remade when older than the run's weights), and the common
-command-line options."""
+run of the same seeded config is there; the seeded copy of the config is written beside it), its
+int8 export (remade when older than the run's weights), and the common command-line options."""
 
 from __future__ import annotations
 
@@ -19,8 +18,19 @@ def flapinv(*args: str, tool: str = "flapinv") -> None:
     subprocess.run([str(Path(sys.executable).parent / tool), *args], check=True, stdout=subprocess.DEVNULL)
 
 
-SEEDED_CONFIG = "seeded-config.toml"
-"""The seeded config text a run was trained from (kept in the run, compared before reuse)."""
+def finished_with(run: Path, seeded: Path, preset: str, control: bool) -> bool:
+    """Whether ``run`` finished training exactly the config ``flapinv train seeded --preset preset
+    [--control]`` trains (the run's recorded config, compared as ``flapinv.studies.runs`` does)."""
+    from flapinv.studies.runs import run_state
+    from flapinv.train import run_dir
+    from flapinv.train.config import load_config
+    from flapinv.train.control import control_config
+    from flapinv.train.trainer import same_config
+
+    if run_state(run) != "finished":
+        return False
+    cfg = load_config(seeded, preset)
+    return same_config(run_dir.read_json(run / run_dir.CONFIG, "config"), control_config(cfg) if control else cfg)
 
 
 def seeded_run(config: Path, seed: int, out: Path, preset: str = "quick", control: bool = False) -> Path:
@@ -28,16 +38,13 @@ def seeded_run(config: Path, seed: int, out: Path, preset: str = "quick", contro
     its under-trained control instead (``flapinv train --control``, :mod:`flapinv.train.control`)."""
     stem = config.stem if preset == "quick" else f"{config.stem}-{preset}"
     run = out / f"{stem}-s{seed}{'-control' if control else ''}"
-    text = re.sub(r"^seed = .*$", f"seed = {seed}", config.read_text(), flags=re.M)
-    stamp = run / SEEDED_CONFIG
-    if not ((run / "model.safetensors").exists() and stamp.exists() and stamp.read_text() == text):
+    seeded = out / f"{stem}-s{seed}.toml"
+    seeded.parent.mkdir(parents=True, exist_ok=True)
+    seeded.write_text(re.sub(r"^seed = .*$", f"seed = {seed}", config.read_text(), flags=re.M))
+    if not finished_with(run, seeded, preset, control):
         shutil.rmtree(run, ignore_errors=True)  # absent, unfinished or another config's: trained anew
-        seeded = out / f"{stem}-s{seed}.toml"
-        seeded.parent.mkdir(parents=True, exist_ok=True)
-        seeded.write_text(text)
         extra = ["--control"] if control else []
         flapinv("train", str(seeded), "--preset", preset, *extra, "--out", str(run), "--no-progress")
-        stamp.write_text(text)
     return run
 
 

@@ -1,1 +1,1 @@
-"""The shipped training configs, package data of flapinv (:func:`flapinv.resources.configs_dir`)."""
+"""The shipped training configs, package data of flapinv (:data:`flapinv.resources.CONFIGS`)."""

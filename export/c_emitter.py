@@ -244,7 +244,7 @@ def model_header(model: DeployedSeq2Seq, info: dict[str, Any], arrays: list[CArr
     flags.update(
         REVERSE_INPUT=bool(info.get("reverse_input", True)),
         HAS_INT8=int_model is not None,
-        REMOVE_MEAN=model.frontend is not None and model.frontend.config.remove_mean,
+        REMOVE_MEAN=model.remove_mean,
     )
     lines += [f"#define FLAPINV_{k} {int(v)}" for k, v in flags.items()]
     if int_model is not None:

@@ -190,10 +190,11 @@ class DeployedSeq2Seq(nn.Module):
         self.feature_win = frontend.feature_win if frontend is not None else model.feature_win
         self.target_win = model.target_win
         self.n_features = model.n_features
+        self.remove_mean = frontend is not None and frontend.config.remove_mean
         inv = 1.0 / np.asarray(features.scale, dtype=np.float64)
         self.register_buffer("in_scale", torch.tensor(inv, dtype=torch.float32))
         shift = -np.asarray(features.shift) * inv
-        if frontend is not None and frontend.config.remove_mean:
+        if self.remove_mean:
             shift = np.zeros_like(shift)  # a constant per channel leaves with the window mean
         self.register_buffer("in_shift", torch.tensor(shift, dtype=torch.float32))
         self.register_buffer("out_scale", torch.tensor(np.asarray(targets.scale), dtype=torch.float32))

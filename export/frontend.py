@@ -44,4 +44,4 @@ def model_windows(model: DeployedSeq2Seq, raw: np.ndarray, reverse_input: bool) 
     if fe is None:
         return np.ascontiguousarray(raw, dtype=np.float32)
     windows = decimate_windows(fe.fir.numpy(), fe.factor, raw, reverse_input)
-    return remove_window_mean(windows) if fe.config.remove_mean else windows
+    return remove_window_mean(windows) if model.remove_mean else windows

@@ -195,8 +195,7 @@ def _build(tmp: Path, src: ExportSource, ds: Dataset, opts: ExportOptions) -> di
     _progress("C: emit, compile (gcc, arm-none-eabi-gcc) and run on the test windows", t0)
     c_dir = tmp / C_DIR
     train_forces = np.concatenate([ds.events[i].forces for i in src.data["split"]["train"]])
-    centred = deployed.frontend is not None and deployed.frontend.config.remove_mean
-    in_range = c_emitter.input_range(train_forces, deployed.n_features, centred)
+    in_range = c_emitter.input_range(train_forces, deployed.n_features, deployed.remove_mean)
     c_emitter.emit_c(c_dir, deployed, _c_info(src, meta), int_model, in_range)
     extra["c"] = _check_c(c_dir, deployed, test, ref, rows, golden, cfg.reverse_input)
     extra["c"]["input_range"] = {"lo": in_range[0].tolist(), "hi": in_range[1].tolist()}

@@ -19,17 +19,7 @@ def package_dir(package: str) -> Path:
     return Path(next(iter(spec.submodule_search_locations)))
 
 
-def configs_dir() -> Path:
-    """The shipped training configs (``configs/*.toml`` in a checkout)."""
-    return Path(str(files("flapinv.configs")))
-
-
-def fixtures_dir() -> Path:
-    """The shipped HIL fixtures (``hil_fixtures/`` in a checkout)."""
-    return Path(str(files("flapinv.hil_fixtures")))
-
-
-CONFIGS = configs_dir()
-"""The shipped configs' folder (the default of every ``--configs`` option)."""
-FIXTURES = fixtures_dir()
-"""The shipped HIL fixtures' folder."""
+CONFIGS = Path(str(files("flapinv.configs")))
+"""The shipped training configs (``configs/*.toml`` in a checkout; every ``--configs`` default)."""
+FIXTURES = Path(str(files("flapinv.hil_fixtures")))
+"""The shipped HIL fixtures (``hil_fixtures/`` in a checkout)."""

@@ -1,1 +1,1 @@
-"""The shipped HIL fixtures, package data of flapinv (:func:`flapinv.resources.fixtures_dir`)."""
+"""The shipped HIL fixtures, package data of flapinv (:data:`flapinv.resources.FIXTURES`)."""

@@ -90,10 +90,14 @@ def source_hash() -> str:
     folder as an input instead."""
     h = hashlib.sha256()
     demo = package_dir("flapinv.demo")
+    seen: set[Path] = set()  # an installed flapinv/ holds the other packages: hash each file once
     for package in SOURCE_PACKAGES:
         base = package_dir(package)
         for p in sorted(base.rglob("*")):
-            if p.is_file() and p.suffix in SOURCE_SUFFIXES and "__pycache__" not in p.parts and demo not in p.parents:
+            if p in seen or not p.is_file() or p.suffix not in SOURCE_SUFFIXES:
+                continue
+            seen.add(p)
+            if "__pycache__" not in p.parts and demo not in p.parents:
                 h.update(f"{package}/{p.relative_to(base)}".encode())
                 h.update(p.read_bytes())
     return h.hexdigest()
