@@ -1,35 +1,35 @@
-"""Embedded presets vs the paper configuration over seeds, at the same test instants.
+"""Embedded presets vs the paper-size model over seeds, at the same test instants, fp32 and int8 C.
 
-For each seed the paper configuration (configs/bench-air-seq2seq-asl.toml, with the official
-recipe at the quick budget: ``--preset paper-quick``) and each embedded preset (its quick preset)
-are trained (the seed also draws the event split, so every
-comparison is paired within a seed), then every preset is scored at the test instants it
-shares with the paper model of the same seed (``flapinv evaluate --common-with``) and the
-paper model at the instants it shares with that preset. Prints per-seed and mean ± spread
-of the test median MAE and writes a JSON next to the Markdown table of
-``benchmarks/results/embedded/``. Finished runs are reused.
+For each seed the paper-size model (configs/bench-air-seq2seq-asl.toml with flapinv's quick recipe:
+``--preset quick``), the same with each window's mean removed in its front end (the presets' input;
+a variant config written beside the runs), and each embedded preset (its quick preset) are trained
+(the seed also draws the event split, so every comparison is paired within a seed). Each preset is
+scored at the test instants it shares with the paper-size model of the same seed (``flapinv
+evaluate --common-with``), and both paper-size models at those instants. Each preset run is exported
+(``flapinv-export --int8``: int8 C test MAE against fp32, bit-identity with the golden model) and
+seed 3407's export runs as firmware on the emulated Cortex-M4F (``flapinv firmware run --target
+cortex-m4 --check-budget``: time per inference). Prints per-seed and mean ± spread and writes
+``seeds.json`` and ``seeds.md`` into ``--results``. Finished runs are reused.
 
-    python benchmarks/bench_embedded_seeds.py [--seeds 3407 1 2] [--out out/embedded-seeds]
+    python benchmarks/bench_embedded_seeds.py [--seeds 3407 1 2] [--out out/bench-air-seeds] [--results DIR]
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
+import sys
+import tempfile
 from pathlib import Path
+from typing import Any
 
-from seeded_runs import flapinv, seeded_run
+from seeded_runs import MCU_PRESETS, PAPER, flapinv, paper_mean_removed, seeded_export, seeded_run, seeds_parser
 
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "configs" / "bench-air-seq2seq-asl.toml"
-PRESETS = {
-    "embedded (2 ms)": ROOT / "configs" / "bench-air-seq2seq-asl-embedded.toml",
-    "embedded-10ms": ROOT / "configs" / "bench-air-seq2seq-asl-embedded-10ms.toml",
-}
+PRESETS = {f"embedded ({name})": config for name, config in MCU_PRESETS.items()}
+FIRMWARE_SEED = 3407
 
 
-def trained(config: Path, seed: int, out: Path, preset: str = "quick") -> Path:
+def trained(config: Path, seed: int, out: Path, preset: str | None = "quick") -> Path:
     """The ``preset`` run of ``config`` with ``seed`` (trained and evaluated unless already there)."""
     run = seeded_run(config, seed, out, preset)
     if not (run / "eval" / "test.json").exists():
@@ -37,38 +37,111 @@ def trained(config: Path, seed: int, out: Path, preset: str = "quick") -> Path:
     return run
 
 
-def common(run: Path, other: Path) -> dict:
+def common(run: Path, other: Path) -> dict[str, float]:
     """``run`` scored at the instants it shares with ``other``."""
     flapinv("evaluate", str(run), "--common-with", str(other))
     res = json.loads((run / "eval" / "test-common.json").read_text())
     return {"median": res["mae_median"], "mean": res["mae_mean"], "stroke": res["mae_per_angle_mean"]["stroke"]}
 
 
+def int8(run: Path, config: Path, seed: int, out: Path) -> dict[str, Any]:
+    """The int8 C path of ``run``'s export: test median MAE, against fp32, bit-identity with golden."""
+    export = seeded_export(run, config, seed, out).parent
+    parity = json.loads((export / "report.json").read_text())["parity"]
+    c = parity["c_int8"]
+    return {
+        "export": str(export),
+        "fp32": parity["pytorch_fp32"]["test_median_mae"],
+        "c_int8": c["test_median_mae"],
+        "rel_to_fp32": c["median_mae_rel_to_fp32"],
+        "bit_identical_to_golden": c["vs_golden"]["all_identical"],
+    }
+
+
+def firmware_ms(export: Path) -> dict[str, Any]:
+    """Time per int8 inference on the emulated Cortex-M4F (QEMU instruction count × CPI)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        report = Path(tmp) / "fw.json"
+        flapinv("firmware", "run", str(export), "--target", "cortex-m4", "--check-budget", "--json", str(report))
+        return json.loads(report.read_text())
+
+
+def mean_sd(values: list[float]) -> str:
+    return f"{statistics.mean(values):.4f} ± {statistics.stdev(values):.4f}" if len(values) > 1 else f"{values[0]:.4f}"
+
+
+def table(rows: dict[str, list[dict[str, Any]]], seeds: list[int]) -> str:
+    """The Markdown table of ``seeds.md``."""
+    head = " | ".join(f"seed {s}" for s in seeds)
+    lines = [
+        "# Embedded presets vs the paper-size model, same test instants",
+        "",
+        "Test median MAE over the test events [rad], fp32, at the instants each preset shares with the "
+        "paper-size model of the same seed. Paper-size: `configs/bench-air-seq2seq-asl.toml --preset quick` "
+        '(flapinv\'s recipe); "mean removed": the same with `remove_mean = true` in its front end.',
+        "",
+        f"| model | {head} | mean ± sd | paper-size | ratio | paper-size, mean removed | ratio |",
+        f"|---|{'---|' * len(seeds)}---|---|---|---|---|",
+    ]
+    for name, per_seed in rows.items():
+        med = [r["preset"]["median"] for r in per_seed]
+        ref = [r["paper"]["median"] for r in per_seed]
+        rm = [r["paper_mean_removed"]["median"] for r in per_seed]
+        lines.append(
+            f"| {name} | {' | '.join(f'{m:.4f}' for m in med)} | {mean_sd(med)} | {mean_sd(ref)} | "
+            f"{statistics.mean(med) / statistics.mean(ref):.3f} | {mean_sd(rm)} | "
+            f"{statistics.mean(med) / statistics.mean(rm):.3f} |"
+        )
+    lines += ["", "int8 C (bit-identical to the golden model on every test window), each run's own instants:", ""]
+    lines += ["| preset | seed | fp32 | int8 C | int8 vs fp32 | bit-identical |", "|---|---|---|---|---|---|"]
+    for name, per_seed in rows.items():
+        for r in per_seed:
+            q = r["int8"]
+            lines.append(
+                f"| {name} | {r['seed']} | {q['fp32']:.4f} | {q['c_int8']:.4f} | {100 * q['rel_to_fp32']:+.1f} % | "
+                f"{'yes' if q['bit_identical_to_golden'] else 'NO'} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[3407, 1, 2])
-    ap.add_argument("--out", type=Path, default=Path("out/embedded-seeds"))
+    ap = seeds_parser(__doc__.splitlines()[0], "out/bench-air-seeds")
     args = ap.parse_args()
-    rows = {}
+    mean_removed = paper_mean_removed(args.out)
+    rows: dict[str, list[dict[str, Any]]] = {}
     for name, config in PRESETS.items():
         per_seed = []
         for seed in args.seeds:
-            paper, mcu = trained(PAPER, seed, args.out, "paper-quick"), trained(config, seed, args.out)
-            per_seed.append({"seed": seed, "preset": common(mcu, paper), "paper": common(paper, mcu)})
+            paper, paper_rm = trained(PAPER, seed, args.out), trained(mean_removed, seed, args.out, None)
+            mcu = trained(config, seed, args.out)
+            row = {
+                "seed": seed,
+                "preset": common(mcu, paper),
+                "paper": common(paper, mcu),
+                "paper_mean_removed": common(paper_rm, mcu),
+                "int8": int8(mcu, config, seed, args.out),
+            }
+            if seed == FIRMWARE_SEED:
+                row["firmware_m4f"] = firmware_ms(Path(row["int8"]["export"]))
+            per_seed.append(row)
         rows[name] = per_seed
         med = [r["preset"]["median"] for r in per_seed]
         ref = [r["paper"]["median"] for r in per_seed]
+        rel = ", ".join(f"{100 * r['int8']['rel_to_fp32']:+.1f} %" for r in per_seed)
         print(
-            f"{name}: test median MAE per seed {', '.join(f'{m:.4f}' for m in med)} -> mean "
-            f"{statistics.mean(med):.4f} ± {statistics.stdev(med):.4f}; paper configuration at the same instants "
-            f"{', '.join(f'{m:.4f}' for m in ref)} -> {statistics.mean(ref):.4f} ± {statistics.stdev(ref):.4f}; "
-            f"ratio {statistics.mean(med) / statistics.mean(ref):.3f}"
+            f"{name}: test median MAE per seed {', '.join(f'{m:.4f}' for m in med)} -> {mean_sd(med)}; "
+            f"paper-size (quick) at the same instants {mean_sd(ref)}, "
+            f"ratio {statistics.mean(med) / statistics.mean(ref):.3f}; int8 C vs fp32 {rel}",
+            flush=True,
         )
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "seeds.json").write_text(json.dumps(rows, indent=2) + "\n")
-    print("command: python benchmarks/bench_embedded_seeds.py --seeds " + " ".join(map(str, args.seeds)))
+    command = "python benchmarks/bench_embedded_seeds.py --seeds " + " ".join(map(str, args.seeds))
+    if args.results is not None:
+        args.results.mkdir(parents=True, exist_ok=True)
+        (args.results / "seeds.json").write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
+        (args.results / "seeds.md").write_text(table(rows, args.seeds) + f"\n`{command} --results {args.results}`\n")
+    print("command: " + command + (f" --results {args.results}" if args.results else ""))
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

@@ -6,11 +6,24 @@ int8 export (remade when older than the run's weights), and the common command-l
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "configs" / "bench-air-seq2seq-asl.toml"
+"""The paper-size model (Seq2Seq+ASL at the paper's configuration) on bench-air."""
+MCU_PRESETS = {
+    "2 ms": ROOT / "configs" / "bench-air-seq2seq-asl-embedded.toml",
+    "10 ms": ROOT / "configs" / "bench-air-seq2seq-asl-embedded-10ms.toml",
+}
+"""The bench-air MCU presets by their M4F latency class."""
+MEAN_REMOVED = {"model_args": {"decimation": {"remove_mean": True}}}
+"""The change that removes each channel's window mean in the front end."""
 
 
 def flapinv(*args: str, tool: str = "flapinv") -> None:
@@ -18,7 +31,7 @@ def flapinv(*args: str, tool: str = "flapinv") -> None:
     subprocess.run([str(Path(sys.executable).parent / tool), *args], check=True, stdout=subprocess.DEVNULL)
 
 
-def finished_with(run: Path, seeded: Path, preset: str, control: bool) -> bool:
+def finished_with(run: Path, seeded: Path, preset: str | None, control: bool) -> bool:
     """Whether ``run`` finished training exactly the config ``flapinv train seeded --preset preset
     [--control]`` trains (the run's recorded config, compared as ``flapinv.studies.runs`` does)."""
     from flapinv.studies.runs import run_state
@@ -33,19 +46,44 @@ def finished_with(run: Path, seeded: Path, preset: str, control: bool) -> bool:
     return same_config(run_dir.read_json(run / run_dir.CONFIG, "config"), control_config(cfg) if control else cfg)
 
 
-def seeded_run(config: Path, seed: int, out: Path, preset: str = "quick", control: bool = False) -> Path:
-    """The ``preset`` run of ``config`` with ``seed`` (its ``seed = …`` line replaced); ``control``:
-    its under-trained control instead (``flapinv train --control``, :mod:`flapinv.train.control`)."""
-    stem = config.stem if preset == "quick" else f"{config.stem}-{preset}"
+def seeded_run(config: Path, seed: int, out: Path, preset: str | None = "quick", control: bool = False) -> Path:
+    """The ``preset`` run (None: the config as written) of ``config`` with ``seed`` (its ``seed = …``
+    line replaced); ``control``: its under-trained control instead (``flapinv train --control``,
+    :mod:`flapinv.train.control`)."""
+    stem = config.stem if preset in ("quick", None) else f"{config.stem}-{preset}"
     run = out / f"{stem}-s{seed}{'-control' if control else ''}"
     seeded = out / f"{stem}-s{seed}.toml"
     seeded.parent.mkdir(parents=True, exist_ok=True)
     seeded.write_text(re.sub(r"^seed = .*$", f"seed = {seed}", config.read_text(), flags=re.M))
     if not finished_with(run, seeded, preset, control):
         shutil.rmtree(run, ignore_errors=True)  # absent, unfinished or another config's: trained anew
-        extra = ["--control"] if control else []
-        flapinv("train", str(seeded), "--preset", preset, *extra, "--out", str(run), "--no-progress")
+        extra = (["--preset", preset] if preset else []) + (["--control"] if control else [])
+        flapinv("train", str(seeded), *extra, "--out", str(run), "--no-progress")
     return run
+
+
+def variant_config(config: Path, preset: str | None, out: Path, name: str, **changes: Any) -> Path:
+    """``config`` with ``preset`` applied and ``changes`` laid on top (top-level fields; a
+    ``model_args`` dict merges table by table), written as a preset-free config ``out/name.toml``."""
+    from flapinv.studies.sweep import toml_dumps
+    from flapinv.train.config import config_from_dict, load_config
+
+    raw = load_config(config, preset).to_dict()
+    model_args = changes.pop("model_args", {})
+    raw.update(changes)
+    cfg = config_from_dict({**raw, "presets": {"v": {"model_args": model_args}}}, str(config), preset="v")
+    path = out / f"{name}.toml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    what = json.dumps({**changes, **({"model_args": model_args} if model_args else {})})
+    source = f"{config.name}{f' --preset {preset}' if preset else ''}"
+    path.write_text(f"# {source} with {what}\n" + toml_dumps(cfg.to_dict()))
+    return path
+
+
+def paper_mean_removed(out: Path) -> Path:
+    """The paper-size model's quick preset with the window mean removed, as a variant config in
+    ``out`` (one name, so every benchmark that trains it shares the runs)."""
+    return variant_config(PAPER, "quick", out, "bench-air-seq2seq-asl-mean-removed", **MEAN_REMOVED)
 
 
 def seeded_export(run: Path, config: Path, seed: int, out: Path) -> Path:

@@ -157,6 +157,19 @@ def test_shipped_configs_load_with_and_without_quick_preset() -> None:
             assert (paper.stride, paper.batch_size) == (quick.stride, quick.batch_size), path
 
 
+def test_preset_model_args_tables_merge_key_by_key_into_the_config() -> None:
+    from flapinv.train.config import config_from_dict
+
+    raw = {
+        "dataset": "bench-air",
+        "model_args": {"enc_hidden_size": 13, "decimation": {"factor": 12, "cutoff": 0.6}},
+        "presets": {"q": {"n_epochs": 2, "model_args": {"decimation": {"remove_mean": True}}}},
+    }
+    cfg = config_from_dict(raw, preset="q")
+    assert cfg.model_args == {"enc_hidden_size": 13, "decimation": {"factor": 12, "cutoff": 0.6, "remove_mean": True}}
+    assert config_from_dict(raw).model_args["decimation"] == {"factor": 12, "cutoff": 0.6}
+
+
 def test_learning_rate_warms_up_linearly_then_follows_the_cosine_to_zero() -> None:
     from flapinv.train.trainer import learning_rate
 

@@ -220,6 +220,15 @@ def _check_keys(raw: dict[str, Any], where: str, source: str) -> None:
             )
 
 
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``over`` laid on top, table by table: a preset's ``[model_args.decimation]``
+    that sets one key keeps the config's other decimation keys."""
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
 def config_from_dict(
     raw: dict[str, Any], source: str = "config", preset: str | None = None, required: tuple[str, ...] = ()
 ) -> TrainConfig:
@@ -244,7 +253,7 @@ def config_from_dict(
         overrides = dict(presets[preset])
         model_over = overrides.pop("model_args", {})
         raw.update(overrides)
-        raw["model_args"] = {**raw.get("model_args", {}), **model_over}
+        raw["model_args"] = _merged(raw.get("model_args", {}), model_over)
     missing = [k for k in required if k not in raw]
     if missing:
         raise FlapinvError(f"{source}: missing {', '.join(missing)}; {_NEEDS} (see configs/*.toml)")
