@@ -96,13 +96,18 @@ def test_faulting_image_is_a_clear_crash_error(exported: Path, tmp_path: Path, t
         run_firmware(img, np.zeros((1, *_window_shape(exported)), np.float32), timeout_s=30)
 
 
-def _window_shape(export_dir: Path) -> tuple[int, int]:
-    header = (export_dir / "c" / "flapinv_model.h").read_text()
-    dims = {}
-    for line in header.splitlines():
+def _model_header(export_dir: Path) -> dict[str, int]:
+    """The integer ``#define FLAPINV_*`` values of an export's generated model header."""
+    defines = {}
+    for line in (export_dir / "c" / "flapinv_model.h").read_text().splitlines():
         parts = line.split()
-        if len(parts) == 3 and parts[0] == "#define" and parts[1] in ("FLAPINV_RAW_H", "FLAPINV_F"):
-            dims[parts[1]] = int(parts[2])
+        if len(parts) == 3 and parts[0] == "#define" and parts[1].startswith("FLAPINV_") and parts[2].isdigit():
+            defines[parts[1]] = int(parts[2])
+    return defines
+
+
+def _window_shape(export_dir: Path) -> tuple[int, int]:
+    dims = _model_header(export_dir)
     return dims["FLAPINV_RAW_H"], dims["FLAPINV_F"]
 
 
@@ -128,9 +133,14 @@ def test_fp32_only_export_asked_for_int8_is_a_one_line_error(exported: Path, tmp
     assert "--int8" in capsys.readouterr().err
 
 
-def _bad_input_stream(export_dir: Path) -> tuple[np.ndarray, list[int]]:
+def _bad_input_stream(export_dir: Path) -> tuple[np.ndarray, list[int], tuple[int, int]]:
     """Good windows with NaN, +-Inf and huge (outside the calibrated range) ones between them;
-    for each window the index of the window whose output it must carry (itself or the last good one)."""
+    for each window the index of the window whose output it must carry (itself or the last good
+    one), and the expected (non-finite, out-of-range) counts.
+
+    Window 6 is -3e38 everywhere: finite, so out of range for a front end that keeps the level; a
+    front end that removes the window mean (``FLAPINV_REMOVE_MEAN``) overflows float summing it and
+    the window reads as non-finite. Either way it is refused and the last good output held."""
     import json
 
     rows, f = _window_shape(export_dir)
@@ -143,12 +153,13 @@ def _bad_input_stream(export_dir: Path) -> tuple[np.ndarray, list[int]]:
     windows[5, rows // 2, 0] = 1e4 * hi
     windows[6] = -3e38
     carry = [0, 0, 0, 3, 3, 3, 3, 7, 8]
-    return windows, carry
+    counts = (4, 1) if _model_header(export_dir).get("FLAPINV_REMOVE_MEAN") else (3, 2)
+    return windows, carry, counts
 
 
-def _check_bad_input_run(run, carry: list[int]) -> None:
+def _check_bad_input_run(run, carry: list[int], counts: tuple[int, int]) -> None:
     assert run.summary["ticks_count"] == len(carry)
-    assert run.summary["bad_nonfinite"] == 3 and run.summary["bad_range"] == 2
+    assert (run.summary["bad_nonfinite"], run.summary["bad_range"]) == counts
     for i, j in enumerate(carry):
         assert np.array_equal(run.outputs[i].view(np.uint32), run.outputs[j].view(np.uint32)), i
     assert np.isfinite(run.outputs).all()
@@ -158,14 +169,14 @@ def _check_bad_input_run(run, carry: list[int]) -> None:
 def test_host_firmware_counts_bad_windows_and_holds_the_last_output(
     exported: Path, tmp_path: Path, path_kind: str
 ) -> None:
-    windows, carry = _bad_input_stream(exported)
+    windows, carry, counts = _bad_input_stream(exported)
     img = build_firmware(exported, "host", tmp_path, path_kind)
-    _check_bad_input_run(run_firmware(img, windows, timeout_s=60), carry)
+    _check_bad_input_run(run_firmware(img, windows, timeout_s=60), carry, counts)
 
 
 @needs_arm
 @needs_qemu
 def test_cortex_m4_firmware_counts_bad_windows_and_holds_the_last_output(exported: Path, tmp_path: Path) -> None:
-    windows, carry = _bad_input_stream(exported)
+    windows, carry, counts = _bad_input_stream(exported)
     img = build_firmware(exported, "cortex-m4", tmp_path, "int8")
-    _check_bad_input_run(run_firmware(img, windows, timeout_s=120), carry)
+    _check_bad_input_run(run_firmware(img, windows, timeout_s=120), carry, counts)

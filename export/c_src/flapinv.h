@@ -28,6 +28,9 @@
  * [flapinv_in_lo[c], flapinv_in_hi[c]] of its channel (the training data's range, widened by
  * its span on each side; written by the exporter into flapinv_weights_f32.c), where the model
  * extrapolates and its output is meaningless.
+ * With FLAPINV_REMOVE_MEAN the check sees the model window, the waveform less its mean: a constant
+ * level is not checked (it never reaches the model), and a level so large that summing it for the
+ * mean overflows float reads as FLAPINV_ERR_NONFINITE.
  *
  * Memory: static buffers only (no malloc); the functions are not reentrant.
  * fp32 path: flapinv_infer_f32. Integer path: flapinv_infer_s8 (int8 weights and activations,
