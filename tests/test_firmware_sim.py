@@ -18,6 +18,8 @@ from flapinv.firmware_sim.cli import main as fw_main
 from flapinv.firmware_sim.report import firmware_report
 from flapinv.firmware_sim.run import run_firmware
 
+from conftest import embedded_shape_config, embedded_toy_dataset, train_and_export
+
 pytestmark = pytest.mark.slow  # every test needs the session's trained and exported embedded model
 
 ARM_TARGETS = ("cortex-m4", "cortex-m7")
@@ -32,6 +34,23 @@ needs_qemu = pytest.mark.skipif(not have_qemu(), reason="qemu-system-arm not ins
 @pytest.fixture(scope="module")
 def exported(embedded_export: Path) -> Path:
     return embedded_export
+
+
+@pytest.fixture(scope="module")
+def level_kept_export(tmp_path_factory) -> Path:
+    """The embedded preset's shapes with a front end that keeps the window level (``remove_mean``
+    off), so the bad-input checks are exercised for both front ends."""
+    root = tmp_path_factory.mktemp("level_kept_export")
+    toy = embedded_toy_dataset()
+    cfg = embedded_shape_config(root / "toy.npz", toy.fs)
+    cfg["model_args"]["decimation"]["remove_mean"] = False
+    return train_and_export(toy, root, cfg)
+
+
+@pytest.fixture(params=["mean removed", "level kept"])
+def bad_input_export(request) -> Path:
+    """Each front end's export: the preset's (window mean removed) and one that keeps the level."""
+    return request.getfixturevalue("exported" if request.param == "mean removed" else "level_kept_export")
 
 
 @needs_arm
@@ -167,16 +186,18 @@ def _check_bad_input_run(run, carry: list[int], counts: tuple[int, int]) -> None
 
 @pytest.mark.parametrize("path_kind", ["int8", "fp32"])
 def test_host_firmware_counts_bad_windows_and_holds_the_last_output(
-    exported: Path, tmp_path: Path, path_kind: str
+    bad_input_export: Path, tmp_path: Path, path_kind: str
 ) -> None:
-    windows, carry, counts = _bad_input_stream(exported)
-    img = build_firmware(exported, "host", tmp_path, path_kind)
+    windows, carry, counts = _bad_input_stream(bad_input_export)
+    img = build_firmware(bad_input_export, "host", tmp_path, path_kind)
     _check_bad_input_run(run_firmware(img, windows, timeout_s=60), carry, counts)
 
 
 @needs_arm
 @needs_qemu
-def test_cortex_m4_firmware_counts_bad_windows_and_holds_the_last_output(exported: Path, tmp_path: Path) -> None:
-    windows, carry, counts = _bad_input_stream(exported)
-    img = build_firmware(exported, "cortex-m4", tmp_path, "int8")
+def test_cortex_m4_firmware_counts_bad_windows_and_holds_the_last_output(
+    bad_input_export: Path, tmp_path: Path
+) -> None:
+    windows, carry, counts = _bad_input_stream(bad_input_export)
+    img = build_firmware(bad_input_export, "cortex-m4", tmp_path, "int8")
     _check_bad_input_run(run_firmware(img, windows, timeout_s=120), carry, counts)
