@@ -23,7 +23,16 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from seeded_runs import MCU_PRESETS, PAPER, flapinv, paper_mean_removed, seeded_export, seeded_run, seeds_parser
+from seeded_runs import (
+    MCU_PRESETS,
+    PAPER,
+    flapinv,
+    mean_and_sd,
+    paper_mean_removed,
+    seeded_export,
+    seeded_run,
+    seeds_parser,
+)
 
 PRESETS = {f"embedded ({name})": config for name, config in MCU_PRESETS.items()}
 FIRMWARE_SEED = 3407
@@ -58,8 +67,9 @@ def int8(run: Path, config: Path, seed: int, out: Path) -> dict[str, Any]:
     }
 
 
-def firmware_ms(export: Path) -> dict[str, Any]:
-    """Time per int8 inference on the emulated Cortex-M4F (QEMU instruction count × CPI)."""
+def m4f_firmware_report(export: Path) -> dict[str, Any]:
+    """The ``flapinv firmware run --target cortex-m4 --check-budget`` report of ``export`` (time per
+    int8 inference: QEMU instruction count × CPI, budgets, parity)."""
     with tempfile.TemporaryDirectory() as tmp:
         report = Path(tmp) / "fw.json"
         flapinv("firmware", "run", str(export), "--target", "cortex-m4", "--check-budget", "--json", str(report))
@@ -67,7 +77,9 @@ def firmware_ms(export: Path) -> dict[str, Any]:
 
 
 def mean_sd(values: list[float]) -> str:
-    return f"{statistics.mean(values):.4f} ± {statistics.stdev(values):.4f}" if len(values) > 1 else f"{values[0]:.4f}"
+    """``mean ± sd`` over seeds (the value alone for one seed)."""
+    mean, sd = mean_and_sd(values)
+    return f"{mean:.4f} ± {sd:.4f}" if len(values) > 1 else f"{mean:.4f}"
 
 
 def table(rows: dict[str, list[dict[str, Any]]], seeds: list[int]) -> str:
@@ -122,7 +134,7 @@ def main() -> int:
                 "int8": int8(mcu, config, seed, args.out),
             }
             if seed == FIRMWARE_SEED:
-                row["firmware_m4f"] = firmware_ms(Path(row["int8"]["export"]))
+                row["firmware_m4f"] = m4f_firmware_report(Path(row["int8"]["export"]))
             per_seed.append(row)
         rows[name] = per_seed
         med = [r["preset"]["median"] for r in per_seed]

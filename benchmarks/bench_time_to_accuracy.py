@@ -43,6 +43,7 @@ from seeded_runs import (
     MEAN_REMOVED,
     PAPER,
     flapinv,
+    mean_and_sd,
     paper_mean_removed,
     seeded_run,
     seeds_parser,
@@ -108,11 +109,9 @@ def summary(per_seed: dict[int, dict[str, Point]]) -> dict[str, dict[str, float]
     names = next(iter(per_seed.values())).keys()
     out = {}
     for name in names:
-        mae = [rows[name].mae for rows in per_seed.values()]
-        sec = [rows[name].seconds for rows in per_seed.values()]
-        sd = statistics.stdev if len(mae) > 1 else (lambda _v: 0.0)
-        out[name] = {"mae": statistics.mean(mae), "mae_sd": sd(mae)}
-        out[name] |= {"seconds": statistics.mean(sec), "seconds_sd": sd(sec)}
+        mae, mae_sd = mean_and_sd([rows[name].mae for rows in per_seed.values()])
+        sec, sec_sd = mean_and_sd([rows[name].seconds for rows in per_seed.values()])
+        out[name] = {"mae": mae, "mae_sd": mae_sd, "seconds": sec, "seconds_sd": sec_sd}
     return out
 
 

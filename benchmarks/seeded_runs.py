@@ -9,6 +9,7 @@ import argparse
 import json
 import re
 import shutil
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -93,6 +94,11 @@ def seeded_export(run: Path, config: Path, seed: int, out: Path) -> Path:
     if not onnx.exists() or onnx.stat().st_mtime < (run / "model.safetensors").stat().st_mtime:
         flapinv("--int8", str(run), "-o", str(export), "--force", tool="flapinv-export")
     return export / "model_int8.onnx"
+
+
+def mean_and_sd(values: list[float]) -> tuple[float, float]:
+    """Mean and sample standard deviation over seeds (sd 0 for a single seed)."""
+    return statistics.mean(values), statistics.stdev(values) if len(values) > 1 else 0.0
 
 
 def seeds_parser(description: str, out: str) -> argparse.ArgumentParser:
