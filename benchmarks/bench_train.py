@@ -1,10 +1,12 @@
 """Training throughput (windows/s) and batch-1 inference latency of the paper's configurations.
 
 Part 1 runs the shipped configs' models on random windows of the right shape (the numbers do
-not depend on the data values), in one process, after warm-up; prints medians.
-
-Part 1 times each model twice, with ``nn.GRU`` in the training step (``recurrence =
-"reference"``) and with :mod:`flapinv.models.fast_gru` (``"fast"``, opt-in).
+not depend on the data values), in one process, after warm-up, with glibc's malloc thresholds
+raised as ``flapinv train`` raises them; prints medians. At batch 64 and 512 it times training
+steps (forward, L1 backward, Adam) with ``nn.GRU`` (``recurrence = "reference"``) and with
+:mod:`flapinv.models.fast_gru` (``"fast"``, opt-in), interleaved step by step so that both see
+the same machine load, and prints the ratio; and the encoder's GRU layer alone (forward and
+backward), ``nn.GRU`` against :func:`~flapinv.models.fast_gru.gru_forward`.
 
 Part 2 (``--trainer``) times the real trainer on bench-air: ``flapinv train`` of the paper
 configuration at batch 64 and 512 for two short epochs (a fixed share of the training windows).
@@ -36,12 +38,12 @@ from pathlib import Path
 
 import torch
 
-from flapinv.models.fast_gru import use_fast_recurrence
+from flapinv.models.fast_gru import gru_forward, use_fast_recurrence
 from flapinv.models.registry import build_model, count_parameters
 from flapinv.train.config import load_config
 from flapinv.train.distributed import WORKER_MALLOC_ENV
 from flapinv.train.evaluate import measure_latency
-from flapinv.train.malloc import OPT_OUT
+from flapinv.train.malloc import OPT_OUT, keep_freed_memory
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = (
@@ -50,22 +52,41 @@ CASES = (
 )
 
 
-def throughput(model: torch.nn.Module, batch: int, h: int, f: int, batches: int) -> float:
-    """Median training windows/s (forward + L1 backward + Adam step) over ``batches`` batches."""
+def throughput(model: torch.nn.Module, batch: int, h: int, f: int, batches: int) -> tuple[float, float]:
+    """Median training windows/s (forward + L1 backward + Adam step) of the reference and the fast
+    recurrence over ``batches`` batches each, the two alternating step by step."""
     opt = torch.optim.Adam(model.parameters())
     gen = torch.Generator().manual_seed(0)
     x = torch.randn(batch, h, f, generator=gen)
-    rates = []
+    rates: dict[bool, list[float]] = {False: [], True: []}
     model.train()
     for i in range(batches + 1):
-        t0 = time.perf_counter()
-        loss = model(x).abs().mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        if i > 0:
-            rates.append(batch / (time.perf_counter() - t0))
-    return statistics.median(rates)
+        for fast in (False, True):
+            use_fast_recurrence(model, fast)
+            t0 = time.perf_counter()
+            loss = model(x).abs().mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            if i > 0:
+                rates[fast].append(batch / (time.perf_counter() - t0))
+    use_fast_recurrence(model, False)
+    return statistics.median(rates[False]), statistics.median(rates[True])
+
+
+def layer_ratio(gru: torch.nn.GRU, batch: int, h: int, batches: int) -> float:
+    """Median time of the encoder's ``nn.GRU`` over that of :func:`gru_forward` (forward and
+    backward of one window batch, the two alternating)."""
+    x = torch.randn(batch, h, gru.input_size, generator=torch.Generator().manual_seed(1), requires_grad=True)
+    times: dict[bool, list[float]] = {False: [], True: []}
+    for i in range(batches + 1):
+        for fast in (False, True):
+            t0 = time.perf_counter()
+            out = gru_forward(gru, x)[0] if fast else gru(x)[0]
+            out.sum().backward()
+            if i > 0:
+                times[fast].append(time.perf_counter() - t0)
+    return statistics.median(times[False]) / statistics.median(times[True])
 
 
 TRAINER_BATCHES = {64: 16, 512: 6}  # batches per timed epoch
@@ -146,24 +167,28 @@ def main() -> int:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
+    keep_freed_memory()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     print(
-        f"{'dataset':<10} {'H':>4} {'params':>9} {'batch':>5} {'train win/s':>12} {'fast GRU':>9} "
-        f"{'b1 p50 ms':>10} {'b1 p99 ms':>10}"
+        f"{'dataset':<10} {'H':>4} {'params':>9} {'batch':>5} {'nn.GRU win/s':>13} {'fast win/s':>11} {'fast/ref':>9} "
+        f"{'GRU layer alone':>16}"
     )
+    latency = {}
     for name, cfg_path, f, fs in CASES:
         cfg = load_config(ROOT / cfg_path)
         model = build_model(cfg.model_name, cfg.model_args, f, cfg.feature_win, cfg.target_win, fs)
-        rate = throughput(model, cfg.batch_size, cfg.feature_win, f, args.batches)
-        use_fast_recurrence(model, True)
-        fast = throughput(model, cfg.batch_size, cfg.feature_win, f, args.batches)
-        use_fast_recurrence(model, False)
+        for batch in TRAINER_BATCHES:
+            rate, fast = throughput(model, batch, cfg.feature_win, f, args.batches)
+            layer = layer_ratio(model.encoder, batch, cfg.feature_win, args.batches)
+            print(
+                f"{name:<10} {cfg.feature_win:>4} {count_parameters(model):>9,} {batch:>5} "
+                f"{rate:>13.1f} {fast:>11.1f} {fast / rate:>8.2f}x {layer:>15.2f}x",
+                flush=True,
+            )
         model.eval()
-        lat = measure_latency(model, f, cfg.feature_win, repeats=args.repeats)
-        print(
-            f"{name:<10} {cfg.feature_win:>4} {count_parameters(model):>9,} {cfg.batch_size:>5} "
-            f"{rate:>12.1f} {fast / rate:>8.2f}x {lat['p50_ms']:>10.3f} {lat['p99_ms']:>10.3f}"
-        )
+        latency[name] = measure_latency(model, f, cfg.feature_win, repeats=args.repeats)
+    for name, lat in latency.items():
+        print(f"{name}: batch-1 inference p50 {lat['p50_ms']:.3f} ms, p99 {lat['p99_ms']:.3f} ms")
     if args.trainer:
         trainer_table(args.trainer_repeats)
     print(

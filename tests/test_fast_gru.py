@@ -93,14 +93,23 @@ def test_fast_gru_with_only_the_last_state_used() -> None:
 SMALL = dict(enc_embedding_size=6, enc_hidden_size=12, dec_embedding_size=5, dec_hidden_size=10)
 
 
-def _model() -> torch.nn.Module:
+def _model(**over: object) -> torch.nn.Module:
     torch.manual_seed(0)
-    return build_model("seq2seq", {**SMALL, "asl": {"freq_threshold": 20.0}}, 4, 48, 2, 100.0)
+    return build_model("seq2seq", {**SMALL, "asl": {"freq_threshold": 20.0}, **over}, 4, 48, 2, 100.0)
 
 
-def test_seq2seq_training_step_is_the_same_with_the_fast_recurrence() -> None:
-    """Same loss and gradients (ASL dropout included: same seed, same masks), same state_dict."""
-    model = _model()
+@pytest.mark.parametrize("chunk_rows", [16, 2048])  # several chunks with a short last one; one chunk
+@pytest.mark.parametrize(
+    "over",
+    [{}, {"enc_bidirectional": True}, {"attention_heads": 2}],
+)
+def test_seq2seq_training_step_is_the_same_with_the_fast_recurrence(
+    monkeypatch: pytest.MonkeyPatch, chunk_rows: int, over: dict
+) -> None:
+    """Same loss and gradients (ASL dropout included: same seed, same masks), same state_dict, same
+    attention weights; the fast GRU against nn.GRU inside the model."""
+    monkeypatch.setattr(fast_gru, "CHUNK_ROWS", chunk_rows)
+    model = _model(**over)
     keys = list(model.state_dict())
     x, y = torch.randn(6, 48, 4), torch.randn(6, 2, 3)
     results = []
@@ -111,9 +120,11 @@ def test_seq2seq_training_step_is_the_same_with_the_fast_recurrence() -> None:
         torch.manual_seed(5)
         loss = torch.nn.functional.l1_loss(model(x), y)
         loss.backward()
-        results.append((loss.detach(), {n: p.grad.clone() for n, p in model.named_parameters()}))
+        results.append((loss.detach(), {n: p.grad.clone() for n, p in model.named_parameters()}, model.last_attention))
     assert list(model.state_dict()) == keys
     _close(results[1][0], results[0][0], "loss")
+    assert results[1][2].shape == results[0][2].shape
+    _close(results[1][2], results[0][2], "attention weights")
     for name in results[0][1]:
         _close(results[1][1][name], results[0][1][name], name)
 

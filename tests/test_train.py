@@ -138,6 +138,14 @@ def test_bad_config_is_a_one_line_error(toy_dataset, tmp_path: Path, raw: dict, 
     assert message in str(err.value) and "\n" not in str(err.value)
 
 
+def test_an_empty_validation_split_is_named_with_its_fix(toy_dataset, tmp_path: Path) -> None:
+    """16 toy events: 5 % validation is int(0.8) = 0 events."""
+    with pytest.raises(FlapinvError) as err:
+        train(small_config(val_percent=0.05), toy_dataset, tmp_path / "r", progress=False)
+    assert "the val split holds none of the dataset's 16 events; raise val_percent" in str(err.value)
+    assert "\n" not in str(err.value) and not (tmp_path / "r" / "model.safetensors").exists()
+
+
 def test_window_longer_than_every_event_is_an_error(toy_dataset, tmp_path: Path) -> None:
     with pytest.raises(FlapinvError, match="feature_win"):
         train(small_config(feature_win=10_000), toy_dataset, tmp_path / "r", progress=False)

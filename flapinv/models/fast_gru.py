@@ -8,7 +8,11 @@ Here the forward pass runs the same equations without autograd, in chunks of abo
 activations into the coefficients that map dL/dh' of a step to the gradients of its
 pre-activations, a few vectorised operations per chunk. Backpropagation through time then costs
 four operations per step (one of them the step's ``dG · W_hh`` product), and the weight gradients
-are one product per chunk.
+are one product per chunk. Two CPU costs shape the code: torch's ``tanh`` is about three times
+slower than its ``sigmoid``, so the n gate is computed as tanh(a) = 2σ(2a) − 1 (same value to
+float rounding); and element-wise operations that read or write strided gate slices are several
+times slower than on contiguous memory, so a chunk's gate slices are copied contiguous once and
+its coefficients stacked in one operation.
 
 Equations (those of ``nn.GRU``; W and b hold the r, z, n blocks in that order)::
 
@@ -30,7 +34,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-CHUNK_ROWS = 2048  # time steps × batch rows processed together: the chunk's buffers stay in cache
+CHUNK_ROWS = 1024  # time steps × batch rows processed together: the chunk's buffers stay in cache
 
 
 def _chunks(steps: int, batch: int) -> list[tuple[int, int]]:
@@ -59,34 +63,48 @@ class _GRULayer(torch.autograd.Function):
         z_all = x.new_empty(steps, batch, hid)
         coef = x.new_empty(steps, batch, 3, hid)  # r, z, n blocks of the hidden side
         dn_all = x.new_empty(steps, batch, hid)  # n block of the input side
+        # tanh(a) = 2σ(2a) − 1: torch's CPU sigmoid is about 3x faster than its tanh. The input side
+        # of the n gate is doubled here and the hidden side in the step's addcmul (value=2); the
+        # r and z biases of the hidden side join the input side's.
+        w_ih_t = torch.cat((w_ih[: 2 * hid], 2.0 * w_ih[2 * hid :])).t()
+        b_in = torch.cat((b_ih[: 2 * hid] + b_hh[: 2 * hid], 2.0 * b_ih[2 * hid :]))
+        b_hn = b_hh[2 * hid :]
+        w_hh_t = w_hh.t()
         size = max(1, CHUNK_ROWS // batch)
         gi = x.new_empty(size, batch, 3 * hid)
-        gh = x.new_empty(size, batch, 3 * hid)
+        gh = x.new_empty(size, batch, 3 * hid)  # W_hh h (+ b_hn on the n block)
         rz = x.new_empty(size, batch, 2 * hid)
         n = x.new_empty(size, batch, hid)
-        w_ih_t, w_hh_t = w_ih.t(), w_hh.t()
+        hn = x.new_empty(size, batch, hid)  # h − n
         gi_rz, gi_n = gi[..., : 2 * hid].unbind(0), gi[..., 2 * hid :].unbind(0)
         gh_t, gh_rz, gh_n = gh.unbind(0), gh[..., : 2 * hid].unbind(0), gh[..., 2 * hid :].unbind(0)
         rz_t, r_t, zc_t = rz.unbind(0), rz[..., :hid].unbind(0), rz[..., hid:].unbind(0)
-        n_t, h_t = n.unbind(0), states.unbind(0)
-        hn_t = coef[:, :, 1].unbind(0)  # h − n first; scaled to its coefficient below
+        n_t, hn_t, h_t = n.unbind(0), hn.unbind(0), states.unbind(0)
         for s0, s1 in _chunks(steps, batch):
             m = s1 - s0
-            torch.addmm(b_ih, x[s0:s1].reshape(m * batch, n_in), w_ih_t, out=gi[:m].view(m * batch, 3 * hid))
+            torch.addmm(b_in, x[s0:s1].reshape(m * batch, n_in), w_ih_t, out=gi[:m].view(m * batch, 3 * hid))
             for i in range(m):
                 t = s0 + i
-                torch.addmm(b_hh, h_t[t], w_hh_t, out=gh_t[i])
+                torch.mm(h_t[t], w_hh_t, out=gh_t[i])
+                gh_n[i].add_(b_hn)
                 torch.add(gi_rz[i], gh_rz[i], out=rz_t[i]).sigmoid_()
-                torch.addcmul(gi_n[i], r_t[i], gh_n[i], out=n_t[i]).tanh_()
-                torch.sub(h_t[t], n_t[i], out=hn_t[t])
-                torch.addcmul(n_t[i], zc_t[i], hn_t[t], out=h_t[t + 1])
-            r, z, nc, c = rz[:m, :, :hid], rz[:m, :, hid:], n[:m], coef[s0:s1]
-            z_all[s0:s1] = z
-            dn = dn_all[s0:s1]
-            torch.mul(1.0 - z, 1.0 - nc * nc, out=dn)  # dh'/dn · dn/dn_pre
-            torch.mul(dn, r, out=c[:, :, 2])
-            torch.mul(dn * gh[:m, :, 2 * hid :], r * (1.0 - r), out=c[:, :, 0])
-            c[:, :, 1].mul_(z * (1.0 - z))
+                torch.addcmul(gi_n[i], r_t[i], gh_n[i], value=2.0, out=n_t[i]).sigmoid_()
+                n_t[i].mul_(2.0).sub_(1.0)
+                torch.sub(h_t[t], n_t[i], out=hn_t[i])
+                torch.addcmul(n_t[i], zc_t[i], hn_t[i], out=h_t[t + 1])
+            # The chunk's derivatives from contiguous copies of its gate slices: on the CPU,
+            # element-wise operations reading or writing strided slices are several times slower.
+            z = z_all[s0:s1]
+            z.copy_(rz[:m, :, hid:])
+            r = rz[:m, :, :hid].contiguous()
+            nc, dn = n[:m], dn_all[s0:s1]
+            omz = torch.rsub(z, 1.0)
+            torch.addcmul(omz, omz, nc * nc, value=-1.0, out=dn)  # dh'/dn · dn/dn_pre = (1 − z)(1 − n²)
+            c_n = dn * r
+            dn_gh = c_n * gh[:m, :, 2 * hid :].contiguous()
+            c_r = torch.addcmul(dn_gh, dn_gh, r, value=-1.0)  # · r(1 − r) · (W_hn h + b_hn)
+            c_z = hn[:m] * (z * omz)  # (h − n) · z(1 − z)
+            torch.stack((c_r, c_z, c_n), dim=2, out=coef[s0:s1])
         ctx.save_for_backward(x, w_ih, w_hh, states, z_all, coef, dn_all)
         return states[1:], states[steps].clone()
 
@@ -99,7 +117,6 @@ class _GRULayer(torch.autograd.Function):
         size = max(1, CHUNK_ROWS // batch)
         total = x.new_empty(size, batch, hid)  # dL/dh' of each step: its output's gradient + the recurrent one
         dgh = x.new_empty(size, batch, 3, hid)  # gradients of the hidden-side pre-activations
-        dgi = x.new_empty(size, batch, 3, hid)  # and of the input-side ones
         grad_x = x.new_empty(steps, batch, n_in)
         grad_x_t = x.new_empty(n_in, size * batch)
         # Weight gradients accumulate transposed, and dx is computed transposed: for these skinny shapes
@@ -123,14 +140,17 @@ class _GRULayer(torch.autograd.Function):
                 carry = torch.addmm(torch.mul(total_t[i], z_t[t]), dgh_flat_t[i], w_hh)
             rows = m * batch
             dgh_flat = dgh[:m].view(rows, 3 * hid)
-            dgi[:m, :, :2] = dgh[:m, :, :2]
-            torch.mul(total[:m], dn_all[s0:s1], out=dgi[:m, :, 2])
-            dgi_flat = dgi[:m].view(rows, 3 * hid)
+            # the input side: r and z blocks as the hidden side's, the n block its own
+            dgi_rz, dgi_n = dgh_flat[:, : 2 * hid], (total[:m] * dn_all[s0:s1]).view(rows, hid)
+            x_c = x[s0:s1].reshape(rows, n_in)
             grad_w_hh_t.addmm_(states[s0:s1].reshape(rows, hid).t(), dgh_flat)
             grad_b_hh += dgh_flat.sum(0)
-            grad_w_ih_t.addmm_(x[s0:s1].reshape(rows, n_in).t(), dgi_flat)
-            grad_b_ih += dgi_flat.sum(0)
-            torch.mm(w_ih.t(), dgi_flat.t(), out=grad_x_t[:, :rows])
+            grad_w_ih_t[:, : 2 * hid].addmm_(x_c.t(), dgi_rz)
+            grad_w_ih_t[:, 2 * hid :].addmm_(x_c.t(), dgi_n)
+            grad_b_ih[: 2 * hid] += dgi_rz.sum(0)
+            grad_b_ih[2 * hid :] += dgi_n.sum(0)
+            torch.mm(w_ih[: 2 * hid].t(), dgi_rz.t(), out=grad_x_t[:, :rows])
+            grad_x_t[:, :rows].addmm_(w_ih[2 * hid :].t(), dgi_n.t())
             grad_x[s0:s1].view(rows, n_in).copy_(grad_x_t[:, :rows].t())
         return grad_x, carry, grad_w_ih_t.t().contiguous(), grad_w_hh_t.t().contiguous(), grad_b_ih, grad_b_hh
 

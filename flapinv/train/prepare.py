@@ -10,6 +10,7 @@ from flapinv.data.dataset import Dataset, Event
 from flapinv.data.normalize import Normalizer, make_normalizer
 from flapinv.data.split import Split, split_events
 from flapinv.data.windowing import WindowedEvents
+from flapinv.errors import FlapinvError
 from flapinv.train.config import TrainConfig
 
 
@@ -25,6 +26,14 @@ class Prepared:
     def windows(self, cfg: TrainConfig, part: str, stride: int) -> WindowedEvents:
         """Windows of the ``part`` split ('train', 'val', 'test') at ``stride``."""
         idx = getattr(self.split, part)
+        if not idx:
+            fix = {"train": "raise train_percent", "val": "raise val_percent"}.get(
+                part, "lower train_percent + val_percent"
+            )
+            raise FlapinvError(
+                f"the {part} split holds none of the dataset's {len(self.events)} events; {fix} in the config "
+                "or give the dataset more events"
+            )
         return WindowedEvents(
             [self.events[i] for i in idx],
             feature_win=cfg.feature_win,
