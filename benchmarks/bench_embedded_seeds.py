@@ -8,8 +8,13 @@ scored at the test instants it shares with the paper-size model of the same seed
 evaluate --common-with``), and both paper-size models at those instants. Each preset run is exported
 (``flapinv-export --int8``: int8 C test MAE against fp32, bit-identity with the golden model) and
 seed 3407's export runs as firmware on the emulated Cortex-M4F (``flapinv firmware run --target
-cortex-m4 --check-budget``: time per inference). Prints per-seed and mean ± spread and writes
-``seeds.json`` and ``seeds.md`` into ``--results``. Finished runs are reused.
+cortex-m4 --check-budget``: time per inference). A control it has to tell apart: each preset's
+under-trained control (``flapinv train --control``: 1 epoch on 1/256 of the windows), scored at the
+same instants. Prints per-seed and mean ± spread, the verdicts of issue 29's criteria (2 ms preset
+≤ the paper-size model, 10 ms preset ≥ 5 % below it, on the mean over seeds; int8 C within 2 % of
+fp32 and bit-identical to the golden model on every seed; every preset below its control on every
+seed) and exits 1 when one fails; writes ``seeds.json`` and ``seeds.md`` into ``--results``.
+Finished runs are reused.
 
     python benchmarks/bench_embedded_seeds.py [--seeds 3407 1 2] [--out out/bench-air-seeds] [--results DIR]
 """
@@ -36,11 +41,15 @@ from seeded_runs import (
 
 PRESETS = {f"embedded ({name})": config for name, config in MCU_PRESETS.items()}
 FIRMWARE_SEED = 3407
+MAX_RATIO = {"embedded (2 ms)": 1.0, "embedded (10 ms)": 0.95}
+"""Issue 29: the preset's mean test median MAE over that of the paper-size model, at most."""
+INT8_TOLERANCE = 0.02
 
 
-def trained(config: Path, seed: int, out: Path, preset: str | None = "quick") -> Path:
-    """The ``preset`` run of ``config`` with ``seed`` (trained and evaluated unless already there)."""
-    run = seeded_run(config, seed, out, preset)
+def trained(config: Path, seed: int, out: Path, preset: str | None = "quick", control: bool = False) -> Path:
+    """The ``preset`` run of ``config`` with ``seed``, or its control (trained and evaluated unless
+    already there)."""
+    run = seeded_run(config, seed, out, preset, control=control)
     if not (run / "eval" / "test.json").exists():
         flapinv("evaluate", str(run))
     return run
@@ -92,17 +101,19 @@ def table(rows: dict[str, list[dict[str, Any]]], seeds: list[int]) -> str:
         "paper-size model of the same seed. Paper-size: `configs/bench-air-seq2seq-asl.toml --preset quick` "
         '(flapinv\'s recipe); "mean removed": the same with `remove_mean = true` in its front end.',
         "",
-        f"| model | {head} | mean ± sd | paper-size | ratio | paper-size, mean removed | ratio |",
-        f"|---|{'---|' * len(seeds)}---|---|---|---|---|",
+        f"| model | {head} | mean ± sd | paper-size | ratio | paper-size, mean removed | ratio "
+        "| control (1 epoch on 1/256) |",
+        f"|---|{'---|' * len(seeds)}---|---|---|---|---|---|",
     ]
     for name, per_seed in rows.items():
         med = [r["preset"]["median"] for r in per_seed]
         ref = [r["paper"]["median"] for r in per_seed]
         rm = [r["paper_mean_removed"]["median"] for r in per_seed]
+        ctl = [r["control"]["median"] for r in per_seed]
         lines.append(
             f"| {name} | {' | '.join(f'{m:.4f}' for m in med)} | {mean_sd(med)} | {mean_sd(ref)} | "
             f"{statistics.mean(med) / statistics.mean(ref):.3f} | {mean_sd(rm)} | "
-            f"{statistics.mean(med) / statistics.mean(rm):.3f} |"
+            f"{statistics.mean(med) / statistics.mean(rm):.3f} | {mean_sd(ctl)} |"
         )
     lines += ["", "int8 C (bit-identical to the golden model on every test window), each run's own instants:", ""]
     lines += ["| preset | seed | fp32 | int8 C | int8 vs fp32 | bit-identical |", "|---|---|---|---|---|---|"]
@@ -113,7 +124,29 @@ def table(rows: dict[str, list[dict[str, Any]]], seeds: list[int]) -> str:
                 f"| {name} | {r['seed']} | {q['fp32']:.4f} | {q['c_int8']:.4f} | {100 * q['rel_to_fp32']:+.1f} % | "
                 f"{'yes' if q['bit_identical_to_golden'] else 'NO'} |"
             )
+    lines += ["", "Verdicts:", ""] + [f"- {v}" for v in verdicts(rows)]
     return "\n".join(lines) + "\n"
+
+
+def verdicts(rows: dict[str, list[dict[str, Any]]]) -> list[str]:
+    """One line per criterion of each preset, starting "meets" or "MISSES"."""
+    out = []
+    for name, per_seed in rows.items():
+        ratio = statistics.mean(r["preset"]["median"] for r in per_seed) / statistics.mean(
+            r["paper"]["median"] for r in per_seed
+        )
+        worst_int8 = max(abs(r["int8"]["rel_to_fp32"]) for r in per_seed)
+        identical = all(r["int8"]["bit_identical_to_golden"] for r in per_seed)
+        below_control = all(r["preset"]["median"] < r["control"]["median"] for r in per_seed)
+        out += [
+            f"{'meets' if ratio <= MAX_RATIO[name] else 'MISSES'}: {name} at {ratio:.3f}× the paper-size model "
+            f"(at most {MAX_RATIO[name]:.2f}×)",
+            f"{'meets' if worst_int8 <= INT8_TOLERANCE and identical else 'MISSES'}: {name} int8 C within "
+            f"{100 * worst_int8:.1f} % of fp32 on every seed (at most {100 * INT8_TOLERANCE:.0f} %), "
+            f"{'bit-identical' if identical else 'NOT bit-identical'} to the golden model",
+            f"{'meets' if below_control else 'MISSES'}: {name} below its under-trained control on every seed",
+        ]
+    return out
 
 
 def main() -> int:
@@ -125,12 +158,13 @@ def main() -> int:
         per_seed = []
         for seed in args.seeds:
             paper, paper_rm = trained(PAPER, seed, args.out), trained(mean_removed, seed, args.out, None)
-            mcu = trained(config, seed, args.out)
+            mcu, control = trained(config, seed, args.out), trained(config, seed, args.out, control=True)
             row = {
                 "seed": seed,
                 "preset": common(mcu, paper),
                 "paper": common(paper, mcu),
                 "paper_mean_removed": common(paper_rm, mcu),
+                "control": common(control, paper),
                 "int8": int8(mcu, config, seed, args.out),
             }
             if seed == FIRMWARE_SEED:
@@ -143,16 +177,21 @@ def main() -> int:
         print(
             f"{name}: test median MAE per seed {', '.join(f'{m:.4f}' for m in med)} -> {mean_sd(med)}; "
             f"paper-size (quick) at the same instants {mean_sd(ref)}, "
-            f"ratio {statistics.mean(med) / statistics.mean(ref):.3f}; int8 C vs fp32 {rel}",
+            f"ratio {statistics.mean(med) / statistics.mean(ref):.3f}; int8 C vs fp32 {rel}; "
+            f"control {mean_sd([r['control']['median'] for r in per_seed])}",
             flush=True,
         )
     command = "python benchmarks/bench_embedded_seeds.py --seeds " + " ".join(map(str, args.seeds))
     if args.results is not None:
         args.results.mkdir(parents=True, exist_ok=True)
-        (args.results / "seeds.json").write_text(json.dumps({"command": command, "rows": rows}, indent=2) + "\n")
+        (args.results / "seeds.json").write_text(
+            json.dumps({"command": command, "rows": rows, "verdicts": verdicts(rows)}, indent=2) + "\n"
+        )
         (args.results / "seeds.md").write_text(table(rows, args.seeds) + f"\n`{command} --results {args.results}`\n")
+    lines = verdicts(rows)
+    print("\n".join(lines))
     print("command: " + command + (f" --results {args.results}" if args.results else ""))
-    return 0
+    return 0 if all(line.startswith("meets") for line in lines) else 1
 
 
 if __name__ == "__main__":

@@ -319,7 +319,7 @@ def worst_case_stack(obj_dir: Path, root: str = "reset_c") -> dict[str, Any]:
             unaccounted.add(fn)
         best = 0
         best_path: tuple[str, ...] = ()
-        for callee in calls.get(fn, ()):
+        for callee in sorted(calls.get(fn, ())):  # sorted: a tie keeps the same path in every run
             d, p = depth(callee, path + (fn,))
             if d > best:
                 best, best_path = d, p

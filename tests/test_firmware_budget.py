@@ -137,3 +137,26 @@ def test_check_budget_flag_fails_the_oversized_run_in_one_line(oversized: Path, 
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "cortex-m4 budget 'inference cycles" in err[0] and "excess" in err[0]
+
+
+def test_worst_case_stack_breaks_ties_by_name(tmp_path: Path) -> None:
+    """Two callees with the same depth: the deepest path is the one whose name sorts first, in every
+    run (the call graph's callee sets iterate in hash order, which changes between processes)."""
+
+    def node(name: str, size: int) -> str:
+        return f'node: {{ title: "{name}" label: "{name}\\nf.c:1:1\\n{size} bytes (static)" }}\n'
+
+    def edge(src: str, dst: str) -> str:
+        return f'edge: {{ sourcename: "{src}" targetname: "{dst}" }}\n'
+
+    callees = [f"leaf_{c}" for c in "qwertyuiop"]  # ten equally deep callees
+    (tmp_path / "a.ci").write_text(
+        node("reset_c", 8)
+        + node("main", 16)
+        + "".join(node(c, 24) for c in callees)
+        + edge("reset_c", "main")
+        + "".join(edge("main", c) for c in callees)
+    )
+    stack = fw_build.worst_case_stack(tmp_path)
+    assert stack["main_path_bytes"] == 8 + 16 + 24
+    assert stack["deepest_path"] == ["reset_c", "main", min(callees)]
