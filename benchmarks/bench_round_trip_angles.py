@@ -6,6 +6,11 @@ does, and again with only one angle (or two) predicted and the others the measur
 mean over events of the force error (share of the wingbeat-mean force) and the lift error per mix;
 the row with every angle measured is the control: it must be exactly zero.
 
+The metric's floor: the replay's reference is the *measured* angles, which carry the simulated
+camera's white noise (each event's ``angle_noise`` σ). A perfect model answers the noise-free
+angles, which differ from the measured ones by one draw of that noise; the rows "measured + camera
+noise" (one more seeded draw of σ, and of σ/2) show what such an answer scores.
+
     python benchmarks/bench_round_trip_angles.py RUN_DIR [...]
 """
 
@@ -24,6 +29,8 @@ MIXES = {
     "φ and θ": (1, 1, 0),
     "none (control)": (0, 0, 0),
 }
+NOISE_FLOORS = {"measured + camera noise σ": 1.0, "measured + noise σ/2": 0.5}
+"""Rows that replay the measured angles plus white noise of this share of the event's camera σ."""
 
 
 def attribution(run: str) -> dict[str, tuple[float, float]]:
@@ -36,14 +43,17 @@ def attribution(run: str) -> dict[str, tuple[float, float]]:
     loaded = open_run(run)
     ds = open_dataset(loaded.cfg.dataset, seed=loaded.cfg.data_seed)
     rig = rt.dataset_rig(ds)
-    trips: dict[str, list[dict[str, float]]] = {name: [] for name in MIXES}
+    trips: dict[str, list[dict[str, float]]] = {name: [] for name in (*MIXES, *NOISE_FLOORS)}
     for i in loaded.data["split"]["test"]:
         times, pred, true = predict_event(loaded, ds, i, loaded.cfg.eval_stride)
         if len(times) == 0:
             continue
-        for name, mask in MIXES.items():
-            mix = np.where(np.array(mask, bool)[None, None, :], pred, true)
-            trip = rt.event_round_trip(times, mix, true, ds.fs, ds.events[i].params or {}, rig)
+        params = ds.events[i].params or {}
+        mixes = {name: np.where(np.array(mask, bool)[None, None, :], pred, true) for name, mask in MIXES.items()}
+        noise = np.random.default_rng(int(i)).standard_normal(true.shape) * float(params.get("angle_noise", 0.0))
+        mixes.update({name: true + share * noise for name, share in NOISE_FLOORS.items()})
+        for name, mix in mixes.items():
+            trip = rt.event_round_trip(times, mix, true, ds.fs, params, rig)
             if trip is not None:
                 trips[name].append(trip)
     return {
@@ -60,7 +70,7 @@ def main() -> int:
         rows = attribution(run)
         print(f"{run}:")
         for name, (force, lift) in rows.items():
-            print(f"  {name:<18} force error {100 * force:5.1f} %   lift error {lift:.3f} mN")
+            print(f"  {name:<26} force error {100 * force:5.1f} %   lift error {lift:.3f} mN")
         if rows["none (control)"] != (0.0, 0.0):
             print("  control is not zero: the replay does not reproduce the measured loads")
             return 1
