@@ -85,6 +85,11 @@ def m4f_firmware_report(export: Path) -> dict[str, Any]:
         return json.loads(report.read_text())
 
 
+def ratio(per_seed: list[dict[str, Any]], model: str, other: str = "paper") -> float:
+    """Mean over seeds of ``model``'s test median MAE over that of ``other`` (same instants)."""
+    return statistics.mean(r[model]["median"] for r in per_seed) / statistics.mean(r[other]["median"] for r in per_seed)
+
+
 def mean_sd(values: list[float]) -> str:
     """``mean ± sd`` over seeds (the value alone for one seed)."""
     mean, sd = mean_and_sd(values)
@@ -112,8 +117,8 @@ def table(rows: dict[str, list[dict[str, Any]]], seeds: list[int]) -> str:
         ctl = [r["control"]["median"] for r in per_seed]
         lines.append(
             f"| {name} | {' | '.join(f'{m:.4f}' for m in med)} | {mean_sd(med)} | {mean_sd(ref)} | "
-            f"{statistics.mean(med) / statistics.mean(ref):.3f} | {mean_sd(rm)} | "
-            f"{statistics.mean(med) / statistics.mean(rm):.3f} | {mean_sd(ctl)} |"
+            f"{ratio(per_seed, 'preset'):.3f} | {mean_sd(rm)} | "
+            f"{ratio(per_seed, 'preset', 'paper_mean_removed'):.3f} | {mean_sd(ctl)} |"
         )
     lines += ["", "int8 C (bit-identical to the golden model on every test window), each run's own instants:", ""]
     lines += ["| preset | seed | fp32 | int8 C | int8 vs fp32 | bit-identical |", "|---|---|---|---|---|---|"]
@@ -132,14 +137,12 @@ def verdicts(rows: dict[str, list[dict[str, Any]]]) -> list[str]:
     """One line per criterion of each preset, starting "meets" or "MISSES"."""
     out = []
     for name, per_seed in rows.items():
-        ratio = statistics.mean(r["preset"]["median"] for r in per_seed) / statistics.mean(
-            r["paper"]["median"] for r in per_seed
-        )
+        to_paper = ratio(per_seed, "preset")
         worst_int8 = max(abs(r["int8"]["rel_to_fp32"]) for r in per_seed)
         identical = all(r["int8"]["bit_identical_to_golden"] for r in per_seed)
         below_control = all(r["preset"]["median"] < r["control"]["median"] for r in per_seed)
         out += [
-            f"{'meets' if ratio <= MAX_RATIO[name] else 'MISSES'}: {name} at {ratio:.3f}× the paper-size model "
+            f"{'meets' if to_paper <= MAX_RATIO[name] else 'MISSES'}: {name} at {to_paper:.3f}× the paper-size model "
             f"(at most {MAX_RATIO[name]:.2f}×)",
             f"{'meets' if worst_int8 <= INT8_TOLERANCE and identical else 'MISSES'}: {name} int8 C within "
             f"{100 * worst_int8:.1f} % of fp32 on every seed (at most {100 * INT8_TOLERANCE:.0f} %), "
@@ -177,7 +180,7 @@ def main() -> int:
         print(
             f"{name}: test median MAE per seed {', '.join(f'{m:.4f}' for m in med)} -> {mean_sd(med)}; "
             f"paper-size (quick) at the same instants {mean_sd(ref)}, "
-            f"ratio {statistics.mean(med) / statistics.mean(ref):.3f}; int8 C vs fp32 {rel}; "
+            f"ratio {ratio(per_seed, 'preset'):.3f}; int8 C vs fp32 {rel}; "
             f"control {mean_sd([r['control']['median'] for r in per_seed])}",
             flush=True,
         )

@@ -34,6 +34,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -52,41 +53,50 @@ CASES = (
 )
 
 
+def alternating(steps: dict[str, Callable[[], None]], batches: int) -> dict[str, float]:
+    """Median seconds of each of ``steps`` over ``batches`` calls, the steps taking turns (after one
+    warm-up round) so that all of them see the same machine load."""
+    times: dict[str, list[float]] = {name: [] for name in steps}
+    for i in range(batches + 1):
+        for name, step in steps.items():
+            t0 = time.perf_counter()
+            step()
+            if i > 0:
+                times[name].append(time.perf_counter() - t0)
+    return {name: statistics.median(v) for name, v in times.items()}
+
+
 def throughput(model: torch.nn.Module, batch: int, h: int, f: int, batches: int) -> tuple[float, float]:
     """Median training windows/s (forward + L1 backward + Adam step) of the reference and the fast
     recurrence over ``batches`` batches each, the two alternating step by step."""
     opt = torch.optim.Adam(model.parameters())
-    gen = torch.Generator().manual_seed(0)
-    x = torch.randn(batch, h, f, generator=gen)
-    rates: dict[bool, list[float]] = {False: [], True: []}
+    x = torch.randn(batch, h, f, generator=torch.Generator().manual_seed(0))
     model.train()
-    for i in range(batches + 1):
-        for fast in (False, True):
+
+    def step(fast: bool) -> Callable[[], None]:
+        def run() -> None:
             use_fast_recurrence(model, fast)
-            t0 = time.perf_counter()
             loss = model(x).abs().mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
-            if i > 0:
-                rates[fast].append(batch / (time.perf_counter() - t0))
+
+        return run
+
+    sec = alternating({"reference": step(False), "fast": step(True)}, batches)
     use_fast_recurrence(model, False)
-    return statistics.median(rates[False]), statistics.median(rates[True])
+    return batch / sec["reference"], batch / sec["fast"]
 
 
 def layer_ratio(gru: torch.nn.GRU, batch: int, h: int, batches: int) -> float:
     """Median time of the encoder's ``nn.GRU`` over that of :func:`gru_forward` (forward and
     backward of one window batch, the two alternating)."""
     x = torch.randn(batch, h, gru.input_size, generator=torch.Generator().manual_seed(1), requires_grad=True)
-    times: dict[bool, list[float]] = {False: [], True: []}
-    for i in range(batches + 1):
-        for fast in (False, True):
-            t0 = time.perf_counter()
-            out = gru_forward(gru, x)[0] if fast else gru(x)[0]
-            out.sum().backward()
-            if i > 0:
-                times[fast].append(time.perf_counter() - t0)
-    return statistics.median(times[False]) / statistics.median(times[True])
+    sec = alternating(
+        {"reference": lambda: gru(x)[0].sum().backward(), "fast": lambda: gru_forward(gru, x)[0].sum().backward()},
+        batches,
+    )
+    return sec["reference"] / sec["fast"]
 
 
 TRAINER_BATCHES = {64: 16, 512: 6}  # batches per timed epoch

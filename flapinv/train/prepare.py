@@ -27,9 +27,8 @@ class Prepared:
         """Windows of the ``part`` split ('train', 'val', 'test') at ``stride``."""
         idx = getattr(self.split, part)
         if not idx:
-            fix = {"train": "raise train_percent", "val": "raise val_percent"}.get(
-                part, "lower train_percent + val_percent"
-            )
+            # an empty training split is refused earlier, by split_events
+            fix = "raise val_percent" if part == "val" else "lower train_percent + val_percent"
             raise FlapinvError(
                 f"the {part} split holds none of the dataset's {len(self.events)} events; {fix} in the config "
                 "or give the dataset more events"
